@@ -1,0 +1,33 @@
+# Two entry points (README quick start): `make serve` and `make test`.
+# Both install what they need first; re-running skips what is already installed.
+PYTHON ?= $(shell command -v python3.11 || command -v python3)
+VENV := .venv
+BIN := $(VENV)/bin
+
+.PHONY: install system-deps serve test lint bench
+
+install: $(VENV)/.installed
+
+$(VENV)/.installed: pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+	$(BIN)/python -m pip install -q -e '.[dev]'
+	touch $@
+
+# Debian's postgresql (reliability tests) and chromium (browser tests).
+system-deps:
+	bash .ci/system-deps.sh
+
+serve: install
+	$(BIN)/empc serve
+
+# pytest exit 5 means no test was collected: a failure here, never a pass.
+test: install system-deps
+	$(BIN)/python -m pytest; status=$$?; \
+	if [ $$status -eq 5 ]; then echo 'pytest collected no tests' >&2; exit 1; fi; exit $$status
+
+lint: install
+	$(BIN)/ruff check . && $(BIN)/mypy
+
+bench: install
+	$(BIN)/python bench/run_all.py

@@ -1,0 +1,165 @@
+"""``RunConfig``: everything that defines one run, validated, with no heavy imports.
+
+The REST API validates submitted runs with it, the database stores ``model_dump(mode="json")``
+and the worker rebuilds it with ``RunConfig.model_validate``. Units are in the field names.
+Defaults reproduce the paper's Table I setup (``shared/reference/seed-facts.md``).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from worker.hyperparams import ALGORITHM_NAMES, ALGORITHMS, validate_hyperparameters
+
+PAPER_INITIAL_STATE: tuple[float, float, float, float, float, float] = (
+    0.0,  # l_x, m
+    10.0,  # v_x, m/s
+    0.0,  # l_y, m
+    -0.0691,  # v_y, m/s
+    0.2343,  # psi, rad
+    -0.0123,  # r, rad/s
+)
+
+MAX_ABS_VALUE = 1e9  # anything larger is a typo or an attack, never a physical setting
+
+
+class StrictModel(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
+
+
+def _check_finite_tree(value: Any, path: str) -> None:
+    """Reject NaN, inf and absurd magnitudes anywhere inside nested lists and dicts."""
+    if isinstance(value, bool):
+        return
+    if isinstance(value, int | float):
+        if not math.isfinite(value):
+            raise ValueError(f"{path}: must be a finite number")
+        if abs(value) > MAX_ABS_VALUE:
+            raise ValueError(f"{path}: magnitude above {MAX_ABS_VALUE:g}")
+    elif isinstance(value, dict):
+        for key, item in value.items():
+            _check_finite_tree(item, f"{path}.{key}")
+    elif isinstance(value, list | tuple):
+        for index, item in enumerate(value):
+            _check_finite_tree(item, f"{path}[{index}]")
+
+
+class ScenarioConfig(StrictModel):
+    """The path-following task: reference path, timing, initial state, termination."""
+
+    path_amplitude_m: float = Field(4.0, gt=0.0, le=100.0, description="Amplitude of the sine path.")
+    path_period_m: float = Field(
+        50.0,
+        gt=0.0,
+        le=10_000.0,
+        description="Spatial period P of the path; 50 m reproduces Table I, the paper's text says 100 m.",
+    )
+    dt_s: float = Field(0.2, gt=0.0, le=10.0, description="Sampling time of the controller.")
+    episode_duration_s: float = Field(20.0, gt=0.0, le=3600.0, description="Episode length T.")
+    initial_state: tuple[float, float, float, float, float, float] = Field(
+        PAPER_INITIAL_STATE, description="x0 = [l_x, v_x, l_y, v_y, psi, r] (SI units)."
+    )
+    initial_state_noise: tuple[float, float, float, float, float, float] = Field(
+        (0.0, 0.5, 0.5, 0.05, 0.05, 0.02),
+        description="Std of the Gaussian perturbation of x0 for randomised-start episodes.",
+    )
+    divergence_threshold_m2: float = Field(
+        100.0, gt=0.0, le=1e6, description="Squared tracking error that terminates an episode."
+    )
+    divergence_penalty: float = Field(10.0, ge=0.0, le=1e6, description="Extra cost on divergence.")
+    observe_steps_since_event: bool = Field(
+        False, description="Append steps-since-last-event to the 12-number observation."
+    )
+
+    @property
+    def steps_per_episode(self) -> int:
+        return round(self.episode_duration_s / self.dt_s)
+
+    @field_validator("initial_state_noise")
+    @classmethod
+    def _noise_non_negative(cls, value: tuple[float, ...]) -> tuple[float, ...]:
+        if any(v < 0 for v in value):
+            raise ValueError("standard deviations must be >= 0")
+        return value
+
+
+class MPCConfig(StrictModel):
+    """The nonlinear MPC: horizon, discretisation, weights, bounds, solver."""
+
+    horizon: int = Field(5, ge=1, le=50, description="Prediction horizon p (steps).")
+    rk4_substeps: int = Field(4, ge=1, le=100, description="RK4 sub-steps per dt in the MPC model.")
+    q_tracking: float = Field(2.0, ge=0.0, le=1e6, description="Weight Q_t on the lateral error.")
+    q_torque: float = Field(1e-6, ge=0.0, le=1e6, description="Weight on T_f^2.")
+    q_steering: float = Field(1e-3, ge=0.0, le=1e6, description="Weight on beta_f^2.")
+    torque_bound_nm: float = Field(50.0, gt=0.0, le=1e5, description="|T_f| <= bound (N*m).")
+    steering_bound_rad: float = Field(0.54105, gt=0.0, le=1.57, description="|beta_f| <= bound (rad).")
+    torque_rate_bound_nm: float | None = Field(
+        None, gt=0.0, le=1e5, description="|T_f[k] - T_f[k-1]| bound per step; None = off (as the code)."
+    )
+    steering_rate_bound_rad: float | None = Field(
+        None, gt=0.0, le=1.57, description="|beta_f[k] - beta_f[k-1]| bound per step; None = off."
+    )
+    terminal_weight: float = Field(
+        0.0, ge=0.0, le=1e6, description="Extra weight on the terminal tracking error (0 = off)."
+    )
+    max_iterations: int = Field(100, ge=1, le=10_000, description="Solver iteration cap per solve.")
+    compile: bool = Field(True, description="Compile the solver with the C compiler when available.")
+
+
+class RunConfig(StrictModel):
+    """One training-and-evaluation run (or, for baselines, one evaluation)."""
+
+    algorithm: str = Field(..., description="Trigger policy: " + ", ".join(ALGORITHM_NAMES))
+    rho_c: float = Field(0.01, ge=0.0, le=1e3, description="Trigger cost in the reward (eq. 13).")
+    seed: int = Field(0, ge=0, le=2**31 - 1, description="Seed of everything random in the run.")
+    total_steps: int = Field(
+        50_000, gt=0, le=100_000_000, description="Training budget in env steps (baselines ignore it)."
+    )
+    eval_episodes: int = Field(1, ge=1, le=1000, description="Deterministic evaluation episodes at the end.")
+    eval_every_episodes: int = Field(
+        10, ge=1, le=100_000, description="Evaluate after every N training episodes."
+    )
+    eval_random_episodes: int = Field(
+        0, ge=0, le=1000, description="Extra randomised-start episodes in the final evaluation."
+    )
+    scenario: ScenarioConfig = Field(default_factory=ScenarioConfig)
+    mpc: MPCConfig = Field(default_factory=MPCConfig)
+    hyperparameters: dict[str, Any] = Field(
+        default_factory=dict, description="Algorithm hyperparameters; missing ones take defaults."
+    )
+
+    @field_validator("algorithm")
+    @classmethod
+    def _known_algorithm(cls, value: str) -> str:
+        if value not in ALGORITHMS:
+            raise ValueError(f"unknown algorithm {value!r}; known: {', '.join(ALGORITHM_NAMES)}")
+        return value
+
+    @field_validator("hyperparameters")
+    @classmethod
+    def _finite_hyperparameters(cls, value: dict[str, Any]) -> dict[str, Any]:
+        _check_finite_tree(value, "hyperparameters")
+        return value
+
+    @model_validator(mode="after")
+    def _resolve_hyperparameters(self) -> RunConfig:
+        try:
+            resolved = validate_hyperparameters(self.algorithm, self.hyperparameters)
+        except ValidationError as error:
+            first = error.errors()[0]
+            where = ".".join(str(part) for part in first["loc"])
+            raise ValueError(f"hyperparameters.{where}: {first['msg']}") from None
+        # Store the complete set so that a stored run says exactly what it ran with.
+        object.__setattr__(self, "hyperparameters", resolved.model_dump(mode="json"))
+        return self
+
+    @property
+    def is_learned(self) -> bool:
+        return ALGORITHMS[self.algorithm].learned
+
+    def typed_hyperparameters(self) -> Any:
+        """The algorithm's hyperparameter model instance."""
+        return validate_hyperparameters(self.algorithm, self.hyperparameters)

@@ -1,0 +1,210 @@
+"""Hyperparameter models of every trigger-policy algorithm, by algorithm name.
+
+Light on purpose (pydantic only): the REST API imports this to validate submitted runs and to
+generate the browser's form (``/api/algorithms``), and must not pull torch or casadi.
+
+Defaults follow the paper (Section V-A) and ``shared/reference/seed-facts.md``. Every field has
+bounds and a description so the form can be generated from the JSON schema.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field
+
+
+class Hyperparameters(BaseModel):
+    """Base of every algorithm's hyperparameters: strict, finite, no unknown fields."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
+
+
+# --- baselines ---------------------------------------------------------------------------
+
+
+class AlwaysHyperparameters(Hyperparameters):
+    """Time-triggered MPC: re-solve at every step. No hyperparameters."""
+
+
+class PeriodicHyperparameters(Hyperparameters):
+    period_steps: int = Field(2, ge=1, le=1000, description="Trigger every k-th step (k = 1 is always).")
+
+
+class ThresholdHyperparameters(Hyperparameters):
+    variant: str = Field(
+        "tracking_error",
+        pattern="^(tracking_error|state_deviation)$",
+        description=(
+            "tracking_error: trigger when the squared tracking error exceeds the threshold; "
+            "state_deviation: trigger when ||x_hat - x_bar|| exceeds it."
+        ),
+    )
+    threshold: float = Field(0.01, gt=0.0, le=1e6, description="Trigger threshold.")
+
+
+class RandomHyperparameters(Hyperparameters):
+    trigger_probability: float = Field(0.5, ge=0.0, le=1.0, description="Bernoulli p of triggering.")
+
+
+# --- learned -----------------------------------------------------------------------------
+
+
+class NetworkHyperparameters(Hyperparameters):
+    hidden_sizes: list[int] = Field(
+        default_factory=lambda: [128, 128, 128],
+        min_length=1,
+        max_length=8,
+        description="Fully connected hidden layer sizes (paper: 128-128-128).",
+    )
+    learning_rate: float = Field(1e-4, gt=0.0, le=1.0, description="Adam learning rate (paper 1e-4).")
+    gamma: float = Field(0.99, ge=0.0, le=1.0, description="Discount factor (paper 0.99).")
+
+
+class DDQNHyperparameters(NetworkHyperparameters):
+    batch_size: int = Field(64, ge=1, le=4096, description="Minibatch size (paper 64).")
+    buffer_size: int = Field(5000, ge=10, le=10_000_000, description="Replay buffer size (paper 5000).")
+    learning_starts: int = Field(200, ge=0, le=10_000_000, description="Env steps before the first update.")
+    train_freq: int = Field(1, ge=1, le=10_000, description="Env steps between gradient updates.")
+    gradient_steps: int = Field(1, ge=1, le=1000, description="Gradient steps per update.")
+    target_update_interval: int = Field(
+        1000, ge=1, le=10_000_000, description="Env steps between target-network copies (paper 1000)."
+    )
+    exploration_initial_eps: float = Field(1.0, ge=0.0, le=1.0, description="Initial epsilon.")
+    exploration_final_eps: float = Field(0.01, ge=0.0, le=1.0, description="Final epsilon.")
+    exploration_steps: int = Field(
+        5000, ge=1, le=10_000_000, description="Steps over which epsilon decays linearly (paper 5000)."
+    )
+
+
+class PERHyperparameters(DDQNHyperparameters):
+    buffer_size: int = Field(10_000, ge=10, le=10_000_000, description="Replay buffer size (PER code 10000).")
+    per_alpha: float = Field(0.6, ge=0.0, le=1.0, description="Priority exponent alpha (0.6).")
+    per_beta_start: float = Field(0.4, ge=0.0, le=1.0, description="Initial importance exponent beta.")
+    per_beta_steps: int = Field(
+        30_000, ge=1, le=10_000_000, description="Steps over which beta anneals to 1.0 (30000)."
+    )
+    per_eps: float = Field(1e-5, gt=0.0, le=1.0, description="Added to |TD error| for priorities.")
+
+
+class RecurrentQHyperparameters(DDQNHyperparameters):
+    lstm_hidden_size: int = Field(128, ge=1, le=4096, description="LSTM units (paper 128).")
+    sequence_length: int = Field(20, ge=1, le=1000, description="Steps per training sequence after burn-in.")
+    burn_in: int = Field(10, ge=0, le=1000, description="Steps replayed only to warm the hidden state.")
+    batch_size: int = Field(16, ge=1, le=4096, description="Sequences per minibatch.")
+
+
+class RecurrentPERHyperparameters(RecurrentQHyperparameters):
+    buffer_size: int = Field(10_000, ge=10, le=10_000_000, description="Replay capacity in transitions.")
+    per_alpha: float = Field(0.6, ge=0.0, le=1.0, description="Priority exponent alpha (0.6).")
+    per_beta_start: float = Field(0.4, ge=0.0, le=1.0, description="Initial importance exponent beta.")
+    per_beta_steps: int = Field(30_000, ge=1, le=10_000_000, description="Steps to anneal beta to 1.0.")
+    per_eps: float = Field(1e-5, gt=0.0, le=1.0, description="Added to |TD error| for priorities.")
+
+
+class PPOHyperparameters(NetworkHyperparameters):
+    learning_rate: float = Field(3e-4, gt=0.0, le=1.0, description="Adam learning rate.")
+    n_steps: int = Field(500, ge=2, le=1_000_000, description="Env steps per rollout (5 episodes).")
+    batch_size: int = Field(100, ge=2, le=1_000_000, description="Minibatch size.")
+    n_epochs: int = Field(10, ge=1, le=1000, description="Optimisation epochs per rollout.")
+    gae_lambda: float = Field(0.95, ge=0.0, le=1.0, description="GAE lambda.")
+    clip_range: float = Field(0.2, gt=0.0, le=1.0, description="PPO clipping epsilon.")
+    ent_coef: float = Field(0.0, ge=0.0, le=10.0, description="Entropy bonus coefficient.")
+
+
+class RecurrentPPOHyperparameters(PPOHyperparameters):
+    lstm_hidden_size: int = Field(128, ge=1, le=4096, description="LSTM units (paper 128).")
+    hidden_sizes: list[int] = Field(
+        default_factory=lambda: [128, 128],
+        min_length=0,
+        max_length=8,
+        description="FC layers before the LSTM (paper: LSTM replaces the last FC layer).",
+    )
+
+
+class SACHyperparameters(NetworkHyperparameters):
+    learning_rate: float = Field(3e-4, gt=0.0, le=1.0, description="Adam learning rate.")
+    batch_size: int = Field(64, ge=1, le=4096, description="Minibatch size (paper 64).")
+    buffer_size: int = Field(5000, ge=10, le=10_000_000, description="Replay buffer size.")
+    learning_starts: int = Field(200, ge=0, le=10_000_000, description="Env steps before updates start.")
+    tau: float = Field(0.005, gt=0.0, le=1.0, description="Polyak factor of the target critics.")
+    target_entropy_ratio: float = Field(
+        0.7,
+        gt=0.0,
+        le=1.0,
+        description=(
+            "Target entropy as a fraction of log|A|. The paper's 0.98 is too high for two actions: "
+            "it forces a near-uniform policy; 0.7 is used in practice."
+        ),
+    )
+
+
+class LSTDQHyperparameters(Hyperparameters):
+    gamma: float = Field(0.99, ge=0.0, le=1.0, description="Discount factor.")
+    ridge: float = Field(1e-5, gt=0.0, le=1e3, description="Ridge term added to the LSTD-Q matrix.")
+    batch_episodes: int = Field(5, ge=1, le=10_000, description="Episodes collected per LSTD-Q solve.")
+    exploration_initial_eps: float = Field(1.0, ge=0.0, le=1.0, description="Initial epsilon.")
+    exploration_final_eps: float = Field(0.05, ge=0.0, le=1.0, description="Final epsilon.")
+    exploration_steps: int = Field(20_000, ge=1, le=10_000_000, description="Epsilon decay steps.")
+
+
+class AlgorithmSpec(BaseModel):
+    """What the API and the browser need to know about one algorithm."""
+
+    model_config = ConfigDict(frozen=True, arbitrary_types_allowed=True)
+
+    name: str
+    description: str
+    learned: bool
+    hyperparameters: type[Hyperparameters]
+    default_total_steps: int
+
+
+PAPER_OFF_POLICY_STEPS = 50_000  # about 500 episodes of 100 steps (paper Section V-A)
+PAPER_ON_POLICY_STEPS = 100_000  # 1000 episodes of 100 steps
+
+ALGORITHMS: dict[str, AlgorithmSpec] = {
+    spec.name: spec
+    for spec in [
+        AlgorithmSpec(name="always", description="Time-triggered MPC: solve at every step.",
+                      learned=False, hyperparameters=AlwaysHyperparameters, default_total_steps=100),
+        AlgorithmSpec(name="periodic", description="Solve every k-th step, replay the plan between.",
+                      learned=False, hyperparameters=PeriodicHyperparameters, default_total_steps=100),
+        AlgorithmSpec(name="threshold",
+                      description="Trigger when the tracking error or state deviation exceeds a threshold.",
+                      learned=False, hyperparameters=ThresholdHyperparameters, default_total_steps=100),
+        AlgorithmSpec(name="random", description="Trigger with a fixed Bernoulli probability.",
+                      learned=False, hyperparameters=RandomHyperparameters, default_total_steps=100),
+        AlgorithmSpec(name="lstdq", description="Linear Q with batch LSTD-Q solves (the authors' earlier work).",
+                      learned=True, hyperparameters=LSTDQHyperparameters,
+                      default_total_steps=PAPER_OFF_POLICY_STEPS),
+        AlgorithmSpec(name="ddqn", description="Double DQN.", learned=True,
+                      hyperparameters=DDQNHyperparameters, default_total_steps=PAPER_OFF_POLICY_STEPS),
+        AlgorithmSpec(name="ddqn_per", description="Double DQN with prioritized experience replay.",
+                      learned=True, hyperparameters=PERHyperparameters,
+                      default_total_steps=PAPER_OFF_POLICY_STEPS),
+        AlgorithmSpec(name="ddqn_lstm", description="Double DQN with an LSTM Q network (sequence replay).",
+                      learned=True, hyperparameters=RecurrentQHyperparameters,
+                      default_total_steps=PAPER_OFF_POLICY_STEPS),
+        AlgorithmSpec(name="ddqn_lstm_per", description="Recurrent Double DQN with prioritized sequences.",
+                      learned=True, hyperparameters=RecurrentPERHyperparameters,
+                      default_total_steps=PAPER_OFF_POLICY_STEPS),
+        AlgorithmSpec(name="ppo", description="Proximal Policy Optimization (clipped surrogate).",
+                      learned=True, hyperparameters=PPOHyperparameters,
+                      default_total_steps=PAPER_ON_POLICY_STEPS),
+        AlgorithmSpec(name="ppo_lstm", description="Recurrent PPO (LSTM policy and value).",
+                      learned=True, hyperparameters=RecurrentPPOHyperparameters,
+                      default_total_steps=PAPER_ON_POLICY_STEPS),
+        AlgorithmSpec(name="sac", description="Soft Actor-Critic for discrete actions (Christodoulou 2019).",
+                      learned=True, hyperparameters=SACHyperparameters,
+                      default_total_steps=PAPER_OFF_POLICY_STEPS),
+    ]
+}
+
+ALGORITHM_NAMES: tuple[str, ...] = tuple(ALGORITHMS)
+BASELINE_ALGORITHMS: tuple[str, ...] = tuple(n for n, s in ALGORITHMS.items() if not s.learned)
+
+
+def validate_hyperparameters(algorithm: str, values: dict[str, Any]) -> Hyperparameters:
+    """Validate ``values`` against ``algorithm``'s model (raises pydantic ValidationError)."""
+    return ALGORITHMS[algorithm].hyperparameters.model_validate(values)
