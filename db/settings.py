@@ -9,7 +9,7 @@ from __future__ import annotations
 from functools import lru_cache
 from pathlib import Path
 
-from pydantic import Field
+from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 
@@ -23,6 +23,55 @@ class Settings(BaseSettings):
     api_token: str | None = Field(None, description="Bearer token required by mutating endpoints.")
     cors_origins: list[str] = Field(default_factory=list, description="Allowed CORS origins.")
     max_body_bytes: int = Field(1 << 20, description="Larger request bodies get 413.")
+
+    # Workers (``empc worker``); the lease must outlast several heartbeats.
+    worker_lease_s: float = Field(
+        60.0,
+        gt=0.0,
+        le=86_400.0,
+        description="A claimed run is requeued this long after its last heartbeat.",
+    )
+    worker_heartbeat_interval_s: float = Field(
+        10.0, gt=0.0, le=3600.0, description="Workers extend leases (and see cancels) this often."
+    )
+    worker_flush_interval_s: float = Field(
+        1.0, gt=0.0, le=3600.0, description="Reported metrics reach the database within this delay."
+    )
+    worker_poll_interval_s: float = Field(
+        1.0, gt=0.0, le=3600.0, description="An idle worker looks for queued runs this often."
+    )
+    worker_sweep_interval_s: float = Field(
+        15.0, gt=0.0, le=3600.0, description="Workers requeue runs with expired leases this often."
+    )
+    worker_shutdown_grace_s: float = Field(
+        20.0, ge=0.0, le=3600.0, description="On SIGTERM, running runs may finish for this long."
+    )
+    worker_cancel_grace_s: float = Field(
+        10.0, ge=0.0, le=3600.0, description="A cancelled run that does not stop in time is killed."
+    )
+    worker_preload_modules: list[str] = Field(
+        default_factory=lambda: [
+            "worker.training",
+            "worker.empc.evaluation",
+            "worker.empc.triggers",
+            "worker.agents.learning",
+        ],
+        description="Imported once by the fork server so that each run starts without import cost.",
+    )
+
+    @model_validator(mode="after")
+    def _heartbeat_within_lease(self) -> Settings:
+        if self.worker_heartbeat_interval_s >= self.worker_lease_s:
+            raise ValueError(
+                "EMPC_WORKER_HEARTBEAT_INTERVAL_S: must be shorter than EMPC_WORKER_LEASE_S"
+            )
+        return self
+
+    @field_validator("api_token", "database_url", mode="before")
+    @classmethod
+    def _empty_is_unset(cls, value: object) -> object:
+        # docker-compose passes unset variables as empty strings.
+        return None if value == "" else value
 
     @property
     def resolved_database_url(self) -> str:

@@ -34,7 +34,9 @@ def _imports(path: Path) -> list[str]:
 
 
 def _sources(package: str) -> list[Path]:
-    return sorted(p for p in (ROOT / package).rglob("*.py") if "migrations" not in p.parts or package == "db")
+    return sorted(
+        p for p in (ROOT / package).rglob("*.py") if "migrations" not in p.parts or package == "db"
+    )
 
 
 def _top(name: str) -> str:
@@ -77,6 +79,8 @@ def test_importing_backend_pulls_no_torch_or_casadi() -> None:
         "heavy = sorted(n for n in sys.modules if n.split('.')[0] in {'torch', 'casadi', 'stable_baselines3', 'sb3_contrib', 'gymnasium'})\n"
         "print(json.dumps(heavy))\n"
     )
-    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
+    out = subprocess.run(
+        [sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True
+    )
     heavy = json.loads(out.stdout.strip().splitlines()[-1])
     assert heavy == [], f"importing backend loaded {heavy}"

@@ -50,7 +50,9 @@ def _check_finite_tree(value: Any, path: str) -> None:
 class ScenarioConfig(StrictModel):
     """The path-following task: reference path, timing, initial state, termination."""
 
-    path_amplitude_m: float = Field(4.0, gt=0.0, le=100.0, description="Amplitude of the sine path.")
+    path_amplitude_m: float = Field(
+        4.0, gt=0.0, le=100.0, description="Amplitude of the sine path."
+    )
     path_period_m: float = Field(
         50.0,
         gt=0.0,
@@ -95,9 +97,14 @@ class MPCConfig(StrictModel):
     q_torque: float = Field(1e-6, ge=0.0, le=1e6, description="Weight on T_f^2.")
     q_steering: float = Field(1e-3, ge=0.0, le=1e6, description="Weight on beta_f^2.")
     torque_bound_nm: float = Field(50.0, gt=0.0, le=1e5, description="|T_f| <= bound (N*m).")
-    steering_bound_rad: float = Field(0.54105, gt=0.0, le=1.57, description="|beta_f| <= bound (rad).")
+    steering_bound_rad: float = Field(
+        0.54105, gt=0.0, le=1.57, description="|beta_f| <= bound (rad)."
+    )
     torque_rate_bound_nm: float | None = Field(
-        None, gt=0.0, le=1e5, description="|T_f[k] - T_f[k-1]| bound per step; None = off (as the code)."
+        None,
+        gt=0.0,
+        le=1e5,
+        description="|T_f[k] - T_f[k-1]| bound per step; None = off (as the code).",
     )
     steering_rate_bound_rad: float | None = Field(
         None, gt=0.0, le=1.57, description="|beta_f[k] - beta_f[k-1]| bound per step; None = off."
@@ -106,7 +113,9 @@ class MPCConfig(StrictModel):
         0.0, ge=0.0, le=1e6, description="Extra weight on the terminal tracking error (0 = off)."
     )
     max_iterations: int = Field(100, ge=1, le=10_000, description="Solver iteration cap per solve.")
-    compile: bool = Field(True, description="Compile the solver with the C compiler when available.")
+    compile: bool = Field(
+        True, description="Compile the solver with the C compiler when available."
+    )
 
 
 class RunConfig(StrictModel):
@@ -116,9 +125,14 @@ class RunConfig(StrictModel):
     rho_c: float = Field(0.01, ge=0.0, le=1e3, description="Trigger cost in the reward (eq. 13).")
     seed: int = Field(0, ge=0, le=2**31 - 1, description="Seed of everything random in the run.")
     total_steps: int = Field(
-        50_000, gt=0, le=100_000_000, description="Training budget in env steps (baselines ignore it)."
+        50_000,
+        gt=0,
+        le=100_000_000,
+        description="Training budget in env steps (baselines ignore it).",
     )
-    eval_episodes: int = Field(1, ge=1, le=1000, description="Deterministic evaluation episodes at the end.")
+    eval_episodes: int = Field(
+        1, ge=1, le=1000, description="Deterministic evaluation episodes at the end."
+    )
     eval_every_episodes: int = Field(
         10, ge=1, le=100_000, description="Evaluate after every N training episodes."
     )
@@ -163,3 +177,97 @@ class RunConfig(StrictModel):
     def typed_hyperparameters(self) -> Any:
         """The algorithm's hyperparameter model instance."""
         return validate_hyperparameters(self.algorithm, self.hyperparameters)
+
+
+# --- the paper's Table I grid ----------------------------------------------------------------
+
+TABLE_ONE_RHO_C: tuple[float, ...] = (0.0, 0.001, 0.01)
+TABLE_ONE_LEARNERS: tuple[str, ...] = ("lstdq", "sac", "ddqn", "ddqn_lstm_per", "ppo", "ppo_lstm")
+# The threshold baseline is calibrated, not hand-picked: every value is run and the report
+# takes the best per rho_c (tag "threshold-calibration").
+TABLE_ONE_THRESHOLDS: dict[str, tuple[float, ...]] = {
+    "tracking_error": (0.0025, 0.01, 0.04, 0.16, 0.64),
+    "state_deviation": (0.05, 0.1, 0.2, 0.4),
+}
+TABLE_ONE_PERIODS: tuple[int, ...] = (2, 3, 5)
+# "short" is a smoke version of the grid (CI runs it): a few training episodes per learner.
+SHORT_BUDGET_STEPS = 300
+SHORT_BUDGET_HYPERPARAMETERS: dict[str, dict[str, Any]] = {
+    "ppo": {"n_steps": 100, "batch_size": 50},
+    "ppo_lstm": {"n_steps": 100, "batch_size": 50},
+    "lstdq": {"batch_episodes": 1},
+}
+
+
+class PlannedRun(StrictModel):
+    """One cell of a planned sweep: a unique name within the sweep, its config and tags."""
+
+    name: str
+    config: RunConfig
+    tags: tuple[str, ...] = ()
+
+
+def table_one_runs(budget: str = "paper", seeds: int = 3) -> list[PlannedRun]:
+    """The runs that reproduce Table I: learners x rho_c x seeds, calibrated threshold, baselines.
+
+    ``budget="paper"`` uses each algorithm's paper budget (50,000 steps off-policy, 100,000 on
+    PPO); ``"short"`` a smoke budget. Deterministic baselines get one seed. Names are stable, so
+    re-planning the same grid finds the runs that already exist.
+    """
+    if budget not in ("paper", "short"):
+        raise ValueError("budget: must be 'paper' or 'short'")
+    if not 1 <= seeds <= 100:
+        raise ValueError("seeds: must be between 1 and 100")
+    planned: list[PlannedRun] = []
+    for rho_c in TABLE_ONE_RHO_C:
+        planned.append(_planned("always", rho_c, 0, {}, ("baseline",)))
+        for period in TABLE_ONE_PERIODS:
+            planned.append(
+                _planned(
+                    "periodic", rho_c, 0, {"period_steps": period}, ("baseline",), f"k{period}"
+                )
+            )
+        for variant, thresholds in TABLE_ONE_THRESHOLDS.items():
+            for threshold in thresholds:
+                planned.append(
+                    _planned(
+                        "threshold",
+                        rho_c,
+                        0,
+                        {"variant": variant, "threshold": threshold},
+                        ("baseline", "threshold-calibration"),
+                        f"{variant}={threshold:g}",
+                    )
+                )
+        for algorithm in TABLE_ONE_LEARNERS:
+            for seed in range(seeds):
+                if budget == "short":
+                    hyper = SHORT_BUDGET_HYPERPARAMETERS.get(algorithm, {})
+                    steps = SHORT_BUDGET_STEPS
+                else:
+                    hyper, steps = {}, ALGORITHMS[algorithm].default_total_steps
+                planned.append(
+                    _planned(algorithm, rho_c, seed, hyper, ("learner",), total_steps=steps)
+                )
+    return planned
+
+
+def _planned(
+    algorithm: str,
+    rho_c: float,
+    seed: int,
+    hyperparameters: dict[str, Any],
+    tags: tuple[str, ...],
+    variant: str = "",
+    total_steps: int = 100,
+) -> PlannedRun:
+    config = RunConfig(
+        algorithm=algorithm,
+        rho_c=rho_c,
+        seed=seed,
+        total_steps=total_steps,
+        hyperparameters=hyperparameters,
+        eval_every_episodes=25,
+    )
+    label = f"{algorithm}{'[' + variant + ']' if variant else ''} rho_c={rho_c:g} seed={seed}"
+    return PlannedRun(name=label, config=config, tags=("table-i", *tags))

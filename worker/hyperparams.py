@@ -28,7 +28,9 @@ class AlwaysHyperparameters(Hyperparameters):
 
 
 class PeriodicHyperparameters(Hyperparameters):
-    period_steps: int = Field(2, ge=1, le=1000, description="Trigger every k-th step (k = 1 is always).")
+    period_steps: int = Field(
+        2, ge=1, le=1000, description="Trigger every k-th step (k = 1 is always)."
+    )
 
 
 class ThresholdHyperparameters(Hyperparameters):
@@ -44,7 +46,9 @@ class ThresholdHyperparameters(Hyperparameters):
 
 
 class RandomHyperparameters(Hyperparameters):
-    trigger_probability: float = Field(0.5, ge=0.0, le=1.0, description="Bernoulli p of triggering.")
+    trigger_probability: float = Field(
+        0.5, ge=0.0, le=1.0, description="Bernoulli p of triggering."
+    )
 
 
 # --- learned -----------------------------------------------------------------------------
@@ -57,30 +61,46 @@ class NetworkHyperparameters(Hyperparameters):
         max_length=8,
         description="Fully connected hidden layer sizes (paper: 128-128-128).",
     )
-    learning_rate: float = Field(1e-4, gt=0.0, le=1.0, description="Adam learning rate (paper 1e-4).")
+    learning_rate: float = Field(
+        1e-4, gt=0.0, le=1.0, description="Adam learning rate (paper 1e-4)."
+    )
     gamma: float = Field(0.99, ge=0.0, le=1.0, description="Discount factor (paper 0.99).")
 
 
 class DDQNHyperparameters(NetworkHyperparameters):
     batch_size: int = Field(64, ge=1, le=4096, description="Minibatch size (paper 64).")
-    buffer_size: int = Field(5000, ge=10, le=10_000_000, description="Replay buffer size (paper 5000).")
-    learning_starts: int = Field(200, ge=0, le=10_000_000, description="Env steps before the first update.")
+    buffer_size: int = Field(
+        5000, ge=10, le=10_000_000, description="Replay buffer size (paper 5000)."
+    )
+    learning_starts: int = Field(
+        200, ge=0, le=10_000_000, description="Env steps before the first update."
+    )
     train_freq: int = Field(1, ge=1, le=10_000, description="Env steps between gradient updates.")
     gradient_steps: int = Field(1, ge=1, le=1000, description="Gradient steps per update.")
     target_update_interval: int = Field(
-        1000, ge=1, le=10_000_000, description="Env steps between target-network copies (paper 1000)."
+        1000,
+        ge=1,
+        le=10_000_000,
+        description="Env steps between target-network copies (paper 1000).",
     )
     exploration_initial_eps: float = Field(1.0, ge=0.0, le=1.0, description="Initial epsilon.")
     exploration_final_eps: float = Field(0.01, ge=0.0, le=1.0, description="Final epsilon.")
     exploration_steps: int = Field(
-        5000, ge=1, le=10_000_000, description="Steps over which epsilon decays linearly (paper 5000)."
+        5000,
+        ge=1,
+        le=10_000_000,
+        description="Steps over which epsilon decays linearly (paper 5000).",
     )
 
 
 class PERHyperparameters(DDQNHyperparameters):
-    buffer_size: int = Field(10_000, ge=10, le=10_000_000, description="Replay buffer size (PER code 10000).")
+    buffer_size: int = Field(
+        10_000, ge=10, le=10_000_000, description="Replay buffer size (PER code 10000)."
+    )
     per_alpha: float = Field(0.6, ge=0.0, le=1.0, description="Priority exponent alpha (0.6).")
-    per_beta_start: float = Field(0.4, ge=0.0, le=1.0, description="Initial importance exponent beta.")
+    per_beta_start: float = Field(
+        0.4, ge=0.0, le=1.0, description="Initial importance exponent beta."
+    )
     per_beta_steps: int = Field(
         30_000, ge=1, le=10_000_000, description="Steps over which beta anneals to 1.0 (30000)."
     )
@@ -88,17 +108,42 @@ class PERHyperparameters(DDQNHyperparameters):
 
 
 class RecurrentQHyperparameters(DDQNHyperparameters):
+    hidden_sizes: list[int] = Field(
+        default_factory=lambda: [128, 128],
+        min_length=0,
+        max_length=8,
+        description="FC layers before the LSTM (paper: the LSTM replaces the last FC layer).",
+    )
+    train_freq: int = Field(
+        4,
+        ge=1,
+        le=10_000,
+        description=(
+            "Env steps between gradient updates; each update trains batch_size x sequence_length "
+            "steps, so 4 replays each transition about as often as DDQN's 1 with batch 64."
+        ),
+    )
     lstm_hidden_size: int = Field(128, ge=1, le=4096, description="LSTM units (paper 128).")
-    sequence_length: int = Field(20, ge=1, le=1000, description="Steps per training sequence after burn-in.")
-    burn_in: int = Field(10, ge=0, le=1000, description="Steps replayed only to warm the hidden state.")
+    sequence_length: int = Field(
+        20, ge=1, le=1000, description="Steps per training sequence after burn-in."
+    )
+    burn_in: int = Field(
+        10, ge=0, le=1000, description="Steps replayed only to warm the hidden state."
+    )
     batch_size: int = Field(16, ge=1, le=4096, description="Sequences per minibatch.")
 
 
 class RecurrentPERHyperparameters(RecurrentQHyperparameters):
-    buffer_size: int = Field(10_000, ge=10, le=10_000_000, description="Replay capacity in transitions.")
+    buffer_size: int = Field(
+        10_000, ge=10, le=10_000_000, description="Replay capacity in transitions."
+    )
     per_alpha: float = Field(0.6, ge=0.0, le=1.0, description="Priority exponent alpha (0.6).")
-    per_beta_start: float = Field(0.4, ge=0.0, le=1.0, description="Initial importance exponent beta.")
-    per_beta_steps: int = Field(30_000, ge=1, le=10_000_000, description="Steps to anneal beta to 1.0.")
+    per_beta_start: float = Field(
+        0.4, ge=0.0, le=1.0, description="Initial importance exponent beta."
+    )
+    per_beta_steps: int = Field(
+        30_000, ge=1, le=10_000_000, description="Steps to anneal beta to 1.0."
+    )
     per_eps: float = Field(1e-5, gt=0.0, le=1.0, description="Added to |TD error| for priorities.")
 
 
@@ -126,7 +171,9 @@ class SACHyperparameters(NetworkHyperparameters):
     learning_rate: float = Field(3e-4, gt=0.0, le=1.0, description="Adam learning rate.")
     batch_size: int = Field(64, ge=1, le=4096, description="Minibatch size (paper 64).")
     buffer_size: int = Field(5000, ge=10, le=10_000_000, description="Replay buffer size.")
-    learning_starts: int = Field(200, ge=0, le=10_000_000, description="Env steps before updates start.")
+    learning_starts: int = Field(
+        200, ge=0, le=10_000_000, description="Env steps before updates start."
+    )
     tau: float = Field(0.005, gt=0.0, le=1.0, description="Polyak factor of the target critics.")
     target_entropy_ratio: float = Field(
         0.7,
@@ -142,7 +189,9 @@ class SACHyperparameters(NetworkHyperparameters):
 class LSTDQHyperparameters(Hyperparameters):
     gamma: float = Field(0.99, ge=0.0, le=1.0, description="Discount factor.")
     ridge: float = Field(1e-5, gt=0.0, le=1e3, description="Ridge term added to the LSTD-Q matrix.")
-    batch_episodes: int = Field(5, ge=1, le=10_000, description="Episodes collected per LSTD-Q solve.")
+    batch_episodes: int = Field(
+        5, ge=1, le=10_000, description="Episodes collected per LSTD-Q solve."
+    )
     exploration_initial_eps: float = Field(1.0, ge=0.0, le=1.0, description="Initial epsilon.")
     exploration_final_eps: float = Field(0.05, ge=0.0, le=1.0, description="Final epsilon.")
     exploration_steps: int = Field(20_000, ge=1, le=10_000_000, description="Epsilon decay steps.")
@@ -166,38 +215,90 @@ PAPER_ON_POLICY_STEPS = 100_000  # 1000 episodes of 100 steps
 ALGORITHMS: dict[str, AlgorithmSpec] = {
     spec.name: spec
     for spec in [
-        AlgorithmSpec(name="always", description="Time-triggered MPC: solve at every step.",
-                      learned=False, hyperparameters=AlwaysHyperparameters, default_total_steps=100),
-        AlgorithmSpec(name="periodic", description="Solve every k-th step, replay the plan between.",
-                      learned=False, hyperparameters=PeriodicHyperparameters, default_total_steps=100),
-        AlgorithmSpec(name="threshold",
-                      description="Trigger when the tracking error or state deviation exceeds a threshold.",
-                      learned=False, hyperparameters=ThresholdHyperparameters, default_total_steps=100),
-        AlgorithmSpec(name="random", description="Trigger with a fixed Bernoulli probability.",
-                      learned=False, hyperparameters=RandomHyperparameters, default_total_steps=100),
-        AlgorithmSpec(name="lstdq", description="Linear Q with batch LSTD-Q solves (the authors' earlier work).",
-                      learned=True, hyperparameters=LSTDQHyperparameters,
-                      default_total_steps=PAPER_OFF_POLICY_STEPS),
-        AlgorithmSpec(name="ddqn", description="Double DQN.", learned=True,
-                      hyperparameters=DDQNHyperparameters, default_total_steps=PAPER_OFF_POLICY_STEPS),
-        AlgorithmSpec(name="ddqn_per", description="Double DQN with prioritized experience replay.",
-                      learned=True, hyperparameters=PERHyperparameters,
-                      default_total_steps=PAPER_OFF_POLICY_STEPS),
-        AlgorithmSpec(name="ddqn_lstm", description="Double DQN with an LSTM Q network (sequence replay).",
-                      learned=True, hyperparameters=RecurrentQHyperparameters,
-                      default_total_steps=PAPER_OFF_POLICY_STEPS),
-        AlgorithmSpec(name="ddqn_lstm_per", description="Recurrent Double DQN with prioritized sequences.",
-                      learned=True, hyperparameters=RecurrentPERHyperparameters,
-                      default_total_steps=PAPER_OFF_POLICY_STEPS),
-        AlgorithmSpec(name="ppo", description="Proximal Policy Optimization (clipped surrogate).",
-                      learned=True, hyperparameters=PPOHyperparameters,
-                      default_total_steps=PAPER_ON_POLICY_STEPS),
-        AlgorithmSpec(name="ppo_lstm", description="Recurrent PPO (LSTM policy and value).",
-                      learned=True, hyperparameters=RecurrentPPOHyperparameters,
-                      default_total_steps=PAPER_ON_POLICY_STEPS),
-        AlgorithmSpec(name="sac", description="Soft Actor-Critic for discrete actions (Christodoulou 2019).",
-                      learned=True, hyperparameters=SACHyperparameters,
-                      default_total_steps=PAPER_OFF_POLICY_STEPS),
+        AlgorithmSpec(
+            name="always",
+            description="Time-triggered MPC: solve at every step.",
+            learned=False,
+            hyperparameters=AlwaysHyperparameters,
+            default_total_steps=100,
+        ),
+        AlgorithmSpec(
+            name="periodic",
+            description="Solve every k-th step, replay the plan between.",
+            learned=False,
+            hyperparameters=PeriodicHyperparameters,
+            default_total_steps=100,
+        ),
+        AlgorithmSpec(
+            name="threshold",
+            description="Trigger when the tracking error or state deviation exceeds a threshold.",
+            learned=False,
+            hyperparameters=ThresholdHyperparameters,
+            default_total_steps=100,
+        ),
+        AlgorithmSpec(
+            name="random",
+            description="Trigger with a fixed Bernoulli probability.",
+            learned=False,
+            hyperparameters=RandomHyperparameters,
+            default_total_steps=100,
+        ),
+        AlgorithmSpec(
+            name="lstdq",
+            description="Linear Q with batch LSTD-Q solves (the authors' earlier work).",
+            learned=True,
+            hyperparameters=LSTDQHyperparameters,
+            default_total_steps=PAPER_OFF_POLICY_STEPS,
+        ),
+        AlgorithmSpec(
+            name="ddqn",
+            description="Double DQN.",
+            learned=True,
+            hyperparameters=DDQNHyperparameters,
+            default_total_steps=PAPER_OFF_POLICY_STEPS,
+        ),
+        AlgorithmSpec(
+            name="ddqn_per",
+            description="Double DQN with prioritized experience replay.",
+            learned=True,
+            hyperparameters=PERHyperparameters,
+            default_total_steps=PAPER_OFF_POLICY_STEPS,
+        ),
+        AlgorithmSpec(
+            name="ddqn_lstm",
+            description="Double DQN with an LSTM Q network (sequence replay).",
+            learned=True,
+            hyperparameters=RecurrentQHyperparameters,
+            default_total_steps=PAPER_OFF_POLICY_STEPS,
+        ),
+        AlgorithmSpec(
+            name="ddqn_lstm_per",
+            description="Recurrent Double DQN with prioritized sequences.",
+            learned=True,
+            hyperparameters=RecurrentPERHyperparameters,
+            default_total_steps=PAPER_OFF_POLICY_STEPS,
+        ),
+        AlgorithmSpec(
+            name="ppo",
+            description="Proximal Policy Optimization (clipped surrogate).",
+            learned=True,
+            hyperparameters=PPOHyperparameters,
+            default_total_steps=PAPER_ON_POLICY_STEPS,
+        ),
+        AlgorithmSpec(
+            name="ppo_lstm",
+            description="Recurrent PPO (LSTM policy and value).",
+            learned=True,
+            hyperparameters=RecurrentPPOHyperparameters,
+            default_total_steps=PAPER_ON_POLICY_STEPS,
+        ),
+        AlgorithmSpec(
+            name="sac",
+            description="Soft Actor-Critic for discrete actions (Christodoulou 2019).",
+            learned=True,
+            hyperparameters=SACHyperparameters,
+            default_total_steps=PAPER_OFF_POLICY_STEPS,
+        ),
     ]
 }
 

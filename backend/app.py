@@ -1,0 +1,87 @@
+"""The FastAPI application factory.
+
+``create_app()`` wires settings, the database engine, middleware (body limit, optional CORS), error
+handlers, the routers and the static files. It never migrates the schema: ``empc serve`` does that
+once before the server starts.
+"""
+
+from __future__ import annotations
+
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from typing import Any
+
+from fastapi import FastAPI
+from fastapi.middleware.cors import CORSMiddleware
+from sqlalchemy import Engine, event
+
+from backend.body_limit import BodySizeLimit
+from backend.errors import install_error_handlers
+from backend.routers import (
+    algorithms,
+    compare,
+    exports,
+    health,
+    reproduce,
+    run_data,
+    runs,
+    sweeps,
+)
+from backend.settings import ServerSettings, get_server_settings
+from backend.static_files import mount_static
+from backend.trace_cache import TraceCache
+from db.engine import is_sqlite, make_engine
+
+API_TITLE = "eMPC dashboard API"
+API_VERSION = "1"
+
+
+def create_app(settings: ServerSettings | None = None, engine: Engine | None = None) -> FastAPI:
+    """A configured app; ``engine`` defaults to one for ``settings.resolved_database_url``."""
+    settings = settings or get_server_settings()
+    owns_engine = engine is None
+    engine = engine or make_engine(settings.resolved_database_url)
+
+    @asynccontextmanager
+    async def lifespan(_: FastAPI) -> AsyncIterator[None]:
+        yield
+        if owns_engine:
+            engine.dispose()
+
+    if is_sqlite(engine):
+        _limit_lock_wait(engine, settings.api_busy_timeout_ms)
+
+    app = FastAPI(title=API_TITLE, version=API_VERSION, lifespan=lifespan)
+    app.state.settings = settings
+    app.state.engine = engine
+    app.state.trace_cache = TraceCache(settings.trace_cache_mb * 2**20)
+
+    install_error_handlers(app, settings.retry_after_s)
+    if settings.cors_origins:
+        app.add_middleware(
+            CORSMiddleware,
+            allow_origins=settings.cors_origins,
+            allow_methods=["GET", "POST", "DELETE"],
+            allow_headers=["Authorization", "Content-Type"],
+        )
+    # Added last, so it runs first: an oversized body is refused before anything reads it.
+    app.add_middleware(BodySizeLimit, max_body_bytes=settings.max_body_bytes)
+
+    # CSV routes first: "/api/runs.csv" must not be taken for a run id.
+    for module in (exports, runs, run_data, sweeps, reproduce, compare, algorithms, health):
+        app.include_router(module.router)
+    mount_static(app, settings.frontend_dir)
+    return app
+
+
+def _limit_lock_wait(engine: Engine, busy_timeout_ms: int) -> None:
+    """API connections wait for SQLite's lock at most ``busy_timeout_ms`` (then 503).
+
+    Registered after ``db.engine``'s own connect hook, so this PRAGMA wins for new connections.
+    """
+
+    @event.listens_for(engine, "connect")
+    def _set_busy_timeout(dbapi_connection: Any, _record: Any) -> None:
+        cursor = dbapi_connection.cursor()
+        cursor.execute(f"PRAGMA busy_timeout={int(busy_timeout_ms)}")
+        cursor.close()

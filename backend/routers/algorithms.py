@@ -1,0 +1,48 @@
+"""``/api/algorithms``: what the browser needs to generate the run form."""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+from fastapi import APIRouter
+
+from backend.form_schema import form_fields
+from backend.schemas import AlgorithmOut, AlgorithmsOut, FormField, ModelForm
+from worker.config import RunConfig
+from worker.hyperparams import ALGORITHMS
+
+router = APIRouter(tags=["algorithms"])
+
+# Fields of RunConfig the form takes from elsewhere (the algorithm list, its hyperparameters).
+RUN_CONFIG_FORM_EXCLUDES = frozenset({"algorithm", "hyperparameters"})
+
+
+@lru_cache(maxsize=1)
+def algorithm_catalogue() -> AlgorithmsOut:
+    items = [
+        AlgorithmOut(
+            name=spec.name,
+            description=spec.description,
+            learned=spec.learned,
+            default_total_steps=spec.default_total_steps,
+            hyperparameters=ModelForm(
+                schema_=spec.hyperparameters.model_json_schema(),
+                fields=[FormField(**f) for f in form_fields(spec.hyperparameters)],
+            ),
+        )
+        for spec in ALGORITHMS.values()
+    ]
+    run_defaults = RunConfig(algorithm=next(iter(ALGORITHMS))).model_dump(mode="json")
+    run_config = ModelForm(
+        schema_=RunConfig.model_json_schema(),
+        fields=[
+            FormField(**f)
+            for f in form_fields(RunConfig, RUN_CONFIG_FORM_EXCLUDES, defaults=run_defaults)
+        ],
+    )
+    return AlgorithmsOut(items=items, run_config=run_config)
+
+
+@router.get("/api/algorithms", response_model=AlgorithmsOut)
+def algorithms() -> AlgorithmsOut:
+    return algorithm_catalogue()

@@ -1,0 +1,148 @@
+"""CSV downloads of run lists, comparisons, episodes and traces (see backend.csv_export)."""
+
+from __future__ import annotations
+
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Query
+from fastapi.responses import StreamingResponse
+
+from backend.csv_export import csv_response
+from backend.dependencies import RunId, SessionDep, TraceCacheDep
+from backend.routers.compare import CompareIds, parse_ids
+from backend.run_listing import RunCsvQuery
+from backend.schemas import RunOut
+from backend.store import (
+    SUMMARY_KEYS,
+    compare_runs,
+    episode_metrics,
+    get_run,
+    list_runs,
+    load_trace,
+    run_out,
+)
+from backend.trace_query import TraceCsvQuery, parse_episode
+
+router = APIRouter(tags=["csv"])
+
+CSV_RESPONSE: dict[int | str, dict[str, Any]] = {
+    200: {"content": {"text/csv": {}}, "description": "A CSV attachment."}
+}
+RUN_COLUMNS = (
+    "id",
+    "name",
+    "algorithm",
+    "status",
+    "progress",
+    "rho_c",
+    "seed",
+    "total_steps",
+    *SUMMARY_KEYS,
+    "tags",
+    "sweep_id",
+    "created_at",
+    "started_at",
+    "finished_at",
+    "error",
+)
+EPISODE_COLUMNS = (
+    "episode",
+    "env_step",
+    "train_return",
+    "A_f",
+    "E_mpc",
+    "length",
+    "eval_return",
+    "cost",
+    "eval_A_f",
+    "eval_E_mpc",
+    "mpc_solves",
+    "mpc_time_s",
+)
+
+
+def _run_row(run: RunOut) -> list[Any]:
+    summary = run.summary.model_dump(by_alias=True)
+    return [
+        run.id,
+        run.name,
+        run.algorithm,
+        run.status,
+        run.progress,
+        run.rho_c,
+        run.seed,
+        run.config.get("total_steps"),
+        *(summary[key] for key in SUMMARY_KEYS),
+        run.tags,
+        run.sweep_id,
+        run.created_at,
+        run.started_at,
+        run.finished_at,
+        run.error,
+    ]
+
+
+@router.get("/api/runs.csv", response_class=StreamingResponse, responses=CSV_RESPONSE)
+def runs_csv(session: SessionDep, listing: Annotated[RunCsvQuery, Query()]) -> StreamingResponse:
+    runs, _ = list_runs(session, listing.filters(), listing.sort, listing.limit, listing.offset)
+    rows = [_run_row(run_out(run)) for run in runs]
+    return csv_response("runs", RUN_COLUMNS, rows)
+
+
+@router.get("/api/compare.csv", response_class=StreamingResponse, responses=CSV_RESPONSE)
+def compare_csv(session: SessionDep, ids: CompareIds) -> StreamingResponse:
+    comparison = compare_runs(session, parse_ids(ids))
+    header = ["algorithm", "rho_c", "n", "run_ids"]
+    for key in SUMMARY_KEYS:
+        header += [f"{key}_mean", f"{key}_std"]
+    rows = []
+    for cell in comparison.matrix.cells:
+        mean, std = cell.mean.model_dump(by_alias=True), cell.std.model_dump(by_alias=True)
+        row: list[Any] = [cell.algorithm, cell.rho_c, cell.n, cell.run_ids]
+        for key in SUMMARY_KEYS:
+            row += [mean[key], std[key]]
+        rows.append(row)
+    return csv_response("compare", header, rows)
+
+
+@router.get(
+    "/api/runs/{run_id}/episodes.csv", response_class=StreamingResponse, responses=CSV_RESPONSE
+)
+def episodes_csv(run_id: RunId, session: SessionDep) -> StreamingResponse:
+    run = get_run(session, run_id)
+    metrics = episode_metrics(session, run, after=-1, limit=10_000_000)
+    rows = [
+        [
+            m.episode,
+            m.env_step,
+            m.train_return,
+            m.A_f,
+            m.E_mpc,
+            m.length,
+            m.eval_return,
+            m.eval_cost,
+            m.eval_A_f,
+            m.eval_E_mpc,
+            m.eval_mpc_solves,
+            m.eval_mpc_time_s,
+        ]
+        for m in metrics
+    ]
+    return csv_response(f"run-{run.id}-episodes", EPISODE_COLUMNS, rows)
+
+
+@router.get(
+    "/api/runs/{run_id}/trace.csv", response_class=StreamingResponse, responses=CSV_RESPONSE
+)
+def trace_csv(
+    run_id: RunId,
+    session: SessionDep,
+    cache: TraceCacheDep,
+    query: Annotated[TraceCsvQuery, Query()],
+) -> StreamingResponse:
+    run = get_run(session, run_id)
+    episode, arrays = load_trace(session, run, parse_episode(query.episode), cache)
+    names = list(arrays)
+    columns = [arrays[name].tolist() for name in names]
+    rows = zip(*columns, strict=True)
+    return csv_response(f"run-{run.id}-trace-episode-{episode}", names, rows)

@@ -1,0 +1,322 @@
+"""Request and response bodies of the API (the OpenAPI document is generated from these)."""
+
+from __future__ import annotations
+
+import math
+from datetime import UTC, datetime
+from typing import Annotated, Any, Generic, TypeVar
+
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    Field,
+    PlainSerializer,
+    field_validator,
+)
+
+from worker.config import MAX_ABS_VALUE, RunConfig
+from worker.hyperparams import ALGORITHM_NAMES
+
+MAX_ID = 2**31 - 1  # ids are 32-bit integers on PostgreSQL
+NAME_MAX_CHARS = 200
+TAG_MAX_CHARS = 50
+MAX_TAGS = 20
+# Tags are matched as whole JSON strings and joined with ";" in CSV files, hence the exclusions.
+TAG_PATTERN = r'^[^\x00-\x1f\x7f",;\\]+$'
+NAME_PATTERN = r"^[^\x00-\x1f\x7f]*$"
+
+
+def _encodable(text: str) -> str:
+    """Reject lone surrogates: they cannot be stored as UTF-8."""
+    text.encode("utf-8")
+    return text
+
+
+def _iso_utc(value: datetime) -> str:
+    if value.tzinfo is None:
+        value = value.replace(tzinfo=UTC)
+    return value.astimezone(UTC).isoformat().replace("+00:00", "Z")
+
+
+UtcDatetime = Annotated[datetime, PlainSerializer(_iso_utc, return_type=str)]
+RunName = Annotated[
+    str, Field(max_length=NAME_MAX_CHARS, pattern=NAME_PATTERN), AfterValidator(_encodable)
+]
+Tag = Annotated[
+    str,
+    Field(min_length=1, max_length=TAG_MAX_CHARS, pattern=TAG_PATTERN),
+    AfterValidator(_encodable),
+]
+TagList = Annotated[list[Tag], Field(max_length=MAX_TAGS)]
+
+Item = TypeVar("Item")
+
+
+class Page(BaseModel, Generic[Item]):
+    items: list[Item]
+    total: int
+    limit: int
+    offset: int
+
+
+# --- runs --------------------------------------------------------------------------------
+
+
+class Summary(BaseModel):
+    """The final evaluation; every value is null until the run succeeded."""
+
+    model_config = ConfigDict(populate_by_name=True, serialize_by_alias=True)
+
+    return_: float | None = Field(None, alias="return")
+    cost: float | None = None
+    A_f: float | None = None
+    E_mpc: float | None = None
+    mpc_solves: float | None = None
+    mpc_time_s: float | None = None
+    wall_time_s: float | None = None
+
+
+class RunOut(BaseModel):
+    id: int
+    name: str
+    algorithm: str
+    status: str
+    progress: float
+    cancel_requested: bool
+    rho_c: float
+    seed: int
+    config: dict[str, Any]
+    summary: Summary
+    error: str | None
+    tags: list[str]
+    sweep_id: int | None
+    created_at: UtcDatetime
+    started_at: UtcDatetime | None
+    finished_at: UtcDatetime | None
+    attempt: int
+    environment: dict[str, Any] | None
+
+
+class RunSubmission(RunConfig):
+    """A RunConfig plus how to label the run."""
+
+    name: RunName | None = Field(None, description="Shown in lists; default from the config.")
+    tags: TagList = Field(default_factory=list, description="Free labels to filter by.")
+
+    def run_config(self) -> RunConfig:
+        return RunConfig.model_validate(self.model_dump(exclude={"name", "tags"}))
+
+
+class CloneRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    name: RunName | None = None
+    tags: TagList | None = Field(None, description="Default: the source run's tags.")
+    overrides: dict[str, Any] = Field(
+        default_factory=dict, description="RunConfig fields to change (nested objects merge)."
+    )
+
+
+# --- episodes and traces -----------------------------------------------------------------
+
+
+class EpisodeRow(BaseModel):
+    episode: int
+    env_step: int
+    train_return: float | None
+    A_f: float | None
+    E_mpc: float | None
+    length: int | None
+
+
+class EvaluationRow(BaseModel):
+    episode: int
+    env_step: int
+    eval_return: float | None
+    cost: float | None
+    A_f: float | None
+    E_mpc: float | None
+    mpc_solves: int | None
+    mpc_time_s: float | None
+    has_trace: bool
+
+
+class EpisodesOut(BaseModel):
+    run_id: int
+    status: str
+    progress: float
+    items: list[EpisodeRow]
+    evaluations: list[EvaluationRow]
+    last_episode: int
+
+
+class TraceOut(BaseModel):
+    run_id: int
+    episode: int
+    original_points: int
+    returned_points: int
+    downsampled: bool
+    fields: list[str]
+    points: dict[str, list[float | None]]
+
+
+# --- sweeps ------------------------------------------------------------------------------
+
+FiniteRho = Annotated[float, Field(ge=0.0, le=1e3, allow_inf_nan=False)]
+Seed = Annotated[int, Field(ge=0, le=2**31 - 1)]
+
+
+def _no_duplicates(values: list[Any]) -> list[Any]:
+    if len(set(values)) != len(values):
+        raise ValueError("duplicate values")
+    return values
+
+
+class SweepCreate(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+    name: Annotated[
+        str,
+        Field(min_length=1, max_length=NAME_MAX_CHARS, pattern=NAME_PATTERN),
+        AfterValidator(_encodable),
+    ]
+    algorithms: Annotated[list[str], Field(min_length=1, max_length=len(ALGORITHM_NAMES))]
+    rho_c: Annotated[list[FiniteRho], Field(min_length=1, max_length=500)]
+    seeds: Annotated[list[Seed], Field(min_length=1, max_length=500)]
+    base: dict[str, Any] = Field(
+        default_factory=dict,
+        description="RunConfig fields of every run (not algorithm, rho_c, seed, hyperparameters).",
+    )
+    hyperparameters: dict[str, dict[str, Any]] = Field(
+        default_factory=dict, description="Per algorithm name: its hyperparameters."
+    )
+    tags: TagList = Field(default_factory=list)
+
+    @field_validator("algorithms")
+    @classmethod
+    def _known_algorithms(cls, values: list[str]) -> list[str]:
+        for value in values:
+            if value not in ALGORITHM_NAMES:
+                raise ValueError(
+                    f"unknown algorithm {value!r}; known: {', '.join(ALGORITHM_NAMES)}"
+                )
+        return _no_duplicates(values)
+
+    @field_validator("rho_c", "seeds")
+    @classmethod
+    def _unique(cls, values: list[Any]) -> list[Any]:
+        return _no_duplicates(values)
+
+    @field_validator("hyperparameters")
+    @classmethod
+    def _known_keys(cls, value: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
+        for key in value:
+            if key not in ALGORITHM_NAMES:
+                raise ValueError(f"unknown algorithm {key!r}")
+        return value
+
+    @property
+    def grid_size(self) -> int:
+        return len(self.algorithms) * len(self.rho_c) * len(self.seeds)
+
+
+class SweepOut(BaseModel):
+    id: int
+    name: str
+    created_at: UtcDatetime
+    grid: dict[str, Any]
+    run_ids: list[int]
+    status_counts: dict[str, int]
+
+
+class SweepCreated(BaseModel):
+    sweep: SweepOut
+    runs: list[RunOut]
+
+
+# --- comparison --------------------------------------------------------------------------
+
+
+class CompareRun(BaseModel):
+    id: int
+    name: str
+    algorithm: str
+    rho_c: float
+    seed: int
+    status: str
+    summary: Summary
+
+
+class CompareCell(BaseModel):
+    algorithm: str
+    rho_c: float
+    n: int
+    run_ids: list[int]
+    mean: Summary
+    std: Summary
+
+
+class CompareMatrix(BaseModel):
+    algorithms: list[str]
+    rho_c: list[float]
+    cells: list[CompareCell]
+
+
+class CompareOut(BaseModel):
+    runs: list[CompareRun]
+    matrix: CompareMatrix
+
+
+# --- algorithms and health ---------------------------------------------------------------
+
+
+class FormField(BaseModel):
+    name: str
+    type: str
+    default: Any
+    minimum: float | None
+    maximum: float | None
+    exclusive_minimum: float | None
+    exclusive_maximum: float | None
+    enum: list[str] | None
+    items_type: str | None
+    min_items: int | None
+    max_items: int | None
+    nullable: bool
+    description: str
+
+
+class ModelForm(BaseModel):
+    schema_: dict[str, Any] = Field(alias="schema", serialization_alias="schema")
+    fields: list[FormField]
+
+    model_config = ConfigDict(populate_by_name=True, serialize_by_alias=True)
+
+
+class AlgorithmOut(BaseModel):
+    name: str
+    description: str
+    learned: bool
+    default_total_steps: int
+    hyperparameters: ModelForm
+
+
+class AlgorithmsOut(BaseModel):
+    items: list[AlgorithmOut]
+    run_config: ModelForm
+
+
+class HealthOut(BaseModel):
+    status: str
+    database: str
+    auth_required: bool
+    version: str
+
+
+def finite_float(value: float | None) -> float | None:
+    """``value`` when it is a finite, sane float, else None (for stored values of any origin)."""
+    if value is None or not isinstance(value, int | float) or isinstance(value, bool):
+        return None
+    number = float(value)
+    return number if math.isfinite(number) and abs(number) <= MAX_ABS_VALUE * 1e6 else None

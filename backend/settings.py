@@ -1,0 +1,46 @@
+"""The server's settings: the shared ``db.settings.Settings`` plus what only the API needs.
+
+One object per process: ``get_server_settings()`` is what the app and ``empc serve`` read; it *is*
+a ``db.settings.Settings`` (a subclass), so the storage layer takes the same object.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from pathlib import Path
+
+from pydantic import Field
+
+from db.settings import Settings
+
+# The repo's frontend/ folder, next to the backend package.
+DEFAULT_FRONTEND_DIR = Path(__file__).resolve().parent.parent / "frontend"
+
+
+class ServerSettings(Settings):
+    frontend_dir: Path = Field(
+        DEFAULT_FRONTEND_DIR, description="Folder of the dashboard's static files, served at /."
+    )
+    max_sweep_runs: int = Field(
+        500, ge=1, description="Largest grid one POST /api/sweeps may create."
+    )
+    api_busy_timeout_ms: int = Field(
+        5000,
+        ge=0,
+        description="How long an API request waits for SQLite's write lock before answering 503.",
+    )
+    trace_cache_mb: int = Field(
+        256, ge=0, description="Memory for decoded traces kept between requests (0 = none)."
+    )
+    retry_after_s: int = Field(2, ge=1, description="Retry-After sent with 503 responses.")
+    sse_poll_interval_s: float = Field(
+        0.5, gt=0.0, description="How often an event stream looks for new rows."
+    )
+    sse_keepalive_s: float = Field(
+        15.0, gt=0.0, description="Comment line interval on event streams."
+    )
+
+
+@lru_cache(maxsize=1)
+def get_server_settings() -> ServerSettings:
+    return ServerSettings()

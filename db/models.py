@@ -1,0 +1,230 @@
+"""The stored tables: runs (which are also the queue), sweeps, episode metrics, traces, artifacts.
+
+Times are naive UTC ``datetime`` values (the same on SQLite and PostgreSQL). A run's config is the
+JSON of ``RunConfig.model_dump(mode="json")``; the caller validates it (``db`` never imports the
+worker). The summary keys of ``worker/sink.py`` are columns, so the API can sort and filter on them;
+``SUMMARY_COLUMNS`` maps each summary key to its column and ``Run.summary`` rebuilds the dict.
+"""
+
+from __future__ import annotations
+
+import enum
+from datetime import UTC, datetime
+from typing import Any
+
+from sqlalchemy import (
+    JSON,
+    Boolean,
+    CheckConstraint,
+    DateTime,
+    Float,
+    ForeignKey,
+    Index,
+    Integer,
+    LargeBinary,
+    MetaData,
+    String,
+    Text,
+    UniqueConstraint,
+)
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
+from sqlalchemy.orm.attributes import InstrumentedAttribute
+
+# Constraint names are fixed so that Alembic migrations can refer to them on both databases.
+NAMING_CONVENTION = {
+    "ix": "ix_%(column_0_label)s",
+    "uq": "uq_%(table_name)s_%(column_0_name)s",
+    "ck": "ck_%(table_name)s_%(constraint_name)s",
+    "fk": "fk_%(table_name)s_%(column_0_name)s_%(referred_table_name)s",
+    "pk": "pk_%(table_name)s",
+}
+
+NAME_MAX_CHARS = 200
+ALGORITHM_MAX_CHARS = 64
+WORKER_ID_MAX_CHARS = 200
+DEFAULT_MAX_ATTEMPTS = 3
+
+
+def utc_now() -> datetime:
+    """Naive UTC now: what every timestamp column stores."""
+    return datetime.now(UTC).replace(tzinfo=None)
+
+
+class RunStatus(enum.StrEnum):
+    QUEUED = "queued"
+    RUNNING = "running"
+    SUCCEEDED = "succeeded"
+    FAILED = "failed"
+    CANCELLED = "cancelled"
+
+
+FINISHED_STATUSES: frozenset[RunStatus] = frozenset(
+    {RunStatus.SUCCEEDED, RunStatus.FAILED, RunStatus.CANCELLED}
+)
+
+
+class Base(DeclarativeBase):
+    metadata = MetaData(naming_convention=NAMING_CONVENTION)
+
+
+class Sweep(Base):
+    """A group of runs expanded from one parameter grid."""
+
+    __tablename__ = "sweeps"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    name: Mapped[str] = mapped_column(String(NAME_MAX_CHARS))
+    grid: Mapped[dict[str, Any]] = mapped_column(JSON)
+    created_at: Mapped[datetime] = mapped_column(DateTime, default=utc_now)
+
+    runs: Mapped[list[Run]] = relationship(back_populates="sweep", passive_deletes=True)
+
+
+class Run(Base):
+    """One training/evaluation run; the ``queued`` rows are the job queue."""
+
+    __tablename__ = "runs"
+    __table_args__ = (
+        CheckConstraint(
+            "status IN ('queued', 'running', 'succeeded', 'failed', 'cancelled')", name="status"
+        ),
+        CheckConstraint("progress >= 0 AND progress <= 1", name="progress"),
+        CheckConstraint("attempt >= 0 AND max_attempts >= 1", name="attempts"),
+        # The claim query: oldest queued run first.
+        Index("ix_runs_status_id", "status", "id"),
+        # The stalled-run sweep: running rows by lease expiry.
+        Index("ix_runs_status_lease", "status", "lease_expires_at"),
+    )
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    name: Mapped[str] = mapped_column(String(NAME_MAX_CHARS), default="")
+    algorithm: Mapped[str] = mapped_column(String(ALGORITHM_MAX_CHARS), index=True)
+    config: Mapped[dict[str, Any]] = mapped_column(JSON)
+    rho_c: Mapped[float] = mapped_column(Float, index=True)
+    seed: Mapped[int] = mapped_column(Integer)
+    tags: Mapped[list[str]] = mapped_column(JSON, default=list)
+    sweep_id: Mapped[int | None] = mapped_column(
+        ForeignKey("sweeps.id", ondelete="SET NULL"), index=True, default=None
+    )
+
+    status: Mapped[str] = mapped_column(String(16), default=RunStatus.QUEUED.value)
+    cancel_requested: Mapped[bool] = mapped_column(Boolean, default=False)
+    progress: Mapped[float] = mapped_column(Float, default=0.0)
+    # Number of times the run was claimed; the fencing token of every worker write.
+    attempt: Mapped[int] = mapped_column(Integer, default=0)
+    max_attempts: Mapped[int] = mapped_column(Integer, default=DEFAULT_MAX_ATTEMPTS)
+    worker_id: Mapped[str | None] = mapped_column(String(WORKER_ID_MAX_CHARS), default=None)
+    lease_expires_at: Mapped[datetime | None] = mapped_column(DateTime, default=None)
+    heartbeat_at: Mapped[datetime | None] = mapped_column(DateTime, default=None)
+
+    created_at: Mapped[datetime] = mapped_column(DateTime, default=utc_now, index=True)
+    started_at: Mapped[datetime | None] = mapped_column(DateTime, default=None)
+    finished_at: Mapped[datetime | None] = mapped_column(DateTime, default=None)
+    error: Mapped[str | None] = mapped_column(Text, default=None)
+    log: Mapped[str] = mapped_column(Text, default="")  # last LOG_TAIL_CHARS of sink.log lines
+    stopped_early: Mapped[bool] = mapped_column(Boolean, default=False)
+
+    # Summary of the final evaluation (keys of worker.sink.SUMMARY_KEYS); NULL until succeeded.
+    return_: Mapped[float | None] = mapped_column("return_value", Float, default=None)
+    cost: Mapped[float | None] = mapped_column(Float, default=None)
+    A_f: Mapped[float | None] = mapped_column("a_f", Float, default=None)
+    E_mpc: Mapped[float | None] = mapped_column("e_mpc", Float, default=None)
+    mpc_solves: Mapped[float | None] = mapped_column(Float, default=None)
+    mpc_time_s: Mapped[float | None] = mapped_column(Float, default=None)
+    wall_time_s: Mapped[float | None] = mapped_column(Float, default=None)
+
+    # {"python": ..., "packages": {name: version}, "git_commit": ..., "hostname": ...}
+    environment: Mapped[dict[str, Any] | None] = mapped_column(JSON, default=None)
+
+    sweep: Mapped[Sweep | None] = relationship(back_populates="runs")
+    artifacts: Mapped[list[Artifact]] = relationship(
+        back_populates="run", passive_deletes=True, order_by="Artifact.id"
+    )
+
+    @property
+    def summary(self) -> dict[str, float] | None:
+        """The summary dict with the sink's keys ("return", ...), or None before success."""
+        values = {key: getattr(self, column.key) for key, column in SUMMARY_COLUMNS.items()}
+        if all(value is None for value in values.values()):
+            return None
+        return values
+
+    @property
+    def is_finished(self) -> bool:
+        return self.status in FINISHED_STATUSES
+
+
+class EpisodeMetric(Base):
+    """One training episode of one attempt, with the evaluation that followed it (if any)."""
+
+    __tablename__ = "episode_metrics"
+    __table_args__ = (
+        UniqueConstraint(
+            "run_id", "attempt", "episode", name="uq_episode_metrics_run_attempt_episode"
+        ),
+    )
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id", ondelete="CASCADE"))
+    attempt: Mapped[int] = mapped_column(Integer)
+    episode: Mapped[int] = mapped_column(Integer)
+    env_step: Mapped[int] = mapped_column(Integer)
+    # Training fields; NULL only for an evaluation reported without its episode.
+    train_return: Mapped[float | None] = mapped_column(Float, default=None)
+    A_f: Mapped[float | None] = mapped_column("a_f", Float, default=None)
+    E_mpc: Mapped[float | None] = mapped_column("e_mpc", Float, default=None)
+    length: Mapped[int | None] = mapped_column(Integer, default=None)
+    # Evaluation fields; NULL where no evaluation followed this episode.
+    eval_return: Mapped[float | None] = mapped_column(Float, default=None)
+    eval_cost: Mapped[float | None] = mapped_column(Float, default=None)
+    eval_A_f: Mapped[float | None] = mapped_column("eval_a_f", Float, default=None)
+    eval_E_mpc: Mapped[float | None] = mapped_column("eval_e_mpc", Float, default=None)
+    eval_mpc_solves: Mapped[int | None] = mapped_column(Integer, default=None)
+    eval_mpc_time_s: Mapped[float | None] = mapped_column(Float, default=None)
+
+
+class Trace(Base):
+    """The per-step arrays of one evaluated episode, stored as one compressed ``.npz`` blob."""
+
+    __tablename__ = "traces"
+    __table_args__ = (
+        UniqueConstraint("run_id", "attempt", "episode", name="uq_traces_run_attempt_episode"),
+    )
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id", ondelete="CASCADE"))
+    attempt: Mapped[int] = mapped_column(Integer)
+    episode: Mapped[int] = mapped_column(Integer)
+    steps: Mapped[int] = mapped_column(Integer)
+    fields: Mapped[list[str]] = mapped_column(JSON)  # array names, in the order given
+    data: Mapped[bytes] = mapped_column(LargeBinary)
+
+
+class Artifact(Base):
+    """A file a run produced (model checkpoint), stored under the data directory."""
+
+    __tablename__ = "artifacts"
+    __table_args__ = (Index("ix_artifacts_run_id", "run_id"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id", ondelete="CASCADE"))
+    attempt: Mapped[int] = mapped_column(Integer)
+    kind: Mapped[str] = mapped_column(String(64))  # "final", "best", ...
+    path: Mapped[str] = mapped_column(Text)  # relative to the data directory
+    size_bytes: Mapped[int] = mapped_column(Integer)
+    sha256: Mapped[str] = mapped_column(String(64))
+    created_at: Mapped[datetime] = mapped_column(DateTime, default=utc_now)
+
+    run: Mapped[Run] = relationship(back_populates="artifacts")
+
+
+# summary key (worker.sink.SUMMARY_KEYS) -> Run column
+SUMMARY_COLUMNS: dict[str, InstrumentedAttribute[float | None]] = {
+    "return": Run.return_,
+    "cost": Run.cost,
+    "A_f": Run.A_f,
+    "E_mpc": Run.E_mpc,
+    "mpc_solves": Run.mpc_solves,
+    "mpc_time_s": Run.mpc_time_s,
+    "wall_time_s": Run.wall_time_s,
+}

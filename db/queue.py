@@ -1,0 +1,801 @@
+"""The job queue: the ``runs`` table, changed only through these functions.
+
+Every function runs its own transaction (``write_session``: BEGIN IMMEDIATE on SQLite), so each
+call is atomic. The lifecycle (see docs/architecture.md)::
+
+    queued --claim--> running --finish--> succeeded | failed | cancelled
+    queued --cancel--> cancelled               running --lease expired--> queued (or failed)
+    running --release (worker shutdown)--> queued
+
+Fencing: ``claim`` increments ``attempt``; every later write of that worker carries a ``Lease``
+(run id, attempt) and changes the database only if the run is still ``running`` with that same
+attempt. Otherwise it raises ``LeaseLost`` and writes nothing: a worker that was paused past its
+lease, whose run was requeued (and maybe claimed again) or cancelled or deleted, cannot overwrite
+the newer state. Clocks: lease times come from the writing process's clock; hosts sharing a
+PostgreSQL database need synchronised clocks (NTP), and leases should be much longer than any
+expected clock skew.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from datetime import datetime, timedelta
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from sqlalchemy import Engine, delete, insert, select, update
+from sqlalchemy.orm import Session
+
+from db.engine import read_session, write_session
+from db.models import (
+    DEFAULT_MAX_ATTEMPTS,
+    FINISHED_STATUSES,
+    NAME_MAX_CHARS,
+    SUMMARY_COLUMNS,
+    Artifact,
+    EpisodeMetric,
+    Run,
+    RunStatus,
+    Sweep,
+    Trace,
+    utc_now,
+)
+from db.traces import encode_trace, validate_trace
+
+LOG_TAIL_CHARS = 20_000  # how much of a run's log the row keeps
+MAX_TAGS = 32
+TAG_MAX_CHARS = 64
+MAX_ERROR_CHARS = 20_000
+CANCEL_RETRIES = 5
+
+__all__ = [
+    "HeartbeatResult",
+    "InvalidTransition",
+    "Lease",
+    "LeaseLost",
+    "MetricBatch",
+    "NonFiniteMetric",
+    "QueueError",
+    "RunNotFound",
+    "StalledRun",
+    "cancel",
+    "claim",
+    "complete",
+    "delete_run",
+    "enqueue",
+    "enqueue_sweep",
+    "fail",
+    "finish",
+    "heartbeat",
+    "release",
+    "requeue_stalled",
+    "retry",
+    "write_batch",
+]
+
+
+class QueueError(Exception):
+    """Base of the queue's errors."""
+
+
+class RunNotFound(QueueError, LookupError):
+    def __init__(self, run_id: int) -> None:
+        super().__init__(f"run {run_id} does not exist")
+        self.run_id = run_id
+
+
+class InvalidTransition(QueueError):
+    """The run's current status does not allow the requested change (e.g. delete while running)."""
+
+    def __init__(self, run_id: int, status: str, action: str) -> None:
+        super().__init__(f"run {run_id} is {status}: cannot {action}")
+        self.run_id = run_id
+        self.status = status
+
+
+class LeaseLost(QueueError):
+    """The worker's (run id, attempt) is no longer the run's current one: nothing was written."""
+
+    def __init__(self, lease: Lease) -> None:
+        super().__init__(
+            f"run {lease.run_id} attempt {lease.attempt}: lease lost (the run was requeued, "
+            "cancelled, deleted or claimed again); write rejected"
+        )
+        self.lease = lease
+
+
+class NonFiniteMetric(QueueError, ValueError):
+    """A metric was NaN or infinite (or a trace malformed); nothing of the write was stored."""
+
+
+@dataclass(frozen=True)
+class Lease:
+    """What a worker holds while it runs a claimed run; the fence of all its writes."""
+
+    run_id: int
+    attempt: int
+    worker_id: str
+    config: dict[str, Any]
+    expires_at: datetime
+
+
+@dataclass(frozen=True)
+class HeartbeatResult:
+    cancel_requested: bool
+    expires_at: datetime
+
+
+@dataclass(frozen=True)
+class StalledRun:
+    run_id: int
+    attempt: int
+    worker_id: str | None
+    new_status: RunStatus
+
+
+@dataclass
+class MetricBatch:
+    """Records reported by a run since the last write, stored in one transaction.
+
+    ``episodes``: dicts with the fields of ``worker.sink.EpisodeRecord`` (episode, env_step,
+    train_return, A_f, E_mpc, length). ``evaluations``: the fields of ``EvaluationRecord`` without
+    the trace (episode, env_step, eval_return, cost, A_f, E_mpc, mpc_solves, mpc_time_s).
+    ``traces``: (episode, {name: 1-D array}). ``progress``: the latest fraction, if any.
+    """
+
+    episodes: list[Mapping[str, Any]] = field(default_factory=list)
+    evaluations: list[Mapping[str, Any]] = field(default_factory=list)
+    traces: list[tuple[int, Mapping[str, np.ndarray]]] = field(default_factory=list)
+    progress: float | None = None
+    log_lines: list[str] = field(default_factory=list)
+
+    def __len__(self) -> int:
+        return len(self.episodes) + len(self.evaluations) + len(self.traces) + len(self.log_lines)
+
+    def is_empty(self) -> bool:
+        return len(self) == 0 and self.progress is None
+
+
+# --- enqueueing ------------------------------------------------------------------------------
+
+
+def _check_config(config: Mapping[str, Any]) -> dict[str, Any]:
+    """Minimal structural checks; the caller has validated ``config`` with RunConfig."""
+    for key, kind in (("algorithm", str), ("rho_c", (int, float)), ("seed", int)):
+        if key not in config:
+            raise ValueError(f"config.{key}: missing")
+        value = config[key]
+        if isinstance(value, bool) or not isinstance(value, kind):
+            raise ValueError(f"config.{key}: wrong type {type(value).__name__}")
+    try:
+        # Round-trip through strict JSON: rejects NaN/inf and anything not JSON-serialisable.
+        return dict(json.loads(json.dumps(dict(config), allow_nan=False)))
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"config: not storable as strict JSON ({error})") from None
+
+
+def _check_tags(tags: Iterable[str]) -> list[str]:
+    result = list(dict.fromkeys(tags))  # unique, order kept
+    if len(result) > MAX_TAGS:
+        raise ValueError(f"tags: at most {MAX_TAGS} tags")
+    for tag in result:
+        if not isinstance(tag, str) or not tag.strip() or len(tag) > TAG_MAX_CHARS:
+            raise ValueError(
+                f"tags: {tag!r} must be a non-empty string of <= {TAG_MAX_CHARS} chars"
+            )
+    return result
+
+
+def _new_run(
+    config: Mapping[str, Any],
+    name: str,
+    tags: Iterable[str],
+    sweep_id: int | None,
+    max_attempts: int,
+) -> Run:
+    stored = _check_config(config)
+    if len(name) > NAME_MAX_CHARS:
+        raise ValueError(f"name: longer than {NAME_MAX_CHARS} characters")
+    if max_attempts < 1:
+        raise ValueError("max_attempts: must be >= 1")
+    return Run(
+        name=name,
+        algorithm=stored["algorithm"],
+        config=stored,
+        rho_c=float(stored["rho_c"]),
+        seed=int(stored["seed"]),
+        tags=_check_tags(tags),
+        sweep_id=sweep_id,
+        status=RunStatus.QUEUED.value,
+        cancel_requested=False,
+        progress=0.0,
+        attempt=0,
+        max_attempts=max_attempts,
+        log="",
+        stopped_early=False,
+    )
+
+
+def enqueue(
+    engine: Engine,
+    config: Mapping[str, Any],
+    *,
+    name: str = "",
+    tags: Iterable[str] = (),
+    sweep_id: int | None = None,
+    max_attempts: int = DEFAULT_MAX_ATTEMPTS,
+) -> int:
+    """Queue one run and return its id.
+
+    ``config`` is ``RunConfig.model_dump(mode="json")`` (validated by the caller); ``algorithm``,
+    ``rho_c`` and ``seed`` are copied into columns for filtering. Raises ``ValueError`` naming
+    the bad field.
+    """
+    run = _new_run(config, name, tags, sweep_id, max_attempts)
+    with write_session(engine) as session:
+        session.add(run)
+        session.flush()
+        return run.id
+
+
+def enqueue_sweep(
+    engine: Engine,
+    name: str,
+    grid: Mapping[str, Any],
+    configs: Sequence[Mapping[str, Any]],
+    *,
+    run_names: Sequence[str] | None = None,
+    tags: Iterable[str] = (),
+    max_attempts: int = DEFAULT_MAX_ATTEMPTS,
+) -> tuple[int, list[int]]:
+    """Store a sweep (its ``grid`` as JSON) and queue all its ``configs`` in one transaction.
+
+    The caller expands the grid into validated configs. Returns (sweep id, run ids in order).
+    """
+    if not configs:
+        raise ValueError("configs: a sweep needs at least one run")
+    if run_names is not None and len(run_names) != len(configs):
+        raise ValueError("run_names: must have one name per config")
+    if len(name) > NAME_MAX_CHARS:
+        raise ValueError(f"name: longer than {NAME_MAX_CHARS} characters")
+    try:
+        stored_grid = json.loads(json.dumps(dict(grid), allow_nan=False))
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"grid: not storable as strict JSON ({error})") from None
+    tag_list = _check_tags(tags)
+    names = (
+        list(run_names) if run_names is not None else [f"{name} #{i}" for i in range(len(configs))]
+    )
+    runs = [
+        _new_run(config, run_name, tag_list, None, max_attempts)
+        for config, run_name in zip(configs, names, strict=True)
+    ]
+    with write_session(engine) as session:
+        sweep = Sweep(name=name, grid=stored_grid)
+        session.add(sweep)
+        session.flush()
+        for run in runs:
+            run.sweep_id = sweep.id
+        session.add_all(runs)
+        session.flush()
+        return sweep.id, [run.id for run in runs]
+
+
+# --- user actions ----------------------------------------------------------------------------
+
+
+def cancel(engine: Engine, run_id: int) -> RunStatus:
+    """Cancel a run and return its status afterwards.
+
+    Queued: cancelled at once. Running: ``cancel_requested`` is set and the status stays
+    ``running`` until its worker sees the flag at its next heartbeat (or the lease sweep does).
+    Finished runs are left as they are (their status is returned).
+    """
+    # Two conditional updates, retried: on PostgreSQL a concurrent claim or lease sweep can move
+    # the run between them (queued -> running, running -> queued); a retry sees the new status.
+    for _ in range(CANCEL_RETRIES):
+        now = utc_now()
+        with write_session(engine) as session:
+            cancelled_now = session.execute(
+                update(Run)
+                .where(Run.id == run_id, Run.status == RunStatus.QUEUED.value)
+                .values(status=RunStatus.CANCELLED.value, cancel_requested=True, finished_at=now)
+                .returning(Run.id)
+                .execution_options(synchronize_session=False)
+            ).first()
+            if cancelled_now is not None:
+                return RunStatus.CANCELLED
+            flagged = session.execute(
+                update(Run)
+                .where(Run.id == run_id, Run.status == RunStatus.RUNNING.value)
+                .values(cancel_requested=True)
+                .returning(Run.id)
+                .execution_options(synchronize_session=False)
+            ).first()
+            if flagged is not None:
+                return RunStatus.RUNNING
+            status = session.execute(
+                select(Run.status).where(Run.id == run_id)
+            ).scalar_one_or_none()
+        if status is None:
+            raise RunNotFound(run_id)
+        if RunStatus(status) in FINISHED_STATUSES:
+            return RunStatus(status)
+    raise QueueError(f"run {run_id}: status kept changing; cancel not applied, try again")
+
+
+def retry(engine: Engine, run_id: int) -> None:
+    """Queue a failed or cancelled run again (a new attempt; old metrics stay with old ones)."""
+    with write_session(engine) as session:
+        run = session.get(Run, run_id, with_for_update=True)
+        if run is None:
+            raise RunNotFound(run_id)
+        if run.status not in (RunStatus.FAILED.value, RunStatus.CANCELLED.value):
+            raise InvalidTransition(run_id, run.status, "retry (only failed or cancelled runs)")
+        run.status = RunStatus.QUEUED.value
+        run.cancel_requested = False
+        run.error = None
+        run.progress = 0.0
+        run.finished_at = None
+        run.stopped_early = False
+        run.worker_id = None
+        run.lease_expires_at = None
+        run.max_attempts = run.attempt + DEFAULT_MAX_ATTEMPTS
+        for column in SUMMARY_COLUMNS.values():
+            setattr(run, column.key, None)
+
+
+def delete_run(engine: Engine, run_id: int, *, data_dir: Path | None = None) -> list[Path]:
+    """Delete a run that is not running, with its metrics, traces and artifact rows.
+
+    With ``data_dir`` its artifact files are removed too. Returns the artifact paths (resolved
+    against ``data_dir`` when given). A running run must be cancelled first (InvalidTransition).
+    """
+    with write_session(engine) as session:
+        run = session.get(Run, run_id, with_for_update=True)
+        if run is None:
+            raise RunNotFound(run_id)
+        if run.status == RunStatus.RUNNING.value:
+            raise InvalidTransition(run_id, run.status, "delete (cancel it first)")
+        paths = [
+            Path(p)
+            for p in session.execute(
+                select(Artifact.path).where(Artifact.run_id == run_id)
+            ).scalars()
+        ]
+        for table in (EpisodeMetric, Trace, Artifact):
+            session.execute(delete(table).where(table.run_id == run_id))
+        session.execute(delete(Run).where(Run.id == run_id))
+    if data_dir is None:
+        return paths
+    removed = []
+    for path in paths:
+        full = (data_dir / path).resolve()
+        if data_dir.resolve() in full.parents:  # never delete outside the data directory
+            full.unlink(missing_ok=True)
+        removed.append(full)
+    return removed
+
+
+# --- worker side -----------------------------------------------------------------------------
+
+
+def claim(
+    engine: Engine,
+    worker_id: str,
+    *,
+    lease_s: float,
+    environment: Mapping[str, Any] | None = None,
+) -> Lease | None:
+    """Atomically take the oldest queued run, or return None when there is none.
+
+    One ``UPDATE ... WHERE id = (oldest queued) RETURNING``: under BEGIN IMMEDIATE on SQLite, and
+    with ``FOR UPDATE SKIP LOCKED`` in the subquery on PostgreSQL so concurrent workers take
+    different rows without waiting. The attempt number goes up by one: the new fencing token.
+    """
+    now = utc_now()
+    expires = now + timedelta(seconds=lease_s)
+    oldest_queued = (
+        select(Run.id)
+        .where(Run.status == RunStatus.QUEUED.value)
+        .order_by(Run.id)
+        .limit(1)
+        .with_for_update(skip_locked=True)
+        .scalar_subquery()
+    )
+    values: dict[str, Any] = {
+        "status": RunStatus.RUNNING.value,
+        "attempt": Run.attempt + 1,
+        "worker_id": worker_id[:200],
+        "lease_expires_at": expires,
+        "heartbeat_at": now,
+        "started_at": now,
+        "progress": 0.0,
+        "error": None,
+    }
+    if environment is not None:
+        values["environment"] = dict(environment)
+    # Idle workers poll often: look without the write lock first, so that polling an empty queue
+    # never makes SQLite writers wait. (A run queued right after this look waits one poll.)
+    with read_session(engine) as session:
+        if (
+            session.execute(
+                select(Run.id).where(Run.status == RunStatus.QUEUED.value).limit(1)
+            ).first()
+            is None
+        ):
+            return None
+    with write_session(engine) as session:
+        row = session.execute(
+            update(Run)
+            .where(Run.id == oldest_queued)
+            .values(**values)
+            .returning(Run.id, Run.attempt, Run.config)
+            .execution_options(synchronize_session=False)
+        ).first()
+    if row is None:
+        return None
+    return Lease(
+        run_id=row.id,
+        attempt=row.attempt,
+        worker_id=worker_id,
+        config=row.config,
+        expires_at=expires,
+    )
+
+
+def _fenced_update(session: Session, lease: Lease, values: Mapping[str, Any]) -> tuple[bool, str]:
+    """Apply ``values`` to the run if ``lease`` is current; return (cancel_requested, log).
+
+    The UPDATE also takes the row lock on PostgreSQL, so a concurrent sweep or claim waits for
+    this transaction and then sees the extended lease.
+    """
+    row = session.execute(
+        update(Run)
+        .where(
+            Run.id == lease.run_id,
+            Run.attempt == lease.attempt,
+            Run.status == RunStatus.RUNNING.value,
+        )
+        .values(**values)
+        .returning(Run.cancel_requested, Run.log)
+        .execution_options(synchronize_session=False)
+    ).first()
+    if row is None:
+        raise LeaseLost(lease)
+    return bool(row.cancel_requested), row.log or ""
+
+
+def heartbeat(
+    engine: Engine, lease: Lease, *, lease_s: float, progress: float | None = None
+) -> HeartbeatResult:
+    """Extend the lease (fenced); tells the worker whether a cancel was requested."""
+    return write_batch(engine, lease, MetricBatch(progress=progress), lease_s=lease_s)
+
+
+def write_batch(
+    engine: Engine, lease: Lease, batch: MetricBatch, *, lease_s: float
+) -> HeartbeatResult:
+    """Store ``batch`` and extend the lease, all or nothing, only if ``lease`` is current.
+
+    Raises ``LeaseLost`` (nothing written) or ``NonFiniteMetric`` (nothing written).
+    """
+    episode_rows, evaluation_rows, trace_rows = _prepare_batch(lease, batch)
+    now = utc_now()
+    expires = now + timedelta(seconds=lease_s)
+    with write_session(engine) as session:
+        cancel_requested = _store_batch(
+            session,
+            lease,
+            batch,
+            episode_rows,
+            evaluation_rows,
+            trace_rows,
+            {"lease_expires_at": expires, "heartbeat_at": now},
+        )
+    return HeartbeatResult(cancel_requested=cancel_requested, expires_at=expires)
+
+
+def finish(
+    engine: Engine,
+    lease: Lease,
+    status: RunStatus,
+    *,
+    summary: Mapping[str, float] | None = None,
+    error: str | None = None,
+    artifacts: Sequence[Mapping[str, Any]] = (),
+    batch: MetricBatch | None = None,
+    stopped_early: bool = False,
+) -> None:
+    """The fenced terminal write: store the last ``batch`` and end the run in ``status``.
+
+    ``summary`` has the keys of ``worker.sink.SUMMARY_KEYS`` (finite numbers). ``artifacts``:
+    dicts with kind, path (relative to the data directory), size_bytes, sha256.
+    """
+    if status not in FINISHED_STATUSES:
+        raise ValueError(f"status: {status} is not a finished status")
+    batch = batch or MetricBatch()
+    episode_rows, evaluation_rows, trace_rows = _prepare_batch(lease, batch)
+    values: dict[str, Any] = {
+        "status": status.value,
+        "finished_at": utc_now(),
+        "lease_expires_at": None,
+        "stopped_early": stopped_early,
+    }
+    if summary is not None:
+        for key, value in summary.items():
+            if key not in SUMMARY_COLUMNS:
+                continue  # unknown keys are not stored (the schema is the contract)
+            _require_finite(f"summary.{key}", value)
+            values[SUMMARY_COLUMNS[key].key] = float(value)
+    if status == RunStatus.SUCCEEDED:
+        values["progress"] = 1.0
+    if error is not None:
+        values["error"] = error[-MAX_ERROR_CHARS:]
+    artifact_rows = [
+        {
+            "run_id": lease.run_id,
+            "attempt": lease.attempt,
+            "kind": str(a["kind"]),
+            "path": str(a["path"]),
+            "size_bytes": int(a["size_bytes"]),
+            "sha256": str(a["sha256"]),
+            "created_at": utc_now(),
+        }
+        for a in artifacts
+    ]
+    with write_session(engine) as session:
+        _store_batch(session, lease, batch, episode_rows, evaluation_rows, trace_rows, values)
+        if artifact_rows:
+            session.execute(insert(Artifact), artifact_rows)
+
+
+def complete(
+    engine: Engine,
+    lease: Lease,
+    summary: Mapping[str, float],
+    *,
+    artifacts: Sequence[Mapping[str, Any]] = (),
+    batch: MetricBatch | None = None,
+    stopped_early: bool = False,
+) -> None:
+    """Mark the run succeeded with its summary (fenced)."""
+    finish(
+        engine,
+        lease,
+        RunStatus.SUCCEEDED,
+        summary=summary,
+        artifacts=artifacts,
+        batch=batch,
+        stopped_early=stopped_early,
+    )
+
+
+def fail(engine: Engine, lease: Lease, error: str, *, batch: MetricBatch | None = None) -> None:
+    """Mark the run failed with a readable ``error`` (fenced); never retried (deterministic)."""
+    finish(engine, lease, RunStatus.FAILED, error=error, batch=batch)
+
+
+def release(engine: Engine, lease: Lease, reason: str) -> RunStatus:
+    """Give a running run back to the queue (worker shutdown), fenced; returns the new status.
+
+    The interrupted attempt does not count against ``max_attempts``. A run whose cancel was
+    requested ends ``cancelled`` instead.
+    """
+    with write_session(engine) as session:
+        cancel_requested, log = _fenced_update(session, lease, {"heartbeat_at": utc_now()})
+        status = RunStatus.CANCELLED if cancel_requested else RunStatus.QUEUED
+        session.execute(
+            update(Run)
+            .where(Run.id == lease.run_id)
+            .values(
+                status=status.value,
+                worker_id=None,
+                lease_expires_at=None,
+                max_attempts=Run.max_attempts + (0 if cancel_requested else 1),
+                finished_at=utc_now() if cancel_requested else None,
+                log=_append_log(log, [f"attempt {lease.attempt}: {reason}"]),
+            )
+            .execution_options(synchronize_session=False)
+        )
+    return status
+
+
+def requeue_stalled(
+    engine: Engine, *, now: datetime | None = None, exclude: Iterable[tuple[int, int]] = ()
+) -> list[StalledRun]:
+    """Runs whose lease expired go back to ``queued``; after ``max_attempts`` claims they fail.
+
+    A stalled run whose cancel was requested becomes ``cancelled``. Every worker calls this
+    periodically; concurrent calls are safe (each row changes once, re-checked under its lock).
+    ``exclude``: (run id, attempt) pairs the caller itself holds and knows to be alive (a worker
+    that was slow to heartbeat must not requeue its own live runs).
+    """
+    now = now or utc_now()
+    held = set(exclude)
+    changed: list[StalledRun] = []
+    with write_session(engine) as session:
+        stalled = session.execute(
+            select(
+                Run.id, Run.attempt, Run.max_attempts, Run.cancel_requested, Run.worker_id, Run.log
+            )
+            .where(Run.status == RunStatus.RUNNING.value, Run.lease_expires_at < now)
+            .order_by(Run.id)
+            .with_for_update(skip_locked=True)
+        ).all()
+        for row in stalled:
+            if (row.id, row.attempt) in held:
+                continue
+            if row.cancel_requested:
+                new_status, error = RunStatus.CANCELLED, None
+                note = f"attempt {row.attempt}: lease expired after a cancel request; cancelled"
+            elif row.attempt >= row.max_attempts:
+                new_status = RunStatus.FAILED
+                error = (
+                    f"lease expired on attempt {row.attempt} of {row.max_attempts} (worker "
+                    f"{row.worker_id} stopped heartbeating: killed, paused or out of memory); "
+                    "giving up"
+                )
+                note = error
+            else:
+                new_status, error = RunStatus.QUEUED, None
+                note = f"attempt {row.attempt}: lease of worker {row.worker_id} expired; requeued"
+            result = session.execute(
+                update(Run)
+                .where(
+                    Run.id == row.id,
+                    Run.attempt == row.attempt,
+                    Run.status == RunStatus.RUNNING.value,
+                    Run.lease_expires_at < now,
+                )
+                .values(
+                    status=new_status.value,
+                    worker_id=None,
+                    lease_expires_at=None,
+                    finished_at=None if new_status == RunStatus.QUEUED else now,
+                    error=error,
+                    log=_append_log(row.log or "", [note]),
+                )
+                .returning(Run.id)
+                .execution_options(synchronize_session=False)
+            ).first()
+            if result is not None:
+                changed.append(StalledRun(row.id, row.attempt, row.worker_id, new_status))
+    return changed
+
+
+# --- helpers ---------------------------------------------------------------------------------
+
+
+def _require_finite(where: str, value: Any) -> None:
+    if value is None:
+        return
+    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
+        raise NonFiniteMetric(f"{where}: expected a number, got {type(value).__name__}")
+    if not math.isfinite(float(value)):
+        raise NonFiniteMetric(f"{where}: {float(value)} is not a finite number")
+
+
+_EPISODE_FIELDS = {  # record field -> (column attribute, integer?)
+    "env_step": ("env_step", True),
+    "train_return": ("train_return", False),
+    "A_f": ("A_f", False),
+    "E_mpc": ("E_mpc", False),
+    "length": ("length", True),
+}
+_EVALUATION_FIELDS = {
+    "eval_return": ("eval_return", False),
+    "cost": ("eval_cost", False),
+    "A_f": ("eval_A_f", False),
+    "E_mpc": ("eval_E_mpc", False),
+    "mpc_solves": ("eval_mpc_solves", True),
+    "mpc_time_s": ("eval_mpc_time_s", False),
+}
+
+
+def _row(
+    kind: str, record: Mapping[str, Any], fields: Mapping[str, tuple[str, bool]]
+) -> dict[str, Any]:
+    episode = record.get("episode")
+    if not isinstance(episode, int | np.integer) or isinstance(episode, bool) or episode < 0:
+        raise NonFiniteMetric(f"{kind}.episode: expected an integer >= 0, got {episode!r}")
+    row: dict[str, Any] = {"episode": int(episode)}
+    for name, (column, integer) in fields.items():
+        value = record.get(name)
+        _require_finite(f"{kind} {episode}: {name}", value)
+        if value is not None:
+            row[column] = int(value) if integer else float(value)
+    return row
+
+
+def _prepare_batch(
+    lease: Lease, batch: MetricBatch
+) -> tuple[list[dict[str, Any]], list[dict[str, Any]], list[dict[str, Any]]]:
+    """Validate and convert everything before the transaction (so a bad value writes nothing)."""
+    episodes = [_row("episode", r, _EPISODE_FIELDS) for r in batch.episodes]
+    for row in episodes:
+        row.setdefault("env_step", 0)
+        row.update(run_id=lease.run_id, attempt=lease.attempt)
+    evaluations = [_row("evaluation", r, _EVALUATION_FIELDS) for r in batch.evaluations]
+    for row, record in zip(evaluations, batch.evaluations, strict=True):
+        row["env_step"] = int(record.get("env_step") or 0)
+    traces = []
+    for episode, arrays in batch.traces:
+        try:
+            steps = validate_trace(arrays)
+        except ValueError as error:
+            raise NonFiniteMetric(f"trace of episode {episode}: {error}") from None
+        traces.append(
+            {
+                "run_id": lease.run_id,
+                "attempt": lease.attempt,
+                "episode": int(episode),
+                "steps": steps,
+                "fields": list(arrays),
+                "data": encode_trace(arrays),
+            }
+        )
+    if batch.progress is not None:
+        _require_finite("progress", batch.progress)
+    return episodes, evaluations, traces
+
+
+def _append_log(log: str, lines: Sequence[str]) -> str:
+    if not lines:
+        return log
+    text = log + "".join(line.rstrip("\n") + "\n" for line in lines)
+    return text[-LOG_TAIL_CHARS:]
+
+
+def _store_batch(
+    session: Session,
+    lease: Lease,
+    batch: MetricBatch,
+    episode_rows: list[dict[str, Any]],
+    evaluation_rows: list[dict[str, Any]],
+    trace_rows: list[dict[str, Any]],
+    run_values: Mapping[str, Any],
+) -> bool:
+    values = dict(run_values)
+    if batch.progress is not None and "progress" not in values:
+        values["progress"] = min(1.0, max(0.0, float(batch.progress)))
+    cancel_requested, log = _fenced_update(session, lease, values)
+    if batch.log_lines:
+        session.execute(
+            update(Run)
+            .where(Run.id == lease.run_id)
+            .values(log=_append_log(log, batch.log_lines))
+            .execution_options(synchronize_session=False)
+        )
+    if episode_rows:
+        session.execute(insert(EpisodeMetric), episode_rows)
+    for row in evaluation_rows:
+        eval_values = {k: v for k, v in row.items() if k.startswith("eval_")}
+        updated = session.execute(
+            update(EpisodeMetric)
+            .where(
+                EpisodeMetric.run_id == lease.run_id,
+                EpisodeMetric.attempt == lease.attempt,
+                EpisodeMetric.episode == row["episode"],
+            )
+            .values(**eval_values)
+            .returning(EpisodeMetric.id)
+            .execution_options(synchronize_session=False)
+        ).first()
+        if updated is None:  # an evaluation without its training episode row
+            session.execute(
+                insert(EpisodeMetric).values(
+                    run_id=lease.run_id,
+                    attempt=lease.attempt,
+                    episode=row["episode"],
+                    env_step=row["env_step"],
+                    **eval_values,
+                )
+            )
+    if trace_rows:
+        session.execute(insert(Trace), trace_rows)
+    return cancel_requested

@@ -1,0 +1,401 @@
+"""Write docs/results.md (and its figures) from the exported CSV of a Table I sweep.
+
+    # from a running server: exports runs.csv of the sweep and the traces it needs, then renders
+    .venv/bin/python docs/generate_results.py --api http://127.0.0.1:8000 --sweep 1
+    # from CSV files already exported (runs.csv plus trace-<run id>.csv files beside it)
+    .venv/bin/python docs/generate_results.py --runs-csv docs/results/runs.csv
+
+Nothing in the output is typed by hand: the measured table, the timings, the claim checks and
+the figures all come from the CSV files. The paper's numbers are Table I of the paper
+(shared/reference/seed-facts.md). The threshold baseline is reported at its best calibrated
+threshold per rho_c (lowest mean cost among the thresholds swept), never at a hand-picked one.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import re
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import pandas as pd
+
+DOCS = Path(__file__).resolve().parent
+RESULTS_DIR = DOCS / "results"
+
+# Table I of the paper: (return as cost, A_f, E_mpc) per (method, rho_c).
+PAPER_TABLE: dict[str, dict[float, tuple[float, float, float]]] = {
+    "threshold": {
+        0.0: (1.606, 0.118, 1.606),
+        0.001: (1.618, 0.118, 1.606),
+        0.01: (1.728, 0.118, 1.606),
+    },
+    "lstdq": {0.0: (0.062, 0.902, 0.062), 0.001: (0.157, 0.931, 0.157), 0.01: (0.66, 0.559, 0.660)},
+    "sac": {0.0: (0.058, 0.99, 0.058), 0.001: (0.158, 0.98, 0.058), 0.01: (1.015, 0.922, 0.075)},
+    "ddqn": {0.0: (0.056, 0.902, 0.056), 0.001: (0.152, 0.951, 0.055), 0.01: (0.627, 0.5, 0.117)},
+    "ddqn_lstm_per": {
+        0.0: (0.058, 0.99, 0.058),
+        0.001: (0.137, 0.794, 0.056),
+        0.01: (0.431, 0.255, 0.171),
+    },
+    "ppo": {0.0: (0.055, 0.99, 0.058), 0.001: (0.119, 0.594, 0.059), 0.01: (0.634, 0.515, 0.114)},
+    "ppo_lstm": {
+        0.0: (0.055, 0.99, 0.055),
+        0.001: (0.112, 0.594, 0.059),
+        0.01: (0.529, 0.515, 0.069),
+    },
+}
+LABELS = {
+    "threshold": "Threshold",
+    "lstdq": "LSTDQ",
+    "sac": "SAC",
+    "ddqn": "DDQN",
+    "ddqn_lstm_per": "DDQN+LSTM+PER",
+    "ppo": "PPO",
+    "ppo_lstm": "PPO+LSTM",
+    "always": "always (time-triggered)",
+    "periodic": "periodic",
+}
+DEEP_LEARNERS = ("sac", "ddqn", "ddqn_lstm_per", "ppo", "ppo_lstm")
+SEED_SUFFIX = re.compile(r"\s+seed=\d+$")
+
+
+@dataclass(frozen=True)
+class Cell:
+    method: str
+    variant: str
+    rho_c: float
+    n: int
+    cost_mean: float
+    cost_std: float
+    a_f_mean: float
+    a_f_std: float
+    e_mpc_mean: float
+    e_mpc_std: float
+    run_ids: tuple[int, ...]
+
+
+def export_from_api(api: str, sweep: int) -> Path:
+    import httpx
+
+    RESULTS_DIR.mkdir(parents=True, exist_ok=True)
+    runs_csv = RESULTS_DIR / "runs.csv"
+    response = httpx.get(
+        f"{api}/api/runs.csv", params={"sweep_id": sweep, "limit": 100000}, timeout=60
+    )
+    response.raise_for_status()
+    runs_csv.write_bytes(response.content)
+    runs = pd.read_csv(runs_csv)
+    for run_id in _best_run_ids(_cells(runs)):
+        trace = httpx.get(f"{api}/api/runs/{run_id}/trace.csv", timeout=60)
+        if trace.status_code == 200:
+            (RESULTS_DIR / f"trace-{run_id}.csv").write_bytes(trace.content)
+    return runs_csv
+
+
+def _variant(name: str, algorithm: str) -> str:
+    base = SEED_SUFFIX.sub("", str(name))
+    match = re.match(rf"^{re.escape(algorithm)}\[(.+?)\]", base)
+    return match.group(1) if match else ""
+
+
+def _std(values: pd.Series) -> float:
+    return float(values.std(ddof=0)) if len(values) > 1 else 0.0
+
+
+def _cells(runs: pd.DataFrame) -> list[Cell]:
+    done = runs[runs["status"] == "succeeded"].copy()
+    done["variant"] = [_variant(n, a) for n, a in zip(done["name"], done["algorithm"], strict=True)]
+    cells = []
+    for (method, variant, rho_c), group in done.groupby(["algorithm", "variant", "rho_c"]):
+        cells.append(
+            Cell(
+                method=str(method),
+                variant=str(variant),
+                rho_c=float(rho_c),
+                n=len(group),
+                cost_mean=float(group["cost"].mean()),
+                cost_std=_std(group["cost"]),
+                a_f_mean=float(group["A_f"].mean()),
+                a_f_std=_std(group["A_f"]),
+                e_mpc_mean=float(group["E_mpc"].mean()),
+                e_mpc_std=_std(group["E_mpc"]),
+                run_ids=tuple(int(i) for i in group["id"]),
+            )
+        )
+    return cells
+
+
+def _best_cells(cells: list[Cell]) -> dict[tuple[str, float], Cell]:
+    """One cell per (method, rho_c): calibrated baselines take their best variant."""
+    best: dict[tuple[str, float], Cell] = {}
+    for cell in cells:
+        key = (cell.method, cell.rho_c)
+        if key not in best or cell.cost_mean < best[key].cost_mean:
+            best[key] = cell
+    return best
+
+
+def _best_run_ids(cells: list[Cell]) -> list[int]:
+    """For each rho_c, the run with the lowest cost within the best learned method."""
+    best = _best_cells(cells)
+    ids = []
+    for rho_c in sorted({c.rho_c for c in cells}):
+        learned = [
+            c for (m, r), c in best.items() if r == rho_c and m in PAPER_TABLE and m != "threshold"
+        ]
+        if learned:
+            ids.append(min(learned, key=lambda c: c.cost_mean).run_ids[0])
+    return ids
+
+
+def _fmt(mean: float, std: float, n: int, digits: int = 3) -> str:
+    if n > 1:
+        return f"{mean:.{digits}f} ± {std:.{digits}f}"
+    return f"{mean:.{digits}f}"
+
+
+def _table(best: dict[tuple[str, float], Cell], rhos: list[float]) -> list[str]:
+    methods = [m for m in PAPER_TABLE if any((m, r) in best for r in rhos)]
+    lines = [
+        "| rho_c | method | n | cost (-R) measured | paper | A_f measured | paper | E_mpc measured | paper |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for rho_c in rhos:
+        for method in methods:
+            cell = best.get((method, rho_c))
+            paper = PAPER_TABLE[method].get(rho_c)
+            if cell is None:
+                continue
+            label = LABELS[method] + (f" [{cell.variant}]" if cell.variant else "")
+            lines.append(
+                f"| {rho_c:g} | {label} | {cell.n} | {_fmt(cell.cost_mean, cell.cost_std, cell.n)} | "
+                f"{paper[0] if paper else ''} | {_fmt(cell.a_f_mean, cell.a_f_std, cell.n)} | "
+                f"{paper[1] if paper else ''} | {_fmt(cell.e_mpc_mean, cell.e_mpc_std, cell.n)} | "
+                f"{paper[2] if paper else ''} |"
+            )
+    return lines
+
+
+def _baseline_table(best: dict[tuple[str, float], Cell], rhos: list[float]) -> list[str]:
+    lines = ["| rho_c | baseline | cost (-R) | A_f | E_mpc |", "|---|---|---|---|---|"]
+    for rho_c in rhos:
+        for method in ("always", "periodic"):
+            cell = best.get((method, rho_c))
+            if cell is not None:
+                label = LABELS[method] + (f" [{cell.variant}]" if cell.variant else "")
+                lines.append(
+                    f"| {rho_c:g} | {label} | {cell.cost_mean:.3f} | {cell.a_f_mean:.3f} | {cell.e_mpc_mean:.3f} |"
+                )
+    return lines
+
+
+def _claims(best: dict[tuple[str, float], Cell], rhos: list[float]) -> list[str]:
+    """The paper's claims, each checked against the measured cells."""
+    lines = []
+    for rho_c in rhos:
+        have = {m: best[(m, rho_c)] for m in PAPER_TABLE if (m, rho_c) in best}
+        deep = {m: c for m, c in have.items() if m in DEEP_LEARNERS}
+        if not deep:
+            continue
+        best_deep = min(deep.values(), key=lambda c: c.cost_mean)
+        for reference in ("threshold", "lstdq"):
+            if reference in have:
+                beaten = [
+                    LABELS[m] for m, c in deep.items() if c.cost_mean < have[reference].cost_mean
+                ]
+                verdict = (
+                    "holds"
+                    if len(beaten) == len(deep)
+                    else f"holds for {len(beaten)} of {len(deep)}"
+                )
+                lines.append(
+                    f"- rho_c = {rho_c:g}: every deep-RL method beats {LABELS[reference]} "
+                    f"({have[reference].cost_mean:.3f}): **{verdict}** (best deep: {LABELS[best_deep.method]}, {best_deep.cost_mean:.3f})."
+                )
+        paper_best = min((PAPER_TABLE[m][rho_c][0], m) for m in DEEP_LEARNERS)[1]
+        same = best_deep.method == paper_best
+        lines.append(
+            f"- rho_c = {rho_c:g}: the paper's best deep method is {LABELS[paper_best]}; measured best is "
+            f"{LABELS[best_deep.method]}: **{'reproduced' if same else 'not reproduced'}**."
+        )
+    trend = []
+    for method in DEEP_LEARNERS:
+        values = [best[(method, r)].a_f_mean for r in rhos if (method, r) in best]
+        if len(values) == len(rhos) > 1:
+            trend.append(all(b <= a + 1e-9 for a, b in itertools.pairwise(values)))
+    if trend:
+        lines.append(
+            f"- A_f falls as rho_c grows: **holds for {sum(trend)} of {len(trend)}** deep methods."
+        )
+    return lines
+
+
+def _pareto(points: list[tuple[float, float]]) -> list[int]:
+    """Indices of points not dominated in (A_f, E_mpc), both minimised."""
+    front = []
+    for i, (a, e) in enumerate(points):
+        dominated = any(
+            (a2 <= a and e2 <= e) and (a2 < a or e2 < e)
+            for j, (a2, e2) in enumerate(points)
+            if j != i
+        )
+        if not dominated:
+            front.append(i)
+    return front
+
+
+def _figures(runs: pd.DataFrame, best_ids: list[int], traces_dir: Path) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    done = runs[(runs["status"] == "succeeded") & runs["A_f"].notna() & runs["E_mpc"].notna()]
+    written = []
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for algorithm, group in done.groupby("algorithm"):
+        ax.scatter(
+            group["A_f"],
+            group["E_mpc"],
+            label=LABELS.get(str(algorithm), str(algorithm)),
+            s=18,
+            alpha=0.8,
+        )
+    points = list(zip(done["A_f"], done["E_mpc"], strict=True))
+    front = sorted((points[i] for i in _pareto(points)), key=lambda p: p[0])
+    if front:
+        ax.plot([p[0] for p in front], [p[1] for p in front], "k--", lw=1, label="Pareto front")
+    ax.set_xlabel("trigger frequency A_f")
+    ax.set_ylabel("MPC cost E_mpc")
+    ax.set_yscale("log")
+    ax.legend(fontsize=7, ncol=2)
+    ax.set_title("A_f vs E_mpc, every succeeded run")
+    fig.tight_layout()
+    fig.savefig(RESULTS_DIR / "pareto.png", dpi=120)
+    plt.close(fig)
+    written.append("results/pareto.png")
+
+    traces = [(run_id, traces_dir / f"trace-{run_id}.csv") for run_id in best_ids]
+    traces = [(run_id, path) for run_id, path in traces if path.exists()]
+    if traces:
+        fig, axes = plt.subplots(
+            len(traces) + 1, 1, figsize=(7, 2.2 * (len(traces) + 1)), sharex=True
+        )
+        by_id = runs.set_index("id")
+        for run_id, path in traces:
+            trace = pd.read_csv(path)
+            row = by_id.loc[run_id]
+            axes[0].plot(
+                trace["t"],
+                trace["tracking_error"],
+                label=f"{LABELS.get(row['algorithm'], row['algorithm'])}, rho_c={row['rho_c']:g}",
+            )
+        axes[0].set_ylabel("tracking error (m)")
+        axes[0].legend(fontsize=7)
+        for ax, (run_id, path) in zip(axes[1:], traces, strict=True):
+            trace = pd.read_csv(path)
+            row = by_id.loc[run_id]
+            ax.stem(trace["t"], trace["a"], basefmt=" ")
+            ax.set_ylabel("a_t")
+            ax.set_title(
+                f"{LABELS.get(row['algorithm'], row['algorithm'])}, rho_c={row['rho_c']:g} (run {run_id})",
+                fontsize=8,
+            )
+        axes[-1].set_xlabel("t (s)")
+        fig.tight_layout()
+        fig.savefig(RESULTS_DIR / "best_traces.png", dpi=120)
+        plt.close(fig)
+        written.append("results/best_traces.png")
+    return written
+
+
+def _timing(runs: pd.DataFrame) -> list[str]:
+    created = pd.to_datetime(runs["created_at"], utc=True)
+    finished = pd.to_datetime(runs["finished_at"], utc=True)
+    if finished.isna().all():
+        return []
+    span = (finished.max() - created.min()).total_seconds()
+    busy = float(runs["wall_time_s"].fillna(0).sum())
+    return [
+        f"- The grid took {span / 60:.1f} min from queueing to the last finished run "
+        f"({len(runs)} runs; {busy / 60:.1f} worker-minutes of run wall time).",
+    ]
+
+
+def render(runs_csv: Path, machine: str) -> str:
+    runs = pd.read_csv(runs_csv)
+    cells = _cells(runs)
+    best = _best_cells(cells)
+    rhos = sorted({c.rho_c for c in cells})
+    seeds_per_cell = max((c.n for c in cells if c.method in DEEP_LEARNERS), default=0)
+    figures = _figures(runs, _best_run_ids(cells), runs_csv.parent)
+    lines = [
+        "# Results: Table I reproduced",
+        "",
+        f"Generated by `docs/generate_results.py` from `{runs_csv.relative_to(DOCS) if runs_csv.is_relative_to(DOCS) else runs_csv}`; "
+        "do not edit by hand. Cost is -R (the paper prints returns as positive costs); "
+        f"measured cells show mean ± std over seeds (up to {seeds_per_cell} per cell).",
+        "",
+        f"Report generated on: {machine}",
+        "",
+        *_timing(runs),
+        "",
+        "## Table I: measured beside the paper",
+        "",
+        *_table(best, rhos),
+        "",
+        "Threshold: the best of the thresholds swept per rho_c (variant and value in brackets).",
+        "",
+        "## Baselines beyond the paper",
+        "",
+        *_baseline_table(best, rhos),
+        "",
+        "## The paper's claims, checked",
+        "",
+        *_claims(best, rhos),
+        "",
+        "## Figures",
+        "",
+        *[f"![{Path(f).stem}]({f})" for f in figures],
+        "",
+    ]
+    failed = runs[runs["status"] != "succeeded"]
+    if len(failed):
+        lines += [
+            f"{len(failed)} run(s) did not succeed and are left out: "
+            + ", ".join(str(i) for i in failed["id"]),
+            "",
+        ]
+    return "\n".join(lines)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--api", help="Base URL of a running server to export from.")
+    parser.add_argument("--sweep", type=int, help="Sweep id (with --api).")
+    parser.add_argument("--runs-csv", type=Path, help="An exported runs.csv (traces beside it).")
+    parser.add_argument("--output", type=Path, default=DOCS / "results.md")
+    args = parser.parse_args()
+    if args.api:
+        if args.sweep is None:
+            parser.error("--sweep is required with --api")
+        runs_csv = export_from_api(args.api, args.sweep)
+    elif args.runs_csv:
+        runs_csv = args.runs_csv.resolve()
+    else:
+        parser.error("give --api and --sweep, or --runs-csv")
+    RESULTS_DIR.mkdir(parents=True, exist_ok=True)
+    sys.path.insert(0, str(DOCS.parent / "bench"))
+    from machine import machine_info
+
+    text = render(runs_csv, machine_info())
+    args.output.write_text(text)
+    print(f"wrote {args.output}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

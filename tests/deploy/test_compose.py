@@ -1,0 +1,91 @@
+"""docker-compose.yml and the Dockerfile, checked by parsing (no Docker engine runs here)."""
+
+from __future__ import annotations
+
+import re
+import shlex
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="module")
+def compose() -> dict[str, Any]:
+    return yaml.safe_load((ROOT / "docker-compose.yml").read_text())
+
+
+def _environment(service: dict[str, Any]) -> dict[str, str]:
+    env = service.get("environment", {})
+    if isinstance(env, list):
+        return dict(item.split("=", 1) for item in env)
+    return {str(k): str(v) for k, v in env.items()}
+
+
+def test_services_present(compose: dict[str, Any]) -> None:
+    assert set(compose["services"]) == {"db", "api", "worker"}
+
+
+def test_db_is_postgres_with_volume_and_healthcheck(compose: dict[str, Any]) -> None:
+    db = compose["services"]["db"]
+    assert db["image"].startswith("postgres:")
+    assert any(v.split(":")[0] in compose["volumes"] for v in db["volumes"])
+    test = db["healthcheck"]["test"]
+    assert "pg_isready" in " ".join(test)
+
+
+def test_api_runs_serve_without_embedded_workers(compose: dict[str, Any]) -> None:
+    api = compose["services"]["api"]
+    command = api["command"]
+    assert command[:2] == ["empc", "serve"]
+    assert command[command.index("--workers") + 1] == "0"
+    assert api["depends_on"]["db"]["condition"] == "service_healthy"
+    assert "healthz" in " ".join(api["healthcheck"]["test"])
+
+
+def test_worker_is_scalable_and_waits_for_healthy_services(compose: dict[str, Any]) -> None:
+    worker = compose["services"]["worker"]
+    assert worker["command"][:2] == ["empc", "worker"]
+    # Scaling with --scale needs no fixed container name or host port.
+    assert "container_name" not in worker and "ports" not in worker
+    assert worker["depends_on"]["db"]["condition"] == "service_healthy"
+    assert worker["depends_on"]["api"]["condition"] in {"service_healthy", "service_started"}
+
+
+def test_api_and_worker_share_database_and_artifacts(compose: dict[str, Any]) -> None:
+    api, worker = compose["services"]["api"], compose["services"]["worker"]
+    for service in (api, worker):
+        env = _environment(service)
+        assert env["EMPC_DATABASE_URL"].startswith("postgresql+psycopg://")
+        assert "@db:5432/" in env["EMPC_DATABASE_URL"]
+        assert env["EMPC_DATA_DIR"] == "/data"
+    assert api["volumes"] == worker["volumes"]
+    assert api["volumes"][0].split(":")[0] in compose["volumes"]
+    assert api.get("image") == worker.get("image")
+
+
+def test_every_service_command_is_a_real_cli_subcommand(compose: dict[str, Any]) -> None:
+    from worker.cli import SUBCOMMANDS, build_parser
+
+    for name in ("api", "worker"):
+        command = compose["services"][name]["command"]
+        assert command[0] == "empc" and command[1] in SUBCOMMANDS
+        # The arguments parse with the real parser of that subcommand.
+        parser = build_parser([command[1]])
+        args = parser.parse_args(command[1:])
+        assert args.command == command[1]
+
+
+def test_dockerfile_is_slim_python_311_with_pinned_cpu_torch() -> None:
+    text = (ROOT / "Dockerfile").read_text()
+    assert re.search(r"^FROM python:3\.11-slim", text, re.MULTILINE)
+    assert "torch==2.13.0" in text
+    cmd = re.search(r"^CMD (.+)$", text, re.MULTILINE)
+    assert cmd is not None
+    assert shlex.split(cmd.group(1).replace("[", "").replace("]", "").replace(",", ""))[:2] == [
+        "empc",
+        "serve",
+    ]

@@ -1,0 +1,80 @@
+"""The Table I grid and its idempotent sweep planning (resume without redoing finished runs)."""
+
+from __future__ import annotations
+
+from collections import Counter
+from pathlib import Path
+
+import pytest
+from sqlalchemy import update
+
+from db.engine import make_engine, upgrade_to_head, write_session
+from db.models import Run, RunStatus
+from db.sweeps import sweep_status
+from worker.config import TABLE_ONE_LEARNERS, TABLE_ONE_RHO_C, RunConfig, table_one_runs
+from worker.reproduce import plan_table_one
+
+
+def test_grid_covers_every_learner_rho_and_seed() -> None:
+    planned = table_one_runs("paper", seeds=3)
+    learners = Counter((p.config.algorithm, p.config.rho_c) for p in planned if "learner" in p.tags)
+    assert set(learners) == {(a, r) for a in TABLE_ONE_LEARNERS for r in TABLE_ONE_RHO_C}
+    assert set(learners.values()) == {3}
+    names = [p.name for p in planned]
+    assert len(names) == len(set(names)), "run names identify cells and must be unique"
+
+
+def test_paper_budget_uses_paper_steps_and_short_is_small() -> None:
+    paper = {p.config.algorithm: p.config.total_steps for p in table_one_runs("paper", 1)}
+    assert paper["ddqn"] == 50_000 and paper["ppo_lstm"] == 100_000
+    short = {p.config.algorithm: p.config.total_steps for p in table_one_runs("short", 1)}
+    assert max(short[a] for a in TABLE_ONE_LEARNERS) <= 1000
+
+
+def test_threshold_is_calibrated_over_several_values_per_rho() -> None:
+    planned = [p for p in table_one_runs("paper", 1) if p.config.algorithm == "threshold"]
+    per_rho = Counter(p.config.rho_c for p in planned)
+    assert all(count >= 5 for count in per_rho.values())
+    variants = {p.config.hyperparameters["variant"] for p in planned}
+    assert variants == {"tracking_error", "state_deviation"}
+
+
+def test_every_planned_config_round_trips_through_json() -> None:
+    for p in table_one_runs("short", 2):
+        assert RunConfig.model_validate(p.config.model_dump(mode="json")) == p.config
+
+
+@pytest.mark.parametrize("budget", ["paper", "short"])
+def test_bad_arguments_name_the_field(budget: str) -> None:
+    with pytest.raises(ValueError, match="seeds"):
+        table_one_runs(budget, seeds=0)
+    with pytest.raises(ValueError, match="budget"):
+        table_one_runs("huge", seeds=1)
+
+
+def test_replanning_resumes_without_redoing_finished_runs(tmp_path: Path) -> None:
+    engine = make_engine(f"sqlite:///{tmp_path / 'plan.sqlite3'}")
+    upgrade_to_head(engine)
+    first = plan_table_one(engine, "short", 1)
+    total = len(table_one_runs("short", 1))
+    assert len(first.created) == total and not first.kept
+
+    # Pretend part of the grid ran: some succeeded, one failed, one was cancelled.
+    ids = first.run_ids
+    with write_session(engine) as session:
+        session.execute(
+            update(Run).where(Run.id.in_(ids[:5])).values(status=RunStatus.SUCCEEDED.value)
+        )
+        session.execute(update(Run).where(Run.id == ids[5]).values(status=RunStatus.FAILED.value))
+        session.execute(
+            update(Run).where(Run.id == ids[6]).values(status=RunStatus.CANCELLED.value)
+        )
+
+    second = plan_table_one(engine, "short", 1)
+    assert second.sweep_id == first.sweep_id
+    assert second.created == []
+    assert sorted(second.requeued) == sorted(ids[5:7])
+    assert len(second.kept) == total - 2
+    counts = sweep_status(engine, first.sweep_id)
+    assert counts["succeeded"] == 5 and counts["queued"] == total - 5
+    engine.dispose()

@@ -1,0 +1,162 @@
+"""Soft Actor-Critic for discrete actions (Christodoulou 2019), the paper's ``sac``.
+
+With few actions every expectation over actions is computed exactly instead of sampled:
+- critics: twin Q networks regress on r + gamma * sum_a' pi(a'|s') (min_i Q'_i(s', a') - alpha log pi(a'|s'));
+- actor: minimises sum_a pi(a|s) (alpha log pi(a|s) - min_i Q_i(s, a));
+- temperature: alpha is tuned so the policy entropy tracks a target entropy.
+
+Target entropy = ``target_entropy_ratio`` * log|A|. Christodoulou's 0.98 * log|A| (the paper's
+value) is nearly the maximum entropy: with two actions it asks for a policy of about 0.42/0.58
+at every state, so the temperature grows until the policy stays almost uniform and the agent
+keeps triggering at random; 0.7 * log 2 (about a 0.81/0.19 policy) leaves room to commit.
+
+Replay uses SB3's ``ReplayBuffer`` (float observations, raw rewards, time-limit truncation not
+terminal), not the reference code's uint8 states and clipped rewards.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch as th
+import torch.nn.functional as F
+from stable_baselines3.common.buffers import ReplayBuffer
+
+from worker.agents.base import Agent, AgentContext, EpisodeDriver, StepHook, Transition
+from worker.agents.networks import adam, mlp
+
+
+class DiscreteSAC(Agent):
+    algorithm = "sac"
+
+    def __init__(self, context: AgentContext) -> None:
+        self.env = context.env
+        self.hp = hp = context.hyperparameters
+        self.seed = context.seed
+        th.manual_seed(self.seed)
+        self.rng = np.random.default_rng(self.seed)
+        size, n_actions = context.observation_size, context.n_actions
+        self.n_actions = n_actions
+        hidden = list(hp.hidden_sizes)
+        self.actor = mlp(size, hidden, n_actions)
+        self.critics = th.nn.ModuleList([mlp(size, hidden, n_actions) for _ in range(2)])
+        self.critic_targets = th.nn.ModuleList([mlp(size, hidden, n_actions) for _ in range(2)])
+        self.critic_targets.load_state_dict(self.critics.state_dict())
+        self.critic_targets.requires_grad_(False)
+        self.log_alpha = th.zeros(1, requires_grad=True)
+        self.target_entropy = hp.target_entropy_ratio * math.log(n_actions)
+        self.actor_optimizer = adam(self.actor.parameters(), hp.learning_rate)
+        self.critic_optimizer = adam(self.critics.parameters(), hp.learning_rate)
+        self.alpha_optimizer = adam([self.log_alpha], hp.learning_rate)
+        self.replay = ReplayBuffer(
+            hp.buffer_size, self.env.observation_space, self.env.action_space, device="cpu",
+            handle_timeout_termination=False,  # truncation is handled here: it is stored as not done
+        )
+        self.steps = 0
+        self.updates = 0
+
+    @property
+    def alpha(self) -> float:
+        return float(self.log_alpha.exp().item())
+
+    def predict(self, observation: np.ndarray, state: Any) -> tuple[int, Any]:
+        with th.no_grad():
+            logits = self.actor(th.as_tensor(np.asarray(observation, dtype=np.float32)).reshape(1, -1))
+        return int(logits.argmax(dim=1).item()), None
+
+    def _sample_action(self, observation: np.ndarray) -> int:
+        if self.steps < self.hp.learning_starts:
+            return int(self.rng.integers(self.n_actions))
+        with th.no_grad():
+            logits = self.actor(th.as_tensor(np.asarray(observation, dtype=np.float32)).reshape(1, -1))
+            probabilities = F.softmax(logits, dim=1).reshape(-1).numpy().astype(np.float64)
+        return int(self.rng.choice(self.n_actions, p=probabilities / probabilities.sum()))
+
+    def _record(self, transition: Transition) -> None:
+        self.replay.add(
+            transition.observation[None],
+            transition.next_observation[None],
+            np.array([[transition.action]]),
+            np.array([transition.reward]),
+            np.array([transition.terminated]),
+            [{}],
+        )
+        self.steps += 1
+        if self.steps >= self.hp.learning_starts:
+            self.update(self._sample_batch())
+
+    def _sample_batch(self) -> tuple[th.Tensor, ...]:
+        upper = self.replay.buffer_size if self.replay.full else self.replay.pos
+        indices = self.rng.integers(0, upper, size=self.hp.batch_size)
+        r = self.replay
+        return (
+            th.as_tensor(r.observations[indices, 0]),
+            th.as_tensor(r.actions[indices, 0]).long(),
+            th.as_tensor(r.rewards[indices, 0]).reshape(-1, 1),
+            th.as_tensor(r.next_observations[indices, 0]),
+            th.as_tensor(r.dones[indices, 0]).reshape(-1, 1),
+        )
+
+    def critic_targets_for(self, rewards: th.Tensor, next_obs: th.Tensor, dones: th.Tensor) -> th.Tensor:
+        """Soft expected-value targets over the next state's action distribution."""
+        with th.no_grad():
+            next_log_pi = F.log_softmax(self.actor(next_obs), dim=1)
+            next_q = th.min(self.critic_targets[0](next_obs), self.critic_targets[1](next_obs))
+            soft_value = (next_log_pi.exp() * (next_q - self.alpha * next_log_pi)).sum(dim=1, keepdim=True)
+            return rewards + (1.0 - dones) * self.hp.gamma * soft_value
+
+    def update(self, batch: tuple[th.Tensor, ...]) -> dict[str, float]:
+        obs, actions, rewards, next_obs, dones = batch
+        targets = self.critic_targets_for(rewards, next_obs, dones)
+        critic_loss = sum(
+            F.mse_loss(critic(obs).gather(1, actions), targets) for critic in self.critics
+        )
+        self.critic_optimizer.zero_grad()
+        critic_loss.backward()  # type: ignore[union-attr]
+        self.critic_optimizer.step()
+
+        log_pi = F.log_softmax(self.actor(obs), dim=1)
+        pi = log_pi.exp()
+        with th.no_grad():
+            q = th.min(self.critics[0](obs), self.critics[1](obs))
+        actor_loss = (pi * (self.alpha * log_pi - q)).sum(dim=1).mean()
+        self.actor_optimizer.zero_grad()
+        actor_loss.backward()
+        self.actor_optimizer.step()
+
+        entropy = -(pi.detach() * log_pi.detach()).sum(dim=1)
+        # d loss / d log_alpha = entropy - target: alpha rises while the entropy is below target.
+        alpha_loss = (self.log_alpha * (entropy - self.target_entropy)).mean()
+        self.alpha_optimizer.zero_grad()
+        alpha_loss.backward()
+        self.alpha_optimizer.step()
+
+        with th.no_grad():
+            for target, source in zip(self.critic_targets.parameters(), self.critics.parameters(), strict=True):
+                target.mul_(1.0 - self.hp.tau).add_(self.hp.tau * source)
+        self.updates += 1
+        return {
+            "critic_loss": float(critic_loss.item()),  # type: ignore[union-attr]
+            "actor_loss": float(actor_loss.item()),
+            "entropy": float(entropy.mean().item()),
+            "alpha": self.alpha,
+        }
+
+    def learn(self, total_steps: int, on_step: StepHook) -> None:
+        EpisodeDriver(self.env, self.seed).run(
+            total_steps, choose_action=self._sample_action, record=self._record, on_step=on_step
+        )
+
+    def save(self, path: Path) -> None:
+        th.save({"algorithm": self.algorithm, "actor": self.actor.state_dict(), "steps": self.steps}, path)
+
+    @classmethod
+    def load(cls, path: Path, context: AgentContext) -> DiscreteSAC:
+        saved = th.load(path, map_location="cpu", weights_only=True)
+        agent = cls(context)
+        agent.actor.load_state_dict(saved["actor"])
+        agent.steps = int(saved["steps"])
+        return agent

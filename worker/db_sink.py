@@ -1,0 +1,199 @@
+"""How a run's records travel from its child process to the database.
+
+``PipeSink`` is the ``TrainingSink`` that ``train`` gets inside the child: every record is sent
+over a pipe to the worker process, and ``should_stop`` turns true when the worker says so (cancel,
+shutdown, lost lease). The child never opens a database connection.
+
+``RunRecorder`` lives in the worker process: it collects one run's messages, applies the NaN guard
+(a record with a NaN or inf is never stored; it makes the run fail with a readable error) and
+writes them in batches with ``db.queue.write_batch``, fenced on the run's (run id, attempt): once
+the lease is lost, nothing more of that attempt reaches the database.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import threading
+from collections.abc import Mapping
+from multiprocessing.connection import Connection
+from typing import Any
+
+import numpy as np
+from sqlalchemy import Engine
+
+from db.queue import HeartbeatResult, Lease, MetricBatch, write_batch
+from worker.sink import EpisodeRecord, EvaluationRecord
+
+# Message tags, child -> worker.
+EPISODE = "episode"
+EVALUATION = "evaluation"
+PROGRESS = "progress"
+LOG = "log"
+RESULT = "result"
+ERROR = "error"
+# Worker -> child.
+STOP = "stop"
+
+MAX_LOG_LINE_CHARS = 2000
+MAX_PENDING_RECORDS = 500  # flush at once beyond this many buffered records
+
+
+class PipeSink:
+    """TrainingSink of a child process: forwards records to the worker over ``connection``."""
+
+    def __init__(self, connection: Connection, stop_requested: threading.Event) -> None:
+        self._connection = connection
+        self._stop_requested = stop_requested
+        self._send_lock = threading.Lock()
+
+    def _send(self, message: tuple[Any, ...]) -> None:
+        with self._send_lock:
+            self._connection.send(message)
+
+    def episode_finished(self, record: EpisodeRecord) -> None:
+        self._send((EPISODE, dataclasses.asdict(record)))
+
+    def evaluation_finished(self, record: EvaluationRecord) -> None:
+        fields = {
+            f.name: getattr(record, f.name) for f in dataclasses.fields(record) if f.name != "trace"
+        }
+        trace = (
+            None if record.trace is None else {k: np.asarray(v) for k, v in record.trace.items()}
+        )
+        self._send((EVALUATION, fields, trace))
+
+    def progress(self, fraction: float) -> None:
+        self._send((PROGRESS, float(fraction)))
+
+    def log(self, message: str) -> None:
+        self._send((LOG, str(message)[:MAX_LOG_LINE_CHARS]))
+
+    def should_stop(self) -> bool:
+        return self._stop_requested.is_set()
+
+    def send_result(
+        self, summary: Mapping[str, float], artifacts: Mapping[str, str], stopped_early: bool
+    ) -> None:
+        self._send(
+            (
+                RESULT,
+                {k: float(v) for k, v in summary.items()},
+                dict(artifacts),
+                bool(stopped_early),
+            )
+        )
+
+    def send_error(self, message: str) -> None:
+        self._send((ERROR, message))
+
+
+def first_non_finite(values: Mapping[str, Any]) -> str | None:
+    """The name of the first float in ``values`` that is NaN or inf, else None."""
+    for name, value in values.items():
+        if isinstance(value, float | np.floating) and not math.isfinite(float(value)):
+            return name
+    return None
+
+
+@dataclasses.dataclass
+class RunResultMessage:
+    summary: dict[str, float]
+    artifacts: dict[str, str]
+    stopped_early: bool
+
+
+class RunRecorder:
+    """Buffers one attempt's records in the worker and writes them fenced, in batches."""
+
+    def __init__(self, engine: Engine, lease: Lease, lease_s: float) -> None:
+        self.engine = engine
+        self.lease = lease
+        self.lease_s = lease_s
+        self.pending = MetricBatch()
+        self.failure: str | None = None  # set by the NaN guard or a malformed message
+        self.result: RunResultMessage | None = None
+        self.child_error: str | None = None
+        self.episodes_reported = 0
+
+    def add(self, message: tuple[Any, ...]) -> None:
+        """Take one message from the child; records after a failure are dropped."""
+        if self.failure is not None:
+            return
+        tag = message[0]
+        if tag == EPISODE:
+            record = message[1]
+            self._guard(f"episode {record.get('episode')}", record)
+            if self.failure is None:
+                self.pending.episodes.append(record)
+                self.episodes_reported += 1
+        elif tag == EVALUATION:
+            record, trace = message[1], message[2]
+            self._guard(f"evaluation after episode {record.get('episode')}", record)
+            if trace is not None and self.failure is None:
+                for name, array in trace.items():
+                    values = np.asarray(array)
+                    if values.dtype.kind == "f" and not np.all(np.isfinite(values)):
+                        episode = record.get("episode")
+                        self.failure = (
+                            f"NaN guard: trace of episode {episode}: {name} contains NaN or inf"
+                        )
+                        break
+            if self.failure is None:
+                self.pending.evaluations.append(record)
+                if trace is not None:
+                    self.pending.traces.append((int(record["episode"]), trace))
+        elif tag == PROGRESS:
+            fraction = float(message[1])
+            if math.isfinite(fraction):
+                self.pending.progress = min(1.0, max(0.0, fraction))
+        elif tag == LOG:
+            self.pending.log_lines.append(str(message[1]))
+        elif tag == RESULT:
+            summary = dict(message[1])
+            bad = first_non_finite(summary)
+            if bad is not None:
+                self.failure = f"NaN guard: summary {bad} is {summary[bad]}"
+            else:
+                self.result = RunResultMessage(summary, dict(message[2]), bool(message[3]))
+        elif tag == ERROR:
+            self.child_error = str(message[1])
+        else:
+            self.failure = f"unexpected message from the run process: {tag!r}"
+
+    def _guard(self, where: str, record: Mapping[str, Any]) -> None:
+        bad = first_non_finite(record)
+        if bad is not None:
+            self.failure = f"NaN guard: {where}: {bad} is {record[bad]}"
+
+    def has_pending(self) -> bool:
+        return not self.pending.is_empty()
+
+    def should_flush_now(self) -> bool:
+        return len(self.pending) >= MAX_PENDING_RECORDS
+
+    def take_batch(self) -> MetricBatch:
+        batch, self.pending = self.pending, MetricBatch()
+        return batch
+
+    def flush(self) -> HeartbeatResult:
+        """Write what is pending and extend the lease; raises ``LeaseLost`` (nothing written).
+
+        On a database error the batch is kept for the next try.
+        """
+        batch = self.take_batch()
+        try:
+            return write_batch(self.engine, self.lease, batch, lease_s=self.lease_s)
+        except Exception:
+            self._restore(batch)
+            raise
+
+    def _restore(self, batch: MetricBatch) -> None:
+        newer = self.pending
+        batch.episodes.extend(newer.episodes)
+        batch.evaluations.extend(newer.evaluations)
+        batch.traces.extend(newer.traces)
+        batch.log_lines.extend(newer.log_lines)
+        if newer.progress is not None:
+            batch.progress = newer.progress
+        self.pending = batch

@@ -1,0 +1,155 @@
+"""Compile CasADi Functions to a shared library with the system C compiler, cached on disk.
+
+The cache key is a hash of the generated C source (which is a function of the whole problem
+definition), the CasADi version and the compiler command, so a changed problem never loads stale
+code. Several worker processes may start at once: each compiles into a private temporary file and
+publishes it with an atomic ``os.replace``; a reader either sees no library or a complete one.
+
+Without a C compiler (or when compilation fails) the uncompiled Functions are returned with a
+warning: results are identical, only slower.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+import threading
+import warnings
+from collections.abc import Sequence
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+CACHE_DIR_ENV = "EMPC_CACHE_DIR"
+COMPILER_ENV = "EMPC_CC"  # overrides the compiler; set to an empty string to disable compiling
+COMPILE_FLAGS: tuple[str, ...] = ("-O2", "-fPIC", "-shared")
+COMPILE_TIMEOUT_S = 600.0
+
+_loaded: dict[str, dict[str, ca.Function]] = {}
+_lock = threading.Lock()
+
+
+class CompilationWarning(UserWarning):
+    """Compiled code was unavailable; the (slower) CasADi virtual machine is used instead."""
+
+
+def cache_dir() -> Path:
+    configured = os.environ.get(CACHE_DIR_ENV)
+    base = Path(configured) if configured else Path.home() / ".cache" / "empc"
+    return base / f"casadi-{ca.CasadiMeta.version()}"
+
+
+def find_compiler() -> str | None:
+    if COMPILER_ENV in os.environ:
+        chosen = os.environ[COMPILER_ENV].strip()
+        return shutil.which(chosen) if chosen else None
+    for candidate in ("gcc", "cc", "clang"):
+        path = shutil.which(candidate)
+        if path:
+            return path
+    return None
+
+
+def generate_source(functions: Sequence[ca.Function], module_name: str) -> str:
+    """The C source of ``functions`` (one translation unit) as text."""
+    with tempfile.TemporaryDirectory(prefix="empc-codegen-") as workdir:
+        generator = ca.CodeGenerator(f"{module_name}.c", {"with_header": False})
+        for function in functions:
+            generator.add(function)
+        # The prefix argument writes into workdir (no chdir: other threads may be running).
+        generator.generate(workdir + os.sep)
+        return (Path(workdir) / f"{module_name}.c").read_text()
+
+
+def _compile(source: str, target: Path, compiler: str) -> None:
+    target.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="empc-build-", dir=target.parent) as build_dir:
+        source_path = Path(build_dir) / "module.c"
+        source_path.write_text(source)
+        built = Path(build_dir) / "module.so"
+        command = [compiler, *COMPILE_FLAGS, "-o", str(built), str(source_path), "-lm"]
+        completed = subprocess.run(
+            command, capture_output=True, text=True, timeout=COMPILE_TIMEOUT_S, check=False
+        )
+        if completed.returncode != 0 or not built.exists():
+            raise RuntimeError(f"{' '.join(command)} failed: {completed.stderr.strip()[:2000]}")
+        os.replace(built, target)  # atomic publish: concurrent readers never see half a file
+
+
+def compile_functions(
+    functions: Sequence[ca.Function], module_name: str, *, enabled: bool = True
+) -> dict[str, ca.Function]:
+    """``{name: Function}`` backed by compiled code when possible, else the given Functions."""
+    plain = {function.name(): function for function in functions}
+    if not enabled:
+        return plain
+    compiler = find_compiler()
+    if compiler is None:
+        warnings.warn(
+            "no C compiler found: using CasADi's uncompiled virtual machine (slower)",
+            CompilationWarning,
+            stacklevel=2,
+        )
+        return plain
+    source = generate_source(functions, module_name)
+    key_material = "\n".join([ca.CasadiMeta.version(), compiler, *COMPILE_FLAGS, source])
+    digest = hashlib.sha256(key_material.encode()).hexdigest()[:20]
+    with _lock:
+        if digest in _loaded:
+            return _loaded[digest]
+        library = cache_dir() / f"{module_name}-{digest}.so"
+        try:
+            if not library.exists():
+                _compile(source, library, compiler)
+            loaded = {name: ca.external(name, str(library)) for name in plain}
+        except (OSError, RuntimeError, subprocess.SubprocessError) as error:
+            warnings.warn(
+                f"compiling {module_name} failed, using CasADi's virtual machine: {error}",
+                CompilationWarning,
+                stacklevel=2,
+            )
+            return plain
+        _loaded[digest] = loaded
+        return loaded
+
+
+class NumericFunction:
+    """Fast numeric evaluation of a CasADi Function through its zero-copy buffer interface.
+
+    ``__call__`` copies the arguments into preallocated input arrays, evaluates, and returns the
+    preallocated output arrays (shaped like the outputs, column-major as CasADi stores them). The
+    returned arrays are overwritten by the next call: copy what must survive it. All outputs must
+    be dense (``ca.densify``).
+    """
+
+    def __init__(self, function: ca.Function) -> None:
+        self.function = function
+        self._buffer, self._evaluate = function.buffer()
+        self._inputs = [np.zeros(function.nnz_in(i)) for i in range(function.n_in())]
+        self._flat_outputs = [np.zeros(function.nnz_out(i)) for i in range(function.n_out())]
+        for index, array in enumerate(self._inputs):
+            # CasADi's Python binding takes the buffer alone (its size is implied).
+            self._buffer.set_arg(index, memoryview(array))  # type: ignore[call-arg, arg-type]
+        for index, array in enumerate(self._flat_outputs):
+            if function.nnz_out(index) != function.numel_out(index):
+                raise ValueError(f"{function.name()} output {index} is sparse; densify it")
+            self._buffer.set_res(index, memoryview(array))  # type: ignore[call-arg, arg-type]
+        self._outputs = [
+            array.reshape((function.size1_out(i), function.size2_out(i)), order="F")
+            if function.size2_out(i) > 1
+            else array
+            for i, array in enumerate(self._flat_outputs)
+        ]
+
+    def __call__(self, *args: np.ndarray | float) -> list[np.ndarray]:
+        for target, value in zip(self._inputs, args, strict=True):
+            if isinstance(value, np.ndarray) and value.ndim > 1:
+                target[:] = value.ravel(order="F")
+            else:
+                target[:] = value
+        self._evaluate()
+        return self._outputs

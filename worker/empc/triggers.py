@@ -1,0 +1,119 @@
+"""Trigger policies: decide at each step whether the MPC is re-solved (a = 1) or not (a = 0).
+
+Every policy, baseline or learned, has the same two methods: ``reset()`` at episode start and
+``act(observation, info) -> int`` with the observation and info dict of the last ``reset``/``step``
+of ``EventTriggeredMPCEnv``.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from worker.config import RunConfig
+from worker.hyperparams import (
+    PeriodicHyperparameters,
+    RandomHyperparameters,
+    ThresholdHyperparameters,
+)
+
+THRESHOLD_VARIANTS: tuple[str, ...] = ("tracking_error", "state_deviation")
+
+
+@runtime_checkable
+class TriggerPolicy(Protocol):
+    def reset(self) -> None:
+        """Called at the start of every episode."""
+        ...
+
+    def act(self, observation: np.ndarray, info: dict[str, Any]) -> int:
+        """1 to trigger the MPC at this step, 0 to follow the stored plan."""
+        ...
+
+
+class AlwaysTrigger:
+    """Time-triggered MPC: solve at every step."""
+
+    def reset(self) -> None:
+        pass
+
+    def act(self, observation: np.ndarray, info: dict[str, Any]) -> int:
+        return 1
+
+
+class PeriodicTrigger:
+    """Trigger at steps 0, k, 2k, ... of every episode."""
+
+    def __init__(self, period_steps: int) -> None:
+        if period_steps < 1:
+            raise ValueError("period_steps: must be >= 1")
+        self.period_steps = period_steps
+        self._step = 0
+
+    def reset(self) -> None:
+        self._step = 0
+
+    def act(self, observation: np.ndarray, info: dict[str, Any]) -> int:
+        action = int(self._step % self.period_steps == 0)
+        self._step += 1
+        return action
+
+
+class ThresholdTrigger:
+    """Trigger when the squared tracking error, or ||x_hat - x_bar||, exceeds ``threshold``."""
+
+    def __init__(self, variant: str, threshold: float) -> None:
+        if variant not in THRESHOLD_VARIANTS:
+            raise ValueError(f"variant: {variant!r} is not one of {', '.join(THRESHOLD_VARIANTS)}")
+        if not threshold > 0:
+            raise ValueError("threshold: must be > 0")
+        self.variant = variant
+        self.threshold = threshold
+
+    def reset(self) -> None:
+        pass
+
+    def act(self, observation: np.ndarray, info: dict[str, Any]) -> int:
+        if self.variant == "tracking_error":
+            return int(float(info["tracking_error"]) ** 2 > self.threshold)
+        deviation = np.asarray(observation[:6], dtype=float) - np.asarray(
+            observation[6:12], dtype=float
+        )
+        return int(float(np.linalg.norm(deviation)) > self.threshold)
+
+
+class RandomTrigger:
+    """Trigger with probability ``p`` at every step (seeded; ``reseed`` restarts the stream)."""
+
+    def __init__(self, p: float, seed: int | None = None) -> None:
+        if not 0.0 <= p <= 1.0:
+            raise ValueError("p: must be within [0, 1]")
+        self.p = p
+        self._rng = np.random.default_rng(seed)
+
+    def reseed(self, seed: int) -> None:
+        self._rng = np.random.default_rng(seed)
+
+    def reset(self) -> None:
+        pass
+
+    def act(self, observation: np.ndarray, info: dict[str, Any]) -> int:
+        return int(self._rng.random() < self.p)
+
+
+def make_baseline_policy(config: RunConfig) -> TriggerPolicy:
+    """The baseline trigger policy of ``config.algorithm`` with its hyperparameters."""
+    hyperparameters = config.typed_hyperparameters()
+    if config.algorithm == "always":
+        return AlwaysTrigger()
+    if config.algorithm == "periodic":
+        assert isinstance(hyperparameters, PeriodicHyperparameters)
+        return PeriodicTrigger(hyperparameters.period_steps)
+    if config.algorithm == "threshold":
+        assert isinstance(hyperparameters, ThresholdHyperparameters)
+        return ThresholdTrigger(hyperparameters.variant, hyperparameters.threshold)
+    if config.algorithm == "random":
+        assert isinstance(hyperparameters, RandomHyperparameters)
+        return RandomTrigger(hyperparameters.trigger_probability, seed=config.seed)
+    raise ValueError(f"algorithm: {config.algorithm!r} is not a baseline trigger policy")

@@ -1,0 +1,163 @@
+"""``empc reproduce``: queue the paper's Table I grid as one sweep, run it, show progress.
+
+Re-running the same command resumes: finished runs are kept, failed or cancelled ones are
+requeued, missing ones are added (``db.sweeps.ensure_sweep``). With ``--workers N`` (default 2)
+the command starts N local worker processes for the duration; with ``--workers 0`` it relies on
+workers already running against the same database (``empc serve`` or ``empc worker``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+
+from db.engine import make_engine, read_session, upgrade_to_head
+from db.models import Run
+from db.settings import get_settings
+from db.sweeps import PlannedCell, ensure_sweep, sweep_status
+from worker.config import TABLE_ONE_LEARNERS, TABLE_ONE_RHO_C, table_one_runs
+
+POLL_INTERVAL_S = 1.0
+WORKER_STOP_GRACE_S = 30.0
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--seeds", type=int, default=3, help="Seeds per learner and rho_c (default 3)."
+    )
+    parser.add_argument(
+        "--budget",
+        choices=("paper", "short"),
+        default="paper",
+        help="paper: the paper's training budgets; short: a smoke version (minutes).",
+    )
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=2,
+        help="Local worker processes to start for the grid (0: use workers already running).",
+    )
+    parser.add_argument("--no-wait", action="store_true", help="Queue the sweep and return.")
+    parser.add_argument(
+        "--timeout-s", type=float, default=None, help="Give up waiting after this long."
+    )
+
+
+def sweep_name(budget: str, seeds: int) -> str:
+    return f"Reproduce Table I ({budget} budget, {seeds} seed{'s' if seeds != 1 else ''})"
+
+
+def plan_table_one(engine, budget: str, seeds: int):  # type: ignore[no-untyped-def]
+    planned = table_one_runs(budget, seeds)
+    cells = [
+        PlannedCell(name=p.name, config=p.config.model_dump(mode="json"), tags=p.tags)
+        for p in planned
+    ]
+    grid = {
+        "kind": "table-i",
+        "budget": budget,
+        "seeds": seeds,
+        "algorithms": ["always", "periodic", "threshold", *TABLE_ONE_LEARNERS],
+        "rho_c": list(TABLE_ONE_RHO_C),
+    }
+    return ensure_sweep(engine, sweep_name(budget, seeds), grid, cells)
+
+
+def _start_workers(count: int) -> list[subprocess.Popen[bytes]]:
+    return [
+        subprocess.Popen([sys.executable, "-m", "worker.cli", "worker", "--concurrency", "1"])
+        for _ in range(count)
+    ]
+
+
+def _stop_workers(workers: Sequence[subprocess.Popen[bytes]]) -> None:
+    for process in workers:
+        if process.poll() is None:
+            process.send_signal(signal.SIGTERM)
+    deadline = time.monotonic() + WORKER_STOP_GRACE_S
+    for process in workers:
+        try:
+            process.wait(timeout=max(0.1, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            process.kill()
+
+
+def _print_progress(counts: dict[str, int], started: float) -> None:
+    total = sum(counts.values())
+    done = counts["succeeded"] + counts["failed"] + counts["cancelled"]
+    line = (
+        f"\r[{done}/{total}] succeeded {counts['succeeded']}  running {counts['running']}  "
+        f"queued {counts['queued']}  failed {counts['failed']}  {time.monotonic() - started:6.0f} s"
+    )
+    print(line, end="", file=sys.stderr, flush=True)
+
+
+def _summary_rows(engine, run_ids: Sequence[int]) -> list[dict[str, object]]:  # type: ignore[no-untyped-def]
+    with read_session(engine) as session:
+        runs = [session.get(Run, run_id) for run_id in run_ids]
+        return [
+            {"id": run.id, "name": run.name, "status": run.status, **(run.summary or {})}
+            for run in runs
+            if run is not None
+        ]
+
+
+def main(args: argparse.Namespace) -> int:
+    settings = get_settings()
+    settings.data_dir.mkdir(parents=True, exist_ok=True)
+    engine = make_engine(settings.resolved_database_url)
+    upgrade_to_head(engine)
+    plan = plan_table_one(engine, args.budget, args.seeds)
+    print(
+        f"sweep {plan.sweep_id}: {len(plan.run_ids)} runs ({len(plan.created)} new, "
+        f"{len(plan.requeued)} requeued, {len(plan.kept)} kept)",
+        file=sys.stderr,
+    )
+    if args.no_wait:
+        print(json.dumps({"sweep_id": plan.sweep_id, "run_ids": plan.run_ids}))
+        return 0
+    workers = _start_workers(args.workers) if args.workers > 0 else []
+    started = time.monotonic()
+    try:
+        while True:
+            counts = sweep_status(engine, plan.sweep_id)
+            _print_progress(counts, started)
+            if counts["queued"] == 0 and counts["running"] == 0:
+                break
+            if args.timeout_s is not None and time.monotonic() - started > args.timeout_s:
+                print("\nreproduce: timed out; re-run the same command to resume", file=sys.stderr)
+                return 3
+            if workers and all(w.poll() is not None for w in workers):
+                print("\nreproduce: every local worker exited", file=sys.stderr)
+                return 4
+            time.sleep(POLL_INTERVAL_S)
+    except KeyboardInterrupt:
+        print("\nreproduce: interrupted; re-run the same command to resume", file=sys.stderr)
+        return 130
+    finally:
+        _stop_workers(workers)
+    print(file=sys.stderr)
+    rows = _summary_rows(engine, plan.run_ids)
+    failed = [row for row in rows if row["status"] != "succeeded"]
+    elapsed = time.monotonic() - started
+    print(
+        json.dumps(
+            {
+                "sweep_id": plan.sweep_id,
+                "runs": len(rows),
+                "failed": len(failed),
+                "wall_time_s": round(elapsed, 1),
+            }
+        )
+    )
+    for row in failed:
+        print(f"not succeeded: run {row['id']} {row['name']} ({row['status']})", file=sys.stderr)
+    if os.environ.get("EMPC_REPRODUCE_ALLOW_FAILED"):
+        return 0
+    return 1 if failed else 0

@@ -1,0 +1,107 @@
+"""``empc run``: train/evaluate one configuration headless and print its metrics.
+
+Prints a table of the final evaluation, or with ``--json`` one JSON object on the last line of
+stdout with the keys ``return``, ``cost``, ``A_f``, ``E_mpc``, ``mpc_solves``, ``mpc_time_s``
+(and ``wall_time_s``). Progress goes to stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from typing import Any
+
+from pydantic import ValidationError
+
+from worker.config import RunConfig
+from worker.hyperparams import ALGORITHM_NAMES
+
+TABLE_KEYS: tuple[str, ...] = (
+    "return",
+    "cost",
+    "A_f",
+    "E_mpc",
+    "mpc_solves",
+    "mpc_time_s",
+    "wall_time_s",
+)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--algorithm", required=True, choices=ALGORITHM_NAMES, help="Trigger policy."
+    )
+    parser.add_argument("--rho-c", type=float, default=None, help="Trigger cost rho_c (eq. 13).")
+    parser.add_argument("--seed", type=int, default=None, help="Seed of everything random.")
+    parser.add_argument("--episodes", type=int, default=None, help="Final evaluation episodes.")
+    parser.add_argument(
+        "--steps",
+        type=int,
+        default=None,
+        help="Training budget in env steps (baselines ignore it).",
+    )
+    parser.add_argument(
+        "--path-period-m", type=float, default=None, help="Reference path period P (50 or 100 m)."
+    )
+    parser.add_argument(
+        "--hyperparameters", default=None, metavar="JSON", help="e.g. '{\"period_steps\": 3}'"
+    )
+    parser.add_argument("--json", action="store_true", help="Print one JSON object (last line).")
+
+
+def build_config(args: argparse.Namespace) -> RunConfig:
+    """The ``RunConfig`` of the command line (raises ``ValueError`` naming the bad field)."""
+    values: dict[str, Any] = {"algorithm": args.algorithm}
+    optional = {
+        "rho_c": args.rho_c,
+        "seed": args.seed,
+        "eval_episodes": args.episodes,
+        "total_steps": args.steps,
+    }
+    values.update({key: value for key, value in optional.items() if value is not None})
+    if args.path_period_m is not None:
+        values["scenario"] = {"path_period_m": args.path_period_m}
+    if args.hyperparameters:
+        try:
+            values["hyperparameters"] = json.loads(args.hyperparameters)
+        except json.JSONDecodeError as error:
+            raise ValueError(f"hyperparameters: not valid JSON ({error.msg})") from None
+    try:
+        return RunConfig.model_validate(values)
+    except ValidationError as error:
+        first = error.errors()[0]
+        where = ".".join(str(part) for part in first["loc"]) or "config"
+        raise ValueError(f"{where}: {first['msg']}") from None
+
+
+def format_table(summary: dict[str, float], config: RunConfig) -> str:
+    lines = [f"algorithm {config.algorithm}  rho_c {config.rho_c:g}  seed {config.seed}"]
+    width = max(len(key) for key in TABLE_KEYS)
+    for key in TABLE_KEYS:
+        if key in summary:
+            lines.append(f"  {key.ljust(width)}  {summary[key]:.6g}")
+    return "\n".join(lines)
+
+
+def main(args: argparse.Namespace) -> int:
+    try:
+        config = build_config(args)
+    except ValueError as error:
+        print(f"empc run: invalid argument: {error}", file=sys.stderr)
+        return 2
+    from worker.console_sink import ConsoleSink
+    from worker.training import train
+
+    with ConsoleSink(f"{config.algorithm} rho_c={config.rho_c:g}") as sink:
+        result = train(config, sink)
+    summary = {key: float(value) for key, value in result.summary.items()}
+    if not all(math.isfinite(value) for value in summary.values()):
+        print("empc run: the run produced non-finite metrics", file=sys.stderr)
+        return 1
+    if args.json:
+        print(json.dumps({key: summary[key] for key in TABLE_KEYS if key in summary}))
+    else:
+        print(format_table(summary, config))
+    return 1 if result.stopped_early else 0

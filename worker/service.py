@@ -1,0 +1,619 @@
+"""``empc worker``: claim queued runs and execute each in its own child process.
+
+One worker process runs up to ``--concurrency`` runs at a time, each in a child forked from a
+fork server that has the heavy modules (casadi, torch, the environment) imported once. The worker
+process itself does all database work, in one single-threaded loop:
+
+- claims runs while it has free slots (and sweeps runs with expired leases every
+  ``worker_sweep_interval_s``: every worker does, so a dead worker's runs come back);
+- receives each child's records over a pipe and writes them in batches (``RunRecorder``), which
+  also extends the lease; a batch is written at least every ``worker_heartbeat_interval_s``;
+- on a lost lease (the run was requeued, claimed again, deleted) it kills that child and writes
+  nothing more; on a cancel request seen at a write it asks the child to stop, and kills it after
+  ``worker_cancel_grace_s``;
+- a child that crashes, is OOM-killed or whose metrics are NaN ends its run ``failed`` with a
+  readable error, and the worker goes on with the next run;
+- SIGTERM / SIGINT: stop claiming, ask running runs to stop, let them finish for
+  ``worker_shutdown_grace_s``, then kill the rest and requeue them (a second signal: at once).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import hashlib
+import logging
+import multiprocessing
+import multiprocessing.connection
+import os
+import platform
+import signal
+import socket
+import subprocess
+import sys
+import time
+import uuid
+from dataclasses import dataclass, field
+from importlib import metadata
+from multiprocessing.connection import Connection
+from multiprocessing.process import BaseProcess
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+from sqlalchemy import Engine
+from sqlalchemy.exc import SQLAlchemyError
+
+from db.engine import database_url_for_display, make_engine, upgrade_to_head
+from db.queue import (
+    Lease,
+    LeaseLost,
+    NonFiniteMetric,
+    RunStatus,
+    claim,
+    complete,
+    fail,
+    finish,
+    release,
+    requeue_stalled,
+)
+from db.settings import Settings
+from worker.db_sink import STOP, RunRecorder
+from worker.run_process import DEFAULT_RUN_FUNCTION, TEST_RUN_FUNCTION_ENV, run_child
+
+log = logging.getLogger("empc.worker")
+
+PACKAGES_RECORDED = (
+    "empc-dashboard",
+    "numpy",
+    "scipy",
+    "torch",
+    "casadi",
+    "gymnasium",
+    "stable-baselines3",
+    "sb3-contrib",
+    "pydantic",
+    "sqlalchemy",
+)
+GIT_TIMEOUT_S = 5.0
+REAP_TIMEOUT_S = 5.0  # after SIGKILL, how long to wait for the child to be gone
+DB_RETRY_DELAY_S = 1.0  # after a database error, wait this long before the next try
+PROJECT_ROOT = Path(__file__).resolve().parents[1]
+
+
+# --- environment info ------------------------------------------------------------------------
+
+
+def git_commit(root: Path = PROJECT_ROOT) -> tuple[str, bool | None]:
+    """(commit hash or "unknown", whether the tree has uncommitted changes or None if unknown)."""
+    try:
+        head = subprocess.run(
+            ["git", "-C", str(root), "rev-parse", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=GIT_TIMEOUT_S,
+            check=True,
+        ).stdout.strip()
+        status = subprocess.run(
+            ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            timeout=GIT_TIMEOUT_S,
+            check=True,
+        ).stdout
+    except (OSError, subprocess.SubprocessError):
+        return "unknown", None
+    return (head or "unknown"), bool(status.strip())
+
+
+def environment_info() -> dict[str, Any]:
+    """What a run records about the software it ran with."""
+    packages: dict[str, str | None] = {}
+    for name in PACKAGES_RECORDED:
+        try:
+            packages[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            packages[name] = None
+    commit, dirty = git_commit()
+    return {
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+        "hostname": socket.gethostname(),
+        "packages": packages,
+        "git_commit": commit,
+        "git_dirty": dirty,
+    }
+
+
+def describe_exit(exitcode: int | None) -> str:
+    if exitcode is None:
+        return "no exit status"
+    if exitcode < 0:
+        try:
+            return f"signal {signal.Signals(-exitcode).name}"
+        except ValueError:
+            return f"signal {-exitcode}"
+    return f"exit code {exitcode}"
+
+
+def artifact_rows(paths: dict[str, str], data_dir: Path) -> tuple[list[dict[str, Any]], list[str]]:
+    """Rows for ``db.queue.finish`` (size, sha256, path relative to the data dir) and notes."""
+    rows, notes = [], []
+    for kind, raw_path in paths.items():
+        path = Path(raw_path)
+        if not path.is_file():
+            notes.append(f"artifact {kind}: {raw_path} does not exist; not recorded")
+            continue
+        digest = hashlib.sha256()
+        with path.open("rb") as handle:
+            for chunk in iter(lambda: handle.read(1 << 20), b""):
+                digest.update(chunk)
+        try:
+            stored = str(path.resolve().relative_to(data_dir.resolve()))
+        except ValueError:
+            stored = str(path.resolve())
+        rows.append(
+            {
+                "kind": kind,
+                "path": stored,
+                "size_bytes": path.stat().st_size,
+                "sha256": digest.hexdigest(),
+            }
+        )
+    return rows, notes
+
+
+# --- the worker ------------------------------------------------------------------------------
+
+
+@dataclass
+class RunSlot:
+    """One run being executed: its lease, child process, pipe and record buffer."""
+
+    lease: Lease
+    process: BaseProcess
+    connection: Connection
+    recorder: RunRecorder
+    next_write_at: float
+    stop_reason: str | None = None  # "cancel" | "shutdown" | "failure"
+    kill_at: float | None = None
+    lease_lost: bool = False
+    connection_open: bool = True
+    finalize_after: float = 0.0
+    started_monotonic: float = field(default_factory=time.monotonic)
+
+
+class Worker:
+    def __init__(
+        self,
+        engine: Engine,
+        settings: Settings,
+        *,
+        concurrency: int = 1,
+        worker_id: str | None = None,
+        run_function: str = DEFAULT_RUN_FUNCTION,
+        exit_when_idle: bool = False,
+    ) -> None:
+        if concurrency < 1:
+            raise ValueError("--concurrency: must be >= 1")
+        self.engine = engine
+        self.settings = settings
+        self.concurrency = concurrency
+        self.worker_id = worker_id or f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:6]}"
+        self.run_function = run_function
+        self.exit_when_idle = exit_when_idle
+        self.slots: list[RunSlot] = []
+        self.shutting_down = False
+        self.shutdown_signals = 0
+        self.environment = environment_info()
+        self.context = multiprocessing.get_context("forkserver")
+        self.context.set_forkserver_preload(["worker.run_preload"])
+        self._wakeup_read, self._wakeup_write = os.pipe()
+        os.set_blocking(self._wakeup_read, False)
+        os.set_blocking(self._wakeup_write, False)
+        self._next_claim_at = 0.0
+        self._next_sweep_at = 0.0
+        self._queue_empty = False
+        self.runs_finished = 0
+
+    # --- signals --------------------------------------------------------------------------
+
+    def install_signal_handlers(self) -> None:
+        signal.signal(signal.SIGTERM, self._on_signal)
+        signal.signal(signal.SIGINT, self._on_signal)
+
+    def _on_signal(self, signum: int, _frame: FrameType | None) -> None:
+        self.request_shutdown()
+
+    def request_shutdown(self) -> None:
+        """Stop claiming and wind down (async-signal-safe: only flags and a pipe byte)."""
+        self.shutting_down = True
+        self.shutdown_signals += 1
+        with contextlib.suppress(OSError):  # a full pipe already wakes the loop
+            os.write(self._wakeup_write, b"x")
+
+    # --- main loop ------------------------------------------------------------------------
+
+    def run(self) -> int:
+        log.info(
+            "worker %s: concurrency %d, run function %s",
+            self.worker_id,
+            self.concurrency,
+            self.run_function,
+        )
+        handled_signals = 0
+        self._warm_up_fork_server()
+        try:
+            while True:
+                if self.shutdown_signals != handled_signals:
+                    handled_signals = self.shutdown_signals
+                    self._begin_shutdown(immediate=handled_signals > 1)
+                if not self.shutting_down:
+                    self._sweep_if_due()
+                    self._claim_if_free()
+                if not self.slots and (
+                    self.shutting_down or (self.exit_when_idle and self._queue_empty)
+                ):
+                    break
+                self._wait()
+                for slot in list(self.slots):
+                    self._service(slot)
+        finally:
+            self._kill_all()
+            os.close(self._wakeup_read)
+            os.close(self._wakeup_write)
+        log.info("worker %s: stopped after %d runs", self.worker_id, self.runs_finished)
+        return 0
+
+    def _warm_up_fork_server(self) -> None:
+        """Start the fork server and wait for its preloads before holding any lease.
+
+        The fork server imports the heavy modules before it serves its first fork; without this,
+        the first run's start would wait for those imports while its lease runs down.
+        """
+        started = time.monotonic()
+        probe = self.context.Process(target=_fork_server_probe, name="empc-fork-server-probe")
+        probe.start()
+        probe.join()
+        probe.close()
+        log.info("fork server ready in %.2f s", time.monotonic() - started)
+
+    def _wait(self) -> None:
+        now = time.monotonic()
+        deadlines = [self.settings.worker_poll_interval_s + now]
+        for slot in self.slots:
+            deadlines.append(slot.next_write_at)
+            if slot.kill_at is not None:
+                deadlines.append(slot.kill_at)
+            if slot.finalize_after > now:
+                deadlines.append(slot.finalize_after)
+        if not self.shutting_down and len(self.slots) < self.concurrency:
+            deadlines.append(max(self._next_claim_at, now))
+            deadlines.append(self._next_sweep_at)
+        timeout = max(0.0, min(deadlines) - now)
+        waitables: list[Any] = [self._wakeup_read]
+        for slot in self.slots:
+            if slot.finalize_after <= now:  # an exited child's sentinel stays ready: no spinning
+                waitables.append(slot.process.sentinel)
+            if slot.connection_open:
+                waitables.append(slot.connection)
+        multiprocessing.connection.wait(waitables, timeout=timeout)
+        try:
+            while os.read(self._wakeup_read, 64):
+                pass
+        except BlockingIOError:
+            pass
+
+    # --- claiming and sweeping ------------------------------------------------------------
+
+    def _sweep_if_due(self) -> None:
+        now = time.monotonic()
+        if now < self._next_sweep_at:
+            return
+        self._next_sweep_at = now + self.settings.worker_sweep_interval_s
+        try:
+            held = [(slot.lease.run_id, slot.lease.attempt) for slot in self.slots]
+            for stalled in requeue_stalled(self.engine, exclude=held):
+                log.warning(
+                    "run %d attempt %d (worker %s): lease expired -> %s",
+                    stalled.run_id,
+                    stalled.attempt,
+                    stalled.worker_id,
+                    stalled.new_status.value,
+                )
+        except SQLAlchemyError as error:
+            log.error("stalled-run sweep failed: %s", error)
+
+    def _claim_if_free(self) -> None:
+        while len(self.slots) < self.concurrency and time.monotonic() >= self._next_claim_at:
+            try:
+                lease = claim(
+                    self.engine,
+                    self.worker_id,
+                    lease_s=self.settings.worker_lease_s,
+                    environment=self.environment,
+                )
+            except SQLAlchemyError as error:
+                log.error("claim failed: %s", error)
+                self._next_claim_at = time.monotonic() + DB_RETRY_DELAY_S
+                return
+            if lease is None:
+                self._queue_empty = True
+                self._next_claim_at = time.monotonic() + self.settings.worker_poll_interval_s
+                return
+            self._queue_empty = False
+            self._start(lease, claimed_at=time.monotonic())
+
+    def _start(self, lease: Lease, claimed_at: float) -> None:
+        output_dir = (
+            self.settings.artifacts_dir / f"run-{lease.run_id}" / f"attempt-{lease.attempt}"
+        )
+        parent_end, child_end = self.context.Pipe(duplex=True)
+        process = self.context.Process(
+            target=run_child,
+            args=(child_end, lease.config, str(output_dir.resolve()), self.run_function),
+            name=f"empc-run-{lease.run_id}-{lease.attempt}",
+        )
+        recorder = RunRecorder(self.engine, lease, self.settings.worker_lease_s)
+        try:
+            process.start()
+        except Exception as error:
+            log.exception("run %d: could not start its process", lease.run_id)
+            message = f"could not start the run's process: {error}"
+            self._finalize_safely(lambda: fail(self.engine, lease, message))
+            parent_end.close()
+            return
+        finally:
+            child_end.close()
+        log.info("run %d attempt %d: started (pid %s)", lease.run_id, lease.attempt, process.pid)
+        # The first heartbeat is due one interval after the claim (at once if starting the
+        # process took that long on a busy machine).
+        first_write_at = claimed_at + self.settings.worker_heartbeat_interval_s
+        self.slots.append(
+            RunSlot(lease, process, parent_end, recorder, next_write_at=first_write_at)
+        )
+
+    # --- one run --------------------------------------------------------------------------
+
+    def _service(self, slot: RunSlot) -> None:
+        self._drain(slot)
+        now = time.monotonic()
+        if slot.recorder.failure is not None and slot.stop_reason != "failure":
+            # NaN guard tripped: the run is over, no point letting it compute further.
+            slot.stop_reason = "failure"
+            slot.process.kill()
+        if not slot.process.is_alive():
+            self._drain(slot)  # whatever it sent just before exiting
+            if now >= slot.finalize_after:
+                self._finalize(slot)
+            return
+        if slot.lease_lost:
+            return
+        if slot.recorder.should_flush_now() or now >= slot.next_write_at:
+            self._write(slot)
+        if slot.kill_at is not None and time.monotonic() >= slot.kill_at:
+            log.warning(
+                "run %d: did not stop within its grace period; killing it", slot.lease.run_id
+            )
+            slot.process.kill()
+            slot.kill_at = None
+
+    def _drain(self, slot: RunSlot) -> None:
+        if not slot.connection_open:
+            return
+        try:
+            while slot.connection.poll(0):
+                message = slot.connection.recv()
+                had_pending = slot.recorder.has_pending()
+                slot.recorder.add(message)
+                if not had_pending and slot.recorder.has_pending():
+                    slot.next_write_at = min(
+                        slot.next_write_at, time.monotonic() + self.settings.worker_flush_interval_s
+                    )
+        except (EOFError, OSError):
+            slot.connection_open = False
+
+    def _write(self, slot: RunSlot) -> None:
+        try:
+            result = slot.recorder.flush()
+        except LeaseLost as error:
+            log.warning("%s; stopping its process", error)
+            self._lose_lease(slot)
+            return
+        except NonFiniteMetric as error:
+            slot.recorder.failure = f"NaN guard: {error}"
+            return
+        except SQLAlchemyError as error:
+            log.error("run %d: write failed (will retry): %s", slot.lease.run_id, error)
+            slot.next_write_at = time.monotonic() + DB_RETRY_DELAY_S
+            return
+        slot.next_write_at = time.monotonic() + self.settings.worker_heartbeat_interval_s
+        if result.cancel_requested and slot.stop_reason is None:
+            log.info("run %d: cancel requested", slot.lease.run_id)
+            self._ask_to_stop(slot, "cancel", self.settings.worker_cancel_grace_s)
+
+    def _ask_to_stop(self, slot: RunSlot, reason: str, grace_s: float) -> None:
+        slot.stop_reason = reason
+        slot.kill_at = time.monotonic() + grace_s
+        with contextlib.suppress(OSError, EOFError):  # already gone: nothing to stop
+            slot.connection.send(STOP)
+
+    def _lose_lease(self, slot: RunSlot) -> None:
+        slot.lease_lost = True
+        slot.process.kill()
+
+    def _finalize(self, slot: RunSlot) -> None:
+        """The child has exited: write the run's outcome (fenced) and free the slot."""
+        slot.process.join(REAP_TIMEOUT_S)
+        lease, recorder = slot.lease, slot.recorder
+        outcome = "lease lost"
+        if not slot.lease_lost:
+            done = self._finalize_safely(lambda: self._write_outcome(slot))
+            if not done:
+                slot.finalize_after = time.monotonic() + DB_RETRY_DELAY_S
+                return
+            outcome = done
+        log.info(
+            "run %d attempt %d: %s (%.2f s)",
+            lease.run_id,
+            lease.attempt,
+            outcome,
+            time.monotonic() - slot.started_monotonic,
+        )
+        slot.connection.close()
+        slot.process.close()
+        self.slots.remove(slot)
+        self.runs_finished += 1
+        self._next_claim_at = 0.0  # a slot is free: claim at once
+        del recorder
+
+    def _finalize_safely(self, action: Any) -> str | None:
+        """Run ``action``; returns its outcome text, "lease lost", or None to retry later."""
+        try:
+            return str(action())
+        except LeaseLost as error:
+            log.warning("%s", error)
+            return "lease lost"
+        except SQLAlchemyError as error:
+            log.error("final write failed (will retry): %s", error)
+            return None
+
+    def _write_outcome(self, slot: RunSlot) -> str:
+        lease, recorder = slot.lease, slot.recorder
+        batch = recorder.take_batch()
+        exit_text = describe_exit(slot.process.exitcode)
+        if recorder.failure is not None:
+            return self._fail(lease, recorder.failure, batch)
+        if slot.stop_reason == "cancel":
+            summary = recorder.result.summary if recorder.result else None
+            try:
+                finish(
+                    self.engine,
+                    lease,
+                    RunStatus.CANCELLED,
+                    summary=summary,
+                    batch=batch,
+                    stopped_early=True,
+                )
+            except NonFiniteMetric:
+                finish(self.engine, lease, RunStatus.CANCELLED, stopped_early=True)
+            return "cancelled"
+        result = recorder.result
+        if slot.stop_reason == "shutdown" and (result is None or result.stopped_early):
+            recorder.pending = batch
+            recorder.flush()
+            status = release(self.engine, lease, "worker shut down before the run finished")
+            return f"released ({status.value})"
+        if result is not None:
+            artifacts, notes = artifact_rows(result.artifacts, self.settings.data_dir)
+            batch.log_lines.extend(notes)
+            try:
+                complete(
+                    self.engine,
+                    lease,
+                    result.summary,
+                    artifacts=artifacts,
+                    batch=batch,
+                    stopped_early=result.stopped_early,
+                )
+            except NonFiniteMetric as error:
+                return self._fail(lease, f"NaN guard: {error}", None)
+            return "succeeded"
+        if recorder.child_error is not None:
+            return self._fail(lease, recorder.child_error, batch)
+        return self._fail(
+            lease,
+            f"the run's process died with {exit_text} before reporting a result "
+            "(a crash in native code, or killed, e.g. out of memory)",
+            batch,
+        )
+
+    def _fail(self, lease: Lease, error: str, batch: Any) -> str:
+        try:
+            fail(self.engine, lease, error, batch=batch)
+        except NonFiniteMetric as bad:
+            fail(self.engine, lease, f"{error}\n(and a metric could not be stored: {bad})")
+        return "failed: " + error.splitlines()[0]
+
+    # --- shutdown -------------------------------------------------------------------------
+
+    def _begin_shutdown(self, *, immediate: bool) -> None:
+        grace = 0.0 if immediate else self.settings.worker_shutdown_grace_s
+        log.info(
+            "worker %s: shutting down (%d running, grace %.1f s)",
+            self.worker_id,
+            len(self.slots),
+            grace,
+        )
+        for slot in self.slots:
+            if slot.stop_reason is None or immediate:
+                reason = slot.stop_reason or "shutdown"
+                self._ask_to_stop(slot, reason, grace)
+
+    def _kill_all(self) -> None:
+        """Last resort on the way out (also after an unexpected error): no orphaned runs."""
+        for slot in self.slots:
+            if slot.process.is_alive():
+                slot.process.kill()
+            slot.process.join(REAP_TIMEOUT_S)
+
+
+def _fork_server_probe() -> None:
+    """Target of the warm-up process: nothing (its start proves the fork server is ready)."""
+
+
+# --- CLI -------------------------------------------------------------------------------------
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--concurrency", type=int, default=1, help="Runs executed at the same time (default 1)."
+    )
+    parser.add_argument(
+        "--database-url", default=None, help="Default: EMPC_DATABASE_URL or the SQLite file."
+    )
+    parser.add_argument(
+        "--worker-id", default=None, help="Name recorded on claimed runs (default host:pid:random)."
+    )
+    parser.add_argument(
+        "--exit-when-idle",
+        action="store_true",
+        help="Exit once the queue is empty and no run is left.",
+    )
+
+
+def main(args: argparse.Namespace) -> int:
+    logging.basicConfig(
+        level=logging.INFO,
+        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+        stream=sys.stderr,
+    )
+    if args.concurrency < 1:
+        print("empc worker: --concurrency must be >= 1", file=sys.stderr)
+        return 2
+    logging.getLogger("alembic").setLevel(logging.WARNING)
+    settings = Settings()
+    url = args.database_url or settings.resolved_database_url
+    run_function = os.environ.get(TEST_RUN_FUNCTION_ENV) or DEFAULT_RUN_FUNCTION
+    if run_function != DEFAULT_RUN_FUNCTION:
+        log.warning(
+            "%s=%s: TEST ONLY, runs do not execute worker.training.train",
+            TEST_RUN_FUNCTION_ENV,
+            run_function,
+        )
+    engine = make_engine(url)
+    try:
+        upgrade_to_head(engine)
+        log.info("database %s at head", database_url_for_display(url))
+        worker = Worker(
+            engine,
+            settings,
+            concurrency=args.concurrency,
+            worker_id=args.worker_id,
+            run_function=run_function,
+            exit_when_idle=args.exit_when_idle,
+        )
+        worker.install_signal_handlers()
+        return worker.run()
+    finally:
+        engine.dispose()
