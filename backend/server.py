@@ -75,6 +75,7 @@ class WorkerPool:
         self.restarts = 0
         self.processes: list[subprocess.Popen[bytes]] = []
         self._stopping = threading.Event()
+        self._spawn_lock = threading.Lock()  # no restart can slip in once stopping began
         self._supervisor: threading.Thread | None = None
         self._last_start: list[float] = []
 
@@ -100,21 +101,26 @@ class WorkerPool:
         while not self._stopping.wait(SUPERVISE_INTERVAL_S):
             for index, process in enumerate(self.processes):
                 code = process.poll()
-                if code is None or self._stopping.is_set():
+                if code is None:
                     continue
                 if time.monotonic() - self._last_start[index] < self.restart_delay_s:
                     continue  # crash loop: wait before trying again
-                logger.warning(
-                    "worker %d (pid %d) exited with %s; restarting", index, process.pid, code
-                )
-                self.processes[index] = self._spawn(index)
-                self._last_start[index] = time.monotonic()
-                self.restarts += 1
+                with self._spawn_lock:
+                    if self._stopping.is_set():
+                        return
+                    logger.warning(
+                        "worker %d (pid %d) exited with %s; restarting", index, process.pid, code
+                    )
+                    self.processes[index] = self._spawn(index)
+                    self._last_start[index] = time.monotonic()
+                    self.restarts += 1
 
     def stop(self) -> None:
-        self._stopping.set()
-        if self._supervisor is not None:
-            self._supervisor.join()
+        with self._spawn_lock:
+            self._stopping.set()
+        # The supervisor thread is joined only after the workers are gone: workers it restarted
+        # get SIGTERM from the kernel when it exits (PR_SET_PDEATHSIG is per thread), and that
+        # must not become a second signal.
         for process in self.processes:
             if process.poll() is None:
                 process.send_signal(signal.SIGTERM)
@@ -126,6 +132,8 @@ class WorkerPool:
                 logger.warning("worker pid %d did not stop in time; killing it", process.pid)
                 process.kill()
                 process.wait()
+        if self._supervisor is not None:
+            self._supervisor.join()
 
 
 def _detach_from_terminal_signals() -> None:
@@ -133,7 +141,8 @@ def _detach_from_terminal_signals() -> None:
 
     Ctrl-C in the terminal then reaches only the server, which stops the workers with one
     SIGTERM (a second signal would make a worker drop its run at once). On Linux the kernel
-    sends SIGTERM to the worker if the server dies without stopping it (SIGKILL, crash).
+    sends SIGTERM to the worker when the thread that started it ends, so a server killed
+    without a chance to stop its workers (SIGKILL, crash) does not leave them behind.
     """
     os.setpgid(0, 0)
     if sys.platform.startswith("linux"):
@@ -154,6 +163,7 @@ def serve(
     logging.basicConfig(
         level=log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s"
     )
+    logging.getLogger("alembic").setLevel(logging.WARNING)  # one line per plugin otherwise
     url = settings.resolved_database_url
     logger.info("database %s", database_url_for_display(url))
     try:
@@ -173,7 +183,9 @@ def serve(
         signal.signal(signum, _keep_running_after_signal)
     pool.start()
     try:
-        logger.info("dashboard at http://%s:%d/ with %d worker(s)", host, port, workers)
+        logger.info(
+            "starting the dashboard at http://%s:%d/ with %d worker(s)", host, port, workers
+        )
         server.run()
     finally:
         pool.stop()

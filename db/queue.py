@@ -580,14 +580,28 @@ def fail(engine: Engine, lease: Lease, error: str, *, batch: MetricBatch | None 
     finish(engine, lease, RunStatus.FAILED, error=error, batch=batch)
 
 
-def release(engine: Engine, lease: Lease, reason: str) -> RunStatus:
+def release(
+    engine: Engine, lease: Lease, reason: str, *, batch: MetricBatch | None = None
+) -> RunStatus:
     """Give a running run back to the queue (worker shutdown), fenced; returns the new status.
 
-    The interrupted attempt does not count against ``max_attempts``. A run whose cancel was
-    requested ends ``cancelled`` instead.
+    ``batch``: the interrupted attempt's last records, stored in the same transaction. The
+    attempt does not count against ``max_attempts``. A run whose cancel was requested ends
+    ``cancelled`` instead.
     """
+    batch = batch or MetricBatch()
+    episode_rows, evaluation_rows, trace_rows = _prepare_batch(lease, batch)
     with write_session(engine) as session:
-        cancel_requested, log = _fenced_update(session, lease, {"heartbeat_at": utc_now()})
+        cancel_requested = _store_batch(
+            session,
+            lease,
+            batch,
+            episode_rows,
+            evaluation_rows,
+            trace_rows,
+            {"heartbeat_at": utc_now()},
+        )
+        log = session.execute(select(Run.log).where(Run.id == lease.run_id)).scalar_one()
         status = RunStatus.CANCELLED if cancel_requested else RunStatus.QUEUED
         session.execute(
             update(Run)

@@ -23,7 +23,7 @@ from pathlib import Path
 import pandas as pd
 
 DOCS = Path(__file__).resolve().parent
-RESULTS_DIR = DOCS / "results"
+RESULTS_DIR = DOCS / "results"  # figures and exported CSVs; moves with --output
 
 # Table I of the paper: (return as cost, A_f, E_mpc) per (method, rho_c).
 PAPER_TABLE: dict[str, dict[float, tuple[float, float, float]]] = {
@@ -379,6 +379,8 @@ def main() -> int:
     parser.add_argument("--runs-csv", type=Path, help="An exported runs.csv (traces beside it).")
     parser.add_argument("--output", type=Path, default=DOCS / "results.md")
     args = parser.parse_args()
+    global RESULTS_DIR
+    RESULTS_DIR = args.output.resolve().parent / "results"
     if args.api:
         if args.sweep is None:
             parser.error("--sweep is required with --api")

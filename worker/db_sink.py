@@ -112,6 +112,7 @@ class RunRecorder:
         self.lease_s = lease_s
         self.pending = MetricBatch()
         self.failure: str | None = None  # set by the NaN guard or a malformed message
+        self.discard_records = False  # True when the database refused the pending records
         self.result: RunResultMessage | None = None
         self.child_error: str | None = None
         self.episodes_reported = 0

@@ -42,7 +42,7 @@ from types import FrameType
 from typing import Any
 
 from sqlalchemy import Engine
-from sqlalchemy.exc import SQLAlchemyError
+from sqlalchemy.exc import IntegrityError, SQLAlchemyError
 
 from db.engine import database_url_for_display, make_engine, upgrade_to_head
 from db.queue import (
@@ -359,8 +359,8 @@ class Worker:
             process.start()
         except Exception as error:
             log.exception("run %d: could not start its process", lease.run_id)
-            message = f"could not start the run's process: {error}"
-            self._finalize_safely(lambda: fail(self.engine, lease, message))
+            with contextlib.suppress(LeaseLost, SQLAlchemyError):  # else its lease expires
+                fail(self.engine, lease, f"could not start the run's process: {error}")
             parent_end.close()
             return
         finally:
@@ -423,6 +423,10 @@ class Worker:
         except NonFiniteMetric as error:
             slot.recorder.failure = f"NaN guard: {error}"
             return
+        except IntegrityError as error:
+            slot.recorder.failure = f"could not store the run's records: {error.orig}"
+            slot.recorder.discard_records = True
+            return
         except SQLAlchemyError as error:
             log.error("run %d: write failed (will retry): %s", slot.lease.run_id, error)
             slot.next_write_at = time.monotonic() + DB_RETRY_DELAY_S
@@ -448,11 +452,23 @@ class Worker:
         lease, recorder = slot.lease, slot.recorder
         outcome = "lease lost"
         if not slot.lease_lost:
-            done = self._finalize_safely(lambda: self._write_outcome(slot))
-            if not done:
+            unwritten = recorder.pending  # each outcome is one transaction: all of it or nothing
+            try:
+                outcome = self._write_outcome(slot)
+            except LeaseLost as error:
+                log.warning("%s", error)
+            except IntegrityError as error:
+                # Records the schema refuses (e.g. an episode index reported twice): not
+                # transient, so the run fails instead of retrying the same write forever.
+                recorder.failure = f"could not store the run's records: {error.orig}"
+                recorder.discard_records = True
+                slot.finalize_after = time.monotonic()
+                return
+            except SQLAlchemyError as error:
+                log.error("run %d: final write failed (will retry): %s", lease.run_id, error)
+                recorder.pending = unwritten
                 slot.finalize_after = time.monotonic() + DB_RETRY_DELAY_S
                 return
-            outcome = done
         log.info(
             "run %d attempt %d: %s (%.2f s)",
             lease.run_id,
@@ -467,23 +483,12 @@ class Worker:
         self._next_claim_at = 0.0  # a slot is free: claim at once
         del recorder
 
-    def _finalize_safely(self, action: Any) -> str | None:
-        """Run ``action``; returns its outcome text, "lease lost", or None to retry later."""
-        try:
-            return str(action())
-        except LeaseLost as error:
-            log.warning("%s", error)
-            return "lease lost"
-        except SQLAlchemyError as error:
-            log.error("final write failed (will retry): %s", error)
-            return None
-
     def _write_outcome(self, slot: RunSlot) -> str:
         lease, recorder = slot.lease, slot.recorder
         batch = recorder.take_batch()
         exit_text = describe_exit(slot.process.exitcode)
         if recorder.failure is not None:
-            return self._fail(lease, recorder.failure, batch)
+            return self._fail(lease, recorder.failure, None if recorder.discard_records else batch)
         if slot.stop_reason == "cancel":
             summary = recorder.result.summary if recorder.result else None
             try:
@@ -500,9 +505,8 @@ class Worker:
             return "cancelled"
         result = recorder.result
         if slot.stop_reason == "shutdown" and (result is None or result.stopped_early):
-            recorder.pending = batch
-            recorder.flush()
-            status = release(self.engine, lease, "worker shut down before the run finished")
+            reason = "worker shut down before the run finished"
+            status = release(self.engine, lease, reason, batch=batch)
             return f"released ({status.value})"
         if result is not None:
             artifacts, notes = artifact_rows(result.artifacts, self.settings.data_dir)

@@ -74,3 +74,20 @@ def test_per_agent_builds_a_prioritized_buffer_with_configured_parameters() -> N
     buffer = agent.model.replay_buffer
     assert isinstance(buffer, PrioritizedReplayBuffer)
     assert (buffer.alpha, buffer.beta_start, buffer.beta_steps, buffer.buffer_size) == (0.5, 0.3, 123, 50)
+
+
+def test_epsilon_decays_over_the_configured_steps_whatever_the_budget() -> None:
+    from worker.agents.sb3_agents import DDQNAgent
+
+    hp = validate_hyperparameters("ddqn", {"hidden_sizes": [8], "exploration_steps": 100, "learning_starts": 1000})
+    agent = DDQNAgent(AgentContext(StandInTriggerEnv(), hp, 0, 20))
+    rates: list[float] = []
+
+    def hook(report: object) -> bool:
+        rates.append(agent.model.exploration_rate)  # type: ignore[attr-defined]
+        return True
+
+    agent.learn(400, hook)
+    assert rates[0] == pytest.approx(1.0 - 0.99 / 100, abs=0.011)
+    assert rates[49] == pytest.approx(1.0 - 0.99 * 50 / 100, abs=0.011)
+    assert rates[120] == pytest.approx(0.01)

@@ -12,6 +12,7 @@ import pandas as pd
 import pytest
 from fastapi.testclient import TestClient
 from pandas.api.types import is_numeric_dtype
+from sqlalchemy import Engine
 
 from backend.app import create_app
 from db.engine import make_engine, upgrade_to_head
@@ -37,7 +38,7 @@ def cluster_url() -> Iterator[str]:
 
 
 @pytest.fixture
-def pg_client(cluster_url: str, data_dir: Path) -> Iterator[tuple[TestClient, object]]:
+def pg_client(cluster_url: str, data_dir: Path) -> Iterator[tuple[TestClient, Engine]]:
     url = create_database(cluster_url, f"api_{os.getpid()}_{next(_database_numbers)}")
     engine = make_engine(url)
     upgrade_to_head(engine)
@@ -50,11 +51,11 @@ def pg_client(cluster_url: str, data_dir: Path) -> Iterator[tuple[TestClient, ob
 
 
 @pytest.mark.timeout(120)
-def test_runs_on_postgres(pg_client: tuple[TestClient, object]) -> None:
+def test_runs_on_postgres(pg_client: tuple[TestClient, Engine]) -> None:
     client, engine = pg_client
-    a = store_finished_run(engine, algorithm="ddqn", name="Alpha 100%", tags=("paper",),  # type: ignore[arg-type]
+    a = store_finished_run(engine, algorithm="ddqn", name="Alpha 100%", tags=("paper",),
                            trace_steps=5000)  # fmt: skip
-    b = store_finished_run(engine, algorithm="ppo", name="beta", tags=("x",), seed=1)  # type: ignore[arg-type]
+    b = store_finished_run(engine, algorithm="ppo", name="beta", tags=("x",), seed=1)
     queued = client.post("/api/runs", json={"algorithm": "always", "name": "gamma_1"}).json()["id"]
 
     def ids(query: str) -> list[int]:

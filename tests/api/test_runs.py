@@ -132,6 +132,7 @@ def test_list_filters(client: TestClient, engine: Engine) -> None:
     assert _ids(client.get("/api/runs?rho_c=0.01")) == [ids["queued"], ids["ddqn_a"]]
     assert _ids(client.get("/api/runs?q=BETA")) == [ids["ppo_b"]]
     assert _ids(client.get("/api/runs?q=%25")) == []  # LIKE wildcards are literal
+    assert _ids(client.get("/api/runs?q=a_d")) == []  # ("_" would match the space in "alpha ddqn")
 
 
 def test_list_sorts_by_summary_columns_with_missing_values_last(

@@ -40,7 +40,7 @@ pytestmark = [pytest.mark.browser, pytest.mark.timeout(120)]
 SHORT_EPISODE_S = 4.0  # 20 steps of 0.2 s: the form's scenario section sets it
 SHORT_STEPS = round(SHORT_EPISODE_S / 0.2)
 RUN_DONE_TIMEOUT_MS = 90_000
-LEARNED_STEPS = 3000  # ~30 episodes: long enough to watch it live, short enough for the budget
+LEARNED_STEPS = 2000  # ~20 episodes: long enough to watch it live, short enough for the budget
 
 
 def test_empty_state_offers_new_run_and_table_one(page, server, screenshot) -> None:

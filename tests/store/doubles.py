@@ -33,6 +33,7 @@ KILL_SELF = 4
 HANG = 5  # ignores should_stop, sleeps "forever"
 NAN_TRACE = 6
 WRITE_ARTIFACT = 7
+DUPLICATE_EPISODE = 8  # reports episode index 0 every time
 BEHAVIOURS = {
     OK: "ok",
     RAISE: "raise",
@@ -42,6 +43,7 @@ BEHAVIOURS = {
     HANG: "hang",
     NAN_TRACE: "nan_trace",
     WRITE_ARTIFACT: "artifact",
+    DUPLICATE_EPISODE: "duplicate_episode",
 }
 HANG_S = 3600.0
 TRACE_STEPS = 5
@@ -88,9 +90,8 @@ def scripted(config: RunConfig, sink: TrainingSink, *, output_dir: Path | None =
             time.sleep(HANG_S)
         env_step += TRACE_STEPS
         train_return = math.nan if behaviour == NAN_EPISODE and episode == 1 else -1.0 - episode
-        sink.episode_finished(
-            EpisodeRecord(episode, env_step, train_return, 0.8, 0.05, TRACE_STEPS)
-        )
+        index = 0 if behaviour == DUPLICATE_EPISODE else episode
+        sink.episode_finished(EpisodeRecord(index, env_step, train_return, 0.8, 0.05, TRACE_STEPS))
         sink.evaluation_finished(
             EvaluationRecord(
                 episode,

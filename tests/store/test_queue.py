@@ -11,7 +11,13 @@ import pytest
 from sqlalchemy import Engine, func, inspect, select, text
 
 from db import queries, queue
-from db.engine import make_engine, normalize_url, read_session, upgrade_to_head
+from db.engine import (
+    database_url_for_display,
+    make_engine,
+    normalize_url,
+    read_session,
+    upgrade_to_head,
+)
 from db.models import EpisodeMetric, Run, RunStatus, Trace, utc_now
 from db.traces import decode_trace, encode_trace
 from worker.config import RunConfig
@@ -82,6 +88,8 @@ def test_url_normalisation() -> None:
     assert normalize_url("postgres://u@h/db").drivername == "postgresql+psycopg"
     with pytest.raises(ValueError, match="EMPC_DATABASE_URL"):
         normalize_url("mysql://u@h/db")
+    shown = database_url_for_display("postgresql://user:secret@db.internal/empc")
+    assert "secret" not in shown and "user" in shown
 
 
 def test_enqueue_stores_config_and_filter_columns(engine: Engine) -> None:
@@ -473,3 +481,20 @@ def test_sweep_skips_leases_the_caller_holds(engine: Engine) -> None:
     assert [c.run_id for c in queue.requeue_stalled(engine, now=later, exclude=[(run_id, 99)])] == [
         run_id
     ]
+
+
+def test_migrate_command_upgrades_an_empty_database(db_url: str) -> None:
+    import subprocess
+    import sys
+
+    result = subprocess.run(
+        [sys.executable, "-m", "worker.cli", "migrate", "--database-url", db_url],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert result.returncode == 0, result.stderr
+    assert "schema at head" in result.stdout
+    engine = make_engine(db_url)
+    assert "runs" in inspect(engine).get_table_names()
+    engine.dispose()

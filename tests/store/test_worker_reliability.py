@@ -269,6 +269,7 @@ def test_failing_runs_end_failed_with_readable_errors_and_the_worker_goes_on(
         doubles.NAN_SUMMARY: "NaN guard: summary E_mpc is inf",
         doubles.KILL_SELF: "died with signal SIGKILL before reporting a result",
         doubles.NAN_TRACE: "NaN guard: trace of episode 1: l_y contains NaN or inf",
+        doubles.DUPLICATE_EPISODE: "could not store the run's records",
     }
     failing = {
         behaviour: enqueue_scripted(engine, behaviour, identity=i, episodes=3)

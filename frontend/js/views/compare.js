@@ -82,6 +82,7 @@ export function mount(root, { params }) {
 
   async function load({ quiet = false } = {}) {
     clearTimeout(refreshTimer);
+    document.title = `Compare ${ids.length} run${ids.length === 1 ? "" : "s"} · eMPC dashboard`;
     replaceQuery({ ids });
     csvLink.href = `/api/compare.csv?ids=${ids.join(",")}`;
     csvLink.hidden = !ids.length;

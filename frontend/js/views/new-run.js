@@ -25,6 +25,7 @@ function parseTags(text) {
 }
 
 export function mount(root, { params }) {
+  document.title = "New run · eMPC dashboard";
   let disposed = false;
   replaceChildren(root, h("div", { class: "loading" }, "Loading algorithms…"));
   api.get("/api/algorithms").then(async (catalog) => {

@@ -110,6 +110,7 @@ export function mount(root, { id }) {
   // --- header, alerts, metrics ----------------------------------------------------------
   function renderHeader() {
     titleNode.textContent = run.name || `Run #${run.id}`;
+    document.title = `#${run.id} ${run.status} · eMPC dashboard`;
     const sweepId = runSweepId(run);
     replaceChildren(subtitleNode,
       `#${run.id} · ${runAlgorithm(run)} · ρ_c = ${formatNumber(runRhoC(run))} · seed ${runSeed(run) ?? "–"}`,

@@ -78,6 +78,7 @@ function select(options, value, onchange, label) {
 }
 
 export function mount(root, { params }) {
+  document.title = "Runs · eMPC dashboard";
   const state = readState(params);
   const selected = new Set();
   let runs = [];
@@ -248,7 +249,14 @@ export function mount(root, { params }) {
         "data-sort": column.key,
         "aria-sort": ascending ? "ascending" : descending ? "descending" : "none",
         title: `Sort by ${column.label}`,
+        tabindex: "0",
         onclick: () => toggleSort(column.key),
+        onkeydown: (event) => {
+          if (event.key === "Enter" || event.key === " ") {
+            event.preventDefault();
+            toggleSort(column.key);
+          }
+        },
       }, column.label, h("span", { class: "sort-mark" }, mark));
     });
     return h("thead", {}, h("tr", {}, h("th", {}, selectAll), cells, h("th", {}, "")));
