@@ -24,6 +24,7 @@ from backend.routers import (
     health,
     reproduce,
     run_data,
+    run_files,
     runs,
     sweeps,
 )
@@ -68,7 +69,9 @@ def create_app(settings: ServerSettings | None = None, engine: Engine | None = N
     app.add_middleware(BodySizeLimit, max_body_bytes=settings.max_body_bytes)
 
     # CSV routes first: "/api/runs.csv" must not be taken for a run id.
-    for module in (exports, runs, run_data, sweeps, reproduce, compare, algorithms, health):
+    for module in (
+        exports, runs, run_data, run_files, sweeps, reproduce, compare, algorithms, health,
+    ):  # fmt: skip
         app.include_router(module.router)
     mount_static(app, settings.frontend_dir)
     return app

@@ -6,6 +6,7 @@ from collections.abc import Iterator
 from typing import Annotated
 
 from fastapi import Depends, Path, Request
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy import Engine
 from sqlalchemy.orm import Session
 
@@ -37,8 +38,16 @@ def get_trace_cache(request: Request) -> TraceCache:
     return cache
 
 
+# Declares the scheme in the OpenAPI document; the check itself is ``check_bearer_token``.
+BEARER_SCHEME = HTTPBearer(
+    auto_error=False, description="Required on POST/DELETE when the server has EMPC_API_TOKEN set."
+)
+
+
 def require_token(
-    request: Request, settings: Annotated[ServerSettings, Depends(get_settings)]
+    request: Request,
+    settings: Annotated[ServerSettings, Depends(get_settings)],
+    _credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(BEARER_SCHEME)],
 ) -> None:
     check_bearer_token(request, settings.api_token)
 
@@ -49,5 +58,6 @@ SessionDep = Annotated[Session, Depends(get_db)]
 TraceCacheDep = Annotated[TraceCache, Depends(get_trace_cache)]
 RunId = Annotated[int, Path(ge=1, le=MAX_ID, description="Run id.")]
 SweepId = Annotated[int, Path(ge=1, le=MAX_ID, description="Sweep id.")]
+ArtifactId = Annotated[int, Path(ge=1, le=MAX_ID, description="Artifact id.")]
 # Mutating routes list this in ``dependencies=[...]``.
 TOKEN_REQUIRED = [Depends(require_token)]

@@ -12,6 +12,7 @@ from pydantic import (
     ConfigDict,
     Field,
     PlainSerializer,
+    StringConstraints,
     field_validator,
 )
 
@@ -45,6 +46,7 @@ RunName = Annotated[
 ]
 Tag = Annotated[
     str,
+    StringConstraints(strip_whitespace=True),  # " x " and "x" are one tag; "  " is none
     Field(min_length=1, max_length=TAG_MAX_CHARS, pattern=TAG_PATTERN),
     AfterValidator(_encodable),
 ]

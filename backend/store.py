@@ -132,6 +132,12 @@ class RunFilters:
     rho_c: float | None = None
     text: str | None = None
 
+    def is_empty(self) -> bool:
+        return not (
+            self.statuses or self.algorithms or self.tag or self.text
+            or self.sweep_id is not None or self.rho_c is not None
+        )  # fmt: skip
+
     def apply(self, query: Select[Any], dialect: str = "sqlite") -> Select[Any]:
         if self.statuses:
             query = query.where(Run.status.in_(self.statuses))
@@ -196,20 +202,25 @@ def list_runs(
     """One page of runs and the number of all matches.
 
     The page's ids are found first and the rows loaded after: sorting (id, sort key) pairs is
-    far cheaper than sorting whole rows with their JSON configs (3-4x on 10,000 runs).
+    far cheaper than sorting whole rows with their JSON configs (3-4x on 10,000 runs). With
+    filters, the count rides along as a window function, so the matches are scanned once.
     """
     dialect = session.get_bind().dialect.name
-    total = session.execute(
-        filters.apply(select(func.count()).select_from(Run), dialect)
-    ).scalar_one()
-    page_ids = list(
-        session.scalars(
-            filters.apply(select(Run.id), dialect)
-            .order_by(*order_clause(sort))
-            .limit(limit)
-            .offset(offset)
-        )
-    )
+    ordered = filters.apply(select(Run.id), dialect).order_by(*order_clause(sort))
+    if filters.is_empty():
+        total = session.execute(select(func.count()).select_from(Run)).scalar_one()
+        page_ids = list(session.scalars(ordered.limit(limit).offset(offset)))
+    else:
+        page = session.execute(
+            ordered.add_columns(func.count().over()).limit(limit).offset(offset)
+        ).all()
+        page_ids = [row[0] for row in page]
+        if page:
+            total = page[0][1]
+        else:  # past the end: the window saw no row to report the count on
+            total = session.execute(
+                filters.apply(select(func.count()).select_from(Run), dialect)
+            ).scalar_one()
     rows = {
         run.id: run
         for run in session.scalars(select(Run).options(defer(Run.log)).where(Run.id.in_(page_ids)))

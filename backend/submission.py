@@ -17,6 +17,18 @@ from worker.hyperparams import ALGORITHMS
 SWEEP_GRID_FIELDS = frozenset({"algorithm", "rho_c", "seed", "hyperparameters"})
 
 
+def stored_value_error(error: ValueError) -> HTTPException:
+    """A 422 for a value ``db.queue`` refused; its messages start with the field name."""
+    message = str(error)
+    field, _, detail = message.partition(":")
+    field = field.strip() if detail and " " not in field.strip() else "body"
+    return HTTPException(
+        422,
+        [{"field": field, "loc": ["body", *field.split(".")], "msg": detail.strip() or message,
+          "type": "value_error"}],
+    )  # fmt: skip
+
+
 def default_run_name(config: RunConfig) -> str:
     return f"{config.algorithm} rho_c={config.rho_c:g} seed {config.seed}"
 

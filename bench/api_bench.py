@@ -353,7 +353,7 @@ def render(
         "- The machine was shared with other engineers' work while this ran (see the load average "
         "above): treat the tail as pessimistic.",
         "",
-        "| case | requests | median ms | p95 ms | max ms | p95 target ms | p95 / target | |",
+        "| case | requests | median ms | p95 ms | max ms | p95 target ms | p95 / target | target |",
         "|---|---|---|---|---|---|---|---|",
         *[timing.row() for timing in timings],
         "",

@@ -37,6 +37,7 @@ REQUESTS_PER_S_PER_CLIENT = 10.0
 BATCH_RUNS = 50
 DRAIN_TIMEOUT_S = 120.0
 SAMPLE_INTERVAL_S = 5.0
+WARMUP_S = 60.0
 
 
 def free_port() -> int:
@@ -208,6 +209,8 @@ async def soak(base_url: str, server_pid: int, wal: Path, duration_s: float) -> 
         "final_counts": counts,
         "stuck_runs": counts["queued"] + counts["running"],
         "rss_first_mib": samples[0][1] if samples else float("nan"),
+        # Memory once every process has started and served a while: growth is measured from here.
+        "rss_warm_mib": next((s[1] for s in samples if s[0] - started >= WARMUP_S), float("nan")),
         "rss_last_mib": samples[-1][1] if samples else float("nan"),
         "rss_max_mib": max(s[1] for s in samples) if samples else float("nan"),
         "wal_max_mib": max(s[2] for s in samples) / 2**20 if samples else float("nan"),
@@ -248,7 +251,9 @@ def render(result: dict[str, object], minutes: float) -> str:
         f"| 5xx or transport errors | {result['errors_5xx_or_transport']} |",
         f"| runs submitted / succeeded during load | {result['submitted']} / {result['succeeded_during_load']} |",
         f"| runs per hour | {result['runs_per_hour']:.0f} |",
-        f"| memory (server + workers, RSS) first / max / last | {result['rss_first_mib']:.0f} / {result['rss_max_mib']:.0f} / {result['rss_last_mib']:.0f} MiB |",
+        f"| requests/s achieved vs offered | {result['requests_per_s']:.1f} / {CLIENTS * REQUESTS_PER_S_PER_CLIENT:.0f} |",
+        f"| memory (server + workers + run processes, RSS) at start / after {WARMUP_S:.0f} s / max / end | {result['rss_first_mib']:.0f} / {result['rss_warm_mib']:.0f} / {result['rss_max_mib']:.0f} / {result['rss_last_mib']:.0f} MiB |",
+        f"| memory growth after warm-up | {result['rss_last_mib'] - result['rss_warm_mib']:+.0f} MiB |",
         f"| SQLite WAL size, max | {result['wal_max_mib']:.1f} MiB |",
         f"| final status counts | {result['final_counts']} |",
         f"| stuck runs after drain (must be 0) | {result['stuck_runs']} |",

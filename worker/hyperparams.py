@@ -9,7 +9,7 @@ bounds and a description so the form can be generated from the JSON schema.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Annotated, Any
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -55,7 +55,7 @@ class RandomHyperparameters(Hyperparameters):
 
 
 class NetworkHyperparameters(Hyperparameters):
-    hidden_sizes: list[int] = Field(
+    hidden_sizes: list[Annotated[int, Field(ge=1, le=4096)]] = Field(
         default_factory=lambda: [128, 128, 128],
         min_length=1,
         max_length=8,
@@ -108,7 +108,7 @@ class PERHyperparameters(DDQNHyperparameters):
 
 
 class RecurrentQHyperparameters(DDQNHyperparameters):
-    hidden_sizes: list[int] = Field(
+    hidden_sizes: list[Annotated[int, Field(ge=1, le=4096)]] = Field(
         default_factory=lambda: [128, 128],
         min_length=0,
         max_length=8,
@@ -159,7 +159,7 @@ class PPOHyperparameters(NetworkHyperparameters):
 
 class RecurrentPPOHyperparameters(PPOHyperparameters):
     lstm_hidden_size: int = Field(128, ge=1, le=4096, description="LSTM units (paper 128).")
-    hidden_sizes: list[int] = Field(
+    hidden_sizes: list[Annotated[int, Field(ge=1, le=4096)]] = Field(
         default_factory=lambda: [128, 128],
         min_length=0,
         max_length=8,

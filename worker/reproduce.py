@@ -17,10 +17,12 @@ import sys
 import time
 from collections.abc import Sequence
 
+from sqlalchemy import Engine
+
 from db.engine import make_engine, read_session, upgrade_to_head
 from db.models import Run
 from db.settings import get_settings
-from db.sweeps import PlannedCell, ensure_sweep, sweep_status
+from db.sweeps import PlannedCell, SweepPlan, ensure_sweep, sweep_status
 from worker.config import TABLE_ONE_LEARNERS, TABLE_ONE_RHO_C, table_one_runs
 
 POLL_INTERVAL_S = 1.0
@@ -53,7 +55,7 @@ def sweep_name(budget: str, seeds: int) -> str:
     return f"Reproduce Table I ({budget} budget, {seeds} seed{'s' if seeds != 1 else ''})"
 
 
-def plan_table_one(engine, budget: str, seeds: int):  # type: ignore[no-untyped-def]
+def plan_table_one(engine: Engine, budget: str, seeds: int) -> SweepPlan:
     planned = table_one_runs(budget, seeds)
     cells = [
         PlannedCell(name=p.name, config=p.config.model_dump(mode="json"), tags=p.tags)
@@ -98,7 +100,7 @@ def _print_progress(counts: dict[str, int], started: float) -> None:
     print(line, end="", file=sys.stderr, flush=True)
 
 
-def _summary_rows(engine, run_ids: Sequence[int]) -> list[dict[str, object]]:  # type: ignore[no-untyped-def]
+def _summary_rows(engine: Engine, run_ids: Sequence[int]) -> list[dict[str, object]]:
     with read_session(engine) as session:
         runs = [session.get(Run, run_id) for run_id in run_ids]
         return [

@@ -5,12 +5,13 @@ from __future__ import annotations
 from typing import Annotated
 
 from fastapi import APIRouter, HTTPException, Query, Response
+from sqlalchemy import Engine
 
 from backend.dependencies import TOKEN_REQUIRED, EngineDep, RunId, SessionDep, SettingsDep
 from backend.run_listing import RunListQuery
 from backend.schemas import CloneRequest, Page, RunOut, RunSubmission
 from backend.store import get_run, list_runs, run_out
-from backend.submission import cloned_config, default_run_name
+from backend.submission import cloned_config, default_run_name, stored_value_error
 from db import queue
 from db.engine import read_session
 from db.models import FINISHED_STATUSES, RunStatus
@@ -18,7 +19,7 @@ from db.models import FINISHED_STATUSES, RunStatus
 router = APIRouter(prefix="/api/runs", tags=["runs"])
 
 
-def _read_run(engine: EngineDep, run_id: int) -> RunOut:
+def _read_run(engine: Engine, run_id: int) -> RunOut:
     with read_session(engine) as session:
         return run_out(get_run(session, run_id))
 
@@ -26,12 +27,15 @@ def _read_run(engine: EngineDep, run_id: int) -> RunOut:
 @router.post("", status_code=201, dependencies=TOKEN_REQUIRED, response_model=RunOut)
 def submit_run(submission: RunSubmission, engine: EngineDep) -> RunOut:
     config = submission.run_config()
-    run_id = queue.enqueue(
-        engine,
-        config.model_dump(mode="json"),
-        name=submission.name or default_run_name(config),
-        tags=submission.tags,
-    )
+    try:
+        run_id = queue.enqueue(
+            engine,
+            config.model_dump(mode="json"),
+            name=submission.name or default_run_name(config),
+            tags=submission.tags,
+        )
+    except ValueError as error:
+        raise stored_value_error(error) from None
     return _read_run(engine, run_id)
 
 
@@ -83,12 +87,15 @@ def clone_run(run_id: RunId, engine: EngineDep, request: CloneRequest | None = N
     request = request or CloneRequest()
     source = _read_run(engine, run_id)
     config = cloned_config(source.config, request.overrides)
-    run_id = queue.enqueue(
-        engine,
-        config.model_dump(mode="json"),
-        name=request.name or default_run_name(config),
-        tags=source.tags if request.tags is None else request.tags,
-    )
+    try:
+        run_id = queue.enqueue(
+            engine,
+            config.model_dump(mode="json"),
+            name=request.name or default_run_name(config),
+            tags=source.tags if request.tags is None else request.tags,
+        )
+    except ValueError as error:
+        raise stored_value_error(error) from None
     return _read_run(engine, run_id)
 
 

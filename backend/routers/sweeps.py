@@ -8,9 +8,9 @@ from fastapi import APIRouter, Query
 
 from backend.dependencies import TOKEN_REQUIRED, EngineDep, SessionDep, SettingsDep, SweepId
 from backend.run_listing import DEFAULT_PAGE_SIZE, MAX_PAGE_SIZE
-from backend.schemas import MAX_ID, Page, SweepCreate, SweepCreated, SweepOut
+from backend.schemas import MAX_ID, NAME_MAX_CHARS, Page, SweepCreate, SweepCreated, SweepOut
 from backend.store import get_run, get_sweep, list_sweeps, run_out, sweep_out
-from backend.submission import default_run_name, sweep_configs
+from backend.submission import default_run_name, stored_value_error, sweep_configs
 from db import queue
 from db.engine import read_session
 
@@ -27,14 +27,19 @@ def create_sweep(request: SweepCreate, engine: EngineDep, settings: SettingsDep)
         "base": request.base,
         "hyperparameters": request.hyperparameters,
     }
-    sweep_id, run_ids = queue.enqueue_sweep(
-        engine,
-        request.name,
-        grid,
-        [config.model_dump(mode="json") for config in configs],
-        run_names=[f"{request.name}: {default_run_name(config)}" for config in configs],
-        tags=request.tags,
-    )
+    try:
+        sweep_id, run_ids = queue.enqueue_sweep(
+            engine,
+            request.name,
+            grid,
+            [config.model_dump(mode="json") for config in configs],
+            run_names=[
+                f"{request.name}: {default_run_name(config)}"[:NAME_MAX_CHARS] for config in configs
+            ],
+            tags=request.tags,
+        )
+    except ValueError as error:
+        raise stored_value_error(error) from None
     with read_session(engine) as session:
         return SweepCreated(
             sweep=sweep_out(session, get_sweep(session, sweep_id)),

@@ -88,6 +88,8 @@ def test_epsilon_decays_over_the_configured_steps_whatever_the_budget() -> None:
         return True
 
     agent.learn(400, hook)
-    assert rates[0] == pytest.approx(1.0 - 0.99 / 100, abs=0.011)
-    assert rates[49] == pytest.approx(1.0 - 0.99 * 50 / 100, abs=0.011)
-    assert rates[120] == pytest.approx(0.01)
+    # the hook runs before SB3 updates epsilon, so rates[i] is epsilon after i steps
+    assert rates[1] == pytest.approx(1.0 - 0.99 / 100)
+    assert rates[50] == pytest.approx(1.0 - 0.99 * 50 / 100)
+    assert rates[101] == pytest.approx(0.01)
+    assert rates[-1] == pytest.approx(0.01)

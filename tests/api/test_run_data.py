@@ -215,6 +215,13 @@ def test_sweep_creates_the_grid(client: TestClient) -> None:
     assert client.get("/api/sweeps/999").status_code == 404
 
 
+def test_sweep_with_the_longest_name(client: TestClient) -> None:
+    body = {"name": "n" * 200, "algorithms": ["always"], "rho_c": [0.0], "seeds": [0]}
+    response = client.post("/api/sweeps", json=body)
+    assert response.status_code == 201
+    assert len(response.json()["runs"][0]["name"]) == 200
+
+
 def test_sweep_errors_name_the_field(client: TestClient) -> None:
     base = {"name": "g", "algorithms": ["always"], "rho_c": [0.0], "seeds": [0]}
     cases = [

@@ -57,6 +57,11 @@ def test_submit_returns_the_queued_run_with_resolved_config(client: TestClient) 
     assert client.get(f"/api/runs/{run['id']}").json() == run
 
 
+def test_tags_are_trimmed(client: TestClient) -> None:
+    run = client.post("/api/runs", json={"algorithm": "always", "tags": [" x ", "y"]}).json()
+    assert run["tags"] == ["x", "y"]
+
+
 def test_submit_without_name_gets_a_descriptive_one(client: TestClient) -> None:
     run = client.post("/api/runs", json={"algorithm": "always", "rho_c": 0.01, "seed": 2}).json()
     assert run["name"] == "always rho_c=0.01 seed 2"
@@ -77,6 +82,7 @@ def test_submit_errors_name_the_field(client: TestClient) -> None:
         ({"algorithm": "ddqn", "hyperparameters": {"warp": 1}}, "hyperparameters.warp"),
         ({"algorithm": "always", "hyperparameters": {"x": [1, 1e308]}}, "hyperparameters.x.1"),
         ({"algorithm": "always", "tags": ["a,b"]}, "tags.0"),
+        ({"algorithm": "always", "tags": ["ok", "   "]}, "tags.1"),
         ({"algorithm": "always", "name": "x" * 201}, "name"),
         ({"algorithm": "always", "name": "bad\u0000name"}, "name"),
         ('{"algorithm": "always", "name": "\\ud800"}', "name"),
@@ -154,6 +160,10 @@ def test_list_pages_report_the_total(client: TestClient, engine: Engine) -> None
     page = client.get("/api/runs?limit=2&offset=1&sort=id").json()
     assert page["total"] == 3 and page["limit"] == 2 and page["offset"] == 1
     assert [run["id"] for run in page["items"]] == sorted(ids.values())[1:]
+    filtered = client.get("/api/runs?status=succeeded&limit=1&sort=id").json()
+    assert filtered["total"] == 2 and [r["id"] for r in filtered["items"]] == [ids["ddqn_a"]]
+    past_end = client.get("/api/runs?status=succeeded&offset=10").json()
+    assert past_end["items"] == [] and past_end["total"] == 2
 
 
 def test_list_parameter_errors_name_the_parameter(client: TestClient) -> None:
@@ -287,3 +297,50 @@ def test_delete_running_run_conflicts(client: TestClient, engine: Engine) -> Non
     response = client.delete(f"/api/runs/{run_id}")
     assert response.status_code == 409
     assert client.get(f"/api/runs/{run_id}").status_code == 200
+
+
+def test_unknown_list_parameters_are_rejected(client: TestClient) -> None:
+    response = client.get("/api/runs?stauts=queued")
+    assert response.status_code == 422 and field_of(response) == ["stauts"]
+
+
+# --- log and artifacts -------------------------------------------------------------------
+
+
+def test_log_of_a_run(client: TestClient, engine: Engine) -> None:
+    run_id = queue.enqueue(engine, config_dict())
+    lease = claim_run(engine, run_id)
+    queue.write_batch(engine, lease, queue.MetricBatch(log_lines=["hello", "=world"]), lease_s=60)
+    response = client.get(f"/api/runs/{run_id}/log")
+    assert response.status_code == 200
+    assert response.json() == {"run_id": run_id, "log": "hello\n=world\n"}
+    assert client.get("/api/runs/999/log").status_code == 404
+
+
+def test_artifacts_list_and_download(client: TestClient, engine: Engine, data_dir: Path) -> None:
+    run_id = store_finished_run(engine)
+    other_id = store_finished_run(engine, seed=1)
+    model = data_dir / "artifacts" / f"run-{run_id}" / "attempt-1" / "final.zip"
+    model.parent.mkdir(parents=True)
+    model.write_bytes(b"PK weights")
+    (data_dir.parent / "secret.txt").write_text("outside")
+    with write_session(engine) as session:
+        for kind, path in [("final", str(model.relative_to(data_dir))), ("evil", "../secret.txt"),
+                           ("gone", "artifacts/missing.zip")]:  # fmt: skip
+            session.add(
+                Artifact(run_id=run_id, attempt=1, kind=kind, path=path, size_bytes=10,
+                         sha256="a" * 64, created_at=utc_now())
+            )  # fmt: skip
+    listed = client.get(f"/api/runs/{run_id}/artifacts").json()
+    assert [a["kind"] for a in listed] == ["final", "evil", "gone"]
+    final, evil, gone = listed
+    assert final["url"] == f"/api/runs/{run_id}/artifacts/{final['id']}"
+    download = client.get(final["url"])
+    assert download.status_code == 200 and download.content == b"PK weights"
+    assert download.headers["content-disposition"].startswith("attachment;")
+    assert f"run-{run_id}-final-final.zip" in download.headers["content-disposition"]
+    assert client.get(f"/api/runs/{run_id}/artifacts/{evil['id']}").status_code == 404
+    assert client.get(f"/api/runs/{run_id}/artifacts/{gone['id']}").status_code == 404
+    assert client.get(f"/api/runs/{other_id}/artifacts/{final['id']}").status_code == 404
+    assert client.get(f"/api/runs/{other_id}/artifacts").json() == []
+    assert client.get("/api/runs/999/artifacts").status_code == 404

@@ -17,6 +17,7 @@ from backend.errors import field_name
 from backend.form_schema import form_fields
 from backend.security import token_matches
 from backend.sse import format_event
+from backend.submission import stored_value_error
 from backend.trace_cache import TraceCache
 from worker.config import RunConfig
 from worker.hyperparams import ALGORITHMS
@@ -172,3 +173,13 @@ def test_trace_cache_evicts_least_recently_used_by_bytes() -> None:
         arrays["y"][0] = 1.0  # cached arrays are shared, hence read-only
     huge = cache.get_or_load("huge", lambda: {"y": np.zeros(10_000)})
     assert len(huge["y"]) == 10_000 and cache.size_bytes <= 3 * 800  # too big to keep
+
+
+def test_queue_value_errors_become_422_naming_the_field() -> None:
+    error = stored_value_error(ValueError("tags: at most 32 tags"))
+    assert error.status_code == 422
+    assert error.detail == [
+        {"field": "tags", "loc": ["body", "tags"], "msg": "at most 32 tags", "type": "value_error"}
+    ]
+    vague = stored_value_error(ValueError("something odd happened: x"))
+    assert vague.detail[0]["field"] == "body"  # type: ignore[index]

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import subprocess
 
 import pytest
@@ -52,9 +53,12 @@ def test_always_baseline_runs_end_to_end(engine: Engine, workers: WorkerPool) ->
         150,
         "the baseline runs to finish",
     )
-    commit = subprocess.run(
-        ["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True, text=True
-    ).stdout.strip()
+    in_git = (
+        subprocess.run(
+            ["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True
+        ).returncode
+        == 0
+    )
     for run_id in run_ids:
         run = run_row(engine, run_id)
         assert run.status == "succeeded", run.error
@@ -65,7 +69,15 @@ def test_always_baseline_runs_end_to_end(engine: Engine, workers: WorkerPool) ->
         assert summary["mpc_solves"] == 5.0
         assert summary["cost"] == pytest.approx(-summary["return"])
         assert run.environment is not None
-        assert run.environment["git_commit"] == (commit or "unknown")
+        commit = run.environment["git_commit"]
+        if in_git:  # a commit of this repository (HEAD may have moved on since the run)
+            assert re.fullmatch(r"[0-9a-f]{40}", commit), commit
+            kind = subprocess.run(
+                ["git", "-C", str(ROOT), "cat-file", "-t", commit], capture_output=True, text=True
+            )
+            assert kind.stdout.strip() == "commit"
+        else:
+            assert commit == "unknown"
         assert run.environment["packages"]["casadi"] and run.environment["packages"]["numpy"]
         with read_session(engine) as session:
             episodes = queries.list_episodes(session, run_id)

@@ -6,6 +6,10 @@ steps, reports each training episode, evaluates the greedy policy every
 fixed initial state, with the same ``evaluate`` as the baselines), keeps the best-by-evaluation
 checkpoint, and ends with a final evaluation (``eval_episodes`` deterministic episodes plus
 ``eval_random_episodes`` randomised-start ones) whose means are the run's summary.
+
+``sink.should_stop()`` is asked after every training episode; training then ends at once and the
+final evaluation reports the partial result. SB3's on-policy learners (``ppo``, ``ppo_lstm``)
+collect whole rollouts, so their budget is rounded up to a multiple of ``n_steps``.
 """
 
 from __future__ import annotations
