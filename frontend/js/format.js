@@ -32,6 +32,20 @@ export function formatDuration(seconds) {
   return `${Math.floor(minutes / 60)} h ${minutes % 60} min`;
 }
 
+const BYTE_UNITS = ["B", "KiB", "MiB", "GiB"];
+
+/** 123456 -> "120.6 KiB": file sizes in binary units, one decimal above a KiB. */
+export function formatBytes(bytes) {
+  if (!isFiniteNumber(bytes) || bytes < 0) return "–";
+  let value = bytes;
+  let unit = 0;
+  while (value >= 1024 && unit < BYTE_UNITS.length - 1) {
+    value /= 1024;
+    unit += 1;
+  }
+  return unit === 0 ? `${value} B` : `${value.toFixed(1)} ${BYTE_UNITS[unit]}`;
+}
+
 export function parseTime(value) {
   if (!value) return null;
   // Naive ISO strings from the server are UTC.

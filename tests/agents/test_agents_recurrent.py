@@ -129,3 +129,15 @@ def test_loss_ignores_steps_outside_the_mask() -> None:
     assert changed_loss.item() == loss.item()
     inside = batch.__class__(**{**batch.__dict__, "rewards": np.where(~outside, 1e3, batch.rewards).astype(np.float32)})
     assert agent.sequence_loss(inside)[0].item() > loss.item()
+
+
+def test_per_variant_updates_sequence_priorities_during_training() -> None:
+    hp = validate_hyperparameters("ddqn_lstm_per", {
+        "hidden_sizes": [8], "lstm_hidden_size": 6, "learning_starts": 30, "buffer_size": 200,
+        "sequence_length": 5, "burn_in": 3, "batch_size": 4, "train_freq": 1})
+    agent = RecurrentDDQN(AgentContext(StandInTriggerEnv(10), hp, 0, 10), prioritized=True)
+    agent.learn(80, lambda report: True)
+    assert agent.algorithm == "ddqn_lstm_per" and agent.replay.prioritized
+    stored = agent.replay.tree.priorities()[agent.replay.tree.priorities() > 0]
+    assert len(np.unique(np.round(stored, 8))) > 2  # |TD|-based priorities, not all equal
+    assert agent.replay.beta > hp.per_beta_start

@@ -51,3 +51,17 @@ def test_token_from_settings_is_sent_on_mutating_requests(page, server, screensh
     with page.expect_request(lambda r: "/api/runs?" in r.url and r.method == "GET") as listing:
         page.goto(f"{server.base_url}/#/runs")
     assert "authorization" not in listing.value.headers
+
+
+def test_table_one_panel_asks_for_the_token(page, server) -> None:
+    """The dry run is a POST too: without the token the panel says what is missing."""
+    with page.expect_response(lambda r: "/api/reproduce?dry_run=true" in r.url) as preview:
+        page.goto(f"{server.base_url}/#/new?preset=table1")
+    assert preview.value.status == 401
+    expect(page.locator("#reproduce-count")).to_contain_text("Set the API token in Settings")
+    with page.expect_response(
+        lambda r: r.url.endswith("/api/reproduce") and r.request.method == "POST"
+    ) as response:
+        page.click("#submit-reproduce")
+    assert response.value.status == 401
+    expect(page.locator("#reproduce-error")).to_contain_text("API token")

@@ -7,6 +7,7 @@ runs are added and later tests use them.
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import re
 from pathlib import Path
@@ -41,6 +42,18 @@ SHORT_EPISODE_S = 4.0  # 20 steps of 0.2 s: the form's scenario section sets it
 SHORT_STEPS = round(SHORT_EPISODE_S / 0.2)
 RUN_DONE_TIMEOUT_MS = 90_000
 LEARNED_STEPS = 2000  # ~20 episodes: long enough to watch it live, short enough for the budget
+# len(worker.config.table_one_runs(budget, seeds)): per rho_c one always, three periodic, nine
+# threshold runs and six learners x seeds.
+TABLE_ONE_RUNS_PAPER_3_SEEDS = 93
+TABLE_ONE_RUNS_SHORT_1_SEED = 57
+TABLE_ONE_SHORT_NAME = "Reproduce Table I (short budget, 1 seed)"
+CHECKPOINT_RUN = {
+    "algorithm": "ddqn",
+    "total_steps": 300,
+    "scenario": {"episode_duration_s": SHORT_EPISODE_S},
+    "hyperparameters": {"hidden_sizes": [16], "learning_starts": 50},
+    "name": "ddqn checkpoints",
+}
 
 
 def test_empty_state_offers_new_run_and_table_one(page, server, screenshot) -> None:
@@ -72,13 +85,36 @@ def test_validation_error_from_the_api_is_shown_beside_the_field(page, server, s
     assert httpx.get(f"{server.base_url}/api/runs").json()["total"] == 0
 
 
-def test_table_one_preset_fills_the_sweep_grid(page, server) -> None:
+def test_table_one_panel_counts_the_runs_without_queueing(page, server, screenshot) -> None:
     page.goto(f"{server.base_url}/#/new")
-    page.click("#preset-table1")
-    expect(page.locator("#run-count")).to_contain_text("7 algorithms × 3 ρ_c × 1 seed = 21 runs")
-    checked = page.locator("#sweep-algorithms input:checked")
-    expect(checked).to_have_count(7)
-    expect(page.locator("#submit-run")).to_have_text("Queue 21 runs")
+    with page.expect_response(lambda r: "/api/reproduce?dry_run=true" in r.url) as preview:
+        page.click("#preset-table1")
+    assert preview.value.request.post_data_json == {"budget": "paper", "seeds": 3}
+    expect(page.locator("#new-run-form")).to_be_hidden()
+    expect(page).to_have_url(re.compile(r"#/new\?preset=table1$"))
+    expect(page.locator("#reproduce-count")).to_have_text(
+        f"{TABLE_ONE_RUNS_PAPER_3_SEEDS} runs will be queued (new sweep)."
+    )
+    expect(page.locator("#submit-reproduce")).to_have_text(
+        f"Queue {TABLE_ONE_RUNS_PAPER_3_SEEDS} runs"
+    )
+    page.click('#reproduce-budget [data-budget="short"]')
+    page.fill("#reproduce-seeds", "1")
+    expect(page.locator("#reproduce-count")).to_have_text(
+        f"{TABLE_ONE_RUNS_SHORT_1_SEED} runs will be queued (new sweep)."
+    )
+    expect(page.locator("#reproduce-sweep-name")).to_have_text(TABLE_ONE_SHORT_NAME)
+    page.fill("#reproduce-seeds", "0")
+    expect(page.locator('[data-field="seeds"] .field-error')).to_have_text("between 1 and 100")
+    expect(page.locator("#submit-reproduce")).to_be_disabled()
+    page.fill("#reproduce-seeds", "1")
+    expect(page.locator("#submit-reproduce")).to_be_enabled()
+    screenshot(page, "new-run-reproduce.png")
+    # The dry runs wrote nothing; Sweep mode brings the ordinary form back.
+    assert httpx.get(f"{server.base_url}/api/runs").json()["total"] == 0
+    page.get_by_role("button", name="Sweep", exact=True).click()
+    expect(page.locator("#new-run-form")).to_be_visible()
+    expect(page.locator("#reproduce-panel")).to_be_hidden()
 
 
 def test_submit_a_run_from_the_form_and_watch_it_finish(page, server, screenshot) -> None:
@@ -163,6 +199,39 @@ def test_live_training_curves_update_while_running(page, server, screenshot) -> 
     )
 
 
+def test_model_checkpoints_are_listed_and_download(page, server, screenshot) -> None:
+    run = submit_run(server.base_url, CHECKPOINT_RUN)
+    page.goto(f"{server.base_url}/#/runs/{run['id']}")
+    expect(page.locator(".page-head .badge")).to_have_attribute(
+        "data-status", "succeeded", timeout=RUN_DONE_TIMEOUT_MS
+    )
+    listed = httpx.get(f"{server.base_url}/api/runs/{run['id']}/artifacts").json()
+    assert {"final", "best"} <= {artifact["kind"] for artifact in listed}
+    rows = page.locator("#artifacts-table tbody tr")
+    expect(rows).to_have_count(len(listed))
+    for artifact in listed:
+        row = page.locator(f'#artifacts-table tbody tr[data-kind="{artifact["kind"]}"]')
+        expect(row.locator("td").nth(2)).to_have_text(artifact["sha256"][:12])
+        expect(row.locator("td").nth(1)).to_contain_text(re.compile(r"^\d+(\.\d)? (B|KiB|MiB)$"))
+    final = next(artifact for artifact in listed if artifact["kind"] == "final")
+    final_link = f'#artifacts-table a[data-artifact-id="{final["id"]}"]'
+    with page.expect_download() as download:
+        page.click(final_link)
+    saved = Path(download.value.path())
+    assert hashlib.sha256(saved.read_bytes()).hexdigest() == final["sha256"]
+    assert saved.stat().st_size == final["size_bytes"]
+    assert download.value.suggested_filename.startswith(f"run-{run['id']}-final")
+    page.locator("#artifacts").scroll_into_view_if_needed()
+    screenshot(page, "run-detail-checkpoints.png")
+
+
+def test_baseline_run_says_it_has_no_checkpoint(page, server) -> None:
+    baseline = httpx.get(f"{server.base_url}/api/runs", params={"algorithm": "always"}).json()
+    run_id = baseline["items"][0]["id"]  # the form's smoke run, finished
+    page.goto(f"{server.base_url}/#/runs/{run_id}")
+    expect(page.locator("#artifacts-empty")).to_contain_text("saved no model checkpoint")
+
+
 def test_cancel_a_running_run_from_its_page(page, server, screenshot) -> None:
     run = submit_run(
         server.base_url,
@@ -219,7 +288,10 @@ def baseline_runs(server: ServerProcess) -> list[dict[str, Any]]:
 def test_filter_and_sort_the_runs_table(page, server, baseline_runs, screenshot) -> None:
     page.goto(f"{server.base_url}/#/runs")
     table = "#runs-table"
-    expect(page.locator(f"{table} tbody tr")).to_have_count(6)
+    # The form's smoke run, ddqn live, ddqn checkpoints, the cancelled one, the three baselines.
+    every_run = 7
+    assert httpx.get(f"{server.base_url}/api/runs").json()["total"] == every_run
+    expect(page.locator(f"{table} tbody tr")).to_have_count(every_run)
 
     page.select_option("select[name=algorithm]", "random")
     expect(page.locator(f"{table} tbody tr")).to_have_count(2)
@@ -232,17 +304,17 @@ def test_filter_and_sort_the_runs_table(page, server, baseline_runs, screenshot)
     expect(page.locator(f"{table} tbody tr .badge")).to_have_attribute("data-status", "cancelled")
 
     page.select_option("select[name=status]", "")
-    expect(page.locator(f"{table} tbody tr")).to_have_count(6)
+    expect(page.locator(f"{table} tbody tr")).to_have_count(every_run)
     page.fill("input[type=search]", "smoke")
     expect(page.locator(f"{table} tbody tr")).to_have_count(1)
     expect(page.locator(f"{table} tbody tr td.name")).to_contain_text("browser smoke")
     page.fill("input[type=search]", "")
-    expect(page.locator(f"{table} tbody tr")).to_have_count(6)
+    expect(page.locator(f"{table} tbody tr")).to_have_count(every_run)
     page.click(f"{table} td.name .tag")  # the only tagged run: "browser smoke"
     expect(page.locator(f"{table} tbody tr")).to_have_count(1)
     expect(page.locator("#tag-filter")).to_contain_text("tag: browser")
     page.click("#tag-filter button")
-    expect(page.locator(f"{table} tbody tr")).to_have_count(6)
+    expect(page.locator(f"{table} tbody tr")).to_have_count(every_run)
 
     page.click(f'{table} th[data-sort="rho_c"]')
     expect(page.locator(f'{table} th[data-sort="rho_c"]')).to_have_attribute(
@@ -475,3 +547,69 @@ def test_submit_a_sweep_and_see_its_runs(page, server) -> None:
     page.wait_for_url(re.compile(r"#/compare\?ids="))
     assert sorted(int(x) for x in page.url.split("ids=")[1].split(",")) == created
     expect(page.locator("#compare-runs tbody tr")).to_have_count(4)
+
+
+def test_reproduce_table_one_queues_then_resumes_the_sweep(page, server, screenshot) -> None:
+    """The panel calls POST /api/reproduce (as `empc reproduce`); a second submit resumes."""
+    page.goto(f"{server.base_url}/#/new?preset=table1")
+    page.click('#reproduce-budget [data-budget="short"]')
+    page.fill("#reproduce-seeds", "1")
+    expect(page.locator("#submit-reproduce")).to_have_text(
+        f"Queue {TABLE_ONE_RUNS_SHORT_1_SEED} runs"
+    )
+    with page.expect_response(
+        lambda r: r.url.endswith("/api/reproduce") and r.request.method == "POST"
+    ) as response:
+        page.click("#submit-reproduce")
+    assert response.value.status == 201, response.value.text()
+    assert response.value.request.post_data_json == {"budget": "short", "seeds": 1}
+    created = response.value.json()
+    sweep_id = created["sweep"]["id"]
+    assert created["sweep"]["name"] == TABLE_ONE_SHORT_NAME
+    assert len(created["created"]) == TABLE_ONE_RUNS_SHORT_1_SEED
+    try:
+        page.wait_for_url(re.compile(rf"#/runs\?sweep_id={sweep_id}$"))
+        expect(page.locator(".toast").last).to_have_text(
+            f"Sweep #{sweep_id}: {TABLE_ONE_RUNS_SHORT_1_SEED} runs queued"
+        )
+        expect(page.locator(".page-head .subtitle")).to_have_text(
+            f"{TABLE_ONE_RUNS_SHORT_1_SEED} runs match"
+        )
+        expect(page.locator("select[name=sweep]")).to_have_value(str(sweep_id))
+        listed = httpx.get(
+            f"{server.base_url}/api/runs", params={"sweep_id": sweep_id, "limit": 200}
+        ).json()
+        algorithms = {run["algorithm"] for run in listed["items"]}
+        assert {"always", "periodic", "threshold", "ddqn", "ppo_lstm"} <= algorithms
+
+        # Again: the dry run sees the sweep, the submit keeps every run and says so.
+        page.goto(f"{server.base_url}/#/new?preset=table1")
+        page.click('#reproduce-budget [data-budget="short"]')
+        page.fill("#reproduce-seeds", "1")
+        expect(page.locator("#reproduce-count")).to_have_text(
+            f"Sweep #{sweep_id} exists: 0 new, 0 requeued, {TABLE_ONE_RUNS_SHORT_1_SEED} kept "
+            f"of {TABLE_ONE_RUNS_SHORT_1_SEED} runs."
+        )
+        expect(page.locator("#submit-reproduce")).to_have_text("Resume (nothing to queue)")
+        screenshot(page, "new-run-reproduce-resume.png")
+        with page.expect_response(
+            lambda r: r.url.endswith("/api/reproduce") and r.request.method == "POST"
+        ) as again:
+            page.click("#submit-reproduce")
+        assert again.value.status == 200
+        assert again.value.json()["created"] == [] and again.value.json()["requeued"] == []
+        page.wait_for_url(re.compile(rf"#/runs\?sweep_id={sweep_id}$"))
+        expect(page.locator(".toast").last).to_have_text(
+            f"Sweep #{sweep_id} resumed: 0 new, 0 requeued, {TABLE_ONE_RUNS_SHORT_1_SEED} kept"
+        )
+    finally:
+        # The grid is hours of work for the one embedded worker: stop it.
+        for run_id in created["created"]:
+            httpx.post(f"{server.base_url}/api/runs/{run_id}/cancel", timeout=10.0)
+    statuses = {
+        run["status"]
+        for run in httpx.get(
+            f"{server.base_url}/api/runs", params={"sweep_id": sweep_id, "limit": 200}
+        ).json()["items"]
+    }
+    assert statuses <= {"cancelled", "running", "succeeded"}, statuses

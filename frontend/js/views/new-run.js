@@ -1,22 +1,15 @@
 // New run / sweep form, generated from GET /api/algorithms. Sweep mode takes lists
-// (algorithms × rho_c × seeds) and shows the run count; "Reproduce Table I" fills the paper's
-// grid. Validation errors from the API appear beside the field they name.
+// (algorithms × rho_c × seeds) and shows the run count; "Reproduce Table I" swaps the form for
+// the panel of reproduce-panel.js (POST /api/reproduce, the sweep `empc reproduce` queues).
+// Validation errors from the API appear beside the field they name.
 import { ApiError, ServerUnreachable, api } from "../api.js";
 import { h, replaceChildren, toast } from "../dom.js";
 import { buildField, getPath, setFieldError, setPath } from "../fields.js";
 import { navigate, replaceQuery } from "../router.js";
 import { parseNumberList } from "../stats.js";
+import { buildReproducePanel } from "./reproduce-panel.js";
 
 const MAX_SWEEP_RUNS = 500; // the API's cap (docs/api.md)
-
-// Table I of the paper: its seven columns, its three rho_c rows, P = 50 m (the default).
-export const TABLE_ONE_PRESET = {
-  algorithms: ["threshold", "lstdq", "sac", "ddqn", "ddqn_lstm_per", "ppo", "ppo_lstm"],
-  rho_c: "0, 0.001, 0.01",
-  seeds: "0",
-  name: "Table I",
-  tags: "table1",
-};
 
 const SECTION_OF_PREFIX = { scenario: "Scenario", mpc: "MPC" };
 
@@ -52,17 +45,17 @@ function renderForm(root, catalog, params, source) {
   const byName = Object.fromEntries(algorithms.map((a) => [a.name, a]));
   const configFields = (catalog.run_config && catalog.run_config.fields) || [];
   const fieldsByPath = Object.fromEntries(configFields.map((f) => [f.name, f]));
-  const state = { mode: params.get("mode") === "sweep" || params.get("preset") === "table1" ? "sweep" : "single" };
+  const state = { mode: params.get("preset") === "table1" ? "table1" : params.get("mode") === "sweep" ? "sweep" : "single" };
   const controls = new Map(); // field path -> control from buildField
   const hyperControls = new Map(); // algorithm -> Map(name -> control)
 
   // --- mode switch and preset ---------------------------------------------------------
   const singleButton = h("button", { class: "btn", type: "button", "aria-pressed": "true", onclick: () => setMode("single") }, "Single run");
   const sweepButton = h("button", { class: "btn", type: "button", "aria-pressed": "false", onclick: () => setMode("sweep") }, "Sweep");
-  const presetButton = h("button", { class: "btn", type: "button", id: "preset-table1", title: "7 algorithms × ρ_c ∈ {0, 0.001, 0.01}, P = 50 m, paper budgets", onclick: applyTableOnePreset }, "Reproduce Table I");
+  const presetButton = h("button", { class: "btn", type: "button", "aria-pressed": "false", id: "preset-table1", title: "The paper's Table I grid, as `empc reproduce` queues it", onclick: () => setMode("table1") }, "Reproduce Table I");
   const head = h("div", { class: "page-head" },
-    h("div", {}, h("h1", {}, source ? `New run from #${source.id}` : "New run"), h("div", { class: "subtitle" }, "Queue one run, or a sweep over algorithms × ρ_c × seeds.")),
-    h("div", { class: "actions" }, h("div", { class: "btn-group", role: "group", "aria-label": "Mode" }, singleButton, sweepButton), presetButton));
+    h("div", {}, h("h1", {}, source ? `New run from #${source.id}` : "New run"), h("div", { class: "subtitle" }, "Queue one run, a sweep over algorithms × ρ_c × seeds, or the paper's Table I grid.")),
+    h("div", { class: "actions" }, h("div", { class: "btn-group", role: "group", "aria-label": "Mode" }, singleButton, sweepButton, presetButton)));
 
   // --- single-run identity ------------------------------------------------------------
   const algorithmSelect = h("select", { id: "f-algorithm", name: "algorithm" },
@@ -117,15 +110,12 @@ function renderForm(root, catalog, params, source) {
   const totalSteps = controls.get("total_steps");
 
   const hyperHost = h("div", { id: "hyperparameters" });
-  const presetNote = h("div", { class: "alert alert-info", hidden: true, id: "preset-note" },
-    "Table I preset: the paper's seven algorithms × ρ_c ∈ {0, 0.001, 0.01}, path period P = 50 m; each algorithm gets its paper budget (50k steps off-policy, 100k on-policy) unless you set one. Expect hours of CPU time for the whole grid.");
   const formError = h("div", { class: "alert alert-error form-error", role: "alert", hidden: true, id: "form-error" });
   const submitButton = h("button", { class: "btn btn-primary", type: "submit", id: "submit-run" }, "Queue run");
 
   const form = h("form", { class: "card", id: "new-run-form", novalidate: true, onsubmit: onSubmit },
     formError,
     h("div", { class: "card-body" },
-      presetNote,
       h("section", { class: "form-section" }, h("h3", {}, "Run"), singleIdentity, sweepIdentity),
       h("section", { class: "form-section" }, h("div", { class: "form-grid" }, nameField, tagsField)),
       h("section", { class: "form-section" }, h("h3", {}, "Budget and evaluation"), h("div", { class: "form-grid" }, sections.Budget)),
@@ -136,6 +126,7 @@ function renderForm(root, catalog, params, source) {
         h("details", { class: "advanced", id: "advanced-mpc" }, h("summary", {}, "MPC (horizon, weights, bounds, solver)"), h("div", { class: "form-grid" }, sections.MPC)))),
     h("div", { class: "form-footer" }, runCount, h("span", { class: "spacer" }), h("a", { class: "btn btn-ghost", href: "#/runs" }, "Cancel"), submitButton));
 
+  let reproducePanel = null; // built on first use: it asks the server for a dry run
   replaceChildren(root, head, form);
 
   // --- behaviour ----------------------------------------------------------------------
@@ -200,6 +191,14 @@ function renderForm(root, catalog, params, source) {
     state.mode = mode;
     singleButton.setAttribute("aria-pressed", String(mode === "single"));
     sweepButton.setAttribute("aria-pressed", String(mode === "sweep"));
+    presetButton.setAttribute("aria-pressed", String(mode === "table1"));
+    form.hidden = mode === "table1";
+    if (mode === "table1" && !reproducePanel) root.appendChild(reproducePanel = buildReproducePanel());
+    if (reproducePanel) reproducePanel.hidden = mode !== "table1";
+    if (mode === "table1") {
+      replaceQuery({ preset: "table1" });
+      return;
+    }
     singleIdentity.hidden = mode !== "single";
     sweepIdentity.hidden = mode !== "sweep";
     nameInput.placeholder = mode === "single" ? "automatic" : "sweep name";
@@ -214,7 +213,6 @@ function renderForm(root, catalog, params, source) {
       runCount.textContent = "1 run";
       runCount.classList.remove("field-error");
       submitButton.textContent = "Queue run";
-      presetNote.hidden = true;
       renderHyperparameters();
     } else {
       if (totalSteps && !rhoList.input.value && !seedList.input.value) totalSteps.write("");
@@ -227,20 +225,6 @@ function renderForm(root, catalog, params, source) {
       onSweepChange();
     }
     replaceQuery({ mode: mode === "sweep" ? "sweep" : "" });
-  }
-
-  function applyTableOnePreset() {
-    setMode("sweep");
-    for (const box of algorithmChecks.querySelectorAll("input")) box.checked = TABLE_ONE_PRESET.algorithms.includes(box.value);
-    rhoList.input.value = TABLE_ONE_PRESET.rho_c;
-    seedList.input.value = TABLE_ONE_PRESET.seeds;
-    nameInput.value = TABLE_ONE_PRESET.name;
-    tagsInput.value = TABLE_ONE_PRESET.tags;
-    if (totalSteps) totalSteps.write("");
-    const period = controls.get("scenario.path_period_m");
-    if (period) period.write(50);
-    presetNote.hidden = false;
-    onSweepChange();
   }
 
   function clearErrors() {
@@ -417,5 +401,4 @@ function renderForm(root, catalog, params, source) {
     setMode("single");
     loadFromRun(source);
   }
-  if (params.get("preset") === "table1") applyTableOnePreset();
 }

@@ -5,6 +5,7 @@ import { h, replaceChildren, toast } from "../dom.js";
 import {
   ACTIVE_STATUSES,
   TERMINAL_STATUSES,
+  formatBytes,
   formatDuration,
   formatNumber,
   formatPercent,
@@ -42,6 +43,8 @@ export function mount(root, { id }) {
   let redrawTimer = null;
   let traceTimer = null;
   let traceLoading = false;
+  let artifacts = null; // GET /api/runs/{id}/artifacts: the current attempt's checkpoint files
+  let artifactsLoading = false;
 
   replaceChildren(root, h("div", { class: "loading" }, `Loading run #${id}…`));
 
@@ -94,7 +97,7 @@ export function mount(root, { id }) {
       plotCell("Path: l_x vs l_y with the reference", plotPath),
       h("div", { class: "grid-2" }, plotCell("Inputs: torque T_f and steering β_f", plotInputs), plotCell(["MPC solve time per trigger ", solveMeta], plotSolves))));
 
-  const downloadsNode = h("div", { class: "downloads" });
+  const downloadsNode = h("div", { id: "downloads" }); // CSV buttons above the checkpoint list
   const configNode = h("div", {});
   const environmentNode = h("div", {});
   const infoRow = h("div", { class: "grid-2" },
@@ -203,15 +206,42 @@ export function mount(root, { id }) {
       h("a", { class: "btn", href: `/api/runs/${run.id}/episodes.csv`, download: "", id: "download-episodes" }, "Episodes CSV"),
       trace ? h("a", { class: "btn", href: `/api/runs/${run.id}/trace.csv?episode=${trace.episode}`, download: "", id: "download-trace" }, "Trace CSV") : null,
     ];
-    // Checkpoints: listed on the run (as [{kind, url}] or {kind: url}) when the API offers them.
-    const artifacts = Array.isArray(run.artifacts)
-      ? run.artifacts.map((a) => [a.kind, a.url || a.href])
-      : Object.entries(run.artifacts || {});
-    const checkpoints = artifacts.filter(([, url]) => typeof url === "string" && url.startsWith("/"));
-    for (const [kind, url] of checkpoints) links.push(h("a", { class: "btn", href: url, download: "" }, `Checkpoint (${kind})`));
-    const note = checkpoints.length ? null
-      : h("p", { class: "field-help", style: { margin: "8px 0 0" } }, "No model checkpoint is available for this run.");
-    replaceChildren(downloadsNode, h("div", { class: "downloads" }, links), note);
+    replaceChildren(downloadsNode, h("div", { class: "downloads" }, links), checkpointList());
+  }
+
+  // Model checkpoints ("final", "best", ...) of the run's current attempt, one row per file.
+  function checkpointList() {
+    const heading = h("h3", { class: "downloads-heading" }, "Model checkpoints");
+    if (artifacts === null) return h("div", { id: "artifacts" }, heading, h("p", { class: "field-help downloads-note" }, "Loading…"));
+    if (!artifacts.length) {
+      const note = ACTIVE_STATUSES.has(run.status)
+        ? "None yet: learners save theirs during and after training."
+        : "This run saved no model checkpoint (baselines have no model).";
+      return h("div", { id: "artifacts" }, heading, h("p", { class: "field-help downloads-note", id: "artifacts-empty" }, note));
+    }
+    const rows = artifacts.map((artifact) => h("tr", { "data-kind": artifact.kind },
+      h("td", {}, artifact.kind),
+      h("td", { class: "num" }, formatBytes(artifact.size_bytes)),
+      h("td", { class: "mono", title: `SHA-256 ${artifact.sha256}` }, String(artifact.sha256).slice(0, 12)),
+      h("td", { class: "actions" }, h("a", { class: "btn btn-small", href: artifact.url, download: "", "data-artifact-id": artifact.id }, "Download"))));
+    return h("div", { id: "artifacts" }, heading,
+      h("div", { class: "table-wrap" }, h("table", { class: "data compact", id: "artifacts-table" },
+        h("thead", {}, h("tr", {}, h("th", {}, "Kind"), h("th", { class: "num" }, "Size"), h("th", {}, "SHA-256"), h("th", {}, ""))),
+        h("tbody", {}, rows))));
+  }
+
+  async function loadArtifacts() {
+    if (artifactsLoading) return;
+    artifactsLoading = true;
+    try {
+      artifacts = await api.get(`/api/runs/${id}/artifacts`);
+    } catch (error) {
+      if (!(error instanceof ServerUnreachable)) console.warn("artifacts", error);
+      return; // keep what was shown; the banner reports an outage
+    } finally {
+      artifactsLoading = false;
+    }
+    if (!disposed) renderDownloads();
   }
 
   // {"torch": "2.13.0", "numpy": "2.4.6"} -> "torch 2.13.0, numpy 2.4.6" (readable, wraps).
@@ -362,6 +392,7 @@ export function mount(root, { id }) {
     if (disposed) return;
     drawTrace();
     renderDownloads();
+    if (ACTIVE_STATUSES.has(run.status)) loadArtifacts(); // a "best" checkpoint follows evaluations
   }
 
   function scheduleTraceRefresh() {
@@ -403,6 +434,7 @@ export function mount(root, { id }) {
       renderConfig();
       renderEnvironment();
       renderDownloads();
+      loadArtifacts();
     }
   }
 
@@ -416,6 +448,7 @@ export function mount(root, { id }) {
       renderMetrics();
       renderAlerts();
       loadTrace();
+      loadArtifacts();
     }).catch(() => {
       /* the server went away: the banner shows it and the view re-renders when it is back */
     });
@@ -570,6 +603,7 @@ export function mount(root, { id }) {
     applyRun(run);
     renderConfig();
     renderEnvironment();
+    loadArtifacts();
     drawTraining();
     drawTrace();
     await loadTrace();

@@ -1,0 +1,166 @@
+// "Reproduce Table I": the same sweep as `empc reproduce`, through POST /api/reproduce. Pick the
+// budget and the seeds; a dry run (?dry_run=true) counts what a submit would queue, including
+// whether the named sweep already exists (then a submit resumes it: finished runs are kept,
+// failed and cancelled ones queued again). After the submit the runs table shows the sweep.
+import { ApiError, ServerUnreachable, api } from "../api.js";
+import { debounce, h, replaceChildren, toast } from "../dom.js";
+import { navigate } from "../router.js";
+
+const DEFAULT_SEEDS = 3; // the endpoint's and the CLI's default
+const MAX_SEEDS = 100;
+const PREVIEW_DELAY_MS = 250; // typing "12" asks for one preview, not two
+
+function plural(count, word) {
+  return `${count} ${word}${count === 1 ? "" : "s"}`;
+}
+
+/** "0 new, 2 requeued, 55 kept": what a submit did (arrays of ids) or would do (counts). */
+export function describeResumeCounts(created, requeued, kept) {
+  return `${created} new, ${requeued} requeued, ${kept} kept`;
+}
+
+function parseSeeds(text) {
+  const value = String(text).trim();
+  if (!/^\d+$/.test(value)) return { error: "a whole number of seeds" };
+  const seeds = Number(value);
+  if (seeds < 1 || seeds > MAX_SEEDS) return { error: `between 1 and ${MAX_SEEDS}` };
+  return { seeds };
+}
+
+export function buildReproducePanel() {
+  const state = { budget: "paper", preview: null, previewSerial: 0 };
+
+  const budgetButtons = ["paper", "short"].map((budget) => h("button", {
+    class: "btn", type: "button", "data-budget": budget, "aria-pressed": String(budget === state.budget),
+    onclick: () => setBudget(budget),
+  }, budget));
+  const budgetHelp = h("span", { class: "field-help", id: "reproduce-budget-help" });
+  const budgetField = h("div", { class: "field", "data-field": "budget" },
+    h("span", { class: "field-label" }, "Training budget"),
+    h("div", { class: "btn-group", role: "group", "aria-label": "Training budget", id: "reproduce-budget" }, budgetButtons),
+    budgetHelp, h("span", { class: "field-error", hidden: true }));
+
+  const seedsInput = h("input", { type: "number", id: "reproduce-seeds", name: "seeds", min: 1, max: MAX_SEEDS, step: 1, value: DEFAULT_SEEDS, oninput: onSeedsInput });
+  const seedsError = h("span", { class: "field-error", hidden: true });
+  const seedsField = h("div", { class: "field", "data-field": "seeds" },
+    h("label", { for: "reproduce-seeds" }, h("span", { class: "field-label" }, "Seeds")), seedsInput,
+    h("span", { class: "field-help" }, "Per learner and ρ_c (seeds 0 … n−1); the deterministic baselines run once."),
+    seedsError);
+
+  const sweepNameNode = h("div", { class: "mono", id: "reproduce-sweep-name" });
+  const planNode = h("span", { class: "summary", id: "reproduce-count" }, "Counting runs…");
+  const formError = h("div", { class: "alert alert-error form-error", role: "alert", hidden: true, id: "reproduce-error" });
+  const submitButton = h("button", { class: "btn btn-primary", type: "submit", id: "submit-reproduce", disabled: true }, "Queue Table I");
+
+  const panel = h("form", { class: "card", id: "reproduce-panel", novalidate: true, onsubmit: onSubmit },
+    h("div", { class: "card-head" }, h("h2", {}, "Reproduce Table I"), h("span", { class: "muted" }, "same sweep as empc reproduce")),
+    formError,
+    h("div", { class: "card-body" },
+      h("p", { class: "muted", style: { margin: "0 0 16px", maxWidth: "72ch" } },
+        "Queues the paper's grid as one named sweep: the always baseline, periodic triggering every 2, 3 and 5 steps, "
+        + "the threshold baseline calibrated over nine thresholds, and the six learners (lstdq, sac, ddqn, ddqn_lstm_per, ppo, ppo_lstm) × seeds, "
+        + "each for ρ_c ∈ {0, 0.001, 0.01}, P = 50 m. Submitting again resumes the sweep: queued, running and finished runs are kept, failed and cancelled ones are queued again."),
+      h("div", { class: "form-grid" }, budgetField, seedsField,
+        h("div", { class: "field", style: { gridColumn: "span 2" } }, h("span", { class: "field-label" }, "Sweep"), sweepNameNode))),
+    h("div", { class: "form-footer" }, planNode, h("span", { class: "spacer" }),
+      h("a", { class: "btn btn-ghost", href: "#/runs" }, "Cancel"), submitButton));
+
+  const requestPreviewSoon = debounce(requestPreview, PREVIEW_DELAY_MS);
+
+  function setBudget(budget) {
+    state.budget = budget;
+    for (const button of budgetButtons) button.setAttribute("aria-pressed", String(button.dataset.budget === budget));
+    budgetHelp.textContent = budget === "paper"
+      ? "Each learner's paper budget: 50,000 env steps off-policy, 100,000 on-policy. Hours of CPU time."
+      : "A smoke version: 300 env steps per learner, to check the grid end to end in minutes.";
+    requestPreview();
+  }
+
+  function onSeedsInput() {
+    const parsed = parseSeeds(seedsInput.value);
+    showSeedsError(parsed.error || null);
+    if (parsed.error) {
+      state.preview = null;
+      planNode.textContent = "Give the number of seeds.";
+      submitButton.disabled = true;
+      return;
+    }
+    requestPreviewSoon();
+  }
+
+  function showSeedsError(message) {
+    seedsError.hidden = !message;
+    seedsError.textContent = message || "";
+    if (message) seedsInput.setAttribute("aria-invalid", "true");
+    else seedsInput.removeAttribute("aria-invalid");
+  }
+
+  function currentBody() {
+    const parsed = parseSeeds(seedsInput.value);
+    return parsed.error ? null : { budget: state.budget, seeds: parsed.seeds };
+  }
+
+  async function requestPreview() {
+    const body = currentBody();
+    if (!body) return;
+    const serial = ++state.previewSerial; // only the latest answer is shown
+    submitButton.disabled = true;
+    planNode.textContent = "Counting runs…";
+    try {
+      const preview = await api.post("/api/reproduce?dry_run=true", body);
+      if (serial !== state.previewSerial) return;
+      state.preview = preview;
+      renderPreview(preview);
+    } catch (error) {
+      if (serial !== state.previewSerial) return;
+      state.preview = null;
+      submitButton.textContent = "Queue Table I";
+      submitButton.disabled = false; // a submit reports the same trouble beside the form
+      planNode.textContent = error instanceof ApiError && error.status === 401
+        ? "Set the API token in Settings (top right) to count and queue the runs."
+        : error instanceof ServerUnreachable ? "The server is not reachable." : `Cannot count the runs: ${error.message}`;
+    }
+  }
+
+  function renderPreview(preview) {
+    sweepNameNode.textContent = preview.name;
+    if (preview.sweep_id === null) {
+      planNode.textContent = `${plural(preview.planned, "run")} will be queued (new sweep).`;
+      submitButton.textContent = `Queue ${plural(preview.planned, "run")}`;
+    } else {
+      const toQueue = preview.new + preview.requeued;
+      replaceChildren(planNode, "Sweep ",
+        h("a", { href: `#/runs?sweep_id=${preview.sweep_id}` }, `#${preview.sweep_id}`),
+        ` exists: ${describeResumeCounts(preview.new, preview.requeued, preview.kept)} of ${preview.planned} runs.`);
+      submitButton.textContent = toQueue ? `Resume: queue ${plural(toQueue, "run")}` : "Resume (nothing to queue)";
+    }
+    submitButton.disabled = false;
+  }
+
+  async function onSubmit(event) {
+    event.preventDefault();
+    formError.hidden = true;
+    const body = currentBody();
+    if (!body) return;
+    submitButton.disabled = true;
+    try {
+      const result = await api.post("/api/reproduce", body);
+      const counts = describeResumeCounts(result.created.length, result.requeued.length, result.kept.length);
+      toast(result.created.length && !result.kept.length && !result.requeued.length
+        ? `Sweep #${result.sweep.id}: ${plural(result.created.length, "run")} queued`
+        : `Sweep #${result.sweep.id} resumed: ${counts}`);
+      navigate(`/runs?sweep_id=${result.sweep.id}`);
+    } catch (error) {
+      submitButton.disabled = false;
+      if (!(error instanceof ApiError || error instanceof ServerUnreachable)) throw error;
+      const message = error instanceof ServerUnreachable ? "The server is not reachable; nothing was queued."
+        : error.status === 401 ? "Not authorised: set the API token in Settings (top right)." : error.message;
+      if (error instanceof ApiError && error.fieldErrors.seeds) showSeedsError(error.fieldErrors.seeds);
+      formError.hidden = false;
+      replaceChildren(formError, h("strong", {}, "The server rejected the request. "), message);
+    }
+  }
+
+  setBudget(state.budget);
+  return panel;
+}

@@ -1,0 +1,50 @@
+"""``POST /api/reproduce?dry_run=true``: the counts a submit would produce, nothing written."""
+
+from __future__ import annotations
+
+from fastapi.testclient import TestClient
+
+from worker.config import table_one_runs
+
+SHORT_ONE_SEED = {"budget": "short", "seeds": 1}
+
+
+def test_dry_run_counts_a_new_grid_without_writing(client: TestClient) -> None:
+    planned = len(table_one_runs("short", 1))
+    preview = client.post("/api/reproduce", params={"dry_run": "true"}, json=SHORT_ONE_SEED)
+    assert preview.status_code == 200
+    assert preview.json() == {
+        "dry_run": True,
+        "name": "Reproduce Table I (short budget, 1 seed)",
+        "sweep_id": None,
+        "planned": planned,
+        "new": planned,
+        "requeued": 0,
+        "kept": 0,
+    }
+    assert client.get("/api/runs").json()["total"] == 0
+    assert client.get("/api/sweeps").json()["total"] == 0
+    more_seeds = client.post("/api/reproduce?dry_run=true", json={"budget": "paper", "seeds": 2})
+    assert more_seeds.json()["planned"] == len(table_one_runs("paper", 2)) > planned
+
+
+def test_dry_run_after_submit_counts_kept_and_requeued_runs(client: TestClient) -> None:
+    created = client.post("/api/reproduce", json=SHORT_ONE_SEED).json()
+    cancelled_id = created["created"][0]
+    assert client.post(f"/api/runs/{cancelled_id}/cancel").status_code == 200
+
+    preview = client.post("/api/reproduce?dry_run=true", json=SHORT_ONE_SEED).json()
+    planned = len(created["created"])
+    assert preview["sweep_id"] == created["sweep"]["id"]
+    assert (preview["new"], preview["requeued"], preview["kept"]) == (0, 1, planned - 1)
+    assert client.get(f"/api/runs/{cancelled_id}").json()["status"] == "cancelled"  # untouched
+
+    resumed = client.post("/api/reproduce", json=SHORT_ONE_SEED).json()
+    assert resumed["requeued"] == [cancelled_id] and len(resumed["kept"]) == planned - 1
+
+
+def test_dry_run_validates_the_body_like_a_submit(client: TestClient) -> None:
+    response = client.post("/api/reproduce?dry_run=true", json={"seeds": 0})
+    assert response.status_code == 422 and response.json()["detail"][0]["field"] == "seeds"
+    response = client.post("/api/reproduce?dry_run=maybe", json=SHORT_ONE_SEED)
+    assert response.status_code == 422 and response.json()["detail"][0]["field"] == "dry_run"
