@@ -140,4 +140,4 @@ def test_per_variant_updates_sequence_priorities_during_training() -> None:
     assert agent.algorithm == "ddqn_lstm_per" and agent.replay.prioritized
     stored = agent.replay.tree.priorities()[agent.replay.tree.priorities() > 0]
     assert len(np.unique(np.round(stored, 8))) > 2  # |TD|-based priorities, not all equal
-    assert agent.replay.beta > hp.per_beta_start
+    assert agent.replay.beta > agent.replay.beta_start
