@@ -68,7 +68,9 @@ def percentile(values: list[float], fraction: float) -> float:
 
 
 def throughput(algorithm: str, steps: int) -> dict[str, Any]:
-    config = RunConfig(algorithm=algorithm, total_steps=steps, rho_c=0.01, eval_every_episodes=100_000)
+    config = RunConfig(
+        algorithm=algorithm, total_steps=steps, rho_c=0.01, eval_every_episodes=100_000
+    )
     sink = TimingSink()
     started = time.perf_counter()
     result = train(config, sink)
@@ -168,11 +170,19 @@ def render(rows: list[dict[str, Any]], full: list[dict[str, Any]], info: str, no
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=3000, help="Env steps per throughput measurement.")
+    parser.add_argument(
+        "--steps", type=int, default=3000, help="Env steps per throughput measurement."
+    )
     parser.add_argument("--algorithms", nargs="*", default=list(LEARNED), choices=LEARNED)
-    parser.add_argument("--full-fraction", type=float, default=1.0,
-                        help="Fraction of the paper budget to run for the full-run figures (0 skips them).")
-    parser.add_argument("--note", default="", help="Free text for the report (e.g. machine contention).")
+    parser.add_argument(
+        "--full-fraction",
+        type=float,
+        default=1.0,
+        help="Fraction of the paper budget to run for the full-run figures (0 skips them).",
+    )
+    parser.add_argument(
+        "--note", default="", help="Free text for the report (e.g. machine contention)."
+    )
     parser.add_argument("--no-write", action="store_true")
     args = parser.parse_args()
     import torch
@@ -184,15 +194,20 @@ def main() -> int:
     for algorithm in args.algorithms:
         row = throughput(algorithm, args.steps)
         rows.append(row)
-        print(f"{algorithm}: {row['steps_per_s']:.0f} steps/s (p95 episode {row['p95_episode_s']:.3f} s)",
-              flush=True)
+        print(
+            f"{algorithm}: {row['steps_per_s']:.0f} steps/s (p95 episode {row['p95_episode_s']:.3f} s)",
+            flush=True,
+        )
     full = []
     if args.full_fraction > 0:
         for algorithm, budget, _ in FULL_RUNS:
             run = full_run(algorithm, budget, min(1.0, args.full_fraction))
             full.append(run)
-            print(f"{algorithm}: {run['measured_steps']} steps in {run['measured_s']:.1f} s -> "
-                  f"{run['full_s'] / 60:.2f} min for {run['budget']}", flush=True)
+            print(
+                f"{algorithm}: {run['measured_steps']} steps in {run['measured_s']:.1f} s -> "
+                f"{run['full_s'] / 60:.2f} min for {run['budget']}",
+                flush=True,
+            )
     text = render(rows, full, info, args.note)
     if not args.no_write:
         OUTPUT.parent.mkdir(parents=True, exist_ok=True)

@@ -21,7 +21,9 @@ class StandInTriggerEnv(gym.Env):
 
     def __init__(self, episode_steps: int = 20, rho_c: float = 0.01, drift: float = 0.3) -> None:
         self.action_space = gym.spaces.Discrete(2)
-        self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(OBSERVATION_SIZE,), dtype=np.float32)
+        self.observation_space = gym.spaces.Box(
+            -np.inf, np.inf, shape=(OBSERVATION_SIZE,), dtype=np.float32
+        )
         self.episode_steps = episode_steps
         self.rho_c = rho_c
         self.drift = drift
@@ -37,7 +39,9 @@ class StandInTriggerEnv(gym.Env):
         observation[8] = 0.0  # the plan's predicted lateral position
         return observation
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict]:
         super().reset(seed=seed)
         self._error = float(self.np_random.normal(0.0, 0.1))
         self._step = 0

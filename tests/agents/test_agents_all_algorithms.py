@@ -25,18 +25,51 @@ TRAIN_STEPS = 300
 
 # Small networks and short schedules so that every algorithm updates within TRAIN_STEPS.
 TINY_HYPERPARAMETERS: dict[str, dict[str, Any]] = {
-    "ddqn": {"hidden_sizes": [16, 16], "learning_starts": 50, "buffer_size": 500,
-             "target_update_interval": 50, "exploration_steps": 200},
-    "ddqn_per": {"hidden_sizes": [16, 16], "learning_starts": 50, "buffer_size": 500,
-                 "target_update_interval": 50, "exploration_steps": 200, "per_beta_steps": 300},
-    "ddqn_lstm": {"hidden_sizes": [16], "lstm_hidden_size": 8, "learning_starts": 50, "buffer_size": 500,
-                  "sequence_length": 5, "burn_in": 3, "batch_size": 4, "target_update_interval": 50,
-                  "exploration_steps": 200},
-    "ddqn_lstm_per": {"hidden_sizes": [16], "lstm_hidden_size": 8, "learning_starts": 50,
-                      "buffer_size": 500, "sequence_length": 5, "burn_in": 3, "batch_size": 4,
-                      "target_update_interval": 50, "exploration_steps": 200},
+    "ddqn": {
+        "hidden_sizes": [16, 16],
+        "learning_starts": 50,
+        "buffer_size": 500,
+        "target_update_interval": 50,
+        "exploration_steps": 200,
+    },
+    "ddqn_per": {
+        "hidden_sizes": [16, 16],
+        "learning_starts": 50,
+        "buffer_size": 500,
+        "target_update_interval": 50,
+        "exploration_steps": 200,
+        "per_beta_steps": 300,
+    },
+    "ddqn_lstm": {
+        "hidden_sizes": [16],
+        "lstm_hidden_size": 8,
+        "learning_starts": 50,
+        "buffer_size": 500,
+        "sequence_length": 5,
+        "burn_in": 3,
+        "batch_size": 4,
+        "target_update_interval": 50,
+        "exploration_steps": 200,
+    },
+    "ddqn_lstm_per": {
+        "hidden_sizes": [16],
+        "lstm_hidden_size": 8,
+        "learning_starts": 50,
+        "buffer_size": 500,
+        "sequence_length": 5,
+        "burn_in": 3,
+        "batch_size": 4,
+        "target_update_interval": 50,
+        "exploration_steps": 200,
+    },
     "ppo": {"hidden_sizes": [16, 16], "n_steps": 100, "batch_size": 50, "n_epochs": 2},
-    "ppo_lstm": {"hidden_sizes": [16], "lstm_hidden_size": 8, "n_steps": 100, "batch_size": 50, "n_epochs": 2},
+    "ppo_lstm": {
+        "hidden_sizes": [16],
+        "lstm_hidden_size": 8,
+        "n_steps": 100,
+        "batch_size": 50,
+        "n_epochs": 2,
+    },
     "sac": {"hidden_sizes": [16, 16], "learning_starts": 50, "buffer_size": 500},
     "lstdq": {"batch_episodes": 2, "exploration_steps": 200},
 }
@@ -103,7 +136,9 @@ def test_same_seed_same_training(name: str) -> None:
     first, first_reports = _train(name, seed=5)
     second, second_reports = _train(name, seed=5)
     assert [r.action for r in first_reports] == [r.action for r in second_reports]
-    assert _greedy_actions(LearnedTriggerPolicy(first)) == _greedy_actions(LearnedTriggerPolicy(second))
+    assert _greedy_actions(LearnedTriggerPolicy(first)) == _greedy_actions(
+        LearnedTriggerPolicy(second)
+    )
 
 
 def test_hook_returning_false_stops_training() -> None:

@@ -46,13 +46,28 @@ def test_train_uses_the_double_q_target(prioritized: bool) -> None:
     name = "ddqn_per" if prioritized else "ddqn"
     kwargs: dict[str, Any] = {}
     if prioritized:
-        kwargs = {"replay_buffer_class": PrioritizedReplayBuffer, "replay_buffer_kwargs": {"seed": 0}}
-    model = DoubleDQN("MlpPolicy", env, learning_rate=0.0, gamma=0.5, batch_size=8, buffer_size=10,
-                      policy_kwargs={"net_arch": [4]}, seed=0, device="cpu", **kwargs)
+        kwargs = {
+            "replay_buffer_class": PrioritizedReplayBuffer,
+            "replay_buffer_kwargs": {"seed": 0},
+        }
+    model = DoubleDQN(
+        "MlpPolicy",
+        env,
+        learning_rate=0.0,
+        gamma=0.5,
+        batch_size=8,
+        buffer_size=10,
+        policy_kwargs={"net_arch": [4]},
+        seed=0,
+        device="cpu",
+        **kwargs,
+    )
     model.set_logger(configure(None, [""]))
     observation = np.zeros((1, 12), dtype=np.float32)
     assert model.replay_buffer is not None
-    model.replay_buffer.add(observation, observation, np.array([[0]]), np.array([0.0]), np.array([False]), [{}])
+    model.replay_buffer.add(
+        observation, observation, np.array([[0]]), np.array([0.0]), np.array([False]), [{}]
+    )
     _set_constant_q(model.q_net, [1.0, 0.0])
     _set_constant_q(model.q_net_target, [0.2, 5.0])
     model.train(gradient_steps=1, batch_size=8)
@@ -62,24 +77,41 @@ def test_train_uses_the_double_q_target(prioritized: bool) -> None:
     if prioritized:
         buffer = model.replay_buffer
         assert isinstance(buffer, PrioritizedReplayBuffer)
-        assert buffer.tree.priorities(np.array([0]))[0] == pytest.approx((0.9 + 1e-5) ** 0.6, rel=1e-5)
+        assert buffer.tree.priorities(np.array([0]))[0] == pytest.approx(
+            (0.9 + 1e-5) ** 0.6, rel=1e-5
+        )
     assert name in ("ddqn", "ddqn_per")
 
 
 def test_per_agent_builds_a_prioritized_buffer_with_configured_parameters() -> None:
-    hp = validate_hyperparameters("ddqn_per", {"hidden_sizes": [8], "per_alpha": 0.5, "per_beta_start": 0.3,
-                                               "per_beta_steps": 123, "buffer_size": 50})
+    hp = validate_hyperparameters(
+        "ddqn_per",
+        {
+            "hidden_sizes": [8],
+            "per_alpha": 0.5,
+            "per_beta_start": 0.3,
+            "per_beta_steps": 123,
+            "buffer_size": 50,
+        },
+    )
     agent = PrioritizedDDQNAgent(AgentContext(StandInTriggerEnv(), hp, 0, 20))
     assert isinstance(agent.model, DoubleDQN)
     buffer = agent.model.replay_buffer
     assert isinstance(buffer, PrioritizedReplayBuffer)
-    assert (buffer.alpha, buffer.beta_start, buffer.beta_steps, buffer.buffer_size) == (0.5, 0.3, 123, 50)
+    assert (buffer.alpha, buffer.beta_start, buffer.beta_steps, buffer.buffer_size) == (
+        0.5,
+        0.3,
+        123,
+        50,
+    )
 
 
 def test_epsilon_decays_over_the_configured_steps_whatever_the_budget() -> None:
     from worker.agents.sb3_agents import DDQNAgent
 
-    hp = validate_hyperparameters("ddqn", {"hidden_sizes": [8], "exploration_steps": 100, "learning_starts": 1000})
+    hp = validate_hyperparameters(
+        "ddqn", {"hidden_sizes": [8], "exploration_steps": 100, "learning_starts": 1000}
+    )
     agent = DDQNAgent(AgentContext(StandInTriggerEnv(), hp, 0, 20))
     rates: list[float] = []
 

@@ -47,7 +47,9 @@ def tiny_config(algorithm: str, **overrides: Any) -> RunConfig:
 
 @pytest.mark.timeout(120)
 @pytest.mark.parametrize("algorithm", sorted(TINY_HYPERPARAMETERS))
-def test_trains_reports_and_checkpoints_reproduce_the_evaluation(algorithm: str, tmp_path: Path) -> None:
+def test_trains_reports_and_checkpoints_reproduce_the_evaluation(
+    algorithm: str, tmp_path: Path
+) -> None:
     config = tiny_config(algorithm)
     sink = MemorySink()
     result = train(config, sink, output_dir=tmp_path)
@@ -72,17 +74,33 @@ def test_trains_reports_and_checkpoints_reproduce_the_evaluation(algorithm: str,
     assert not list(tmp_path.glob("*.partial*"))
 
     # Loading the final checkpoint reproduces the final evaluation exactly.
-    deterministic = evaluate(load_trained_policy(config, Path(result.artifacts["final"])), config,
-                             episodes=1, seed=config.seed)
-    randomised = evaluate(load_trained_policy(config, Path(result.artifacts["final"])), config, episodes=1,
-                          seed=config.seed + 1_000_003, randomize_initial_state=True)
+    deterministic = evaluate(
+        load_trained_policy(config, Path(result.artifacts["final"])),
+        config,
+        episodes=1,
+        seed=config.seed,
+    )
+    randomised = evaluate(
+        load_trained_policy(config, Path(result.artifacts["final"])),
+        config,
+        episodes=1,
+        seed=config.seed + 1_000_003,
+        randomize_initial_state=True,
+    )
     episodes = [deterministic.episodes[0], randomised.episodes[0]]
-    assert float(np.mean([e.return_ for e in episodes])) == pytest.approx(result.summary["return"], abs=0, rel=1e-12)
+    assert float(np.mean([e.return_ for e in episodes])) == pytest.approx(
+        result.summary["return"], abs=0, rel=1e-12
+    )
     assert float(np.mean([e.A_f for e in episodes])) == result.summary["A_f"]
     np.testing.assert_array_equal(deterministic.episodes[0].trace["a"], final.trace["a"])
     np.testing.assert_array_equal(deterministic.episodes[0].trace["l_y"], final.trace["l_y"])
     # ... and the best checkpoint is the best evaluation seen
-    best = evaluate(load_trained_policy(config, Path(result.artifacts["best"])), config, episodes=1, seed=config.seed)
+    best = evaluate(
+        load_trained_policy(config, Path(result.artifacts["best"])),
+        config,
+        episodes=1,
+        seed=config.seed,
+    )
     deterministic_returns = [e.eval_return for e in sink.evaluations[:-1]] + [deterministic.return_]
     assert best.return_ == pytest.approx(max(deterministic_returns), rel=1e-12)
 
@@ -93,7 +111,9 @@ def test_same_seed_gives_same_evaluation_metrics(algorithm: str) -> None:
     config = tiny_config(algorithm, eval_random_episodes=0)
     first = train(config, MemorySink())
     second = train(config, MemorySink())
-    assert {k: first.summary[k] for k in DETERMINISTIC_METRICS} == {k: second.summary[k] for k in DETERMINISTIC_METRICS}
+    assert {k: first.summary[k] for k in DETERMINISTIC_METRICS} == {
+        k: second.summary[k] for k in DETERMINISTIC_METRICS
+    }
     other_seed = train(tiny_config(algorithm, eval_random_episodes=0, seed=2), MemorySink())
     assert other_seed.summary["mpc_solves"] >= 1  # sanity: also ran
 
@@ -122,9 +142,25 @@ def test_training_uses_one_torch_thread() -> None:
 def test_empc_run_trains_a_learned_algorithm() -> None:
     hyperparameters = json.dumps(TINY_HYPERPARAMETERS["ddqn_per"])
     completed = subprocess.run(
-        [sys.executable, "-m", "worker.cli", "run", "--algorithm", "ddqn_per", "--rho-c", "0.01",
-         "--steps", "300", "--hyperparameters", hyperparameters, "--json"],
-        capture_output=True, text=True, timeout=110, cwd=Path(__file__).resolve().parents[2],
+        [
+            sys.executable,
+            "-m",
+            "worker.cli",
+            "run",
+            "--algorithm",
+            "ddqn_per",
+            "--rho-c",
+            "0.01",
+            "--steps",
+            "300",
+            "--hyperparameters",
+            hyperparameters,
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=110,
+        cwd=Path(__file__).resolve().parents[2],
     )
     assert completed.returncode == 0, completed.stderr
     summary = json.loads(completed.stdout.strip().splitlines()[-1])

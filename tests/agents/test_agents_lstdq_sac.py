@@ -23,8 +23,16 @@ def test_features_follow_the_paper_layout() -> None:
 
 def test_terminal_batch_solves_to_minimum_norm_regression() -> None:
     observations = np.array([[2.0], [1.0]])
-    weights = lstdq_solve(observations, np.array([1, 0]), np.array([3.0, -1.0]), observations,
-                          np.array([1.0, 1.0]), np.zeros(4), gamma=0.9, ridge=1e-9)
+    weights = lstdq_solve(
+        observations,
+        np.array([1, 0]),
+        np.array([3.0, -1.0]),
+        observations,
+        np.array([1.0, 1.0]),
+        np.zeros(4),
+        gamma=0.9,
+        ridge=1e-9,
+    )
     # Q(2, 1) = 2 w0 + w3 = 3 and Q(1, 0) = w1 + w2 = -1 with the smallest ||w||
     np.testing.assert_allclose(weights, [6 / 5, -1 / 2, -1 / 2, 3 / 5], atol=1e-6)
 
@@ -33,8 +41,16 @@ def test_self_loop_solves_to_the_discounted_value() -> None:
     observation = np.array([[1.0]])
     previous = np.array([0.0, 0.0, 0.0, 1.0])  # greedy next action: trigger
     assert greedy_actions(previous, observation).tolist() == [1]
-    weights = lstdq_solve(observation, np.array([1]), np.array([-1.0]), observation, np.array([0.0]),
-                          previous, gamma=0.9, ridge=1e-9)
+    weights = lstdq_solve(
+        observation,
+        np.array([1]),
+        np.array([-1.0]),
+        observation,
+        np.array([0.0]),
+        previous,
+        gamma=0.9,
+        ridge=1e-9,
+    )
     q_trigger = lstdq_features(observation, np.array([1])) @ weights
     assert q_trigger[0] == pytest.approx(-1.0 / (1.0 - 0.9), rel=1e-6)  # Q = r + gamma Q
 
@@ -74,7 +90,13 @@ def test_critic_targets_are_expectations_over_the_next_policy() -> None:
 def test_temperature_rises_when_the_policy_is_too_certain() -> None:
     agent = _sac()
     _set_constant_output(agent.actor, [0.0, 5.0])  # entropy ~0.04, far below 0.7 log 2
-    batch = (th.zeros(8, 12), th.zeros(8, 1, dtype=th.long), th.zeros(8, 1), th.zeros(8, 12), th.zeros(8, 1))
+    batch = (
+        th.zeros(8, 12),
+        th.zeros(8, 1, dtype=th.long),
+        th.zeros(8, 1),
+        th.zeros(8, 12),
+        th.zeros(8, 1),
+    )
     before = agent.alpha
     stats = agent.update(batch)
     assert stats["entropy"] < agent.target_entropy

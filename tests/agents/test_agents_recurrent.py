@@ -18,14 +18,22 @@ HIDDEN = 2
 
 
 def _filled_replay(lengths: list[int], prioritized: bool = False) -> SequenceReplay:
-    replay = SequenceReplay(100, 12, 3, HIDDEN, BURN_IN, SEQUENCE, np.random.default_rng(0), prioritized=prioritized)
+    replay = SequenceReplay(
+        100, 12, 3, HIDDEN, BURN_IN, SEQUENCE, np.random.default_rng(0), prioritized=prioritized
+    )
     for episode, length in enumerate(lengths):
         replay.start_episode(np.array([episode * 100, 0, 0], dtype=np.float32))
         for t in range(length):
             hidden = np.full(HIDDEN, 0.0 if t == 0 else episode * 100 + t, dtype=np.float32)
             next_observation = np.array([episode * 100 + t + 1, 0, 0], dtype=np.float32)
-            replay.add(hidden, -hidden, action=t % 2, reward=float(t), next_observation=next_observation,
-                       terminated=False)
+            replay.add(
+                hidden,
+                -hidden,
+                action=t % 2,
+                reward=float(t),
+                next_observation=next_observation,
+                terminated=False,
+            )
     return replay
 
 
@@ -44,7 +52,9 @@ def test_windows_have_the_configured_length_and_burn_in() -> None:
         episode_length = lengths[episodes[i]]
         # observations are the episode's steps s, s+1, ... (the first is step s's observation)
         valid = min(window + 1, episode_length + 1 - s)
-        np.testing.assert_array_equal(batch.observations[i, :valid, 0] % 100, np.arange(s, s + valid))
+        np.testing.assert_array_equal(
+            batch.observations[i, :valid, 0] % 100, np.arange(s, s + valid)
+        )
         # the loss covers exactly steps t .. t+SEQUENCE-1 inside the episode
         trained = np.nonzero(batch.loss_mask[i])[0] + s
         np.testing.assert_array_equal(trained, np.arange(t, min(t + SEQUENCE, episode_length)))
@@ -68,20 +78,38 @@ def test_prioritized_sequences_follow_their_priorities() -> None:
 
 
 def test_starting_a_new_episode_evicts_the_slot_it_reuses() -> None:
-    replay = SequenceReplay(24, 12, 3, HIDDEN, BURN_IN, SEQUENCE, np.random.default_rng(0))  # 2 slots
+    replay = SequenceReplay(
+        24, 12, 3, HIDDEN, BURN_IN, SEQUENCE, np.random.default_rng(0)
+    )  # 2 slots
     for episode in range(3):
         replay.start_episode(np.array([episode * 100, 0, 0], dtype=np.float32))
         for t in range(5):
-            replay.add(np.zeros(HIDDEN), np.zeros(HIDDEN), 0, 0.0,
-                       np.array([episode * 100 + t + 1, 0, 0], dtype=np.float32), False)
+            replay.add(
+                np.zeros(HIDDEN),
+                np.zeros(HIDDEN),
+                0,
+                0.0,
+                np.array([episode * 100 + t + 1, 0, 0], dtype=np.float32),
+                False,
+            )
     batch = replay.sample(300)
     assert set((batch.observations[:, 0, 0] // 100).astype(int).tolist()) == {1, 2}
 
 
 def _agent(seed: int = 0) -> RecurrentDDQN:
-    hp = validate_hyperparameters("ddqn_lstm", {
-        "hidden_sizes": [8], "lstm_hidden_size": 6, "learning_starts": 30, "buffer_size": 200,
-        "sequence_length": 5, "burn_in": 3, "batch_size": 4, "train_freq": 1})
+    hp = validate_hyperparameters(
+        "ddqn_lstm",
+        {
+            "hidden_sizes": [8],
+            "lstm_hidden_size": 6,
+            "learning_starts": 30,
+            "buffer_size": 200,
+            "sequence_length": 5,
+            "burn_in": 3,
+            "batch_size": 4,
+            "train_freq": 1,
+        },
+    )
     return RecurrentDDQN(AgentContext(StandInTriggerEnv(10), hp, seed, 10), prioritized=False)
 
 
@@ -90,7 +118,9 @@ def test_hidden_state_is_zero_at_every_episode_start_and_carried_otherwise() -> 
     agent.learn(100, lambda report: True)
     stored = agent.replay.lengths > 0
     assert stored.sum() == 10
-    assert np.all(agent.replay.hidden_h[stored, 0] == 0.0) and np.all(agent.replay.hidden_c[stored, 0] == 0.0)
+    assert np.all(agent.replay.hidden_h[stored, 0] == 0.0) and np.all(
+        agent.replay.hidden_c[stored, 0] == 0.0
+    )
     assert np.all(np.abs(agent.replay.hidden_h[stored, 1:]).sum(axis=2) > 0)
     assert agent.updates > 0
     policy = LearnedTriggerPolicy(agent)
@@ -113,7 +143,9 @@ def test_acting_step_by_step_equals_the_training_unroll() -> None:
         acting_q.append(q)
         observation, *_ = env.step(int(np.argmax(q)))
     with th.no_grad():
-        unrolled, _ = agent.q_net(th.as_tensor(np.array(observations)).unsqueeze(0))  # zero state at start
+        unrolled, _ = agent.q_net(
+            th.as_tensor(np.array(observations)).unsqueeze(0)
+        )  # zero state at start
     np.testing.assert_allclose(unrolled[0].numpy(), np.array(acting_q), rtol=1e-5, atol=1e-6)
 
 
@@ -123,18 +155,32 @@ def test_loss_ignores_steps_outside_the_mask() -> None:
     batch = agent.replay.sample(4)
     loss, _ = agent.sequence_loss(batch)
     outside = batch.loss_mask == 0
-    changed = batch.__class__(**{**batch.__dict__, "rewards": np.where(outside, 1e3, batch.rewards).astype(np.float32)})
+    changed = batch.__class__(
+        **{**batch.__dict__, "rewards": np.where(outside, 1e3, batch.rewards).astype(np.float32)}
+    )
     changed_loss, _ = agent.sequence_loss(changed)
     # rewards of unmasked steps are what is trained on; masked ones must not matter
     assert changed_loss.item() == loss.item()
-    inside = batch.__class__(**{**batch.__dict__, "rewards": np.where(~outside, 1e3, batch.rewards).astype(np.float32)})
+    inside = batch.__class__(
+        **{**batch.__dict__, "rewards": np.where(~outside, 1e3, batch.rewards).astype(np.float32)}
+    )
     assert agent.sequence_loss(inside)[0].item() > loss.item()
 
 
 def test_per_variant_updates_sequence_priorities_during_training() -> None:
-    hp = validate_hyperparameters("ddqn_lstm_per", {
-        "hidden_sizes": [8], "lstm_hidden_size": 6, "learning_starts": 30, "buffer_size": 200,
-        "sequence_length": 5, "burn_in": 3, "batch_size": 4, "train_freq": 1})
+    hp = validate_hyperparameters(
+        "ddqn_lstm_per",
+        {
+            "hidden_sizes": [8],
+            "lstm_hidden_size": 6,
+            "learning_starts": 30,
+            "buffer_size": 200,
+            "sequence_length": 5,
+            "burn_in": 3,
+            "batch_size": 4,
+            "train_freq": 1,
+        },
+    )
     agent = RecurrentDDQN(AgentContext(StandInTriggerEnv(10), hp, 0, 10), prioritized=True)
     agent.learn(80, lambda report: True)
     assert agent.algorithm == "ddqn_lstm_per" and agent.replay.prioritized

@@ -37,7 +37,8 @@ def test_ddqn_beats_random_triggering_at_the_same_rate(tmp_path: Path) -> None:
     assert 0.05 < learned.A_f < 0.9  # it learned to skip triggers, not to always or never trigger
 
     random_costs = [
-        evaluate(RandomTrigger(learned.A_f, seed=seed), config, seed=seed).cost for seed in range(RANDOM_EPISODES)
+        evaluate(RandomTrigger(learned.A_f, seed=seed), config, seed=seed).cost
+        for seed in range(RANDOM_EPISODES)
     ]
     assert learned.cost < float(np.median(random_costs)), (learned.cost, learned.A_f, random_costs)
     # ... and it is better than re-solving at every step, which costs about 1.06 at rho_c = 0.01

@@ -24,7 +24,9 @@ def _internal_sums_consistent(tree: SumTree) -> bool:
     capacity=st.integers(1, 70),
     updates=st.lists(st.tuples(st.integers(0, 69), st.floats(0.0, 100.0)), min_size=1, max_size=40),
 )
-def test_every_inner_node_is_the_sum_of_its_children(capacity: int, updates: list[tuple[int, float]]) -> None:
+def test_every_inner_node_is_the_sum_of_its_children(
+    capacity: int, updates: list[tuple[int, float]]
+) -> None:
     tree = SumTree(capacity)
     expected = np.zeros(capacity)
     for slot, priority in updates:
@@ -72,13 +74,22 @@ def test_rejects_negative_and_out_of_range() -> None:
 def _filled_buffer(priorities: np.ndarray, alpha: float) -> PrioritizedReplayBuffer:
     env = StandInTriggerEnv()
     buffer = PrioritizedReplayBuffer(
-        len(priorities), env.observation_space, env.action_space, device="cpu", alpha=alpha, seed=7,
-        priority_eps=1e-5, beta_start=0.4, beta_steps=100,
+        len(priorities),
+        env.observation_space,
+        env.action_space,
+        device="cpu",
+        alpha=alpha,
+        seed=7,
+        priority_eps=1e-5,
+        beta_start=0.4,
+        beta_steps=100,
     )
     observation = np.zeros((1, 12), dtype=np.float32)
     for index in range(len(priorities)):
         observation[0, 0] = index
-        buffer.add(observation, observation, np.array([[0]]), np.array([0.0]), np.array([False]), [{}])
+        buffer.add(
+            observation, observation, np.array([[0]]), np.array([0.0]), np.array([False]), [{}]
+        )
     buffer.update_priorities(np.arange(len(priorities)), priorities - buffer.priority_eps)
     return buffer
 
@@ -123,13 +134,19 @@ def test_new_transitions_get_max_priority_and_beta_anneals() -> None:
     assert buffer.beta == pytest.approx(0.4 + 0.6 * 3 / 100)
     observation = np.zeros((1, 12), dtype=np.float32)
     position = buffer.pos
-    buffer2 = PrioritizedReplayBuffer(4, buffer.observation_space, buffer.action_space, device="cpu", alpha=0.6)
+    buffer2 = PrioritizedReplayBuffer(
+        4, buffer.observation_space, buffer.action_space, device="cpu", alpha=0.6
+    )
     buffer2.add(observation, observation, np.array([[1]]), np.array([0.0]), np.array([False]), [{}])
-    assert buffer2.tree.priorities(np.array([0]))[0] == pytest.approx(1.0)  # initial max priority is 1
+    assert buffer2.tree.priorities(np.array([0]))[0] == pytest.approx(
+        1.0
+    )  # initial max priority is 1
     buffer.add(observation, observation, np.array([[1]]), np.array([0.0]), np.array([False]), [{}])
     assert buffer.tree.priorities(np.array([position]))[0] == pytest.approx(5.0**0.6)
     for _ in range(200):
-        buffer.add(observation, observation, np.array([[1]]), np.array([0.0]), np.array([False]), [{}])
+        buffer.add(
+            observation, observation, np.array([[1]]), np.array([0.0]), np.array([False]), [{}]
+        )
     assert buffer.beta == 1.0
 
 
@@ -141,12 +158,26 @@ def test_priority_is_abs_td_plus_eps() -> None:
 
 def test_time_limit_truncation_is_not_terminal() -> None:
     env = StandInTriggerEnv()
-    buffer = PrioritizedReplayBuffer(4, env.observation_space, env.action_space, device="cpu", seed=0)
+    buffer = PrioritizedReplayBuffer(
+        4, env.observation_space, env.action_space, device="cpu", seed=0
+    )
     observation = np.zeros((1, 12), dtype=np.float32)
-    buffer.add(observation, observation, np.array([[0]]), np.array([0.0]), np.array([True]),
-               [{"TimeLimit.truncated": True}])
-    buffer.add(observation, observation, np.array([[0]]), np.array([0.0]), np.array([True]),
-               [{"TimeLimit.truncated": False}])
+    buffer.add(
+        observation,
+        observation,
+        np.array([[0]]),
+        np.array([0.0]),
+        np.array([True]),
+        [{"TimeLimit.truncated": True}],
+    )
+    buffer.add(
+        observation,
+        observation,
+        np.array([[0]]),
+        np.array([0.0]),
+        np.array([True]),
+        [{"TimeLimit.truncated": False}],
+    )
     batch = buffer.sample(200)
     dones = batch.dones.numpy().reshape(-1)
     assert set(dones[batch.indices == 0].tolist()) == {0.0}

@@ -31,7 +31,9 @@ def test_stable_baselines3_check_env(reproducible_env: EventTriggeredMPCEnv) -> 
 
 
 def test_check_env_with_steps_since_event_observed() -> None:
-    env = EventTriggeredMPCEnv(scenario={"observe_steps_since_event": True}, record_solve_time=False)
+    env = EventTriggeredMPCEnv(
+        scenario={"observe_steps_since_event": True}, record_solve_time=False
+    )
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         gymnasium_check_env(env, skip_render_check=True)

@@ -44,7 +44,11 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str, dict
     log = (data_dir / "server.log").open("wb")
     process = subprocess.Popen(
         [sys.executable, "-m", "worker.cli", "serve", "--port", str(port), "--workers", "0"],
-        cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
+        cwd=ROOT,
+        env=env,
+        stdout=log,
+        stderr=subprocess.STDOUT,
+        start_new_session=True,
     )
     base = f"http://127.0.0.1:{port}"
     try:
@@ -65,15 +69,33 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str, dict
 
 def _reproduce(env: dict[str, str]) -> tuple[dict[str, object], str]:
     done = subprocess.run(
-        [sys.executable, "-m", "worker.cli", "reproduce", "--budget", "short", "--seeds", "1",
-         "--workers", "2", "--timeout-s", "720"],
-        cwd=ROOT, env=env, capture_output=True, text=True, timeout=800,
+        [
+            sys.executable,
+            "-m",
+            "worker.cli",
+            "reproduce",
+            "--budget",
+            "short",
+            "--seeds",
+            "1",
+            "--workers",
+            "2",
+            "--timeout-s",
+            "720",
+        ],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=800,
     )
     assert done.returncode == 0, done.stderr[-4000:]
     return json.loads(done.stdout.strip().splitlines()[-1]), done.stderr
 
 
-def test_short_grid_runs_resumes_and_reports(server: tuple[str, dict[str, str]], tmp_path: Path) -> None:
+def test_short_grid_runs_resumes_and_reports(
+    server: tuple[str, dict[str, str]], tmp_path: Path
+) -> None:
     base, env = server
     expected = len(table_one_runs("short", 1))
 
@@ -85,7 +107,9 @@ def test_short_grid_runs_resumes_and_reports(server: tuple[str, dict[str, str]],
     assert second["sweep_id"] == first["sweep_id"]
     assert f"{expected} runs (0 new, 0 requeued, {expected} kept)" in log
 
-    runs = httpx.get(f"{base}/api/runs", params={"sweep_id": first["sweep_id"], "limit": 500}).json()
+    runs = httpx.get(
+        f"{base}/api/runs", params={"sweep_id": first["sweep_id"], "limit": 500}
+    ).json()
     assert runs["total"] == expected
     assert {run["status"] for run in runs["items"]} == {"succeeded"}
     assert all(run["attempt"] == 1 for run in runs["items"]), "a finished run was executed again"
@@ -99,9 +123,20 @@ def test_short_grid_runs_resumes_and_reports(server: tuple[str, dict[str, str]],
 
     output = tmp_path / "results.md"
     rendered = subprocess.run(
-        [sys.executable, str(ROOT / "docs" / "generate_results.py"), "--api", base,
-         "--sweep", str(first["sweep_id"]), "--output", str(output)],
-        cwd=ROOT, capture_output=True, text=True, timeout=300,
+        [
+            sys.executable,
+            str(ROOT / "docs" / "generate_results.py"),
+            "--api",
+            base,
+            "--sweep",
+            str(first["sweep_id"]),
+            "--output",
+            str(output),
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
     )
     assert rendered.returncode == 0, rendered.stderr[-4000:]
     text = output.read_text()

@@ -124,7 +124,9 @@ class EpisodeDriver:
                 )
             )
             done = bool(terminated or truncated)
-            keep_going = on_step(StepReport(action=action, reward=float(reward), done=done, info=info))
+            keep_going = on_step(
+                StepReport(action=action, reward=float(reward), done=done, info=info)
+            )
             if not keep_going:
                 return
             if done:

@@ -52,7 +52,10 @@ class DiscreteSAC(Agent):
         self.critic_optimizer = adam(self.critics.parameters(), hp.learning_rate)
         self.alpha_optimizer = adam([self.log_alpha], hp.learning_rate)
         self.replay = ReplayBuffer(
-            hp.buffer_size, self.env.observation_space, self.env.action_space, device="cpu",
+            hp.buffer_size,
+            self.env.observation_space,
+            self.env.action_space,
+            device="cpu",
             handle_timeout_termination=False,  # truncation is handled here: it is stored as not done
         )
         self.steps = 0
@@ -64,14 +67,18 @@ class DiscreteSAC(Agent):
 
     def predict(self, observation: np.ndarray, state: Any) -> tuple[int, Any]:
         with th.no_grad():
-            logits = self.actor(th.as_tensor(np.asarray(observation, dtype=np.float32)).reshape(1, -1))
+            logits = self.actor(
+                th.as_tensor(np.asarray(observation, dtype=np.float32)).reshape(1, -1)
+            )
         return int(logits.argmax(dim=1).item()), None
 
     def _sample_action(self, observation: np.ndarray) -> int:
         if self.steps < self.hp.learning_starts:
             return int(self.rng.integers(self.n_actions))
         with th.no_grad():
-            logits = self.actor(th.as_tensor(np.asarray(observation, dtype=np.float32)).reshape(1, -1))
+            logits = self.actor(
+                th.as_tensor(np.asarray(observation, dtype=np.float32)).reshape(1, -1)
+            )
             probabilities = F.softmax(logits, dim=1).reshape(-1).numpy().astype(np.float64)
         return int(self.rng.choice(self.n_actions, p=probabilities / probabilities.sum()))
 
@@ -100,12 +107,16 @@ class DiscreteSAC(Agent):
             th.as_tensor(r.dones[indices, 0]).reshape(-1, 1),
         )
 
-    def critic_targets_for(self, rewards: th.Tensor, next_obs: th.Tensor, dones: th.Tensor) -> th.Tensor:
+    def critic_targets_for(
+        self, rewards: th.Tensor, next_obs: th.Tensor, dones: th.Tensor
+    ) -> th.Tensor:
         """Soft expected-value targets over the next state's action distribution."""
         with th.no_grad():
             next_log_pi = F.log_softmax(self.actor(next_obs), dim=1)
             next_q = th.min(self.critic_targets[0](next_obs), self.critic_targets[1](next_obs))
-            soft_value = (next_log_pi.exp() * (next_q - self.alpha * next_log_pi)).sum(dim=1, keepdim=True)
+            soft_value = (next_log_pi.exp() * (next_q - self.alpha * next_log_pi)).sum(
+                dim=1, keepdim=True
+            )
             return rewards + (1.0 - dones) * self.hp.gamma * soft_value
 
     def update(self, batch: tuple[th.Tensor, ...]) -> dict[str, float]:
@@ -135,7 +146,9 @@ class DiscreteSAC(Agent):
         self.alpha_optimizer.step()
 
         with th.no_grad():
-            for target, source in zip(self.critic_targets.parameters(), self.critics.parameters(), strict=True):
+            for target, source in zip(
+                self.critic_targets.parameters(), self.critics.parameters(), strict=True
+            ):
                 target.mul_(1.0 - self.hp.tau).add_(self.hp.tau * source)
         self.updates += 1
         return {
@@ -151,7 +164,10 @@ class DiscreteSAC(Agent):
         )
 
     def save(self, path: Path) -> None:
-        th.save({"algorithm": self.algorithm, "actor": self.actor.state_dict(), "steps": self.steps}, path)
+        th.save(
+            {"algorithm": self.algorithm, "actor": self.actor.state_dict(), "steps": self.steps},
+            path,
+        )
 
     @classmethod
     def load(cls, path: Path, context: AgentContext) -> DiscreteSAC:

@@ -30,7 +30,9 @@ from worker.config import RunConfig
 from worker.sink import EpisodeRecord, EvaluationRecord, RunResult, TrainingSink
 
 TORCH_THREADS_PER_PROCESS = 1  # runs are parallelised across processes, not inside one
-RANDOM_EVALUATION_SEED_OFFSET = 1_000_003  # keeps randomised evaluation starts apart from training seeds
+RANDOM_EVALUATION_SEED_OFFSET = (
+    1_000_003  # keeps randomised evaluation starts apart from training seeds
+)
 FINAL_MODEL_NAME = "final_model"
 BEST_MODEL_NAME = "best_model"
 
@@ -100,8 +102,13 @@ class _TrainingMonitor:
     def evaluate_periodically(self) -> None:
         from worker.empc.evaluation import evaluate
 
-        result = evaluate(LearnedTriggerPolicy(self.agent), self.config, episodes=1, seed=self.config.seed,
-                          env=self.eval_env)
+        result = evaluate(
+            LearnedTriggerPolicy(self.agent),
+            self.config,
+            episodes=1,
+            seed=self.config.seed,
+            env=self.eval_env,
+        )
         one = result.episodes[0]
         self.sink.evaluation_finished(
             EvaluationRecord(
@@ -126,7 +133,9 @@ class _TrainingMonitor:
         if eval_return > self.best_return:
             self.best_return = eval_return
             if self.output_dir is not None:
-                self.best_path = save_checkpoint(self.agent, self.config.algorithm, self.output_dir, BEST_MODEL_NAME)
+                self.best_path = save_checkpoint(
+                    self.agent, self.config.algorithm, self.output_dir, BEST_MODEL_NAME
+                )
 
 
 def save_checkpoint(agent: Agent, algorithm: str, output_dir: Path, name: str) -> Path:
@@ -153,7 +162,11 @@ def load_trained_policy(config: RunConfig, checkpoint: Path) -> LearnedTriggerPo
     """The greedy trigger policy of a checkpoint written by ``train_learned`` for ``config``."""
     from worker.empc.env import EventTriggeredMPCEnv
 
-    return LearnedTriggerPolicy(load_agent(config.algorithm, checkpoint, agent_context(config, EventTriggeredMPCEnv(config))))
+    return LearnedTriggerPolicy(
+        load_agent(
+            config.algorithm, checkpoint, agent_context(config, EventTriggeredMPCEnv(config))
+        )
+    )
 
 
 def final_evaluation(config: RunConfig, agent: Agent, env: Any) -> list[Any]:
@@ -161,7 +174,9 @@ def final_evaluation(config: RunConfig, agent: Agent, env: Any) -> list[Any]:
     from worker.empc.evaluation import evaluate
 
     policy = LearnedTriggerPolicy(agent)
-    episodes = list(evaluate(policy, config, episodes=config.eval_episodes, seed=config.seed, env=env).episodes)
+    episodes = list(
+        evaluate(policy, config, episodes=config.eval_episodes, seed=config.seed, env=env).episodes
+    )
     if config.eval_random_episodes:
         randomised = evaluate(
             policy,
@@ -179,7 +194,9 @@ def _mean(values: list[float]) -> float:
     return float(sum(values) / len(values))
 
 
-def train_learned(config: RunConfig, sink: TrainingSink, *, output_dir: Path | None = None) -> RunResult:
+def train_learned(
+    config: RunConfig, sink: TrainingSink, *, output_dir: Path | None = None
+) -> RunResult:
     """Train ``config.algorithm``, evaluate it, save final and best checkpoints under ``output_dir``."""
     from worker.empc.env import EventTriggeredMPCEnv
 
@@ -190,7 +207,9 @@ def train_learned(config: RunConfig, sink: TrainingSink, *, output_dir: Path | N
     eval_env = EventTriggeredMPCEnv(config)
     agent = build_agent(config.algorithm, agent_context(config, env))
     monitor = _TrainingMonitor(config, sink, agent, eval_env, output_dir)
-    sink.log(f"training {config.algorithm} for {config.total_steps} env steps (rho_c={config.rho_c}, seed={config.seed})")
+    sink.log(
+        f"training {config.algorithm} for {config.total_steps} env steps (rho_c={config.rho_c}, seed={config.seed})"
+    )
     agent.learn(config.total_steps, monitor.on_step)
 
     episodes = final_evaluation(config, agent, eval_env)

@@ -29,7 +29,9 @@ def lstdq_features(observations: np.ndarray, actions: np.ndarray) -> np.ndarray:
     """phi(s, a) for a batch of two-action samples: (batch, 2 * obs + 2)."""
     observations = np.asarray(observations, dtype=np.float64).reshape(len(actions), -1)
     triggered = (np.asarray(actions).reshape(-1, 1) == 1).astype(np.float64)
-    return np.hstack([observations * triggered, observations * (1.0 - triggered), 1.0 - triggered, triggered])
+    return np.hstack(
+        [observations * triggered, observations * (1.0 - triggered), 1.0 - triggered, triggered]
+    )
 
 
 def greedy_actions(weights: np.ndarray, observations: np.ndarray) -> np.ndarray:
@@ -52,7 +54,10 @@ def lstdq_solve(
     """One batch LSTD-Q solve for the greedy policy of ``previous_weights``."""
     phi = lstdq_features(observations, actions)
     next_actions = greedy_actions(previous_weights, next_observations)
-    phi_next = lstdq_features(next_observations, next_actions) * (1.0 - np.asarray(terminated, dtype=np.float64))[:, None]
+    phi_next = (
+        lstdq_features(next_observations, next_actions)
+        * (1.0 - np.asarray(terminated, dtype=np.float64))[:, None]
+    )
     a_matrix = phi.T @ (phi - gamma * phi_next) + ridge * np.eye(phi.shape[1])
     b_vector = phi.T @ np.asarray(rewards, dtype=np.float64)
     try:
@@ -73,7 +78,9 @@ class LSTDQ(Agent):
         self.weights = np.zeros(2 * context.observation_size + 2)
         self.steps = 0
         self.solves = 0
-        self._samples: dict[str, list[Any]] = {k: [] for k in ("obs", "action", "reward", "next_obs", "terminated")}
+        self._samples: dict[str, list[Any]] = {
+            k: [] for k in ("obs", "action", "reward", "next_obs", "terminated")
+        }
         self._episodes_since_solve = 0
 
     def predict(self, observation: np.ndarray, state: Any) -> tuple[int, Any]:
@@ -81,7 +88,10 @@ class LSTDQ(Agent):
 
     def _choose(self, observation: np.ndarray) -> int:
         eps = linear_schedule(
-            self.hp.exploration_initial_eps, self.hp.exploration_final_eps, self.hp.exploration_steps, self.steps
+            self.hp.exploration_initial_eps,
+            self.hp.exploration_final_eps,
+            self.hp.exploration_steps,
+            self.steps,
         )
         if self.rng.random() < eps:
             return int(self.rng.integers(2))
@@ -98,8 +108,14 @@ class LSTDQ(Agent):
     def solve(self) -> None:
         s = self._samples
         self.weights = lstdq_solve(
-            np.array(s["obs"]), np.array(s["action"]), np.array(s["reward"]), np.array(s["next_obs"]),
-            np.array(s["terminated"], dtype=np.float64), self.weights, self.hp.gamma, self.hp.ridge,
+            np.array(s["obs"]),
+            np.array(s["action"]),
+            np.array(s["reward"]),
+            np.array(s["next_obs"]),
+            np.array(s["terminated"], dtype=np.float64),
+            self.weights,
+            self.hp.gamma,
+            self.hp.ridge,
         )
         self.solves += 1
 

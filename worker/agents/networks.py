@@ -9,7 +9,9 @@ import torch as th
 from torch import nn
 
 
-def mlp(input_size: int, hidden_sizes: Sequence[int], output_size: int | None = None) -> nn.Sequential:
+def mlp(
+    input_size: int, hidden_sizes: Sequence[int], output_size: int | None = None
+) -> nn.Sequential:
     """FC layers with ReLU after each hidden layer; a linear output layer when ``output_size``."""
     layers: list[nn.Module] = []
     width = input_size
@@ -41,11 +43,17 @@ class RecurrentQNetwork(nn.Module):
     """FC layers, then an LSTM (the paper's last hidden layer), then one Q-value per action."""
 
     def __init__(
-        self, observation_size: int, hidden_sizes: Sequence[int], lstm_hidden_size: int, n_actions: int
+        self,
+        observation_size: int,
+        hidden_sizes: Sequence[int],
+        lstm_hidden_size: int,
+        n_actions: int,
     ) -> None:
         super().__init__()
         self.encoder = mlp(observation_size, hidden_sizes)
-        self.lstm = nn.LSTM(mlp_output_size(observation_size, hidden_sizes), lstm_hidden_size, batch_first=True)
+        self.lstm = nn.LSTM(
+            mlp_output_size(observation_size, hidden_sizes), lstm_hidden_size, batch_first=True
+        )
         self.head = nn.Linear(lstm_hidden_size, n_actions)
         self.lstm_hidden_size = lstm_hidden_size
 
@@ -53,7 +61,9 @@ class RecurrentQNetwork(nn.Module):
         shape = (1, batch_size, self.lstm_hidden_size)
         return th.zeros(shape), th.zeros(shape)
 
-    def forward(self, observations: th.Tensor, state: LSTMState | None = None) -> tuple[th.Tensor, LSTMState]:
+    def forward(
+        self, observations: th.Tensor, state: LSTMState | None = None
+    ) -> tuple[th.Tensor, LSTMState]:
         """Q-values (batch, time, actions) for observation sequences (batch, time, obs)."""
         batch, time = observations.shape[:2]
         features = self.encoder(observations.reshape(batch * time, -1)).reshape(batch, time, -1)

@@ -44,7 +44,9 @@ class RecurrentDDQN(Agent):
         self.n_actions = n_actions
 
         def build() -> RecurrentQNetwork:
-            return RecurrentQNetwork(observation_size, self.hp.hidden_sizes, self.hp.lstm_hidden_size, n_actions)
+            return RecurrentQNetwork(
+                observation_size, self.hp.hidden_sizes, self.hp.lstm_hidden_size, n_actions
+            )
 
         self.q_net = build()
         self.q_target = build()
@@ -95,7 +97,10 @@ class RecurrentDDQN(Agent):
 
     def exploration_rate(self) -> float:
         return linear_schedule(
-            self.hp.exploration_initial_eps, self.hp.exploration_final_eps, self.hp.exploration_steps, self.steps
+            self.hp.exploration_initial_eps,
+            self.hp.exploration_final_eps,
+            self.hp.exploration_steps,
+            self.steps,
         )
 
     def _choose_training_action(self, observation: np.ndarray) -> int:

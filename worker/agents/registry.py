@@ -17,8 +17,12 @@ from worker.agents.sb3_agents import DDQNAgent, PPOAgent, PrioritizedDDQNAgent, 
 
 
 class _AgentKind:
-    def __init__(self, build: Callable[[AgentContext], Agent], load: Callable[[Path, AgentContext], Agent],
-                 checkpoint_suffix: str) -> None:
+    def __init__(
+        self,
+        build: Callable[[AgentContext], Agent],
+        load: Callable[[Path, AgentContext], Agent],
+        checkpoint_suffix: str,
+    ) -> None:
         self.build = build
         self.load = load
         self.checkpoint_suffix = checkpoint_suffix
@@ -46,7 +50,9 @@ def _kind_of(algorithm: str) -> _AgentKind:
     try:
         return AGENTS[algorithm]
     except KeyError:
-        raise ValueError(f"algorithm {algorithm!r} is not a learned algorithm; known: {', '.join(AGENTS)}") from None
+        raise ValueError(
+            f"algorithm {algorithm!r} is not a learned algorithm; known: {', '.join(AGENTS)}"
+        ) from None
 
 
 def build_agent(algorithm: str, context: AgentContext) -> Agent:
@@ -72,5 +78,7 @@ class LearnedTriggerPolicy:
         self._state = self.agent.initial_state()
 
     def act(self, observation: np.ndarray, info: dict[str, Any] | None = None) -> int:
-        action, self._state = self.agent.predict(np.asarray(observation, dtype=np.float32), self._state)
+        action, self._state = self.agent.predict(
+            np.asarray(observation, dtype=np.float32), self._state
+        )
         return action

@@ -80,7 +80,9 @@ class SequenceStartLstmPolicy(RecurrentActorCriticPolicy):
         n_seq = lstm_states[0].shape[1]
         starts = episode_starts.reshape((n_seq, -1))
         if starts.shape[1] > 1 and th.any(starts[:, 1:] != 0.0):
-            return RecurrentActorCriticPolicy._process_sequence(features, lstm_states, episode_starts, lstm)
+            return RecurrentActorCriticPolicy._process_sequence(
+                features, lstm_states, episode_starts, lstm
+            )
         keep = (1.0 - starts[:, 0]).view(1, n_seq, 1)
         sequences = features.reshape((n_seq, -1, lstm.input_size)).swapaxes(0, 1)
         output, new_states = lstm(sequences, (keep * lstm_states[0], keep * lstm_states[1]))

@@ -20,12 +20,16 @@ import numpy as np
 
 from worker.agents.sum_tree import SumTree
 
-R2D2_PRIORITY_ETA = 0.9  # sequence priority = eta * max|td| + (1 - eta) * mean|td| (Kapturowski 2019)
+R2D2_PRIORITY_ETA = (
+    0.9  # sequence priority = eta * max|td| + (1 - eta) * mean|td| (Kapturowski 2019)
+)
 
 
 @dataclass(frozen=True)
 class SequenceBatch:
-    observations: np.ndarray  # (batch, window + 1, obs); index j+1 is the next observation of step j
+    observations: (
+        np.ndarray
+    )  # (batch, window + 1, obs); index j+1 is the next observation of step j
     actions: np.ndarray  # (batch, window) int64
     rewards: np.ndarray  # (batch, window) float32
     terminated: np.ndarray  # (batch, window) float32, 1 = no bootstrap
@@ -90,7 +94,9 @@ class SequenceReplay:
     def start_episode(self, observation: np.ndarray) -> None:
         self.current = (self.current + 1) % self.episode_slots
         row = self.current * self.max_episode_steps
-        self.tree.update(np.arange(row, row + self.max_episode_steps), np.zeros(self.max_episode_steps))
+        self.tree.update(
+            np.arange(row, row + self.max_episode_steps), np.zeros(self.max_episode_steps)
+        )
         self.lengths[self.current] = 0
         self.observations[self.current, 0] = observation
 
@@ -132,7 +138,9 @@ class SequenceReplay:
         observation_steps = np.minimum(
             window_starts[:, None] + np.arange(self.window + 1)[None, :], self.max_episode_steps
         )
-        trained = (steps >= train_starts[:, None]) & (steps < train_starts[:, None] + self.sequence_length)
+        trained = (steps >= train_starts[:, None]) & (
+            steps < train_starts[:, None] + self.sequence_length
+        )
         if self.prioritized:
             probabilities = self.tree.priorities(slots) / self.tree.total
             weights = (self.stored_steps() * probabilities) ** (-self.beta)
@@ -154,13 +162,18 @@ class SequenceReplay:
             train_starts=train_starts,
         )
 
-    def update_priorities(self, slots: np.ndarray, abs_td: np.ndarray, loss_mask: np.ndarray) -> None:
+    def update_priorities(
+        self, slots: np.ndarray, abs_td: np.ndarray, loss_mask: np.ndarray
+    ) -> None:
         """Set each sampled sequence's priority from its trained steps' |TD errors|."""
         if not self.prioritized:
             return
         counts = np.maximum(loss_mask.sum(axis=1), 1.0)
         masked = abs_td * loss_mask
-        mixed = R2D2_PRIORITY_ETA * masked.max(axis=1) + (1 - R2D2_PRIORITY_ETA) * masked.sum(axis=1) / counts
+        mixed = (
+            R2D2_PRIORITY_ETA * masked.max(axis=1)
+            + (1 - R2D2_PRIORITY_ETA) * masked.sum(axis=1) / counts
+        )
         priorities = mixed + self.priority_eps
         self.max_priority = max(self.max_priority, float(priorities.max()))
         self.tree.update(slots, priorities**self.alpha)
