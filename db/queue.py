@@ -811,5 +811,18 @@ def _store_batch(
                 )
             )
     if trace_rows:
-        session.execute(insert(Trace), trace_rows)
+        # A later evaluation of the same episode replaces the earlier one (last wins, as for the
+        # evaluation columns above): e.g. a periodic evaluation followed by the final one when the
+        # budget ends in the middle of an episode.
+        latest = {row["episode"]: row for row in trace_rows}
+        session.execute(
+            delete(Trace)
+            .where(
+                Trace.run_id == lease.run_id,
+                Trace.attempt == lease.attempt,
+                Trace.episode.in_(list(latest)),
+            )
+            .execution_options(synchronize_session=False)
+        )
+        session.execute(insert(Trace), list(latest.values()))
     return cancel_requested

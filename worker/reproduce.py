@@ -124,6 +124,8 @@ def main(args: argparse.Namespace) -> int:
     if args.no_wait:
         print(json.dumps({"sweep_id": plan.sweep_id, "run_ids": plan.run_ids}))
         return 0
+    # SIGTERM ends the wait like Ctrl-C, so the local workers are stopped and hand runs back.
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
     workers = _start_workers(args.workers) if args.workers > 0 else []
     started = time.monotonic()
     try:

@@ -498,3 +498,33 @@ def test_migrate_command_upgrades_an_empty_database(db_url: str) -> None:
     engine = make_engine(db_url)
     assert "runs" in inspect(engine).get_table_names()
     engine.dispose()
+
+
+def test_a_later_evaluation_of_the_same_episode_replaces_the_earlier_trace(engine: Engine) -> None:
+    # A periodic evaluation after the last complete episode, then the final evaluation with the
+    # same episode index (the budget ended mid-episode): last wins, nothing fails.
+    run_id = queue.enqueue(engine, config())
+    lease = queue.claim(engine, "w", lease_s=LEASE_S)
+    assert lease is not None
+    periodic = {"t": np.linspace(0.2, 1.0, 5), "a": np.zeros(5, dtype=np.int8)}
+    final = {"t": np.linspace(0.2, 1.0, 5), "a": np.ones(5, dtype=np.int8)}
+    queue.write_batch(
+        engine,
+        lease,
+        queue.MetricBatch(
+            episodes=[episode(0)], evaluations=[evaluation(0)], traces=[(0, periodic)]
+        ),
+        lease_s=LEASE_S,
+    )
+    queue.write_batch(
+        engine,
+        lease,
+        queue.MetricBatch(evaluations=[evaluation(0)], traces=[(0, final), (0, final)]),
+        lease_s=LEASE_S,
+    )
+    with read_session(engine) as session:
+        assert queries.list_trace_episodes(session, run_id) == [0]
+        stored = queries.get_trace(session, run_id, 0)
+        assert stored is not None
+        np.testing.assert_array_equal(stored["a"], final["a"])
+        assert [r.episode for r in queries.list_episodes(session, run_id)] == [0]
