@@ -1,9 +1,15 @@
 """Write docs/results.md (and its figures) from the exported CSV of a Table I sweep.
 
-    # from a running server: exports runs.csv of the sweep and the traces it needs, then renders
+    # from a running server: exports runs.csv of the sweep(s) and the traces it needs, then renders
     .venv/bin/python docs/generate_results.py --api http://127.0.0.1:8000 --sweep 1
+    # Table I and the extended grid (`empc reproduce --grid extended`) in one report
+    .venv/bin/python docs/generate_results.py --api http://127.0.0.1:8000 --sweep 1 --sweep 2
     # from CSV files already exported (runs.csv plus trace-<run id>.csv files beside it)
     .venv/bin/python docs/generate_results.py --runs-csv docs/results/runs.csv
+
+The extended grid's runs carry markers in the "[...]" of their names ("k-obs": the policy observes
+steps-since-last-event; "rand20": the summary averages 1 deterministic + 20 randomised-start
+episodes), because runs.csv has no config column; runs without markers are the Table I grid.
 
 Nothing in the output is typed by hand: the measured table, the timings, the claim checks and
 the figures all come from the CSV files. The paper's numbers are Table I of the paper
@@ -60,6 +66,11 @@ LABELS = {
 }
 DEEP_LEARNERS = ("sac", "ddqn", "ddqn_lstm_per", "ppo", "ppo_lstm")
 SEED_SUFFIX = re.compile(r"\s+seed=\d+$")
+# Name markers of the extended grid (worker.config.OBSERVE_STEPS_MARKER and the "rand" prefix;
+# repeated here because the generator runs without the project on its path).
+OBSERVE_STEPS_MARKER = "k-obs"
+RANDOM_EPISODES_MARKER = re.compile(r"^rand(\d+)$")
+TABLE_ONE_RHO_C = (0.0, 0.001, 0.01)
 
 
 @dataclass(frozen=True)
@@ -77,28 +88,70 @@ class Cell:
     run_ids: tuple[int, ...]
 
 
-def export_from_api(api: str, sweep: int) -> Path:
+def export_from_api(api: str, sweeps: list[int]) -> Path:
+    """Export the runs of ``sweeps`` into one runs.csv (plus the best runs' traces beside it)."""
+    import io
+
     import httpx
 
     RESULTS_DIR.mkdir(parents=True, exist_ok=True)
     runs_csv = RESULTS_DIR / "runs.csv"
-    response = httpx.get(
-        f"{api}/api/runs.csv", params={"sweep_id": sweep, "limit": 100000}, timeout=60
-    )
-    response.raise_for_status()
-    runs_csv.write_bytes(response.content)
+    frames = []
+    for sweep in sweeps:
+        response = httpx.get(
+            f"{api}/api/runs.csv", params={"sweep_id": sweep, "limit": 100000}, timeout=60
+        )
+        response.raise_for_status()
+        frames.append(pd.read_csv(io.BytesIO(response.content)))
+    if len(frames) == 1:
+        runs_csv.write_bytes(response.content)
+    else:
+        pd.concat(frames, ignore_index=True).to_csv(runs_csv, index=False)
     runs = pd.read_csv(runs_csv)
-    for run_id in _best_run_ids(_cells(runs)):
+    for run_id in _best_run_ids(_cells(_table_one_rows(_annotate(runs)))):
         trace = httpx.get(f"{api}/api/runs/{run_id}/trace.csv", timeout=60)
         if trace.status_code == 200:
             (RESULTS_DIR / f"trace-{run_id}.csv").write_bytes(trace.content)
     return runs_csv
 
 
-def _variant(name: str, algorithm: str) -> str:
+def _bracket(name: str, algorithm: str) -> str:
     base = SEED_SUFFIX.sub("", str(name))
     match = re.match(rf"^{re.escape(algorithm)}\[(.+?)\]", base)
     return match.group(1) if match else ""
+
+
+def _markers(name: str, algorithm: str) -> tuple[str, bool, int]:
+    """(baseline variant, observes steps-since-event, randomised evaluation episodes)."""
+    variant, observes, random_episodes = [], False, 0
+    for part in (p for p in _bracket(name, algorithm).split(",") if p):
+        rand = RANDOM_EPISODES_MARKER.match(part)
+        if part == OBSERVE_STEPS_MARKER:
+            observes = True
+        elif rand:
+            random_episodes = int(rand.group(1))
+        else:
+            variant.append(part)
+    return ",".join(variant), observes, random_episodes
+
+
+def _variant(name: str, algorithm: str) -> str:
+    return _markers(name, algorithm)[0]
+
+
+def _annotate(runs: pd.DataFrame) -> pd.DataFrame:
+    """Add the name-derived columns: variant, observes_steps, random_episodes, extended."""
+    runs = runs.copy()
+    parsed = [_markers(n, a) for n, a in zip(runs["name"], runs["algorithm"], strict=True)]
+    runs["variant"] = [v for v, _, _ in parsed]
+    runs["observes_steps"] = [o for _, o, _ in parsed]
+    runs["random_episodes"] = [r for _, _, r in parsed]
+    runs["extended"] = runs["observes_steps"] | (runs["random_episodes"] > 0)
+    return runs
+
+
+def _table_one_rows(runs: pd.DataFrame) -> pd.DataFrame:
+    return runs[~runs["extended"]]
 
 
 def _std(values: pd.Series) -> float:
@@ -107,7 +160,10 @@ def _std(values: pd.Series) -> float:
 
 def _cells(runs: pd.DataFrame) -> list[Cell]:
     done = runs[runs["status"] == "succeeded"].copy()
-    done["variant"] = [_variant(n, a) for n, a in zip(done["name"], done["algorithm"], strict=True)]
+    if "variant" not in done:
+        done["variant"] = [
+            _variant(n, a) for n, a in zip(done["name"], done["algorithm"], strict=True)
+        ]
     cells = []
     for (method, variant, rho_c), group in done.groupby(["algorithm", "variant", "rho_c"]):
         cells.append(
@@ -325,13 +381,302 @@ def _timing(runs: pd.DataFrame) -> list[str]:
     ]
 
 
+# --- beyond the paper: extended grid sections -------------------------------------------------
+
+PROTOCOL_LABELS = {0: "1 deterministic"}
+
+
+def _protocol(random_episodes: int) -> str:
+    return PROTOCOL_LABELS.get(random_episodes, f"1 deterministic + {random_episodes} randomised")
+
+
+def _method_label(method: str, variant: str, observes: bool) -> str:
+    label = LABELS.get(method, method) + (f" [{variant}]" if variant else "")
+    return label + (" + steps-since-event" if observes else "")
+
+
+def _succeeded(runs: pd.DataFrame) -> pd.DataFrame:
+    return runs[runs["status"] == "succeeded"]
+
+
+def _best_variant_rows(group: pd.DataFrame) -> pd.DataFrame:
+    """A calibrated baseline's rows at its lowest-mean-cost variant; other methods unchanged."""
+    if group["variant"].nunique() <= 1:
+        return group
+    means = group.groupby("variant")["cost"].mean()
+    return group[group["variant"] == means.idxmin()]
+
+
+def _mpc_time_saved(runs: pd.DataFrame) -> list[str]:
+    """Always's MPC seconds per episode minus each method's, per protocol and rho_c."""
+    done = _succeeded(runs).dropna(subset=["mpc_time_s"])
+    lines = [
+        "| evaluation episodes | rho_c | method | n | MPC s/episode | always MPC s/episode | "
+        "saved s/episode | saved % |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    rows = 0
+    for (random_episodes, rho_c), at_rho in done.groupby(["random_episodes", "rho_c"]):
+        always = at_rho[(at_rho["algorithm"] == "always") & ~at_rho["observes_steps"]]
+        if always.empty:
+            continue
+        always_s = float(always["mpc_time_s"].mean())
+        others = at_rho[at_rho["algorithm"] != "always"]
+        for (method, observes), group in others.groupby(["algorithm", "observes_steps"]):
+            chosen = _best_variant_rows(group)
+            saved = always_s - chosen["mpc_time_s"]
+            variant = str(chosen["variant"].iloc[0])
+            percent = 100.0 * float(saved.mean()) / always_s if always_s > 0 else float("nan")
+            lines.append(
+                f"| {_protocol(int(random_episodes))} | {rho_c:g} | "
+                f"{_method_label(str(method), variant, bool(observes))} | {len(chosen)} | "
+                f"{_fmt(float(chosen['mpc_time_s'].mean()), _std(chosen['mpc_time_s']), len(chosen))} | "
+                f"{always_s:.3f} | {_fmt(float(saved.mean()), _std(saved), len(chosen))} | "
+                f"{percent:.0f} |"
+            )
+            rows += 1
+    if not rows:
+        return []
+    return [
+        "## MPC wall time saved against always-triggering",
+        "",
+        "Seconds of MPC solving per evaluation episode (the run summary's `mpc_time_s`): "
+        "always-triggering's minus each method's at the same rho_c and evaluation, mean ± std "
+        "over seeds (per-run differences against the single deterministic always run). "
+        "Calibrated baselines are shown at their lowest-cost variant. Times depend on the machine "
+        "and its load while the grid ran.",
+        "",
+        *lines,
+        "",
+    ]
+
+
+def _rho_sweep_rows(runs: pd.DataFrame) -> pd.DataFrame:
+    done = _succeeded(runs)
+    extended = done[done["extended"] & ~done["observes_steps"]]
+    if "tags" in extended and extended["tags"].notna().any():
+        extended = extended[extended["tags"].fillna("").str.contains("rho-sweep", regex=False)]
+    return extended.dropna(subset=["A_f", "E_mpc"])
+
+
+def _rho_sweep_cells(runs: pd.DataFrame) -> list[Cell]:
+    return _cells(_rho_sweep_rows(runs))
+
+
+def _rho_sweep_table(runs: pd.DataFrame) -> list[str]:
+    cells = sorted(_rho_sweep_cells(runs), key=lambda c: (c.method, c.variant, c.rho_c))
+    if not cells:
+        return []
+    front = set(_pareto([(c.a_f_mean, c.e_mpc_mean) for c in cells]))
+    lines = [
+        "## rho_c sweep: the A_f vs E_mpc trade-off",
+        "",
+        f"Each learner and baseline at rho_c in {{{', '.join(f'{r:g}' for r in sorted({c.rho_c for c in cells}))}}}, "
+        "mean ± std over seeds, every run evaluated on 1 deterministic + randomised-start episodes "
+        "(see the robustness note). `front`: the cell's mean (A_f, E_mpc) is not dominated by any "
+        "other cell of the sweep (both minimised).",
+        "",
+        "| method | rho_c | n | cost (-R) | A_f | E_mpc | front |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for index, cell in enumerate(cells):
+        lines.append(
+            f"| {_method_label(cell.method, cell.variant, False)} | {cell.rho_c:g} | {cell.n} | "
+            f"{_fmt(cell.cost_mean, cell.cost_std, cell.n)} | {_fmt(cell.a_f_mean, cell.a_f_std, cell.n)} | "
+            f"{_fmt(cell.e_mpc_mean, cell.e_mpc_std, cell.n)} | {'yes' if index in front else 'no'} |"
+        )
+    return [*lines, ""]
+
+
+def _rho_sweep_figure(runs: pd.DataFrame) -> str | None:
+    cells = _rho_sweep_cells(runs)
+    if not cells:
+        return None
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    series = sorted({(c.method, c.variant) for c in cells})
+    for method, variant in series:
+        line = sorted(
+            (c for c in cells if (c.method, c.variant) == (method, variant)), key=lambda c: c.rho_c
+        )
+        ax.errorbar(
+            [c.a_f_mean for c in line],
+            [c.e_mpc_mean for c in line],
+            xerr=[c.a_f_std for c in line],
+            yerr=[c.e_mpc_std for c in line],
+            marker="o",
+            ms=4,
+            lw=1,
+            capsize=2,
+            label=_method_label(method, variant, False),
+        )
+        for c in line:
+            ax.annotate(f"{c.rho_c:g}", (c.a_f_mean, c.e_mpc_mean), fontsize=6, alpha=0.7)
+    front = sorted(
+        (cells[i] for i in _pareto([(c.a_f_mean, c.e_mpc_mean) for c in cells])),
+        key=lambda c: c.a_f_mean,
+    )
+    ax.plot(
+        [c.a_f_mean for c in front],
+        [c.e_mpc_mean for c in front],
+        "k--",
+        lw=1,
+        label="Pareto front",
+    )
+    ax.set_xlabel("trigger frequency A_f")
+    ax.set_ylabel("MPC cost E_mpc")
+    ax.set_yscale("log")
+    ax.legend(fontsize=7, ncol=2)
+    ax.set_title("rho_c sweep: mean A_f vs E_mpc per method (labels: rho_c)")
+    fig.tight_layout()
+    fig.savefig(RESULTS_DIR / "pareto_rho_sweep.png", dpi=120)
+    plt.close(fig)
+    return "results/pareto_rho_sweep.png"
+
+
+def _ablation_table(runs: pd.DataFrame) -> list[str]:
+    """With vs without steps-since-event: same algorithm, rho_c and evaluation protocol."""
+    done = _succeeded(runs)
+    extended = done[done["extended"]]
+    lines = [
+        "| rho_c | algorithm | n without / with | cost without | cost with | A_f without | "
+        "A_f with | E_mpc without | E_mpc with |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    better = pairs = 0
+    keys = extended[extended["observes_steps"]].groupby(["algorithm", "rho_c", "random_episodes"])
+    for (method, rho_c, random_episodes), with_obs in sorted(
+        keys, key=lambda kv: (kv[0][1], kv[0][0])
+    ):
+        without = extended[
+            (extended["algorithm"] == method)
+            & (extended["rho_c"] == rho_c)
+            & (extended["random_episodes"] == random_episodes)
+            & ~extended["observes_steps"]
+        ]
+        if without.empty:
+            continue
+        columns = []
+        for key in ("cost", "A_f", "E_mpc"):
+            for group in (without, with_obs):
+                columns.append(_fmt(float(group[key].mean()), _std(group[key]), len(group)))
+        lines.append(
+            f"| {rho_c:g} | {LABELS.get(str(method), str(method))} | {len(without)} / {len(with_obs)} | "
+            + " | ".join(columns)
+            + " |"
+        )
+        pairs += 1
+        better += bool(with_obs["cost"].mean() < without["cost"].mean())
+    if not pairs:
+        return []
+    return [
+        "## Ablation: observing steps-since-last-event",
+        "",
+        "The non-recurrent learners with the paper's 12-number observation (without) and with "
+        "steps-since-last-event appended (with); same algorithm, rho_c, seeds, budget and "
+        "evaluation. Mean ± std over seeds.",
+        "",
+        *lines,
+        "",
+        f"- Observing steps-since-event lowers the mean cost in **{better} of {pairs}** "
+        "(algorithm, rho_c) cells.",
+        "",
+    ]
+
+
+def _robustness(runs: pd.DataFrame) -> list[str]:
+    done = _succeeded(runs)
+    randomised = done[(done["random_episodes"] > 0) & ~done["observes_steps"]]
+    if randomised.empty:
+        return []
+    counts = sorted({int(n) for n in randomised["random_episodes"]})
+    lines = [
+        "## Robustness: randomised initial states",
+        "",
+        f"The extended grid's runs are evaluated on 1 deterministic episode from the paper's x0 "
+        f"plus {', '.join(str(n) for n in counts)} episodes from randomised initial states "
+        "(x0 perturbed by Gaussian noise of `scenario.initial_state_noise`, drawn from the run's "
+        "seed); the run summary (cost, A_f, E_mpc, MPC time) is the mean over all of those "
+        "episodes, so one lucky or unlucky start weighs 1/21, not 1. The ± in the tables is the "
+        "std over seeds of those per-run means, not over episodes.",
+        "",
+    ]
+    deterministic = done[~done["extended"]]
+    rows = []
+    for (method, variant, rho_c), group in randomised.groupby(["algorithm", "variant", "rho_c"]):
+        same = deterministic[
+            (deterministic["algorithm"] == method)
+            & (deterministic["variant"] == variant)
+            & (deterministic["rho_c"] == rho_c)
+        ]
+        if same.empty:
+            continue
+        rows.append(
+            f"| {rho_c:g} | {_method_label(str(method), str(variant), False)} | "
+            f"{_fmt(float(same['cost'].mean()), _std(same['cost']), len(same))} | "
+            f"{_fmt(float(group['cost'].mean()), _std(group['cost']), len(group))} | "
+            f"{_fmt(float(same['A_f'].mean()), _std(same['A_f']), len(same))} | "
+            f"{_fmt(float(group['A_f'].mean()), _std(group['A_f']), len(group))} |"
+        )
+    if rows:
+        lines += [
+            "The same method and rho_c in the Table I sweep (deterministic episode only) beside the "
+            "extended grid (with randomised episodes):",
+            "",
+            "| rho_c | method | cost, deterministic | cost, with randomised | A_f, deterministic | "
+            "A_f, with randomised |",
+            "|---|---|---|---|---|---|",
+            *sorted(rows, key=lambda row: float(row.split("|")[1])),
+            "",
+        ]
+    return lines
+
+
+def _beyond_the_paper(runs: pd.DataFrame) -> list[str]:
+    return [
+        *_mpc_time_saved(runs),
+        *_rho_sweep_table(runs),
+        *_ablation_table(runs),
+        *_robustness(runs),
+    ]
+
+
+def _how_to_regenerate(runs: pd.DataFrame) -> list[str]:
+    sweeps = sorted({int(s) for s in runs["sweep_id"].dropna()}) if "sweep_id" in runs else []
+    sweep_args = (
+        " ".join(f"--sweep {s}" for s in sweeps) or "--sweep <table1 id> --sweep <extended id>"
+    )
+    return [
+        "## How to regenerate",
+        "",
+        "```sh",
+        "# the Table I grid and the extended grid (rho_c sweep, ablation, randomised starts);",
+        "# re-running either command resumes its sweep without redoing finished runs",
+        ".venv/bin/empc reproduce --budget paper --seeds 3",
+        ".venv/bin/empc reproduce --grid extended --learners ddqn_lstm_per,ppo_lstm --budget paper --seeds 3",
+        "# serve the same database, then export and render (sweep ids: GET /api/sweeps)",
+        ".venv/bin/empc serve --port 8000 --workers 0 &",
+        f".venv/bin/python docs/generate_results.py --api http://127.0.0.1:8000 {sweep_args}",
+        "```",
+        "",
+    ]
+
+
 def render(runs_csv: Path, machine: str) -> str:
-    runs = pd.read_csv(runs_csv)
+    all_runs = _annotate(pd.read_csv(runs_csv))
+    runs = _table_one_rows(all_runs)
     cells = _cells(runs)
     best = _best_cells(cells)
     rhos = sorted({c.rho_c for c in cells})
     seeds_per_cell = max((c.n for c in cells if c.method in DEEP_LEARNERS), default=0)
-    figures = _figures(runs, _best_run_ids(cells), runs_csv.parent)
+    figures = _figures(runs, _best_run_ids(cells), runs_csv.parent) if len(runs) else []
+    extended_figure = _rho_sweep_figure(all_runs)
+    if extended_figure:
+        figures.append(extended_figure)
     lines = [
         "# Results: Table I reproduced",
         "",
@@ -341,7 +686,7 @@ def render(runs_csv: Path, machine: str) -> str:
         "",
         f"Report generated on: {machine}",
         "",
-        *_timing(runs),
+        *_timing(all_runs),
         "",
         "## Table I: measured beside the paper",
         "",
@@ -357,12 +702,14 @@ def render(runs_csv: Path, machine: str) -> str:
         "",
         *_claims(best, rhos),
         "",
+        *_beyond_the_paper(all_runs),
         "## Figures",
         "",
         *[f"![{Path(f).stem}]({f})" for f in figures],
         "",
     ]
-    failed = runs[runs["status"] != "succeeded"]
+    lines += _how_to_regenerate(all_runs)
+    failed = all_runs[all_runs["status"] != "succeeded"]
     if len(failed):
         lines += [
             f"{len(failed)} run(s) did not succeed and are left out: "
@@ -375,7 +722,12 @@ def render(runs_csv: Path, machine: str) -> str:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--api", help="Base URL of a running server to export from.")
-    parser.add_argument("--sweep", type=int, help="Sweep id (with --api).")
+    parser.add_argument(
+        "--sweep",
+        type=int,
+        action="append",
+        help="Sweep id (with --api); repeat it to report Table I and the extended grid together.",
+    )
     parser.add_argument("--runs-csv", type=Path, help="An exported runs.csv (traces beside it).")
     parser.add_argument("--output", type=Path, default=DOCS / "results.md")
     args = parser.parse_args()

@@ -271,3 +271,177 @@ def _planned(
     )
     label = f"{algorithm}{'[' + variant + ']' if variant else ''} rho_c={rho_c:g} seed={seed}"
     return PlannedRun(name=label, config=config, tags=("table-i", *tags))
+
+
+# --- beyond the paper: the extended grid -----------------------------------------------------
+
+EXTENDED_LOG_RHO_C_COUNT = 8
+EXTENDED_LOG_RHO_C_RANGE: tuple[float, float] = (1e-4, 1e-1)
+# 0 plus log-spaced values, rounded to 3 significant digits so the run names stay short and stable.
+EXTENDED_RHO_C: tuple[float, ...] = (
+    0.0,
+    *(
+        float(f"{1e-4 * 1e3 ** (i / (EXTENDED_LOG_RHO_C_COUNT - 1)):.3g}")
+        for i in range(EXTENDED_LOG_RHO_C_COUNT)
+    ),
+)
+# The two best learners of the paper's Table I: the default learners of the rho_c sweep.
+EXTENDED_DEFAULT_LEARNERS: tuple[str, ...] = ("ddqn_lstm_per", "ppo_lstm")
+# Learners without memory: the ones for which observing steps-since-last-event can matter.
+ABLATION_LEARNERS: tuple[str, ...] = ("lstdq", "sac", "ddqn", "ppo")
+EXTENDED_EVAL_RANDOM_EPISODES = 20
+# Name markers (inside the "[...]" of a run name) that the report reads back from runs.csv,
+# which carries no config column: "k-obs" = observes steps-since-event, "rand<N>" = N extra
+# randomised-start evaluation episodes.
+OBSERVE_STEPS_MARKER = "k-obs"
+RANDOM_EPISODES_MARKER_PREFIX = "rand"
+GRID_NAMES: tuple[str, ...] = ("table1", "extended")
+
+
+def extended_runs(
+    budget: str = "paper", seeds: int = 3, learners: tuple[str, ...] = EXTENDED_DEFAULT_LEARNERS
+) -> list[PlannedRun]:
+    """The grid beyond Table I, every run evaluated on 1 deterministic + 20 randomised episodes.
+
+    (a) rho_c sweep: ``EXTENDED_RHO_C`` for ``learners`` x seeds, with the always and periodic
+    baselines at the same values (the A_f vs E_mpc Pareto front); (b) the steps-since-event
+    ablation: the non-recurrent learners at the Table I rho_c values, with and without the
+    observation (the "without" control is evaluated like the ablation, so the pair compares
+    like with like), and always-triggering at those values (the MPC time reference). A cell in
+    both parts is planned once.
+    """
+    if budget not in ("paper", "short"):
+        raise ValueError("budget: must be 'paper' or 'short'")
+    if not 1 <= seeds <= 100:
+        raise ValueError("seeds: must be between 1 and 100")
+    if not learners:
+        raise ValueError("learners: give at least one learned algorithm")
+    for algorithm in learners:
+        if algorithm not in ALGORITHMS or not ALGORITHMS[algorithm].learned:
+            raise ValueError(f"learners: {algorithm!r} is not a learned algorithm")
+    if len(set(learners)) != len(learners):
+        raise ValueError("learners: each algorithm once")
+    planned: dict[str, PlannedRun] = {}
+
+    def add(run: PlannedRun) -> None:
+        previous = planned.setdefault(run.name, run)
+        if previous.config != run.config:  # a name is the identity of a cell; never reuse it
+            raise ValueError(f"two different runs planned under the name {run.name!r}")
+
+    rand = f"{RANDOM_EPISODES_MARKER_PREFIX}{EXTENDED_EVAL_RANDOM_EPISODES}"
+    for rho_c in EXTENDED_RHO_C:
+        add(_extended("always", rho_c, 0, {}, ("baseline", "rho-sweep"), [rand]))
+        for period in TABLE_ONE_PERIODS:
+            hyper = {"period_steps": period}
+            add(
+                _extended(
+                    "periodic", rho_c, 0, hyper, ("baseline", "rho-sweep"), [f"k{period}", rand]
+                )
+            )
+        for algorithm in learners:
+            for seed in range(seeds):
+                add(_extended_learner(algorithm, rho_c, seed, budget, False, ("rho-sweep",)))
+    for rho_c in TABLE_ONE_RHO_C:
+        # always at the ablation's rho_c values too: the reference of the MPC time saved.
+        add(_extended("always", rho_c, 0, {}, ("baseline", "ablation"), [rand]))
+        for algorithm in ABLATION_LEARNERS:
+            for seed in range(seeds):
+                for observe in (False, True):
+                    add(_extended_learner(algorithm, rho_c, seed, budget, observe, ("ablation",)))
+    return list(planned.values())
+
+
+def grid_runs(
+    grid: str,
+    budget: str = "paper",
+    seeds: int = 3,
+    learners: tuple[str, ...] = EXTENDED_DEFAULT_LEARNERS,
+) -> list[PlannedRun]:
+    """The planned runs of a named grid: "table1" (the paper's Table I) or "extended"."""
+    if grid == "table1":
+        return table_one_runs(budget, seeds)
+    if grid == "extended":
+        return extended_runs(budget, seeds, learners)
+    raise ValueError(f"grid: must be one of {', '.join(GRID_NAMES)}")
+
+
+def _extended_learner(
+    algorithm: str, rho_c: float, seed: int, budget: str, observe: bool, tags: tuple[str, ...]
+) -> PlannedRun:
+    if budget == "short":
+        hyper, steps = SHORT_BUDGET_HYPERPARAMETERS.get(algorithm, {}), SHORT_BUDGET_STEPS
+    else:
+        hyper, steps = {}, ALGORITHMS[algorithm].default_total_steps
+    markers = [OBSERVE_STEPS_MARKER] if observe else []
+    markers.append(f"{RANDOM_EPISODES_MARKER_PREFIX}{EXTENDED_EVAL_RANDOM_EPISODES}")
+    return _extended(
+        algorithm, rho_c, seed, hyper, ("learner", *tags), markers, steps, observe=observe
+    )
+
+
+def _extended(
+    algorithm: str,
+    rho_c: float,
+    seed: int,
+    hyperparameters: dict[str, Any],
+    tags: tuple[str, ...],
+    markers: list[str],
+    total_steps: int = 100,
+    observe: bool = False,
+) -> PlannedRun:
+    config = RunConfig(
+        algorithm=algorithm,
+        rho_c=rho_c,
+        seed=seed,
+        total_steps=total_steps,
+        hyperparameters=hyperparameters,
+        eval_every_episodes=25,
+        eval_random_episodes=EXTENDED_EVAL_RANDOM_EPISODES,
+        scenario=ScenarioConfig(observe_steps_since_event=observe),
+    )
+    label = f"{algorithm}[{','.join(markers)}] rho_c={rho_c:g} seed={seed}"
+    return PlannedRun(name=label, config=config, tags=("extended", *tags))
+
+
+def reproduce_sweep_name(
+    grid: str,
+    budget: str,
+    seeds: int,
+    learners: tuple[str, ...] = EXTENDED_DEFAULT_LEARNERS,
+) -> str:
+    """The sweep's name, shared by ``empc reproduce`` and ``POST /api/reproduce`` (resume key)."""
+    counted = f"{budget} budget, {seeds} seed{'s' if seeds != 1 else ''}"
+    if grid == "table1":
+        return f"Reproduce Table I ({counted})"
+    if grid == "extended":
+        # The order the learners are given in does not make another sweep.
+        default = set(learners) == set(EXTENDED_DEFAULT_LEARNERS)
+        chosen = "" if default else f", learners {','.join(sorted(learners))}"
+        return f"Reproduce extended grid ({counted}{chosen})"
+    raise ValueError(f"grid: must be one of {', '.join(GRID_NAMES)}")
+
+
+def reproduce_grid_description(
+    grid: str, budget: str, seeds: int, learners: tuple[str, ...] = EXTENDED_DEFAULT_LEARNERS
+) -> dict[str, Any]:
+    """The sweep's stored ``grid`` JSON: what was planned, for people reading the sweep."""
+    if grid == "table1":
+        return {
+            "kind": "table-i",
+            "budget": budget,
+            "seeds": seeds,
+            "algorithms": ["always", "periodic", "threshold", *TABLE_ONE_LEARNERS],
+            "rho_c": list(TABLE_ONE_RHO_C),
+        }
+    if grid == "extended":
+        return {
+            "kind": "extended",
+            "budget": budget,
+            "seeds": seeds,
+            "algorithms": ["always", "periodic", *learners],
+            "rho_c": list(EXTENDED_RHO_C),
+            "ablation_algorithms": list(ABLATION_LEARNERS),
+            "ablation_rho_c": list(TABLE_ONE_RHO_C),
+            "eval_random_episodes": EXTENDED_EVAL_RANDOM_EPISODES,
+        }
+    raise ValueError(f"grid: must be one of {', '.join(GRID_NAMES)}")

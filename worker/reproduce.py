@@ -1,4 +1,9 @@
-"""``empc reproduce``: queue the paper's Table I grid as one sweep, run it, show progress.
+"""``empc reproduce``: queue the paper's Table I grid (or the extended grid) as one sweep, run it.
+
+``--grid table1`` (default) is Table I; ``--grid extended`` the grid beyond the paper (rho_c
+sweep of ``--learners`` with baselines, steps-since-event ablation, randomised-start evaluation;
+see ``worker.config.extended_runs``). Each grid, budget, seed count (and learner choice) is its own
+named sweep.
 
 Re-running the same command resumes: finished runs are kept, failed or cancelled ones are
 requeued, missing ones are added (``db.sweeps.ensure_sweep``). With ``--workers N`` (default 2)
@@ -23,13 +28,42 @@ from db.engine import make_engine, read_session, upgrade_to_head
 from db.models import Run
 from db.settings import get_settings
 from db.sweeps import PlannedCell, SweepPlan, ensure_sweep, sweep_status
-from worker.config import TABLE_ONE_LEARNERS, TABLE_ONE_RHO_C, table_one_runs
+from worker.config import (
+    EXTENDED_DEFAULT_LEARNERS,
+    GRID_NAMES,
+    grid_runs,
+    reproduce_grid_description,
+    reproduce_sweep_name,
+)
 
 POLL_INTERVAL_S = 1.0
 WORKER_STOP_GRACE_S = 30.0
 
 
+def _learner_list(text: str) -> tuple[str, ...]:
+    learners = tuple(part.strip() for part in text.split(",") if part.strip())
+    try:
+        grid_runs("extended", "short", 1, learners)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error).removeprefix("learners: ")) from None
+    return learners
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--grid",
+        choices=GRID_NAMES,
+        default="table1",
+        help="table1: the paper's Table I; extended: rho_c sweep, steps-since-event ablation and "
+        "randomised-start evaluation (beyond the paper).",
+    )
+    parser.add_argument(
+        "--learners",
+        type=_learner_list,
+        default=EXTENDED_DEFAULT_LEARNERS,
+        help="Comma-separated learners of the extended grid's rho_c sweep "
+        f"(default {','.join(EXTENDED_DEFAULT_LEARNERS)}; ignored by --grid table1).",
+    )
     parser.add_argument(
         "--seeds", type=int, default=3, help="Seeds per learner and rho_c (default 3)."
     )
@@ -52,23 +86,32 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def sweep_name(budget: str, seeds: int) -> str:
-    return f"Reproduce Table I ({budget} budget, {seeds} seed{'s' if seeds != 1 else ''})"
+    return reproduce_sweep_name("table1", budget, seeds)
+
+
+def plan_grid(
+    engine: Engine,
+    grid: str,
+    budget: str,
+    seeds: int,
+    learners: tuple[str, ...] = EXTENDED_DEFAULT_LEARNERS,
+) -> SweepPlan:
+    if grid == "table1":
+        learners = EXTENDED_DEFAULT_LEARNERS  # not part of Table I (nor of its sweep name)
+    cells = [
+        PlannedCell(name=p.name, config=p.config.model_dump(mode="json"), tags=p.tags)
+        for p in grid_runs(grid, budget, seeds, learners)
+    ]
+    return ensure_sweep(
+        engine,
+        reproduce_sweep_name(grid, budget, seeds, learners),
+        reproduce_grid_description(grid, budget, seeds, learners),
+        cells,
+    )
 
 
 def plan_table_one(engine: Engine, budget: str, seeds: int) -> SweepPlan:
-    planned = table_one_runs(budget, seeds)
-    cells = [
-        PlannedCell(name=p.name, config=p.config.model_dump(mode="json"), tags=p.tags)
-        for p in planned
-    ]
-    grid = {
-        "kind": "table-i",
-        "budget": budget,
-        "seeds": seeds,
-        "algorithms": ["always", "periodic", "threshold", *TABLE_ONE_LEARNERS],
-        "rho_c": list(TABLE_ONE_RHO_C),
-    }
-    return ensure_sweep(engine, sweep_name(budget, seeds), grid, cells)
+    return plan_grid(engine, "table1", budget, seeds)
 
 
 def _start_workers(count: int) -> list[subprocess.Popen[bytes]]:
@@ -115,7 +158,7 @@ def main(args: argparse.Namespace) -> int:
     settings.data_dir.mkdir(parents=True, exist_ok=True)
     engine = make_engine(settings.resolved_database_url)
     upgrade_to_head(engine)
-    plan = plan_table_one(engine, args.budget, args.seeds)
+    plan = plan_grid(engine, args.grid, args.budget, args.seeds, args.learners)
     print(
         f"sweep {plan.sweep_id}: {len(plan.run_ids)} runs ({len(plan.created)} new, "
         f"{len(plan.requeued)} requeued, {len(plan.kept)} kept)",

@@ -1,8 +1,8 @@
 """Train and evaluate one ``RunConfig``, reporting through a ``TrainingSink``.
 
 Baselines (``always``, ``periodic``, ``threshold``, ``random``) have nothing to train: their run is
-``config.eval_episodes`` deterministic evaluation episodes (plus ``eval_random_episodes`` from
-randomised initial states), each reported as an episode and an evaluation. Learned algorithms are
+``config.eval_episodes`` deterministic evaluation episodes plus ``eval_random_episodes`` from
+randomised initial states, each reported as an episode and an evaluation. Learned algorithms are
 delegated to ``worker.agents``. Nothing here knows about databases.
 """
 
@@ -24,21 +24,34 @@ def train(config: RunConfig, sink: TrainingSink, *, output_dir: Path | None = No
     return evaluate_baseline(config, sink)
 
 
+# Same offset as worker.agents.learning: randomised evaluation starts stay apart from the seeds
+# of the deterministic episodes (a baseline must not import the torch-backed agents module).
+RANDOM_EVALUATION_SEED_OFFSET = 1_000_003
+
+
 def evaluate_baseline(config: RunConfig, sink: TrainingSink) -> RunResult:
+    """Evaluate a baseline: deterministic episodes, then randomised-start ones.
+
+    Each episode is reported as an episode and as an evaluation (index = position in that
+    order); the summary is the mean over all of them, as for learned runs.
+    """
     from worker.empc.evaluation import evaluate
     from worker.empc.triggers import make_baseline_policy
 
     started = time.perf_counter()
     policy = make_baseline_policy(config)
-    total_episodes = config.eval_episodes
+    plan = [(config.seed + i, False) for i in range(config.eval_episodes)] + [
+        (config.seed + RANDOM_EVALUATION_SEED_OFFSET + i, True)
+        for i in range(config.eval_random_episodes)
+    ]
     finals = []
     env_step = 0
     stopped = False
-    for episode in range(total_episodes):
+    for episode, (seed, randomized) in enumerate(plan):
         if sink.should_stop():
             stopped = True
             break
-        result = evaluate(policy, config, episodes=1, seed=config.seed + episode)
+        result = evaluate(policy, config, episodes=1, seed=seed, randomize_initial_state=randomized)
         one = result.episodes[0]
         env_step += one.length
         sink.episode_finished(
@@ -65,7 +78,7 @@ def evaluate_baseline(config: RunConfig, sink: TrainingSink) -> RunResult:
             )
         )
         finals.append(one)
-        sink.progress((episode + 1) / total_episodes)
+        sink.progress((episode + 1) / len(plan))
     if not finals:
         summary = {k: 0.0 for k in ("return", "cost", "A_f", "E_mpc", "mpc_solves", "mpc_time_s")}
     else:

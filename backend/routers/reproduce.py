@@ -1,8 +1,8 @@
-"""``/api/reproduce``: queue (or resume) the paper's Table I grid as one sweep.
+"""``/api/reproduce``: queue (or resume) the paper's Table I grid, or the extended grid, as a sweep.
 
-The same sweep as ``empc reproduce``: planned by ``worker.config.table_one_runs`` and stored with
-``db.sweeps.ensure_sweep`` under the same name, so the CLI and the dashboard resume each other's
-grid instead of starting a second one.
+The same sweep as ``empc reproduce [--grid ...]``: planned by ``worker.config.grid_runs`` and
+stored with ``db.sweeps.ensure_sweep`` under the same name (``worker.config.reproduce_sweep_name``),
+so the CLI and the dashboard resume each other's grid instead of starting a second one.
 """
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ from __future__ import annotations
 from typing import Literal
 
 from fastapi import APIRouter, Query, Response
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 from sqlalchemy import Engine, select
 
 from backend.dependencies import TOKEN_REQUIRED, EngineDep
@@ -19,7 +19,12 @@ from backend.store import get_sweep, sweep_out
 from db.engine import read_session
 from db.models import Run, RunStatus, Sweep
 from db.sweeps import PlannedCell, ensure_sweep
-from worker.config import TABLE_ONE_LEARNERS, TABLE_ONE_RHO_C, table_one_runs
+from worker.config import (
+    EXTENDED_DEFAULT_LEARNERS,
+    grid_runs,
+    reproduce_grid_description,
+    reproduce_sweep_name,
+)
 
 router = APIRouter(tags=["sweeps"])
 
@@ -31,6 +36,30 @@ class ReproduceRequest(BaseModel):
         "paper", description="paper: the paper's training budgets; short: a smoke version."
     )
     seeds: int = Field(3, ge=1, le=100, description="Seeds per learner and rho_c.")
+    grid: Literal["table1", "extended"] = Field(
+        "table1",
+        description="table1: the paper's Table I; extended: the rho_c sweep with baselines, the "
+        "steps-since-event ablation and randomised-start evaluation (beyond the paper).",
+    )
+    learners: list[str] = Field(
+        default_factory=lambda: list(EXTENDED_DEFAULT_LEARNERS),
+        min_length=1,
+        max_length=20,
+        description="Learners of the extended grid's rho_c sweep (ignored by table1).",
+    )
+
+    @field_validator("learners")
+    @classmethod
+    def _known_learners(cls, value: list[str]) -> list[str]:
+        # Planning a one-seed short grid checks every name (learned, no repeats) cheaply.
+        try:
+            grid_runs("extended", "short", 1, tuple(value))
+        except ValueError as error:
+            raise ValueError(str(error).removeprefix("learners: ")) from None
+        return value
+
+    def planned_learners(self) -> tuple[str, ...]:
+        return tuple(self.learners) if self.grid == "extended" else EXTENDED_DEFAULT_LEARNERS
 
 
 class ReproduceOut(BaseModel):
@@ -57,7 +86,7 @@ _RETRIED_STATUSES = (RunStatus.FAILED.value, RunStatus.CANCELLED.value)
 
 def table_one_sweep_name(budget: str, seeds: int) -> str:
     """Must equal ``worker.reproduce.sweep_name`` (a test checks it)."""
-    return f"Reproduce Table I ({budget} budget, {seeds} seed{'s' if seeds != 1 else ''})"
+    return reproduce_sweep_name("table1", budget, seeds)
 
 
 def preview_sweep(engine: Engine, name: str, cells: list[PlannedCell]) -> ReproducePreview:
@@ -100,23 +129,18 @@ def reproduce(
     dry_run: bool = Query(False, description="Only count what a submit would do."),
 ) -> ReproduceOut | ReproducePreview:
     request = request or ReproduceRequest()
-    name = table_one_sweep_name(request.budget, request.seeds)
+    learners = request.planned_learners()
+    name = reproduce_sweep_name(request.grid, request.budget, request.seeds, learners)
     cells = [
         PlannedCell(
             name=planned.name, config=planned.config.model_dump(mode="json"), tags=planned.tags
         )
-        for planned in table_one_runs(request.budget, request.seeds)
+        for planned in grid_runs(request.grid, request.budget, request.seeds, learners)
     ]
     if dry_run:
         response.status_code = 200
         return preview_sweep(engine, name, cells)
-    grid = {
-        "kind": "table-i",
-        "budget": request.budget,
-        "seeds": request.seeds,
-        "algorithms": ["always", "periodic", "threshold", *TABLE_ONE_LEARNERS],
-        "rho_c": list(TABLE_ONE_RHO_C),
-    }
+    grid = reproduce_grid_description(request.grid, request.budget, request.seeds, learners)
     plan = ensure_sweep(engine, name, grid, cells)
     if not plan.created:
         response.status_code = 200

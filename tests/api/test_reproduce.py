@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from fastapi.testclient import TestClient
 
-from worker.config import table_one_runs
+from worker.config import extended_runs, table_one_runs
 
 SHORT_ONE_SEED = {"budget": "short", "seeds": 1}
 
@@ -48,3 +48,48 @@ def test_dry_run_validates_the_body_like_a_submit(client: TestClient) -> None:
     assert response.status_code == 422 and response.json()["detail"][0]["field"] == "seeds"
     response = client.post("/api/reproduce?dry_run=maybe", json=SHORT_ONE_SEED)
     assert response.status_code == 422 and response.json()["detail"][0]["field"] == "dry_run"
+
+
+def test_extended_grid_is_its_own_named_sweep(client: TestClient) -> None:
+    body = {"budget": "short", "seeds": 1, "grid": "extended"}
+    preview = client.post("/api/reproduce?dry_run=true", json=body).json()
+    assert preview["name"] == "Reproduce extended grid (short budget, 1 seed)"
+    assert preview["planned"] == len(extended_runs("short", 1)) == preview["new"]
+
+    table_one = client.post("/api/reproduce", json=SHORT_ONE_SEED).json()
+    created = client.post("/api/reproduce", json=body)
+    assert created.status_code == 201
+    extended = created.json()
+    assert extended["sweep"]["id"] != table_one["sweep"]["id"]
+    assert len(extended["created"]) == preview["planned"]
+    sweep = client.get(f"/api/sweeps/{extended['sweep']['id']}").json()
+    assert sweep["name"] == preview["name"]
+
+    again = client.post("/api/reproduce", json=body)
+    assert again.status_code == 200 and again.json()["created"] == []
+    assert len(again.json()["kept"]) == preview["planned"]
+
+
+def test_extended_grid_learner_choice_names_the_sweep(client: TestClient) -> None:
+    body = {"budget": "paper", "seeds": 2, "grid": "extended", "learners": ["ddqn"]}
+    preview = client.post("/api/reproduce?dry_run=true", json=body).json()
+    assert preview["name"] == "Reproduce extended grid (paper budget, 2 seeds, learners ddqn)"
+    assert preview["planned"] == len(extended_runs("paper", 2, ("ddqn",)))
+    # Table I ignores the learner choice: same name and grid as without it.
+    table_one = client.post(
+        "/api/reproduce?dry_run=true", json={**SHORT_ONE_SEED, "learners": ["ddqn"]}
+    ).json()
+    assert table_one["name"] == "Reproduce Table I (short budget, 1 seed)"
+    assert table_one["planned"] == len(table_one_runs("short", 1))
+
+
+def test_bad_grid_or_learner_is_a_422_naming_the_field(client: TestClient) -> None:
+    response = client.post("/api/reproduce?dry_run=true", json={"grid": "table2"})
+    assert response.status_code == 422 and response.json()["detail"][0]["field"] == "grid"
+    response = client.post(
+        "/api/reproduce?dry_run=true", json={"grid": "extended", "learners": ["always"]}
+    )
+    assert response.status_code == 422
+    detail = response.json()["detail"][0]
+    assert detail["field"] == "learners" and "always" in detail["msg"]
+    assert client.get("/api/sweeps").json()["total"] == 0

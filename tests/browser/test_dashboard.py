@@ -47,6 +47,8 @@ LEARNED_STEPS = 2000  # ~20 episodes: long enough to watch it live, short enough
 TABLE_ONE_RUNS_PAPER_3_SEEDS = 93
 TABLE_ONE_RUNS_SHORT_1_SEED = 57
 TABLE_ONE_SHORT_NAME = "Reproduce Table I (short budget, 1 seed)"
+# len(worker.config.extended_runs("short", 1)): the grid beyond the paper.
+EXTENDED_RUNS_SHORT_1_SEED = 80
 CHECKPOINT_RUN = {
     "algorithm": "ddqn",
     "total_steps": 300,
@@ -89,7 +91,7 @@ def test_table_one_panel_counts_the_runs_without_queueing(page, server, screensh
     page.goto(f"{server.base_url}/#/new")
     with page.expect_response(lambda r: "/api/reproduce?dry_run=true" in r.url) as preview:
         page.click("#preset-table1")
-    assert preview.value.request.post_data_json == {"budget": "paper", "seeds": 3}
+    assert preview.value.request.post_data_json == {"grid": "table1", "budget": "paper", "seeds": 3}
     expect(page.locator("#new-run-form")).to_be_hidden()
     expect(page).to_have_url(re.compile(r"#/new\?preset=table1$"))
     expect(page.locator("#reproduce-count")).to_have_text(
@@ -103,6 +105,19 @@ def test_table_one_panel_counts_the_runs_without_queueing(page, server, screensh
     expect(page.locator("#reproduce-count")).to_have_text(
         f"{TABLE_ONE_RUNS_SHORT_1_SEED} runs will be queued (new sweep)."
     )
+    expect(page.locator("#reproduce-sweep-name")).to_have_text(TABLE_ONE_SHORT_NAME)
+    # The extended grid is its own sweep; switching back restores Table I's.
+    with page.expect_response(lambda r: "/api/reproduce?dry_run=true" in r.url) as extended:
+        page.click('#reproduce-grid [data-grid="extended"]')
+    assert extended.value.request.post_data_json["grid"] == "extended"
+    expect(page.locator("#reproduce-count")).to_have_text(
+        f"{EXTENDED_RUNS_SHORT_1_SEED} runs will be queued (new sweep)."
+    )
+    expect(page.locator("#reproduce-sweep-name")).to_have_text(
+        "Reproduce extended grid (short budget, 1 seed)"
+    )
+    expect(page.locator("#reproduce-grid-text")).to_contain_text("steps-since-event ablation")
+    page.click('#reproduce-grid [data-grid="table1"]')
     expect(page.locator("#reproduce-sweep-name")).to_have_text(TABLE_ONE_SHORT_NAME)
     page.fill("#reproduce-seeds", "0")
     expect(page.locator('[data-field="seeds"] .field-error')).to_have_text("between 1 and 100")
@@ -562,7 +577,11 @@ def test_reproduce_table_one_queues_then_resumes_the_sweep(page, server, screens
     ) as response:
         page.click("#submit-reproduce")
     assert response.value.status == 201, response.value.text()
-    assert response.value.request.post_data_json == {"budget": "short", "seeds": 1}
+    assert response.value.request.post_data_json == {
+        "grid": "table1",
+        "budget": "short",
+        "seeds": 1,
+    }
     created = response.value.json()
     sweep_id = created["sweep"]["id"]
     assert created["sweep"]["name"] == TABLE_ONE_SHORT_NAME

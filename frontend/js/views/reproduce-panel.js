@@ -2,6 +2,8 @@
 // budget and the seeds; a dry run (?dry_run=true) counts what a submit would queue, including
 // whether the named sweep already exists (then a submit resumes it: finished runs are kept,
 // failed and cancelled ones queued again). After the submit the runs table shows the sweep.
+// The grid is Table I (default) or the extended grid beyond the paper (`empc reproduce --grid
+// extended` with its default learners): each is its own named sweep.
 import { ApiError, ServerUnreachable, api } from "../api.js";
 import { debounce, h, replaceChildren, toast } from "../dom.js";
 import { navigate } from "../router.js";
@@ -9,6 +11,24 @@ import { navigate } from "../router.js";
 const DEFAULT_SEEDS = 3; // the endpoint's and the CLI's default
 const MAX_SEEDS = 100;
 const PREVIEW_DELAY_MS = 250; // typing "12" asks for one preview, not two
+
+const GRIDS = {
+  table1: {
+    label: "Table I",
+    submit: "Queue Table I",
+    text: "Queues the paper's grid as one named sweep: the always baseline, periodic triggering every 2, 3 and 5 steps, "
+      + "the threshold baseline calibrated over nine thresholds, and the six learners (lstdq, sac, ddqn, ddqn_lstm_per, ppo, ppo_lstm) × seeds, "
+      + "each for ρ_c ∈ {0, 0.001, 0.01}, P = 50 m.",
+  },
+  extended: {
+    label: "Extended",
+    submit: "Queue extended grid",
+    text: "Beyond the paper, as one named sweep: a ρ_c sweep (0 and eight log-spaced values from 1e-4 to 1e-1) of ddqn_lstm_per and ppo_lstm × seeds "
+      + "with the always and periodic baselines, and the steps-since-event ablation of lstdq, sac, ddqn and ppo (with and without the observation) "
+      + "at ρ_c ∈ {0, 0.001, 0.01}; every run is evaluated on 1 deterministic + 20 randomised-start episodes.",
+  },
+};
+const RESUME_TEXT = " Submitting again resumes the sweep: queued, running and finished runs are kept, failed and cancelled ones are queued again.";
 
 function plural(count, word) {
   return `${count} ${word}${count === 1 ? "" : "s"}`;
@@ -28,7 +48,16 @@ function parseSeeds(text) {
 }
 
 export function buildReproducePanel() {
-  const state = { budget: "paper", preview: null, previewSerial: 0 };
+  const state = { budget: "paper", grid: "table1", preview: null, previewSerial: 0 };
+
+  const gridButtons = Object.entries(GRIDS).map(([grid, { label }]) => h("button", {
+    class: "btn", type: "button", "data-grid": grid, "aria-pressed": String(grid === state.grid),
+    onclick: () => setGrid(grid),
+  }, label));
+  const gridField = h("div", { class: "field", "data-field": "grid" },
+    h("span", { class: "field-label" }, "Grid"),
+    h("div", { class: "btn-group", role: "group", "aria-label": "Grid", id: "reproduce-grid" }, gridButtons));
+  const gridText = h("p", { class: "muted", id: "reproduce-grid-text", style: { margin: "0 0 16px", maxWidth: "72ch" } });
 
   const budgetButtons = ["paper", "short"].map((budget) => h("button", {
     class: "btn", type: "button", "data-budget": budget, "aria-pressed": String(budget === state.budget),
@@ -56,16 +85,20 @@ export function buildReproducePanel() {
     h("div", { class: "card-head" }, h("h2", {}, "Reproduce Table I"), h("span", { class: "muted" }, "same sweep as empc reproduce")),
     formError,
     h("div", { class: "card-body" },
-      h("p", { class: "muted", style: { margin: "0 0 16px", maxWidth: "72ch" } },
-        "Queues the paper's grid as one named sweep: the always baseline, periodic triggering every 2, 3 and 5 steps, "
-        + "the threshold baseline calibrated over nine thresholds, and the six learners (lstdq, sac, ddqn, ddqn_lstm_per, ppo, ppo_lstm) × seeds, "
-        + "each for ρ_c ∈ {0, 0.001, 0.01}, P = 50 m. Submitting again resumes the sweep: queued, running and finished runs are kept, failed and cancelled ones are queued again."),
-      h("div", { class: "form-grid" }, budgetField, seedsField,
+      gridText,
+      h("div", { class: "form-grid" }, gridField, budgetField, seedsField,
         h("div", { class: "field", style: { gridColumn: "span 2" } }, h("span", { class: "field-label" }, "Sweep"), sweepNameNode))),
     h("div", { class: "form-footer" }, planNode, h("span", { class: "spacer" }),
       h("a", { class: "btn btn-ghost", href: "#/runs" }, "Cancel"), submitButton));
 
   const requestPreviewSoon = debounce(requestPreview, PREVIEW_DELAY_MS);
+
+  function setGrid(grid) {
+    state.grid = grid;
+    for (const button of gridButtons) button.setAttribute("aria-pressed", String(button.dataset.grid === grid));
+    gridText.textContent = GRIDS[grid].text + RESUME_TEXT;
+    requestPreview();
+  }
 
   function setBudget(budget) {
     state.budget = budget;
@@ -97,7 +130,7 @@ export function buildReproducePanel() {
 
   function currentBody() {
     const parsed = parseSeeds(seedsInput.value);
-    return parsed.error ? null : { budget: state.budget, seeds: parsed.seeds };
+    return parsed.error ? null : { grid: state.grid, budget: state.budget, seeds: parsed.seeds };
   }
 
   async function requestPreview() {
@@ -114,7 +147,7 @@ export function buildReproducePanel() {
     } catch (error) {
       if (serial !== state.previewSerial) return;
       state.preview = null;
-      submitButton.textContent = "Queue Table I";
+      submitButton.textContent = GRIDS[state.grid].submit;
       submitButton.disabled = false; // a submit reports the same trouble beside the form
       planNode.textContent = error instanceof ApiError && error.status === 401
         ? "Set the API token in Settings (top right) to count and queue the runs."
@@ -161,6 +194,7 @@ export function buildReproducePanel() {
     }
   }
 
+  gridText.textContent = GRIDS[state.grid].text + RESUME_TEXT;
   setBudget(state.budget);
   return panel;
 }

@@ -1,0 +1,270 @@
+"""docs/generate_results.py on a small synthetic runs.csv: the numbers in the rendered tables."""
+
+from __future__ import annotations
+
+import importlib.util
+import io
+import sys
+from pathlib import Path
+from types import ModuleType
+from typing import Any
+
+import httpx
+import pandas as pd
+import pytest
+
+from backend.routers.exports import RUN_COLUMNS as COLUMNS  # the columns of /api/runs.csv
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture()
+def report(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> ModuleType:
+    spec = importlib.util.spec_from_file_location(
+        "generate_results", ROOT / "docs/generate_results.py"
+    )
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    monkeypatch.setitem(sys.modules, "generate_results", module)  # dataclasses look it up
+    spec.loader.exec_module(module)
+    monkeypatch.setattr(module, "RESULTS_DIR", tmp_path / "results")
+    (tmp_path / "results").mkdir()
+    return module
+
+
+def _run(
+    run_id: int,
+    name: str,
+    algorithm: str,
+    rho_c: float,
+    cost: float,
+    a_f: float,
+    e_mpc: float,
+    mpc_time_s: float,
+    *,
+    seed: int = 0,
+    sweep: int = 1,
+    tags: str = "table-i",
+    status: str = "succeeded",
+) -> dict[str, Any]:
+    return {
+        "id": run_id,
+        "name": f"{name} rho_c={rho_c:g} seed={seed}",
+        "algorithm": algorithm,
+        "status": status,
+        "progress": 1.0,
+        "rho_c": rho_c,
+        "seed": seed,
+        "total_steps": 100,
+        "return": -cost,
+        "cost": cost,
+        "A_f": a_f,
+        "E_mpc": e_mpc,
+        "mpc_solves": 100 * a_f,
+        "mpc_time_s": mpc_time_s,
+        "wall_time_s": 10.0,
+        "tags": tags,
+        "sweep_id": sweep,
+        "created_at": "2026-12-12T00:00:00Z",
+        "started_at": "2026-12-12T00:00:01Z",
+        "finished_at": "2026-12-12T00:10:00Z",
+        "error": "",
+    }
+
+
+def _table_one() -> list[dict[str, Any]]:
+    return [
+        _run(1, "always", "always", 0.0, 0.05, 1.0, 0.05, 2.0),
+        _run(2, "periodic[k2]", "periodic", 0.0, 0.06, 0.5, 0.06, 1.0),
+        _run(3, "periodic[k5]", "periodic", 0.0, 0.07, 0.2, 0.07, 0.4),
+        _run(4, "ddqn", "ddqn", 0.0, 0.055, 0.8, 0.055, 1.5),
+        _run(5, "ddqn", "ddqn", 0.0, 0.065, 0.2, 0.065, 0.5, seed=1),
+        _run(6, "always", "always", 0.01, 1.05, 1.0, 0.05, 2.0),
+        _run(7, "ddqn", "ddqn", 0.01, 0.6, 0.5, 0.1, 1.2),
+        _run(8, "threshold[tracking_error=0.01]", "threshold", 0.0, 1.6, 0.1, 1.6, 0.2),
+    ]
+
+
+def _extended() -> list[dict[str, Any]]:
+    sweep: dict[str, Any] = {"sweep": 2, "tags": "extended;baseline;rho-sweep"}
+    learner: dict[str, Any] = {"sweep": 2, "tags": "extended;learner;rho-sweep"}
+    ablation: dict[str, Any] = {"sweep": 2, "tags": "extended;learner;ablation"}
+    return [
+        _run(101, "always[rand20]", "always", 0.0, 0.08, 1.0, 0.08, 3.0, **sweep),
+        _run(102, "always[rand20]", "always", 0.1, 10.08, 1.0, 0.08, 3.0, **sweep),
+        _run(103, "periodic[k5,rand20]", "periodic", 0.0, 0.1, 0.2, 0.1, 0.6, **sweep),
+        _run(104, "periodic[k5,rand20]", "periodic", 0.1, 2.1, 0.2, 0.1, 0.6, **sweep),
+        _run(105, "ddqn_lstm_per[rand20]", "ddqn_lstm_per", 0.0, 0.09, 0.9, 0.09, 2.5, **learner),
+        _run(
+            106,
+            "ddqn_lstm_per[rand20]",
+            "ddqn_lstm_per",
+            0.0,
+            0.09,
+            0.7,
+            0.07,
+            2.1,
+            seed=1,
+            **learner,
+        ),
+        _run(107, "ddqn_lstm_per[rand20]", "ddqn_lstm_per", 0.1, 1.0, 0.1, 0.3, 0.5, **learner),
+        _run(
+            108,
+            "ddqn_lstm_per[rand20]",
+            "ddqn_lstm_per",
+            0.1,
+            1.2,
+            0.3,
+            0.5,
+            0.9,
+            seed=1,
+            **learner,
+        ),
+        _run(109, "ddqn[rand20]", "ddqn", 0.01, 2.0, 0.4, 1.0, 1.0, **ablation),
+        _run(110, "ddqn[rand20]", "ddqn", 0.01, 4.0, 0.6, 2.0, 1.4, seed=1, **ablation),
+        _run(111, "ddqn[k-obs,rand20]", "ddqn", 0.01, 0.5, 0.3, 0.1, 0.8, **ablation),
+        _run(112, "ddqn[k-obs,rand20]", "ddqn", 0.01, 0.7, 0.5, 0.1, 1.2, seed=1, **ablation),
+        _run(
+            114,
+            "always[rand20]",
+            "always",
+            0.01,
+            1.08,
+            1.0,
+            0.08,
+            3.0,
+            sweep=2,
+            tags="extended;baseline;ablation",
+        ),
+        _run(
+            113, "ppo[k-obs,rand20]", "ppo", 0.01, 0.5, 0.3, 0.1, 0.8, status="failed", **ablation
+        ),
+    ]
+
+
+def _write(path: Path, rows: list[dict[str, Any]]) -> Path:
+    pd.DataFrame(rows, columns=COLUMNS).to_csv(path, index=False)
+    return path
+
+
+def _section(text: str, heading: str) -> list[str]:
+    start = text.index(f"## {heading}")
+    end = text.find("\n## ", start + 3)
+    return text[start : end if end >= 0 else None].splitlines()
+
+
+def test_table_one_output_is_unchanged_by_extended_runs(report: ModuleType, tmp_path: Path) -> None:
+    alone = report.render(_write(tmp_path / "t1.csv", _table_one()), "test machine")
+    both = report.render(_write(tmp_path / "both.csv", _table_one() + _extended()), "test machine")
+    for heading in ("Table I: measured beside the paper", "Baselines beyond the paper"):
+        assert _section(alone, heading) == _section(both, heading)
+    table = _section(both, "Table I: measured beside the paper")
+    assert (
+        "| 0 | DDQN | 2 | 0.060 ± 0.005 | 0.056 | 0.500 ± 0.300 | 0.902 | 0.060 ± 0.005 | 0.056 |"
+        in table
+    )
+    # Table I alone has no extended sections, but does get the time saved against always.
+    assert "## Ablation" not in alone and "## rho_c sweep" not in alone
+    assert "## MPC wall time saved against always-triggering" in alone
+
+
+def test_mpc_time_saved_per_protocol_and_rho(report: ModuleType, tmp_path: Path) -> None:
+    text = report.render(_write(tmp_path / "runs.csv", _table_one() + _extended()), "m")
+    rows = _section(text, "MPC wall time saved against always-triggering")
+    # ddqn: 1.5 and 0.5 s against always's 2.0 s: saved 0.5 and 1.5, mean 1.0 ± 0.5 (50 %).
+    assert "| 1 deterministic | 0 | DDQN | 2 | 1.000 ± 0.500 | 2.000 | 1.000 ± 0.500 | 50 |" in rows
+    # periodic is shown at its lowest-cost period (k2: cost 0.06 < k5: 0.07).
+    assert "| 1 deterministic | 0 | periodic [k2] | 1 | 1.000 | 2.000 | 1.000 | 50 |" in rows
+    assert "| 1 deterministic | 0.01 | DDQN | 1 | 1.200 | 2.000 | 0.800 | 40 |" in rows
+    # The extended grid compares against its own (randomised) always run: 3.0 s.
+    assert (
+        "| 1 deterministic + 20 randomised | 0.1 | DDQN+LSTM+PER | 2 | 0.700 ± 0.200 | 3.000 | "
+        "2.300 ± 0.200 | 77 |" in rows
+    )
+    # The ablation's cells against the extended grid's always run at their rho_c.
+    assert (
+        "| 1 deterministic + 20 randomised | 0.01 | DDQN + steps-since-event | 2 | 1.000 ± 0.200 | "
+        "3.000 | 2.000 ± 0.200 | 67 |" in rows
+    )
+    assert (
+        "| 1 deterministic + 20 randomised | 0.01 | DDQN | 2 | 1.200 ± 0.200 | 3.000 | "
+        "1.800 ± 0.200 | 60 |" in rows
+    )
+    # No always run at rho_c = 0.1 in the Table I grid: no deterministic rows there.
+    assert not any(row.startswith("| 1 deterministic | 0.1 |") for row in rows)
+
+
+def test_rho_sweep_table_front_and_figure(report: ModuleType, tmp_path: Path) -> None:
+    text = report.render(_write(tmp_path / "runs.csv", _table_one() + _extended()), "m")
+    rows = _section(text, "rho_c sweep: the A_f vs E_mpc trade-off")
+    assert "| DDQN+LSTM+PER | 0 | 2 | 0.090 ± 0.000 | 0.800 ± 0.100 | 0.080 ± 0.010 | yes |" in rows
+    assert (
+        "| DDQN+LSTM+PER | 0.1 | 2 | 1.100 ± 0.100 | 0.200 ± 0.100 | 0.400 ± 0.100 | no |" in rows
+    )
+    # periodic k5 (A_f 0.2, E_mpc 0.1) dominates DDQN+LSTM+PER at rho_c = 0.1 (0.2, 0.4).
+    assert "| periodic [k5] | 0 | 1 | 0.100 | 0.200 | 0.100 | yes |" in rows
+    # always (1.0, 0.08) is dominated by DDQN+LSTM+PER at rho_c = 0 (0.8, 0.08).
+    assert "| always (time-triggered) | 0 | 1 | 0.080 | 1.000 | 0.080 | no |" in rows
+    # The ablation runs (tag "ablation") are not part of the sweep.
+    assert not any("| DDQN |" in row for row in rows)
+    assert "![pareto_rho_sweep](results/pareto_rho_sweep.png)" in text
+    assert (tmp_path / "results" / "pareto_rho_sweep.png").stat().st_size > 10_000
+
+
+def test_ablation_pairs_with_and_without_the_observation(
+    report: ModuleType, tmp_path: Path
+) -> None:
+    text = report.render(_write(tmp_path / "runs.csv", _table_one() + _extended()), "m")
+    rows = _section(text, "Ablation: observing steps-since-last-event")
+    assert (
+        "| 0.01 | DDQN | 2 / 2 | 3.000 ± 1.000 | 0.600 ± 0.100 | 0.500 ± 0.100 | 0.400 ± 0.100 | "
+        "1.500 ± 0.500 | 0.100 ± 0.000 |" in rows
+    )
+    assert (
+        "- Observing steps-since-event lowers the mean cost in **1 of 1** (algorithm, rho_c) cells."
+        in rows
+    )
+    assert not any("| PPO |" in row for row in rows), "a failed run has no pair"
+    assert "1 run(s) did not succeed and are left out: 113" in text
+
+
+def test_robustness_note_compares_deterministic_and_randomised(
+    report: ModuleType, tmp_path: Path
+) -> None:
+    text = report.render(_write(tmp_path / "runs.csv", _table_one() + _extended()), "m")
+    rows = _section(text, "Robustness: randomised initial states")
+    assert any("plus 20 episodes from randomised initial states" in row for row in rows)
+    assert "| 0 | always (time-triggered) | 0.050 | 0.080 | 1.000 | 1.000 |" in rows
+    assert "| 0.01 | DDQN | 0.600 | 3.000 ± 1.000 | 0.500 | 0.500 ± 0.100 |" in rows
+
+
+def test_how_to_regenerate_names_the_commands_and_sweeps(
+    report: ModuleType, tmp_path: Path
+) -> None:
+    text = report.render(_write(tmp_path / "runs.csv", _table_one() + _extended()), "m")
+    rows = _section(text, "How to regenerate")
+    assert ".venv/bin/empc reproduce --budget paper --seeds 3" in rows
+    assert any("empc reproduce --grid extended" in row and "--seeds 3" in row for row in rows)
+    assert any(row.endswith("--api http://127.0.0.1:8000 --sweep 1 --sweep 2") for row in rows)
+
+
+def test_export_merges_several_sweeps(
+    report: ModuleType, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    by_sweep = {1: _table_one(), 2: _extended()}
+
+    def fake_get(
+        url: str, params: dict[str, Any] | None = None, timeout: float = 0
+    ) -> httpx.Response:
+        if url.endswith("/api/runs.csv") and params is not None:
+            buffer = io.StringIO()
+            pd.DataFrame(by_sweep[params["sweep_id"]], columns=COLUMNS).to_csv(buffer, index=False)
+            return httpx.Response(
+                200, content=buffer.getvalue().encode(), request=httpx.Request("GET", url)
+            )
+        return httpx.Response(404, request=httpx.Request("GET", url))
+
+    monkeypatch.setattr(httpx, "get", fake_get)
+    runs_csv = report.export_from_api("http://api", [1, 2])
+    merged = pd.read_csv(runs_csv)
+    assert sorted(merged["id"]) == sorted(r["id"] for r in _table_one() + _extended())
