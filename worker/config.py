@@ -241,15 +241,40 @@ def table_one_runs(budget: str = "paper", seeds: int = 3) -> list[PlannedRun]:
                 )
         for algorithm in TABLE_ONE_LEARNERS:
             for seed in range(seeds):
-                if budget == "short":
-                    hyper = SHORT_BUDGET_HYPERPARAMETERS.get(algorithm, {})
-                    steps = SHORT_BUDGET_STEPS
-                else:
-                    hyper, steps = {}, ALGORITHMS[algorithm].default_total_steps
+                hyper, steps = _learner_budget(algorithm, budget)
                 planned.append(
                     _planned(algorithm, rho_c, seed, hyper, ("learner",), total_steps=steps)
                 )
     return planned
+
+
+GRID_EVAL_EVERY_EPISODES = 25  # periodic evaluations of grid runs (every 2,500 steps)
+
+
+def _learner_budget(algorithm: str, budget: str) -> tuple[dict[str, Any], int]:
+    """(hyperparameter overrides, total steps) of a learner under a grid budget."""
+    if budget == "short":
+        return SHORT_BUDGET_HYPERPARAMETERS.get(algorithm, {}), SHORT_BUDGET_STEPS
+    return {}, ALGORITHMS[algorithm].default_total_steps
+
+
+def _grid_config(
+    algorithm: str,
+    rho_c: float,
+    seed: int,
+    hyperparameters: dict[str, Any],
+    total_steps: int,
+    **settings: Any,
+) -> RunConfig:
+    return RunConfig(
+        algorithm=algorithm,
+        rho_c=rho_c,
+        seed=seed,
+        total_steps=total_steps,
+        hyperparameters=hyperparameters,
+        eval_every_episodes=GRID_EVAL_EVERY_EPISODES,
+        **settings,
+    )
 
 
 def _planned(
@@ -261,14 +286,7 @@ def _planned(
     variant: str = "",
     total_steps: int = 100,
 ) -> PlannedRun:
-    config = RunConfig(
-        algorithm=algorithm,
-        rho_c=rho_c,
-        seed=seed,
-        total_steps=total_steps,
-        hyperparameters=hyperparameters,
-        eval_every_episodes=25,
-    )
+    config = _grid_config(algorithm, rho_c, seed, hyperparameters, total_steps)
     label = f"{algorithm}{'[' + variant + ']' if variant else ''} rho_c={rho_c:g} seed={seed}"
     return PlannedRun(name=label, config=config, tags=("table-i", *tags))
 
@@ -368,10 +386,7 @@ def grid_runs(
 def _extended_learner(
     algorithm: str, rho_c: float, seed: int, budget: str, observe: bool, tags: tuple[str, ...]
 ) -> PlannedRun:
-    if budget == "short":
-        hyper, steps = SHORT_BUDGET_HYPERPARAMETERS.get(algorithm, {}), SHORT_BUDGET_STEPS
-    else:
-        hyper, steps = {}, ALGORITHMS[algorithm].default_total_steps
+    hyper, steps = _learner_budget(algorithm, budget)
     markers = [OBSERVE_STEPS_MARKER] if observe else []
     markers.append(f"{RANDOM_EPISODES_MARKER_PREFIX}{EXTENDED_EVAL_RANDOM_EPISODES}")
     return _extended(
@@ -389,13 +404,12 @@ def _extended(
     total_steps: int = 100,
     observe: bool = False,
 ) -> PlannedRun:
-    config = RunConfig(
-        algorithm=algorithm,
-        rho_c=rho_c,
-        seed=seed,
-        total_steps=total_steps,
-        hyperparameters=hyperparameters,
-        eval_every_episodes=25,
+    config = _grid_config(
+        algorithm,
+        rho_c,
+        seed,
+        hyperparameters,
+        total_steps,
         eval_random_episodes=EXTENDED_EVAL_RANDOM_EPISODES,
         scenario=ScenarioConfig(observe_steps_since_event=observe),
     )
