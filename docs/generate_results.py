@@ -666,6 +666,11 @@ def _how_to_regenerate(runs: pd.DataFrame) -> list[str]:
     ]
 
 
+def _or_none(table: list[str], message: str) -> list[str]:
+    """A markdown table, or ``message`` when it has no rows beyond its two header lines."""
+    return table if len(table) > 2 else [message]
+
+
 def render(runs_csv: Path, machine: str) -> str:
     all_runs = _annotate(pd.read_csv(runs_csv))
     runs = _table_one_rows(all_runs)
@@ -690,17 +695,17 @@ def render(runs_csv: Path, machine: str) -> str:
         "",
         "## Table I: measured beside the paper",
         "",
-        *_table(best, rhos),
+        *_or_none(_table(best, rhos), "No Table I runs in this CSV."),
         "",
         "Threshold: the best of the thresholds swept per rho_c (variant and value in brackets).",
         "",
         "## Baselines beyond the paper",
         "",
-        *_baseline_table(best, rhos),
+        *_or_none(_baseline_table(best, rhos), "No Table I baseline runs in this CSV."),
         "",
         "## The paper's claims, checked",
         "",
-        *_claims(best, rhos),
+        *(_claims(best, rhos) or ["No Table I learner runs to check the claims against."]),
         "",
         *_beyond_the_paper(all_runs),
         "## Figures",
