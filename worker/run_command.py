@@ -46,6 +46,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--path-period-m", type=float, default=None, help="Reference path period P (50 or 100 m)."
     )
     parser.add_argument(
+        "--observe-steps-since-event",
+        action="store_true",
+        help="Append steps-since-last-event to the observation (beyond the paper).",
+    )
+    parser.add_argument(
         "--hyperparameters", default=None, metavar="JSON", help="e.g. '{\"period_steps\": 3}'"
     )
     parser.add_argument("--json", action="store_true", help="Print one JSON object (last line).")
@@ -61,8 +66,13 @@ def build_config(args: argparse.Namespace) -> RunConfig:
         "total_steps": args.steps,
     }
     values.update({key: value for key, value in optional.items() if value is not None})
+    scenario: dict[str, Any] = {}
     if args.path_period_m is not None:
-        values["scenario"] = {"path_period_m": args.path_period_m}
+        scenario["path_period_m"] = args.path_period_m
+    if args.observe_steps_since_event:
+        scenario["observe_steps_since_event"] = True
+    if scenario:
+        values["scenario"] = scenario
     if args.hyperparameters:
         try:
             values["hyperparameters"] = json.loads(args.hyperparameters)
