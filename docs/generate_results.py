@@ -666,6 +666,19 @@ def _how_to_regenerate(runs: pd.DataFrame) -> list[str]:
     ]
 
 
+def _completion(runs: pd.DataFrame) -> list[str]:
+    """A prominent warning when the sweep has not finished: the tables then cover part of it."""
+    unfinished = runs[runs["status"].isin(["queued", "running"])]
+    if not len(unfinished):
+        return []
+    done = int((runs["status"] == "succeeded").sum())
+    return [
+        f"**Partial results: {done} of {len(runs)} runs have succeeded; {len(unfinished)} are still "
+        "queued or running and are left out. Cells with n below the seed count are incomplete.**",
+        "",
+    ]
+
+
 def _or_none(table: list[str], message: str) -> list[str]:
     """A markdown table, or ``message`` when it has no rows beyond its two header lines."""
     return table if len(table) > 2 else [message]
@@ -691,6 +704,7 @@ def render(runs_csv: Path, machine: str) -> str:
         "",
         f"Report generated on: {machine}",
         "",
+        *_completion(all_runs),
         *_timing(all_runs),
         "",
         "## Table I: measured beside the paper",

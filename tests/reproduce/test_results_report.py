@@ -268,3 +268,13 @@ def test_export_merges_several_sweeps(
     runs_csv = report.export_from_api("http://api", [1, 2])
     merged = pd.read_csv(runs_csv)
     assert sorted(merged["id"]) == sorted(r["id"] for r in _table_one() + _extended())
+
+
+def test_unfinished_sweep_is_flagged_as_partial(report: ModuleType, tmp_path: Path) -> None:
+    finished = report.render(_write(tmp_path / "done.csv", _table_one()), "m")
+    assert "Partial results" not in finished
+    rows = _table_one()
+    rows[6] = {**rows[6], "status": "running", "cost": None, "A_f": None, "E_mpc": None}
+    rows.append({**_run(9, "ddqn", "ddqn", 0.01, 0.0, 0.0, 0.0, 0.0, seed=1), "status": "queued"})
+    partial = report.render(_write(tmp_path / "partial.csv", rows), "m")
+    assert "**Partial results: 7 of 9 runs have succeeded; 2 are still queued or running" in partial
