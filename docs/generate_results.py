@@ -375,9 +375,11 @@ def _timing(runs: pd.DataFrame) -> list[str]:
         return []
     span = (finished.max() - created.min()).total_seconds()
     busy = float(runs["wall_time_s"].fillna(0).sum())
+    done = int(finished.notna().sum())
     return [
         f"- The grid took {span / 60:.1f} min from queueing to the last finished run "
-        f"({len(runs)} runs; {busy / 60:.1f} worker-minutes of run wall time).",
+        f"({done} of {len(runs)} runs finished; {busy / 60:.1f} worker-minutes of run wall time), "
+        "including any time the grid waited while interrupted.",
     ]
 
 
