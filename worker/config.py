@@ -24,6 +24,8 @@ PAPER_INITIAL_STATE: tuple[float, float, float, float, float, float] = (
 )
 
 MAX_ABS_VALUE = 1e9  # anything larger is a typo or an attack, never a physical setting
+# Seeds of randomised-start evaluation episodes: config.seed + this + i, apart from training seeds.
+RANDOM_EVALUATION_SEED_OFFSET = 1_000_003
 
 
 class StrictModel(BaseModel):

@@ -11,7 +11,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from worker.config import RunConfig
+from worker.config import RANDOM_EVALUATION_SEED_OFFSET, RunConfig
 from worker.sink import EpisodeRecord, EvaluationRecord, RunResult, TrainingSink
 
 
@@ -22,11 +22,6 @@ def train(config: RunConfig, sink: TrainingSink, *, output_dir: Path | None = No
 
         return train_learned(config, sink, output_dir=output_dir)
     return evaluate_baseline(config, sink)
-
-
-# Same offset as worker.agents.learning: randomised evaluation starts stay apart from the seeds
-# of the deterministic episodes (a baseline must not import the torch-backed agents module).
-RANDOM_EVALUATION_SEED_OFFSET = 1_000_003
 
 
 def evaluate_baseline(config: RunConfig, sink: TrainingSink) -> RunResult:

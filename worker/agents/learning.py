@@ -26,13 +26,10 @@ from stable_baselines3.common.utils import set_random_seed
 
 from worker.agents.base import Agent, AgentContext, StepReport
 from worker.agents.registry import LearnedTriggerPolicy, build_agent, checkpoint_suffix, load_agent
-from worker.config import RunConfig
+from worker.config import RANDOM_EVALUATION_SEED_OFFSET, RunConfig
 from worker.sink import EpisodeRecord, EvaluationRecord, RunResult, TrainingSink
 
 TORCH_THREADS_PER_PROCESS = 1  # runs are parallelised across processes, not inside one
-RANDOM_EVALUATION_SEED_OFFSET = (
-    1_000_003  # keeps randomised evaluation starts apart from training seeds
-)
 FINAL_MODEL_NAME = "final_model"
 BEST_MODEL_NAME = "best_model"
 
