@@ -77,6 +77,10 @@ class Summary(BaseModel):
     mpc_solves: float | None = None
     mpc_time_s: float | None = None
     wall_time_s: float | None = None
+    # population std over the final evaluation's episodes (null on runs from before it was kept)
+    cost_std: float | None = None
+    A_f_std: float | None = None
+    E_mpc_std: float | None = None
 
 
 class RunOut(BaseModel):

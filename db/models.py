@@ -132,6 +132,10 @@ class Run(Base):
     mpc_solves: Mapped[float | None] = mapped_column(Float, default=None)
     mpc_time_s: Mapped[float | None] = mapped_column(Float, default=None)
     wall_time_s: Mapped[float | None] = mapped_column(Float, default=None)
+    # Spread over the final evaluation's episodes (NULL on runs stored before migration 0002).
+    cost_std: Mapped[float | None] = mapped_column(Float, default=None)
+    A_f_std: Mapped[float | None] = mapped_column("a_f_std", Float, default=None)
+    E_mpc_std: Mapped[float | None] = mapped_column("e_mpc_std", Float, default=None)
 
     # {"python": ..., "packages": {name: version}, "git_commit": ..., "hostname": ...}
     environment: Mapped[dict[str, Any] | None] = mapped_column(JSON, default=None)
@@ -227,4 +231,7 @@ SUMMARY_COLUMNS: dict[str, InstrumentedAttribute[float | None]] = {
     "mpc_solves": Run.mpc_solves,
     "mpc_time_s": Run.mpc_time_s,
     "wall_time_s": Run.wall_time_s,
+    "cost_std": Run.cost_std,
+    "A_f_std": Run.A_f_std,
+    "E_mpc_std": Run.E_mpc_std,
 }

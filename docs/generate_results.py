@@ -590,12 +590,53 @@ def _ablation_table(runs: pd.DataFrame) -> list[str]:
     ]
 
 
+def _pooled(group: pd.DataFrame, key: str) -> tuple[float, float, bool]:
+    """(mean, std, per-episode) of ``key`` over every final-evaluation episode of ``group``.
+
+    Each run holds the mean and population std (``<key>_std``) of its episodes, all runs the same
+    number of episodes, so the pooled std is sqrt(mean(std_i^2) + var(mean_i)). Runs stored
+    before the spread was recorded have no ``<key>_std``: the std is then over seeds only
+    (``per-episode`` False).
+    """
+    means = group[key].astype(float)
+    spread_column = f"{key}_std"
+    spreads = group.get(spread_column, None)
+    if spreads is None or spreads.isna().any():
+        return float(means.mean()), _std(means), False
+    pooled = (spreads.astype(float) ** 2).mean() + means.var(ddof=0)
+    return float(means.mean()), float(pooled**0.5), True
+
+
 def _robustness(runs: pd.DataFrame) -> list[str]:
     done = _succeeded(runs)
     randomised = done[(done["random_episodes"] > 0) & ~done["observes_steps"]]
     if randomised.empty:
         return []
     counts = sorted({int(n) for n in randomised["random_episodes"]})
+    deterministic = done[~done["extended"]]
+    rows: list[tuple[float, str]] = []
+    seeds_only = False
+    for (method, variant, rho_c), group in randomised.groupby(["algorithm", "variant", "rho_c"]):
+        same = deterministic[
+            (deterministic["algorithm"] == method)
+            & (deterministic["variant"] == variant)
+            & (deterministic["rho_c"] == rho_c)
+        ]
+        cells = []
+        for key in ("cost", "A_f", "E_mpc"):
+            table_one = (
+                _fmt(float(same[key].mean()), _std(same[key]), len(same)) if len(same) else "—"
+            )
+            mean, std, per_episode = _pooled(group, key)
+            seeds_only |= not per_episode
+            cells += [table_one, f"{mean:.3f} ± {std:.3f}{'' if per_episode else ' †'}"]
+        row = (
+            f"| {rho_c:g} | {_method_label(str(method), str(variant), False)} | {len(group)} | "
+            + " | ".join(cells)
+            + " |"
+        )
+        rows.append((float(rho_c), row))
+    episodes = " or ".join(str(1 + n) for n in counts)
     lines = [
         "## Robustness: randomised initial states",
         "",
@@ -603,36 +644,20 @@ def _robustness(runs: pd.DataFrame) -> list[str]:
         f"plus {', '.join(str(n) for n in counts)} episodes from randomised initial states "
         "(x0 perturbed by Gaussian noise of `scenario.initial_state_noise`, drawn from the run's "
         "seed); the run summary (cost, A_f, E_mpc, MPC time) is the mean over all of those "
-        "episodes, so one lucky or unlucky start weighs 1/21, not 1. The ± in the tables is the "
-        "std over seeds of those per-run means, not over episodes.",
+        "episodes, so one lucky or unlucky start weighs 1/21, not 1. Below, each cell of the "
+        f"extended grid: mean ± std over all its {episodes} evaluation episodes per seed, pooled "
+        "over its seeds, beside the same method and rho_c in the Table I sweep (deterministic "
+        "episode only, mean ± std over seeds; — where Table I has no such cell).",
+        "",
+        "| rho_c | method | seeds | cost, Table I | cost, randomised starts | A_f, Table I | "
+        "A_f, randomised starts | E_mpc, Table I | E_mpc, randomised starts |",
+        "|---|---|---|---|---|---|---|---|---|",
+        *(row for _, row in sorted(rows, key=lambda item: item[0])),
         "",
     ]
-    deterministic = done[~done["extended"]]
-    rows = []
-    for (method, variant, rho_c), group in randomised.groupby(["algorithm", "variant", "rho_c"]):
-        same = deterministic[
-            (deterministic["algorithm"] == method)
-            & (deterministic["variant"] == variant)
-            & (deterministic["rho_c"] == rho_c)
-        ]
-        if same.empty:
-            continue
-        rows.append(
-            f"| {rho_c:g} | {_method_label(str(method), str(variant), False)} | "
-            f"{_fmt(float(same['cost'].mean()), _std(same['cost']), len(same))} | "
-            f"{_fmt(float(group['cost'].mean()), _std(group['cost']), len(group))} | "
-            f"{_fmt(float(same['A_f'].mean()), _std(same['A_f']), len(same))} | "
-            f"{_fmt(float(group['A_f'].mean()), _std(group['A_f']), len(group))} |"
-        )
-    if rows:
+    if seeds_only:
         lines += [
-            "The same method and rho_c in the Table I sweep (deterministic episode only) beside the "
-            "extended grid (with randomised episodes):",
-            "",
-            "| rho_c | method | cost, deterministic | cost, with randomised | A_f, deterministic | "
-            "A_f, with randomised |",
-            "|---|---|---|---|---|---|",
-            *sorted(rows, key=lambda row: float(row.split("|")[1])),
+            "† stored without its per-episode spread: the std is over seeds only.",
             "",
         ]
     return lines
@@ -647,19 +672,30 @@ def _beyond_the_paper(runs: pd.DataFrame) -> list[str]:
     ]
 
 
+def _seed_count(runs: pd.DataFrame) -> int:
+    """Seeds per learner cell of a grid (3 when the CSV holds none of its learners)."""
+    learners = runs[runs["algorithm"].isin(PAPER_TABLE) & (runs["algorithm"] != "threshold")]
+    if learners.empty:
+        return 3
+    return int(learners.groupby(["algorithm", "rho_c", "observes_steps"])["seed"].nunique().max())
+
+
 def _how_to_regenerate(runs: pd.DataFrame) -> list[str]:
     sweeps = sorted({int(s) for s in runs["sweep_id"].dropna()}) if "sweep_id" in runs else []
     sweep_args = (
         " ".join(f"--sweep {s}" for s in sweeps) or "--sweep <table1 id> --sweep <extended id>"
     )
+    table_one_seeds = _seed_count(runs[~runs["extended"]]) if "extended" in runs else 3
+    extended_seeds = _seed_count(runs[runs["extended"]]) if "extended" in runs else 3
     return [
         "## How to regenerate",
         "",
         "```sh",
         "# the Table I grid and the extended grid (rho_c sweep, ablation, randomised starts);",
         "# re-running either command resumes its sweep without redoing finished runs",
-        ".venv/bin/empc reproduce --budget paper --seeds 3",
-        ".venv/bin/empc reproduce --grid extended --learners ddqn_lstm_per,ppo_lstm --budget paper --seeds 3",
+        f".venv/bin/empc reproduce --budget paper --seeds {table_one_seeds}",
+        ".venv/bin/empc reproduce --grid extended --learners ddqn_lstm_per,ppo_lstm --budget paper "
+        f"--seeds {extended_seeds}",
         "# serve the same database, then export and render (sweep ids: GET /api/sweeps)",
         ".venv/bin/empc serve --port 8000 --workers 0 &",
         f".venv/bin/python docs/generate_results.py --api http://127.0.0.1:8000 {sweep_args}",

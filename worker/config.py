@@ -295,7 +295,9 @@ def _planned(
 
 # --- beyond the paper: the extended grid -----------------------------------------------------
 
-EXTENDED_LOG_RHO_C_COUNT = 8
+# Half-decade steps from 1e-4 to 1e-1: the grid contains Table I's non-zero rho_c values (0.001,
+# 0.01), so the sweep's cells line up with Table I's cell for cell.
+EXTENDED_LOG_RHO_C_COUNT = 7
 EXTENDED_LOG_RHO_C_RANGE: tuple[float, float] = (1e-4, 1e-1)
 # 0 plus log-spaced values, rounded to 3 significant digits so the run names stay short and stable.
 EXTENDED_RHO_C: tuple[float, ...] = (
@@ -347,6 +349,9 @@ def extended_runs(
         previous = planned.setdefault(run.name, run)
         if previous.config != run.config:  # a name is the identity of a cell; never reuse it
             raise ValueError(f"two different runs planned under the name {run.name!r}")
+        # A cell serving both parts carries both parts' tags.
+        merged = (*previous.tags, *(tag for tag in run.tags if tag not in previous.tags))
+        planned[run.name] = previous.model_copy(update={"tags": merged})
 
     rand = f"{RANDOM_EPISODES_MARKER_PREFIX}{EXTENDED_EVAL_RANDOM_EPISODES}"
     for rho_c in EXTENDED_RHO_C:

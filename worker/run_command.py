@@ -2,7 +2,8 @@
 
 Prints a table of the final evaluation, or with ``--json`` one JSON object on the last line of
 stdout with the keys ``return``, ``cost``, ``A_f``, ``E_mpc``, ``mpc_solves``, ``mpc_time_s``
-(and ``wall_time_s``). Progress goes to stderr.
+(and ``wall_time_s``; ``cost_std``, ``A_f_std``, ``E_mpc_std``: the spread over the final
+evaluation's episodes). Progress goes to stderr.
 """
 
 from __future__ import annotations
@@ -26,6 +27,9 @@ TABLE_KEYS: tuple[str, ...] = (
     "mpc_solves",
     "mpc_time_s",
     "wall_time_s",
+    "cost_std",
+    "A_f_std",
+    "E_mpc_std",
 )
 
 

@@ -7,6 +7,7 @@ console sink prints a progress bar, tests collect records in memory. Records are
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
@@ -28,6 +29,9 @@ TRACE_FIELDS: tuple[str, ...] = (
     "steps_since_event",  # steps since the last successful trigger, after this step
 )
 
+# A run's summary: means over the episodes of its final evaluation (1 deterministic episode
+# plus config.eval_random_episodes from randomised initial states), the spread of the Table I
+# metrics over those episodes (population std, 0 for a single episode), and its wall time.
 SUMMARY_KEYS: tuple[str, ...] = (
     "return",
     "cost",
@@ -36,7 +40,50 @@ SUMMARY_KEYS: tuple[str, ...] = (
     "mpc_solves",
     "mpc_time_s",
     "wall_time_s",
+    "cost_std",
+    "A_f_std",
+    "E_mpc_std",
 )
+# summary key of a spread -> the per-episode attribute it is taken over
+SPREAD_KEYS: dict[str, str] = {"cost_std": "cost", "A_f_std": "A_f", "E_mpc_std": "E_mpc"}
+
+
+class EvaluatedEpisode(Protocol):
+    """What a summary is computed from (``worker.empc.evaluation.EpisodeEvaluation``)."""
+
+    @property
+    def return_(self) -> float: ...
+    @property
+    def cost(self) -> float: ...
+    @property
+    def A_f(self) -> float: ...
+    @property
+    def E_mpc(self) -> float: ...
+    @property
+    def mpc_solves(self) -> int: ...
+    @property
+    def mpc_time_s(self) -> float: ...
+
+
+def summarize_episodes(episodes: Sequence[EvaluatedEpisode]) -> dict[str, float]:
+    """Every summary key but ``wall_time_s`` from the final evaluation's episodes.
+
+    No episodes (a run stopped before its first) gives zeros, so a stopped run still has a
+    complete, finite summary.
+    """
+    if not episodes:
+        return {key: 0.0 for key in SUMMARY_KEYS if key != "wall_time_s"}
+    summary = {
+        "return": float(np.mean([e.return_ for e in episodes])),
+        "cost": float(np.mean([e.cost for e in episodes])),
+        "A_f": float(np.mean([e.A_f for e in episodes])),
+        "E_mpc": float(np.mean([e.E_mpc for e in episodes])),
+        "mpc_solves": float(np.mean([float(e.mpc_solves) for e in episodes])),
+        "mpc_time_s": float(np.mean([e.mpc_time_s for e in episodes])),
+    }
+    for key, attribute in SPREAD_KEYS.items():
+        summary[key] = float(np.std([getattr(e, attribute) for e in episodes]))
+    return summary
 
 
 @dataclass(frozen=True)

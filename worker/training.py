@@ -12,7 +12,13 @@ import time
 from pathlib import Path
 
 from worker.config import RANDOM_EVALUATION_SEED_OFFSET, RunConfig
-from worker.sink import EpisodeRecord, EvaluationRecord, RunResult, TrainingSink
+from worker.sink import (
+    EpisodeRecord,
+    EvaluationRecord,
+    RunResult,
+    TrainingSink,
+    summarize_episodes,
+)
 
 
 def train(config: RunConfig, sink: TrainingSink, *, output_dir: Path | None = None) -> RunResult:
@@ -74,17 +80,6 @@ def evaluate_baseline(config: RunConfig, sink: TrainingSink) -> RunResult:
         )
         finals.append(one)
         sink.progress((episode + 1) / len(plan))
-    if not finals:
-        summary = {k: 0.0 for k in ("return", "cost", "A_f", "E_mpc", "mpc_solves", "mpc_time_s")}
-    else:
-        n = len(finals)
-        summary = {
-            "return": sum(e.return_ for e in finals) / n,
-            "cost": sum(e.cost for e in finals) / n,
-            "A_f": sum(e.A_f for e in finals) / n,
-            "E_mpc": sum(e.E_mpc for e in finals) / n,
-            "mpc_solves": sum(e.mpc_solves for e in finals) / n,
-            "mpc_time_s": sum(e.mpc_time_s for e in finals) / n,
-        }
+    summary = summarize_episodes(finals)
     summary["wall_time_s"] = time.perf_counter() - started
     return RunResult(summary=summary, stopped_early=stopped)

@@ -11,7 +11,7 @@ from pandas.api.types import is_integer_dtype, is_numeric_dtype
 from sqlalchemy import Engine
 
 from tests.api.conftest import store_finished_run
-from worker.sink import TRACE_FIELDS
+from worker.sink import SUMMARY_KEYS, TRACE_FIELDS
 
 INJECTIONS = ["=1+2", "+SUM(A1)", "-2+3", "@cmd", "\tx", "\rx", '=HYPERLINK("http://x")']
 
@@ -101,7 +101,9 @@ def test_compare_csv(client: TestClient, engine: Engine) -> None:
     assert frame["algorithm"].tolist() == ["ddqn"] and frame["n"].tolist() == [2]
     assert frame["run_ids"].tolist() == [f"{a};{b}"]
     numeric = [c for c in frame.columns if c.endswith(("_mean", "_std"))]
-    assert len(numeric) == 14 and all(is_numeric_dtype(frame[c]) for c in numeric)
+    assert len(numeric) == 2 * len(SUMMARY_KEYS) and all(
+        is_numeric_dtype(frame[c]) for c in numeric
+    )
     assert frame["return_mean"].item() < 0
 
 

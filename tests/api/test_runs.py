@@ -14,7 +14,10 @@ from db.engine import write_session
 from db.models import Artifact, utc_now
 from tests.api.conftest import claim_run, config_dict, store_finished_run
 
-SUMMARY_KEYS = {"return", "cost", "A_f", "E_mpc", "mpc_solves", "mpc_time_s", "wall_time_s"}
+SUMMARY_KEYS = {
+    "return", "cost", "A_f", "E_mpc", "mpc_solves", "mpc_time_s", "wall_time_s",
+    "cost_std", "A_f_std", "E_mpc_std",
+}  # fmt: skip
 RUN_KEYS = {
     "id", "name", "algorithm", "status", "progress", "cancel_requested", "rho_c", "seed", "config",
     "summary", "error", "tags", "sweep_id", "created_at", "started_at", "finished_at", "attempt",

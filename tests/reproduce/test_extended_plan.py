@@ -26,12 +26,13 @@ from worker.config import (
 from worker.reproduce import add_arguments, plan_grid, sweep_name
 
 
-def test_rho_grid_is_zero_plus_eight_log_spaced_values() -> None:
-    assert EXTENDED_RHO_C[0] == 0.0 and len(EXTENDED_RHO_C) == 9
+def test_rho_grid_is_zero_plus_half_decades_containing_table_one() -> None:
+    assert EXTENDED_RHO_C[0] == 0.0 and len(EXTENDED_RHO_C) == 8
+    assert set(TABLE_ONE_RHO_C) <= set(EXTENDED_RHO_C)
     logs = [math.log10(r) for r in EXTENDED_RHO_C[1:]]
     assert logs[0] == pytest.approx(-4) and logs[-1] == pytest.approx(-1)
     steps = [b - a for a, b in itertools.pairwise(logs)]
-    assert all(step == pytest.approx(3 / 7, abs=2e-3) for step in steps)
+    assert all(step == pytest.approx(0.5, abs=2e-3) for step in steps)
 
 
 def test_rho_sweep_covers_learners_and_baselines_at_every_rho() -> None:
@@ -53,7 +54,7 @@ def test_ablation_pairs_each_non_recurrent_learner_with_its_control() -> None:
     ablation = [p for p in extended_runs("paper", seeds=2) if "ablation" in p.tags]
     planned = [p for p in ablation if "learner" in p.tags]
     always = {p.config.rho_c for p in ablation if p.config.algorithm == "always"}
-    assert always == set(TABLE_ONE_RHO_C) - {0.0}, "rho_c = 0's always run is the sweep's"
+    assert always == set(TABLE_ONE_RHO_C) & set(EXTENDED_RHO_C), "one run serves both parts"
     pairs = Counter(
         (
             p.config.algorithm,
@@ -89,7 +90,7 @@ def test_every_extended_run_is_robustly_evaluated_and_round_trips() -> None:
 def test_names_are_stable_and_a_shared_cell_is_planned_once() -> None:
     first = [p.name for p in extended_runs("paper", 3)]
     assert first == [p.name for p in extended_runs("paper", 3)]
-    assert "ddqn_lstm_per[rand20] rho_c=0.000268 seed=2" in first
+    assert "ddqn_lstm_per[rand20] rho_c=0.000316 seed=2" in first
     assert "periodic[k5,rand20] rho_c=0.1 seed=0" in first
     assert "ppo[k-obs,rand20] rho_c=0.01 seed=0" in first
     # ddqn in the rho sweep shares its rho_c = 0 control cells with the ablation.
@@ -99,10 +100,10 @@ def test_names_are_stable_and_a_shared_cell_is_planned_once() -> None:
 
 
 def test_paper_budget_counts() -> None:
-    # 9 rho_c x (always + 3 periodic + 2 learners x 3 seeds)
-    # + 3 rho_c x (4 learners x 3 seeds x with/without + always), always at rho_c = 0 shared
-    assert len(extended_runs("paper", 3)) == 9 * (1 + 3 + 2 * 3) + 3 * (4 * 3 * 2 + 1) - 1 == 164
-    assert len(extended_runs("paper", 1)) == 9 * (1 + 3 + 2) + 3 * (4 * 2 + 1) - 1 == 80
+    # 8 rho_c x (always + 3 periodic + 2 learners x 3 seeds)
+    # + 3 rho_c x (4 learners x 3 seeds x with/without + always), the 3 always runs shared
+    assert len(extended_runs("paper", 3)) == 8 * (1 + 3 + 2 * 3) + 3 * (4 * 3 * 2 + 1) - 3 == 152
+    assert len(extended_runs("paper", 1)) == 8 * (1 + 3 + 2) + 3 * (4 * 2 + 1) - 3 == 72
 
 
 @pytest.mark.parametrize(

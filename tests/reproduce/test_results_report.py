@@ -46,7 +46,10 @@ def _run(
     sweep: int = 1,
     tags: str = "table-i",
     status: str = "succeeded",
+    spread: tuple[float, float, float] | None = None,
 ) -> dict[str, Any]:
+    """One row of runs.csv; ``spread``: (cost, A_f, E_mpc) std over the run's episodes."""
+    cost_std, a_f_std, e_mpc_std = spread if spread is not None else (None, None, None)
     return {
         "id": run_id,
         "name": f"{name} rho_c={rho_c:g} seed={seed}",
@@ -63,6 +66,9 @@ def _run(
         "mpc_solves": 100 * a_f,
         "mpc_time_s": mpc_time_s,
         "wall_time_s": 10.0,
+        "cost_std": cost_std,
+        "A_f_std": a_f_std,
+        "E_mpc_std": e_mpc_std,
         "tags": tags,
         "sweep_id": sweep,
         "created_at": "2026-12-12T00:00:00Z",
@@ -120,8 +126,20 @@ def _extended() -> list[dict[str, Any]]:
             seed=1,
             **learner,
         ),
-        _run(109, "ddqn[rand20]", "ddqn", 0.01, 2.0, 0.4, 1.0, 1.0, **ablation),
-        _run(110, "ddqn[rand20]", "ddqn", 0.01, 4.0, 0.6, 2.0, 1.4, seed=1, **ablation),
+        _run(109, "ddqn[rand20]", "ddqn", 0.01, 2.0, 0.4, 1.0, 1.0, spread=(1, 0.1, 0), **ablation),
+        _run(
+            110,
+            "ddqn[rand20]",
+            "ddqn",
+            0.01,
+            4.0,
+            0.6,
+            2.0,
+            1.4,
+            seed=1,
+            spread=(1, 0.1, 0),
+            **ablation,
+        ),
         _run(111, "ddqn[k-obs,rand20]", "ddqn", 0.01, 0.5, 0.3, 0.1, 0.8, **ablation),
         _run(112, "ddqn[k-obs,rand20]", "ddqn", 0.01, 0.7, 0.5, 0.1, 1.2, seed=1, **ablation),
         _run(
@@ -234,8 +252,16 @@ def test_robustness_note_compares_deterministic_and_randomised(
     text = report.render(_write(tmp_path / "runs.csv", _table_one() + _extended()), "m")
     rows = _section(text, "Robustness: randomised initial states")
     assert any("plus 20 episodes from randomised initial states" in row for row in rows)
-    assert "| 0 | always (time-triggered) | 0.050 | 0.080 | 1.000 | 1.000 |" in rows
-    assert "| 0.01 | DDQN | 0.600 | 3.000 ± 1.000 | 0.500 | 0.500 ± 0.100 |" in rows
+    # runs without a stored spread fall back to the std over seeds, flagged with a dagger
+    always = "| 0 | always (time-triggered) | 1 | 0.050 | 0.080 ± 0.000 † | 1.000 | 1.000 ± 0.000 †"
+    assert any(row.startswith(always) for row in rows)
+    assert any(row.startswith("†") for row in rows)
+    # pooled over seeds: sqrt(mean of per-run variances + variance of per-run means)
+    assert (
+        "| 0.01 | DDQN | 2 | 0.600 | 3.000 ± 1.414 | 0.500 | 0.500 ± 0.141 | 0.100 | 1.500 ± 0.500 |"
+        in rows
+    )
+    assert any(row.startswith("| 0.1 | always (time-triggered) | 1 | — | 10.080") for row in rows)
 
 
 def test_how_to_regenerate_names_the_commands_and_sweeps(
@@ -243,8 +269,9 @@ def test_how_to_regenerate_names_the_commands_and_sweeps(
 ) -> None:
     text = report.render(_write(tmp_path / "runs.csv", _table_one() + _extended()), "m")
     rows = _section(text, "How to regenerate")
-    assert ".venv/bin/empc reproduce --budget paper --seeds 3" in rows
-    assert any("empc reproduce --grid extended" in row and "--seeds 3" in row for row in rows)
+    # the seed counts are the data's: 2 seeds per learner cell in both synthetic grids
+    assert ".venv/bin/empc reproduce --budget paper --seeds 2" in rows
+    assert any("--grid extended" in row and row.endswith("--seeds 2") for row in rows)
     assert any(row.endswith("--api http://127.0.0.1:8000 --sweep 1 --sweep 2") for row in rows)
 
 

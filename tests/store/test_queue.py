@@ -216,6 +216,9 @@ def test_batches_metrics_traces_and_completion(engine: Engine) -> None:
             "mpc_solves": 4.0,
             "mpc_time_s": 0.01,
             "wall_time_s": 0.5,
+            "cost_std": 0.1,
+            "A_f_std": 0.0,
+            "E_mpc_std": 0.01,
         },
         batch=queue.MetricBatch(episodes=[episode(2)]),
         artifacts=[
@@ -234,6 +237,9 @@ def test_batches_metrics_traces_and_completion(engine: Engine) -> None:
             "mpc_solves": 4.0,
             "mpc_time_s": 0.01,
             "wall_time_s": 0.5,
+            "cost_std": 0.1,
+            "A_f_std": 0.0,
+            "E_mpc_std": 0.01,
         }
         assert "hello" in run.log
         assert [a.kind for a in run.artifacts] == ["final"]

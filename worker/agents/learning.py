@@ -27,7 +27,13 @@ from stable_baselines3.common.utils import set_random_seed
 from worker.agents.base import Agent, AgentContext, StepReport
 from worker.agents.registry import LearnedTriggerPolicy, build_agent, checkpoint_suffix, load_agent
 from worker.config import RANDOM_EVALUATION_SEED_OFFSET, RunConfig
-from worker.sink import EpisodeRecord, EvaluationRecord, RunResult, TrainingSink
+from worker.sink import (
+    EpisodeRecord,
+    EvaluationRecord,
+    RunResult,
+    TrainingSink,
+    summarize_episodes,
+)
 
 TORCH_THREADS_PER_PROCESS = 1  # runs are parallelised across processes, not inside one
 FINAL_MODEL_NAME = "final_model"
@@ -187,10 +193,6 @@ def final_evaluation(config: RunConfig, agent: Agent, env: Any) -> list[Any]:
     return episodes
 
 
-def _mean(values: list[float]) -> float:
-    return float(sum(values) / len(values))
-
-
 def train_learned(
     config: RunConfig, sink: TrainingSink, *, output_dir: Path | None = None
 ) -> RunResult:
@@ -211,14 +213,7 @@ def train_learned(
 
     episodes = final_evaluation(config, agent, eval_env)
     first = episodes[0]
-    summary = {
-        "return": _mean([e.return_ for e in episodes]),
-        "cost": _mean([e.cost for e in episodes]),
-        "A_f": _mean([e.A_f for e in episodes]),
-        "E_mpc": _mean([e.E_mpc for e in episodes]),
-        "mpc_solves": _mean([float(e.mpc_solves) for e in episodes]),
-        "mpc_time_s": _mean([e.mpc_time_s for e in episodes]),
-    }
+    summary = summarize_episodes(episodes)
     sink.evaluation_finished(
         EvaluationRecord(
             episode=max(0, monitor.episodes - 1),

@@ -23,7 +23,7 @@ const GRIDS = {
   extended: {
     label: "Extended",
     submit: "Queue extended grid",
-    text: "Beyond the paper, as one named sweep: a ρ_c sweep (0 and eight log-spaced values from 1e-4 to 1e-1) of ddqn_lstm_per and ppo_lstm × seeds "
+    text: "Beyond the paper, as one named sweep: a ρ_c sweep (0 and seven half-decade values from 1e-4 to 1e-1, Table I’s 0.001 and 0.01 among them) of ddqn_lstm_per and ppo_lstm × seeds "
       + "with the always and periodic baselines, and the steps-since-event ablation of lstdq, sac, ddqn and ppo (with and without the observation) "
       + "at ρ_c ∈ {0, 0.001, 0.01}; every run is evaluated on 1 deterministic + 20 randomised-start episodes.",
   },

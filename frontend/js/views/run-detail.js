@@ -153,11 +153,16 @@ export function mount(root, { id }) {
 
   function renderMetrics() {
     const summary = runSummary(run);
+    // With randomised-start evaluation episodes the summary is a mean over several episodes:
+    // show their spread (std over the final evaluation's episodes) beside it.
+    const evalEpisodes = (run.config?.eval_episodes ?? 1) + (run.config?.eval_random_episodes ?? 0);
+    const withSpread = (value, std) =>
+      evalEpisodes > 1 && typeof std === "number" ? `${formatNumber(value)} ± ${formatNumber(std)}` : formatNumber(value);
     const cards = [
       ["Return", formatNumber(summary.return)],
-      ["Cost −R", formatNumber(summary.cost)],
-      ["A_f", formatNumber(summary.A_f)],
-      ["E_mpc", formatNumber(summary.E_mpc)],
+      ["Cost −R", withSpread(summary.cost, summary.cost_std)],
+      ["A_f", withSpread(summary.A_f, summary.A_f_std)],
+      ["E_mpc", withSpread(summary.E_mpc, summary.E_mpc_std)],
       ["MPC solves", formatNumber(summary.mpc_solves)],
       ["MPC time / episode", formatDuration(summary.mpc_time_s)],
       ["Wall time", formatDuration(summary.wall_time_s)],
