@@ -25,6 +25,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import httpx
 
@@ -76,7 +77,7 @@ def rss_mib(pid: int) -> float:
     return 0.0
 
 
-def run_payload(index: int) -> dict[str, object]:
+def run_payload(index: int) -> dict[str, Any]:
     algorithm = ("always", "periodic", "threshold", "random")[index % 4]
     return {
         "algorithm": algorithm,
@@ -162,7 +163,7 @@ async def sampler(
         await asyncio.sleep(SAMPLE_INTERVAL_S)
 
 
-async def soak(base_url: str, server_pid: int, wal: Path, duration_s: float) -> dict[str, object]:
+async def soak(base_url: str, server_pid: int, wal: Path, duration_s: float) -> dict[str, Any]:
     recorder = Recorder()
     submitted: list[int] = []
     samples: list[tuple[float, float, int]] = []
@@ -229,7 +230,7 @@ def wait_healthy(base_url: str, process: subprocess.Popen[bytes], timeout_s: flo
     raise RuntimeError("server did not become healthy")
 
 
-def render(result: dict[str, object], minutes: float) -> str:
+def render(result: dict[str, Any], minutes: float) -> str:
     info = machine_info()
     lines = [
         "# Soak test",
@@ -245,7 +246,7 @@ def render(result: dict[str, object], minutes: float) -> str:
         f"| requests (rate) | {result['requests']} ({result['requests_per_s']:.1f}/s) |",
         f"| latency median / p95 | {result['median_ms']:.1f} ms / {result['p95_ms']:.1f} ms |",
     ]
-    for kind, value in sorted(result["p95_by_kind"].items()):  # type: ignore[union-attr]
+    for kind, value in sorted(result["p95_by_kind"].items()):
         lines.append(f"| p95 {kind} | {value:.1f} ms |")
     lines += [
         f"| 5xx or transport errors | {result['errors_5xx_or_transport']} |",

@@ -17,6 +17,7 @@ import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import httpx
 import pytest
@@ -67,7 +68,7 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str, dict
         log.close()
 
 
-def _reproduce(env: dict[str, str]) -> tuple[dict[str, object], str]:
+def _reproduce(env: dict[str, str]) -> tuple[dict[str, Any], str]:
     done = subprocess.run(
         [
             sys.executable,

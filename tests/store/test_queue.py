@@ -512,8 +512,8 @@ def test_a_later_evaluation_of_the_same_episode_replaces_the_earlier_trace(engin
     run_id = queue.enqueue(engine, config())
     lease = queue.claim(engine, "w", lease_s=LEASE_S)
     assert lease is not None
-    periodic = {"t": np.linspace(0.2, 1.0, 5), "a": np.zeros(5, dtype=np.int8)}
-    final = {"t": np.linspace(0.2, 1.0, 5), "a": np.ones(5, dtype=np.int8)}
+    periodic: dict[str, np.ndarray] = {"t": np.linspace(0.2, 1.0, 5), "a": np.zeros(5, np.int8)}
+    final: dict[str, np.ndarray] = {"t": np.linspace(0.2, 1.0, 5), "a": np.ones(5, np.int8)}
     queue.write_batch(
         engine,
         lease,
