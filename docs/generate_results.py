@@ -71,6 +71,9 @@ SEED_SUFFIX = re.compile(r"\s+seed=\d+$")
 OBSERVE_STEPS_MARKER = "k-obs"
 RANDOM_EPISODES_MARKER = re.compile(r"^rand(\d+)$")
 TABLE_ONE_RHO_C = (0.0, 0.001, 0.01)
+# A run "diverged" when its E_mpc exceeds this: about 17 times the always-trigger closed loop's
+# 0.058, i.e. the car has left the path for good (tracking-error cost, not trigger cost).
+DIVERGED_E_MPC = 1.0
 
 
 @dataclass(frozen=True)
@@ -86,6 +89,8 @@ class Cell:
     e_mpc_mean: float
     e_mpc_std: float
     run_ids: tuple[int, ...]
+    cost_median: float = float("nan")
+    diverged: int = 0  # runs of the cell with E_mpc > DIVERGED_E_MPC
 
 
 def export_from_api(api: str, sweeps: list[int]) -> Path:
@@ -179,6 +184,8 @@ def _cells(runs: pd.DataFrame) -> list[Cell]:
                 e_mpc_mean=float(group["E_mpc"].mean()),
                 e_mpc_std=_std(group["E_mpc"]),
                 run_ids=tuple(int(i) for i in group["id"]),
+                cost_median=float(group["cost"].median()),
+                diverged=int((group["E_mpc"] > DIVERGED_E_MPC).sum()),
             )
         )
     return cells
@@ -216,8 +223,9 @@ def _fmt(mean: float, std: float, n: int, digits: int = 3) -> str:
 def _table(best: dict[tuple[str, float], Cell], rhos: list[float]) -> list[str]:
     methods = [m for m in PAPER_TABLE if any((m, r) in best for r in rhos)]
     lines = [
-        "| rho_c | method | n | cost (-R) measured | paper | A_f measured | paper | E_mpc measured | paper |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| rho_c | method | n | cost (-R) measured | paper | median cost | diverged | A_f measured | "
+        "paper | E_mpc measured | paper |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for rho_c in rhos:
         for method in methods:
@@ -228,7 +236,8 @@ def _table(best: dict[tuple[str, float], Cell], rhos: list[float]) -> list[str]:
             label = LABELS[method] + (f" [{cell.variant}]" if cell.variant else "")
             lines.append(
                 f"| {rho_c:g} | {label} | {cell.n} | {_fmt(cell.cost_mean, cell.cost_std, cell.n)} | "
-                f"{paper[0] if paper else ''} | {_fmt(cell.a_f_mean, cell.a_f_std, cell.n)} | "
+                f"{paper[0] if paper else ''} | {cell.cost_median:.3f} | {cell.diverged} | "
+                f"{_fmt(cell.a_f_mean, cell.a_f_std, cell.n)} | "
                 f"{paper[1] if paper else ''} | {_fmt(cell.e_mpc_mean, cell.e_mpc_std, cell.n)} | "
                 f"{paper[2] if paper else ''} |"
             )
@@ -277,6 +286,12 @@ def _claims(best: dict[tuple[str, float], Cell], rhos: list[float]) -> list[str]
             f"- rho_c = {rho_c:g}: the paper's best deep method is {LABELS[paper_best]}; measured best is "
             f"{LABELS[best_deep.method]}: **{'reproduced' if same else 'not reproduced'}**."
         )
+        by_median = min(deep.values(), key=lambda c: c.cost_median)
+        lines.append(
+            f"- rho_c = {rho_c:g}: by median cost over seeds (not swayed by one diverged seed) the "
+            f"best deep method is {LABELS[by_median.method]} ({by_median.cost_median:.3f}; "
+            f"paper's best: {LABELS[paper_best]}, {PAPER_TABLE[paper_best][rho_c][0]:.3f})."
+        )
     trend = []
     for method in DEEP_LEARNERS:
         values = [best[(method, r)].a_f_mean for r in rhos if (method, r) in best]
@@ -286,6 +301,51 @@ def _claims(best: dict[tuple[str, float], Cell], rhos: list[float]) -> list[str]
         lines.append(
             f"- A_f falls as rho_c grows: **holds for {sum(trend)} of {len(trend)}** deep methods."
         )
+    return lines
+
+
+def _differences(runs: pd.DataFrame, best: dict[tuple[str, float], Cell]) -> list[str]:
+    """What differs from the paper and why: counts from the CSV, reasons from the sources."""
+    learned = _succeeded(runs)
+    learned = learned[learned["algorithm"].isin((*DEEP_LEARNERS, "lstdq"))]
+    if learned.empty:
+        return []
+    diverged = learned[learned["E_mpc"] > DIVERGED_E_MPC]
+    per_method = ", ".join(
+        f"{LABELS[str(m)]} {int((g['E_mpc'] > DIVERGED_E_MPC).sum())}/{len(g)}"
+        for m, g in learned.groupby("algorithm")
+    )
+    lines = [
+        "## What differs from the paper, and why",
+        "",
+        f"- **Diverging seeds.** {len(diverged)} of {len(learned)} learner runs end with a policy "
+        f"under which the car leaves the path (E_mpc > {DIVERGED_E_MPC:g}); per method: "
+        f"{per_method}. One such seed dominates a cell's mean, hence the median column. The "
+        "paper prints one number per cell and does not say how many seeds or which checkpoint; "
+        "here every seed counts and the summary is the final model's evaluation (the best "
+        "periodic checkpoint is saved beside it as `best`). With the paper's 12-number "
+        "observation the policy cannot tell how stale its plan is; the ablation below appends "
+        "steps-since-last-event to it.",
+    ]
+    thresholds = [best[("threshold", r)] for r in TABLE_ONE_RHO_C if ("threshold", r) in best]
+    if thresholds:
+        measured = ", ".join(f"{c.cost_mean:.3f} at rho_c = {c.rho_c:g}" for c in thresholds)
+        lines.append(
+            f"- **Threshold.** The calibrated threshold (best of the swept values) costs "
+            f"{measured}, against the paper's 1.606-1.728. The paper's row cannot be traced to "
+            "its code: the reference threshold script is hard-coded to trigger at every step, "
+            "which would give A_f = 1, not the printed 0.118."
+        )
+    lines += [
+        "- **Path period.** P = 50 m, as in the code that produced Table I; the paper's text "
+        "says 100 m, with which the task is nearly trivial from the paper's initial state.",
+        "- **A_f counts step 0.** The first step always solves (there is no plan yet); it is "
+        "counted in A_f and charged rho_c, so cost = E_mpc + rho_c x solves holds exactly.",
+        "- **MPC.** One compiled Gauss-Newton SQP solver, warm-started from the shifted plan, "
+        "instead of rebuilding the IPOPT problem at each trigger; its closed-loop E_mpc matches "
+        "IPOPT's (`docs/bench/nmpc.md`), so the costs are comparable and the grid is fast.",
+        "",
+    ]
     return lines
 
 
@@ -369,18 +429,25 @@ def _figures(runs: pd.DataFrame, best_ids: list[int], traces_dir: Path) -> list[
 
 
 def _timing(runs: pd.DataFrame) -> list[str]:
-    created = pd.to_datetime(runs["created_at"], utc=True)
-    finished = pd.to_datetime(runs["finished_at"], utc=True)
-    if finished.isna().all():
-        return []
-    span = (finished.max() - created.min()).total_seconds()
-    busy = float(runs["wall_time_s"].fillna(0).sum())
-    done = int(finished.notna().sum())
-    return [
-        f"- The grid took {span / 60:.1f} min from queueing to the last finished run "
-        f"({done} of {len(runs)} runs finished; {busy / 60:.1f} worker-minutes of run wall time), "
-        "including any time the grid waited while interrupted.",
-    ]
+    """How long each sweep took: wall clock from queueing to its last run, and worker time."""
+    lines = []
+    groups = runs.groupby("sweep_id") if "sweep_id" in runs else [(None, runs)]
+    for _, sweep in groups:
+        created = pd.to_datetime(sweep["created_at"], utc=True)
+        finished = pd.to_datetime(sweep["finished_at"], utc=True)
+        if finished.isna().all():
+            continue
+        span = (finished.max() - created.min()).total_seconds()
+        busy = float(sweep["wall_time_s"].fillna(0).sum())
+        done = int(finished.notna().sum())
+        name = "The extended grid" if bool(sweep["extended"].all()) else "The Table I grid"
+        lines.append(
+            f"- {name} took {span / 60:.1f} min from queueing to its last finished run "
+            f"({done} of {len(sweep)} runs finished), including any time it waited while "
+            f"interrupted or shared the machine. Its runs add up to {busy / 60:.1f} worker-minutes, "
+            f"{busy / 120:.1f} min of wall clock on 2 workers without interruptions."
+        )
+    return lines
 
 
 # --- beyond the paper: extended grid sections -------------------------------------------------
@@ -414,19 +481,31 @@ def _mpc_time_saved(runs: pd.DataFrame) -> list[str]:
     done = _succeeded(runs).dropna(subset=["mpc_time_s"])
     lines = [
         "| evaluation episodes | rho_c | method | n | MPC s/episode | always MPC s/episode | "
-        "saved s/episode | saved % |",
-        "|---|---|---|---|---|---|---|---|",
+        "saved s/episode | saved % | saved s/episode from solve counts |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     rows = 0
     for (random_episodes, rho_c), at_rho in done.groupby(["random_episodes", "rho_c"]):
         always = at_rho[(at_rho["algorithm"] == "always") & ~at_rho["observes_steps"]]
         if always.empty:
             continue
-        always_s = float(always["mpc_time_s"].mean())
+        # Always-triggering flies the same closed loop at every rho_c (rho_c only enters its
+        # reward), so its runs at all rho_c of this protocol are repeats of one measurement:
+        # pooling them damps the load noise of any single run.
+        repeats = done[
+            (done["random_episodes"] == random_episodes)
+            & (done["algorithm"] == "always")
+            & ~done["observes_steps"]
+        ]
+        always_s = float(repeats["mpc_time_s"].mean())
+        always_solves = float(repeats["mpc_solves"].mean())
+        per_solve_s = always_s / always_solves if always_solves > 0 else float("nan")
         others = at_rho[at_rho["algorithm"] != "always"]
         for (method, observes), group in others.groupby(["algorithm", "observes_steps"]):
             chosen = _best_variant_rows(group)
             saved = always_s - chosen["mpc_time_s"]
+            # Timing-noise-free estimate: solves avoided times always's mean time per solve.
+            counted = (always_solves - chosen["mpc_solves"]) * per_solve_s
             variant = str(chosen["variant"].iloc[0])
             percent = 100.0 * float(saved.mean()) / always_s if always_s > 0 else float("nan")
             lines.append(
@@ -434,7 +513,7 @@ def _mpc_time_saved(runs: pd.DataFrame) -> list[str]:
                 f"{_method_label(str(method), variant, bool(observes))} | {len(chosen)} | "
                 f"{_fmt(float(chosen['mpc_time_s'].mean()), _std(chosen['mpc_time_s']), len(chosen))} | "
                 f"{always_s:.3f} | {_fmt(float(saved.mean()), _std(saved), len(chosen))} | "
-                f"{percent:.0f} |"
+                f"{percent:.0f} | {_fmt(float(counted.mean()), _std(counted), len(chosen))} |"
             )
             rows += 1
     if not rows:
@@ -444,9 +523,13 @@ def _mpc_time_saved(runs: pd.DataFrame) -> list[str]:
         "",
         "Seconds of MPC solving per evaluation episode (the run summary's `mpc_time_s`): "
         "always-triggering's minus each method's at the same rho_c and evaluation, mean ± std "
-        "over seeds (per-run differences against the single deterministic always run). "
+        "over seeds. The always-triggering reference is the mean of its runs at every rho_c of "
+        "the same evaluation protocol: rho_c does not change its closed loop, so they repeat one "
+        "measurement. "
         "Calibrated baselines are shown at their lowest-cost variant. Times depend on the machine "
-        "and its load while the grid ran.",
+        "and its load while the grid ran, and a solve's time on the state it starts from, so the "
+        "last column also gives the saving as solves avoided times always-triggering's mean time "
+        "per solve, which no timing noise enters.",
         "",
         *lines,
         "",
@@ -759,6 +842,7 @@ def render(runs_csv: Path, machine: str) -> str:
         "",
         *(_claims(best, rhos) or ["No Table I learner runs to check the claims against."]),
         "",
+        *_differences(runs, best),
         *_beyond_the_paper(all_runs),
         "## Figures",
         "",

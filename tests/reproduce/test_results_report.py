@@ -178,7 +178,7 @@ def test_table_one_output_is_unchanged_by_extended_runs(report: ModuleType, tmp_
         assert _section(alone, heading) == _section(both, heading)
     table = _section(both, "Table I: measured beside the paper")
     assert (
-        "| 0 | DDQN | 2 | 0.060 ± 0.005 | 0.056 | 0.500 ± 0.300 | 0.902 | 0.060 ± 0.005 | 0.056 |"
+        "| 0 | DDQN | 2 | 0.060 ± 0.005 | 0.056 | 0.060 | 0 | 0.500 ± 0.300 | 0.902 | 0.060 ± 0.005 | 0.056 |"
         in table
     )
     # Table I alone has no extended sections, but does get the time saved against always.
@@ -189,24 +189,30 @@ def test_table_one_output_is_unchanged_by_extended_runs(report: ModuleType, tmp_
 def test_mpc_time_saved_per_protocol_and_rho(report: ModuleType, tmp_path: Path) -> None:
     text = report.render(_write(tmp_path / "runs.csv", _table_one() + _extended()), "m")
     rows = _section(text, "MPC wall time saved against always-triggering")
-    # ddqn: 1.5 and 0.5 s against always's 2.0 s: saved 0.5 and 1.5, mean 1.0 ± 0.5 (50 %).
-    assert "| 1 deterministic | 0 | DDQN | 2 | 1.000 ± 0.500 | 2.000 | 1.000 ± 0.500 | 50 |" in rows
+    # ddqn: 1.5 and 0.5 s against always's 2.0 s: saved 0.5 and 1.5, mean 1.0 ± 0.5 (50 %);
+    # from solve counts: (100 - 80) and (100 - 20) solves x always's 0.02 s per solve.
+    assert (
+        "| 1 deterministic | 0 | DDQN | 2 | 1.000 ± 0.500 | 2.000 | 1.000 ± 0.500 | 50 | "
+        "1.000 ± 0.600 |" in rows
+    )
     # periodic is shown at its lowest-cost period (k2: cost 0.06 < k5: 0.07).
-    assert "| 1 deterministic | 0 | periodic [k2] | 1 | 1.000 | 2.000 | 1.000 | 50 |" in rows
-    assert "| 1 deterministic | 0.01 | DDQN | 1 | 1.200 | 2.000 | 0.800 | 40 |" in rows
+    assert (
+        "| 1 deterministic | 0 | periodic [k2] | 1 | 1.000 | 2.000 | 1.000 | 50 | 1.000 |" in rows
+    )
+    assert "| 1 deterministic | 0.01 | DDQN | 1 | 1.200 | 2.000 | 0.800 | 40 | 1.000 |" in rows
     # The extended grid compares against its own (randomised) always run: 3.0 s.
     assert (
         "| 1 deterministic + 20 randomised | 0.1 | DDQN+LSTM+PER | 2 | 0.700 ± 0.200 | 3.000 | "
-        "2.300 ± 0.200 | 77 |" in rows
+        "2.300 ± 0.200 | 77 | 2.400 ± 0.300 |" in rows
     )
     # The ablation's cells against the extended grid's always run at their rho_c.
     assert (
         "| 1 deterministic + 20 randomised | 0.01 | DDQN + steps-since-event | 2 | 1.000 ± 0.200 | "
-        "3.000 | 2.000 ± 0.200 | 67 |" in rows
+        "3.000 | 2.000 ± 0.200 | 67 | 1.800 ± 0.300 |" in rows
     )
     assert (
         "| 1 deterministic + 20 randomised | 0.01 | DDQN | 2 | 1.200 ± 0.200 | 3.000 | "
-        "1.800 ± 0.200 | 60 |" in rows
+        "1.800 ± 0.200 | 60 | 1.500 ± 0.300 |" in rows
     )
     # No always run at rho_c = 0.1 in the Table I grid: no deterministic rows there.
     assert not any(row.startswith("| 1 deterministic | 0.1 |") for row in rows)
@@ -305,3 +311,38 @@ def test_unfinished_sweep_is_flagged_as_partial(report: ModuleType, tmp_path: Pa
     rows.append({**_run(9, "ddqn", "ddqn", 0.01, 0.0, 0.0, 0.0, 0.0, seed=1), "status": "queued"})
     partial = report.render(_write(tmp_path / "partial.csv", rows), "m")
     assert "**Partial results: 7 of 9 runs have succeeded; 2 are still queued or running" in partial
+
+
+def test_diverged_seeds_are_counted_and_the_median_resists_them(
+    report: ModuleType, tmp_path: Path
+) -> None:
+    rows = [
+        _run(1, "always", "always", 0.0, 0.058, 1.0, 0.058, 2.0),
+        _run(2, "ppo", "ppo", 0.0, 0.058, 0.9, 0.058, 1.8),
+        _run(3, "ppo", "ppo", 0.0, 0.060, 0.9, 0.060, 1.8, seed=1),
+        _run(4, "ppo", "ppo", 0.0, 300.0, 0.1, 300.0, 0.2, seed=2),  # left the path
+        _run(5, "sac", "sac", 0.0, 0.07, 0.9, 0.07, 1.8),
+    ]
+    text = report.render(_write(tmp_path / "runs.csv", rows), "m")
+    table = _section(text, "Table I: measured beside the paper")
+    ppo = next(row for row in table if row.startswith("| 0 | PPO |"))
+    cells = [c.strip() for c in ppo.strip("|").split("|")]
+    assert cells[2] == "3" and cells[5] == "0.060" and cells[6] == "1", cells
+    claims = _section(text, "The paper's claims, checked")
+    # by mean SAC wins (0.07 < 100); by median PPO does (0.060 < 0.07)
+    assert any("measured best is SAC" in row for row in claims)
+    assert any("by median cost" in row and "is PPO (0.060" in row for row in claims)
+    differences = _section(text, "What differs from the paper, and why")
+    assert any("1 of 4 learner runs" in row and "PPO 1/3" in row for row in differences)
+
+
+def test_always_reference_pools_its_runs_over_rho_c(report: ModuleType, tmp_path: Path) -> None:
+    rows = [
+        _run(1, "always", "always", 0.0, 0.058, 1.0, 0.058, 2.0),
+        _run(2, "always", "always", 0.01, 1.058, 1.0, 0.058, 4.0),  # same loop, a busier moment
+        _run(3, "ddqn", "ddqn", 0.01, 0.5, 0.5, 0.1, 1.0),
+    ]
+    text = report.render(_write(tmp_path / "runs.csv", rows), "m")
+    saved = _section(text, "MPC wall time saved against always-triggering")
+    # reference (2 + 4) / 2 = 3 s and 100 solves: 50 solves avoided x 0.03 s = 1.5 s
+    assert "| 1 deterministic | 0.01 | DDQN | 1 | 1.000 | 3.000 | 2.000 | 67 | 1.500 |" in saved
