@@ -3,7 +3,8 @@
 ``ensure_sweep`` is what ``empc reproduce`` and the API's reproduce endpoint call: the first call
 creates the sweep and queues every run; a later call with the same sweep name queues only the
 runs that are missing (by run name) and requeues the failed and cancelled ones, so finished
-runs are never redone and an interrupted grid picks up where it stopped.
+runs are never redone and an interrupted grid picks up where it stopped. A plan with more cells
+(more seeds) grows the sweep; its ``grid`` description is then the growing plan's.
 """
 
 from __future__ import annotations
@@ -71,6 +72,9 @@ def ensure_sweep(
         session.add_all(new_runs)
         session.flush()
         plan.created = [run.id for run in new_runs]
+        if new_runs:
+            # The plan that added runs describes the sweep now (e.g. its larger seed count).
+            sweep.grid = dict(grid)
     for run_id in to_retry:
         retry(engine, run_id)
         plan.requeued.append(run_id)

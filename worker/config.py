@@ -427,18 +427,21 @@ def _extended(
 def reproduce_sweep_name(
     grid: str,
     budget: str,
-    seeds: int,
     learners: tuple[str, ...] = EXTENDED_DEFAULT_LEARNERS,
 ) -> str:
-    """The sweep's name, shared by ``empc reproduce`` and ``POST /api/reproduce`` (resume key)."""
-    counted = f"{budget} budget, {seeds} seed{'s' if seeds != 1 else ''}"
+    """The sweep's name, shared by ``empc reproduce`` and ``POST /api/reproduce`` (resume key).
+
+    The seed count is not part of it: planning the same grid with more seeds grows the sweep by
+    the missing seeds' runs (``db.sweeps.ensure_sweep``), so going from 1 to 3 seeds never redoes
+    seed 0.
+    """
     if grid == "table1":
-        return f"Reproduce Table I ({counted})"
+        return f"Reproduce Table I ({budget} budget)"
     if grid == "extended":
         # The order the learners are given in does not make another sweep.
         default = set(learners) == set(EXTENDED_DEFAULT_LEARNERS)
         chosen = "" if default else f", learners {','.join(sorted(learners))}"
-        return f"Reproduce extended grid ({counted}{chosen})"
+        return f"Reproduce extended grid ({budget} budget{chosen})"
     raise ValueError(f"grid: must be one of {', '.join(GRID_NAMES)}")
 
 

@@ -2,8 +2,8 @@
 
 ``--grid table1`` (default) is Table I; ``--grid extended`` the grid beyond the paper (rho_c
 sweep of ``--learners`` with baselines, steps-since-event ablation, randomised-start evaluation;
-see ``worker.config.extended_runs``). Each grid, budget, seed count (and learner choice) is its own
-named sweep.
+see ``worker.config.extended_runs``). Each grid and budget (and learner choice) is its own named
+sweep; a larger ``--seeds`` grows it by the missing seeds' runs.
 
 Re-running the same command resumes: finished runs are kept, failed or cancelled ones are
 requeued, missing ones are added (``db.sweeps.ensure_sweep``). With ``--workers N`` (default 2)
@@ -85,8 +85,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def sweep_name(budget: str, seeds: int) -> str:
-    return reproduce_sweep_name("table1", budget, seeds)
+def sweep_name(budget: str) -> str:
+    return reproduce_sweep_name("table1", budget)
 
 
 def plan_grid(
@@ -104,7 +104,7 @@ def plan_grid(
     ]
     return ensure_sweep(
         engine,
-        reproduce_sweep_name(grid, budget, seeds, learners),
+        reproduce_sweep_name(grid, budget, learners),
         reproduce_grid_description(grid, budget, seeds, learners),
         cells,
     )

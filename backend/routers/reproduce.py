@@ -84,11 +84,6 @@ class ReproducePreview(BaseModel):
 _RETRIED_STATUSES = (RunStatus.FAILED.value, RunStatus.CANCELLED.value)
 
 
-def table_one_sweep_name(budget: str, seeds: int) -> str:
-    """Must equal ``worker.reproduce.sweep_name`` (a test checks it)."""
-    return reproduce_sweep_name("table1", budget, seeds)
-
-
 def preview_sweep(engine: Engine, name: str, cells: list[PlannedCell]) -> ReproducePreview:
     """Classify ``cells`` the way ``ensure_sweep`` would, read-only."""
     with read_session(engine) as session:
@@ -130,7 +125,7 @@ def reproduce(
 ) -> ReproduceOut | ReproducePreview:
     request = request or ReproduceRequest()
     learners = request.planned_learners()
-    name = reproduce_sweep_name(request.grid, request.budget, request.seeds, learners)
+    name = reproduce_sweep_name(request.grid, request.budget, learners)
     cells = [
         PlannedCell(
             name=planned.name, config=planned.config.model_dump(mode="json"), tags=planned.tags

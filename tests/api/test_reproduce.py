@@ -15,7 +15,7 @@ def test_dry_run_counts_a_new_grid_without_writing(client: TestClient) -> None:
     assert preview.status_code == 200
     assert preview.json() == {
         "dry_run": True,
-        "name": "Reproduce Table I (short budget, 1 seed)",
+        "name": "Reproduce Table I (short budget)",
         "sweep_id": None,
         "planned": planned,
         "new": planned,
@@ -53,7 +53,7 @@ def test_dry_run_validates_the_body_like_a_submit(client: TestClient) -> None:
 def test_extended_grid_is_its_own_named_sweep(client: TestClient) -> None:
     body = {"budget": "short", "seeds": 1, "grid": "extended"}
     preview = client.post("/api/reproduce?dry_run=true", json=body).json()
-    assert preview["name"] == "Reproduce extended grid (short budget, 1 seed)"
+    assert preview["name"] == "Reproduce extended grid (short budget)"
     assert preview["planned"] == len(extended_runs("short", 1)) == preview["new"]
 
     table_one = client.post("/api/reproduce", json=SHORT_ONE_SEED).json()
@@ -73,13 +73,13 @@ def test_extended_grid_is_its_own_named_sweep(client: TestClient) -> None:
 def test_extended_grid_learner_choice_names_the_sweep(client: TestClient) -> None:
     body = {"budget": "paper", "seeds": 2, "grid": "extended", "learners": ["ddqn"]}
     preview = client.post("/api/reproduce?dry_run=true", json=body).json()
-    assert preview["name"] == "Reproduce extended grid (paper budget, 2 seeds, learners ddqn)"
+    assert preview["name"] == "Reproduce extended grid (paper budget, learners ddqn)"
     assert preview["planned"] == len(extended_runs("paper", 2, ("ddqn",)))
     # Table I ignores the learner choice: same name and grid as without it.
     table_one = client.post(
         "/api/reproduce?dry_run=true", json={**SHORT_ONE_SEED, "learners": ["ddqn"]}
     ).json()
-    assert table_one["name"] == "Reproduce Table I (short budget, 1 seed)"
+    assert table_one["name"] == "Reproduce Table I (short budget)"
     assert table_one["planned"] == len(table_one_runs("short", 1))
 
 

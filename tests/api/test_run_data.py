@@ -295,7 +295,7 @@ def test_reproduce_queues_table_one_once(client: TestClient) -> None:
     body = first.json()
     planned = table_one_runs("short", 1)
     assert len(body["created"]) == len(planned) and body["kept"] == []
-    assert body["sweep"]["name"] == sweep_name("short", 1)  # the CLI resumes the same sweep
+    assert body["sweep"]["name"] == sweep_name("short")  # the CLI resumes the same sweep
     assert body["sweep"]["status_counts"]["queued"] == len(planned)
 
     again = client.post("/api/reproduce", json={"budget": "short", "seeds": 1})

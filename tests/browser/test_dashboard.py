@@ -46,7 +46,7 @@ LEARNED_STEPS = 2000  # ~20 episodes: long enough to watch it live, short enough
 # threshold runs and six learners x seeds.
 TABLE_ONE_RUNS_PAPER_3_SEEDS = 93
 TABLE_ONE_RUNS_SHORT_1_SEED = 57
-TABLE_ONE_SHORT_NAME = "Reproduce Table I (short budget, 1 seed)"
+TABLE_ONE_SHORT_NAME = "Reproduce Table I (short budget)"
 # len(worker.config.extended_runs("short", 1)): the grid beyond the paper.
 EXTENDED_RUNS_SHORT_1_SEED = 80
 CHECKPOINT_RUN = {
@@ -114,7 +114,7 @@ def test_table_one_panel_counts_the_runs_without_queueing(page, server, screensh
         f"{EXTENDED_RUNS_SHORT_1_SEED} runs will be queued (new sweep)."
     )
     expect(page.locator("#reproduce-sweep-name")).to_have_text(
-        "Reproduce extended grid (short budget, 1 seed)"
+        "Reproduce extended grid (short budget)"
     )
     expect(page.locator("#reproduce-grid-text")).to_contain_text("steps-since-event ablation")
     page.click('#reproduce-grid [data-grid="table1"]')

@@ -10,7 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from db.engine import make_engine, upgrade_to_head
+from db.engine import make_engine, read_session, upgrade_to_head
+from db.models import Sweep
 from worker.config import (
     ABLATION_LEARNERS,
     EXTENDED_DEFAULT_LEARNERS,
@@ -122,17 +123,14 @@ def test_bad_arguments_name_the_field(kwargs: dict[str, object], field: str) -> 
 
 
 def test_grid_names_and_cli_defaults_keep_table_one() -> None:
-    assert reproduce_sweep_name("table1", "paper", 3) == sweep_name("paper", 3)
-    assert sweep_name("short", 1) == "Reproduce Table I (short budget, 1 seed)"
-    assert (
-        reproduce_sweep_name("extended", "paper", 3)
-        == "Reproduce extended grid (paper budget, 3 seeds)"
-    )
+    assert reproduce_sweep_name("table1", "paper") == sweep_name("paper")
+    assert sweep_name("short") == "Reproduce Table I (short budget)"
+    assert reproduce_sweep_name("extended", "paper") == "Reproduce extended grid (paper budget)"
     reversed_default = tuple(reversed(EXTENDED_DEFAULT_LEARNERS))
-    assert reproduce_sweep_name("extended", "short", 1, reversed_default) == reproduce_sweep_name(
-        "extended", "short", 1
+    assert reproduce_sweep_name("extended", "short", reversed_default) == reproduce_sweep_name(
+        "extended", "short"
     )
-    assert reproduce_sweep_name("extended", "short", 1, ("ppo", "ddqn")).endswith(
+    assert reproduce_sweep_name("extended", "short", ("ppo", "ddqn")).endswith(
         ", learners ddqn,ppo)"
     )
     with pytest.raises(ValueError, match="grid"):
@@ -156,6 +154,26 @@ def test_extended_sweep_resumes_beside_table_one(tmp_path: Path) -> None:
     assert len(extended.created) == len(extended_runs("short", 1))
     again = plan_grid(engine, "extended", "short", 1)
     assert again.sweep_id == extended.sweep_id and again.created == [] and not again.requeued
+    engine.dispose()
+
+
+def test_more_seeds_grow_the_sweep_without_redoing_a_seed(tmp_path: Path) -> None:
+    engine = make_engine(f"sqlite:///{tmp_path / 'grow.sqlite3'}")
+    upgrade_to_head(engine)
+    one = plan_grid(engine, "extended", "short", 1)
+    three = plan_grid(engine, "extended", "short", 3)
+    assert three.sweep_id == one.sweep_id
+    assert sorted(three.kept) == sorted(one.created), "seed 0's runs are kept, not re-planned"
+    assert len(three.run_ids) == len(extended_runs("short", 3))
+    with read_session(engine) as session:
+        sweep = session.get(Sweep, one.sweep_id)
+        assert sweep is not None and sweep.grid["seeds"] == 3
+    # planning fewer seeds again adds nothing and keeps the larger description
+    back = plan_grid(engine, "extended", "short", 1)
+    assert back.created == [] and sorted(back.kept) == sorted(one.created)
+    with read_session(engine) as session:
+        sweep = session.get(Sweep, one.sweep_id)
+        assert sweep is not None and sweep.grid["seeds"] == 3
     engine.dispose()
 
 
