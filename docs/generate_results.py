@@ -286,6 +286,14 @@ def _claims(best: dict[tuple[str, float], Cell], rhos: list[float]) -> list[str]
             f"- rho_c = {rho_c:g}: the paper's best deep method is {LABELS[paper_best]}; measured best is "
             f"{LABELS[best_deep.method]}: **{'reproduced' if same else 'not reproduced'}**."
         )
+        periodic = best.get(("periodic", rho_c))
+        if periodic is not None:
+            verdict = "beats" if best_deep.cost_mean < periodic.cost_mean else "does not beat"
+            lines.append(
+                f"- rho_c = {rho_c:g} (not a claim of the paper): the best deep method "
+                f"({LABELS[best_deep.method]}, {best_deep.cost_mean:.3f}) **{verdict}** the best "
+                f"fixed schedule, periodic [{periodic.variant}] ({periodic.cost_mean:.3f})."
+            )
         by_median = min(deep.values(), key=lambda c: c.cost_median)
         lines.append(
             f"- rho_c = {rho_c:g}: by median cost over seeds (not swayed by one diverged seed) the "

@@ -186,6 +186,32 @@ def test_table_one_output_is_unchanged_by_extended_runs(report: ModuleType, tmp_
     assert "## MPC wall time saved against always-triggering" in alone
 
 
+def test_claims_compare_the_best_learner_with_the_best_fixed_schedule(
+    report: ModuleType, tmp_path: Path
+) -> None:
+    rows = [
+        _run(1, "periodic[k2]", "periodic", 0.0, 0.05, 0.5, 0.05, 1.0),
+        _run(2, "periodic[k5]", "periodic", 0.0, 0.09, 0.2, 0.09, 0.4),
+        _run(3, "ddqn", "ddqn", 0.0, 0.07, 0.8, 0.07, 1.5),
+        _run(4, "periodic[k5]", "periodic", 0.01, 1.0, 0.2, 0.8, 0.4),
+        _run(5, "ddqn", "ddqn", 0.01, 0.6, 0.5, 0.1, 1.2),
+    ]
+    text = report.render(_write(tmp_path / "runs.csv", rows), "m")
+    claims = _section(text, "The paper's claims, checked")
+    assert any(
+        row.startswith("- rho_c = 0 (not a claim")
+        and "(DDQN, 0.070) **does not beat**" in row
+        and "periodic [k2] (0.050)" in row
+        for row in claims
+    )
+    assert any(
+        row.startswith("- rho_c = 0.01 (not a claim")
+        and "**beats**" in row
+        and "periodic [k5] (1.000)" in row
+        for row in claims
+    )
+
+
 def test_mpc_time_saved_per_protocol_and_rho(report: ModuleType, tmp_path: Path) -> None:
     text = report.render(_write(tmp_path / "runs.csv", _table_one() + _extended()), "m")
     rows = _section(text, "MPC wall time saved against always-triggering")
@@ -332,6 +358,7 @@ def test_diverged_seeds_are_counted_and_the_median_resists_them(
     # by mean SAC wins (0.07 < 100); by median PPO does (0.060 < 0.07)
     assert any("measured best is SAC" in row for row in claims)
     assert any("by median cost" in row and "is PPO (0.060" in row for row in claims)
+    assert not any("fixed schedule" in row for row in claims), "no periodic run in this CSV"
     differences = _section(text, "What differs from the paper, and why")
     assert any("1 of 4 learner runs" in row and "PPO 1/3" in row for row in differences)
 
