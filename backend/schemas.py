@@ -248,6 +248,7 @@ class CompareRun(BaseModel):
     id: int
     name: str
     algorithm: str
+    method: str = Field(description="Algorithm plus arm markers, e.g. periodic[k5], ddqn[k-obs].")
     rho_c: float
     seed: int
     status: str
@@ -255,7 +256,10 @@ class CompareRun(BaseModel):
 
 
 class CompareCell(BaseModel):
+    """The runs of one method at one rho_c (they differ only in seed): mean and std."""
+
     algorithm: str
+    method: str
     rho_c: float
     n: int
     run_ids: list[int]
@@ -265,6 +269,7 @@ class CompareCell(BaseModel):
 
 class CompareMatrix(BaseModel):
     algorithms: list[str]
+    methods: list[str] = Field(description="The matrix's columns, in Table I's algorithm order.")
     rho_c: list[float]
     cells: list[CompareCell]
 

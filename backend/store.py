@@ -332,6 +332,31 @@ def _mean_std(values: list[float]) -> tuple[float | None, float | None]:
     return mean, math.sqrt(variance)
 
 
+def method_of(algorithm: str, config: dict[str, Any] | None) -> str:
+    """The method a run is an instance of: its algorithm plus what makes it a different arm.
+
+    The markers are the ones the reproduce grids put in run names: the baseline's setting
+    (``periodic[k5]``, ``threshold[tracking_error=0.01]``, ``random[p=0.5]``), ``k-obs`` when the
+    policy observes steps-since-event, ``rand<N>`` when its evaluation adds N randomised starts.
+    Runs of one method differ only in seed, so only they may be averaged into one cell.
+    """
+    config = config or {}
+    hyper = config.get("hyperparameters") or {}
+    parts: list[str] = []
+    if algorithm == "periodic" and "period_steps" in hyper:
+        parts.append(f"k{hyper['period_steps']}")
+    elif algorithm == "threshold" and "variant" in hyper and "threshold" in hyper:
+        parts.append(f"{hyper['variant']}={float(hyper['threshold']):g}")
+    elif algorithm == "random" and "trigger_probability" in hyper:
+        parts.append(f"p={float(hyper['trigger_probability']):g}")
+    if (config.get("scenario") or {}).get("observe_steps_since_event"):
+        parts.append("k-obs")
+    random_episodes = config.get("eval_random_episodes") or 0
+    if random_episodes:
+        parts.append(f"rand{random_episodes}")
+    return f"{algorithm}[{','.join(parts)}]" if parts else algorithm
+
+
 def compare_runs(session: Session, run_ids: Sequence[int]) -> CompareOut:
     runs = {
         run.id: run
@@ -346,6 +371,7 @@ def compare_runs(session: Session, run_ids: Sequence[int]) -> CompareOut:
             id=run.id,
             name=run.name or "",
             algorithm=run.algorithm,
+            method=method_of(run.algorithm, run.config),
             rho_c=finite_float(run.rho_c) or 0.0,
             seed=run.seed,
             status=run.status,
@@ -353,12 +379,14 @@ def compare_runs(session: Session, run_ids: Sequence[int]) -> CompareOut:
         )
         for run in ordered
     ]
-    groups: dict[tuple[str, float], list[CompareRun]] = {}
+    # One cell per method (not algorithm): periodic k2 and k5, or ddqn with and without the
+    # steps-since-event observation, are different arms and are never averaged together.
+    groups: dict[tuple[str, str, float], list[CompareRun]] = {}
     for row in rows:
         if row.status == RunStatus.SUCCEEDED.value and row.summary.cost is not None:
-            groups.setdefault((row.algorithm, row.rho_c), []).append(row)
+            groups.setdefault((row.algorithm, row.method, row.rho_c), []).append(row)
     cells = []
-    for (algorithm, rho_c), members in groups.items():
+    for (algorithm, method, rho_c), members in groups.items():
         means: dict[str, float | None] = {}
         stds: dict[str, float | None] = {}
         for key in SUMMARY_KEYS:
@@ -373,6 +401,7 @@ def compare_runs(session: Session, run_ids: Sequence[int]) -> CompareOut:
         cells.append(
             CompareCell(
                 algorithm=algorithm,
+                method=method,
                 rho_c=rho_c,
                 n=len(members),
                 run_ids=[m.id for m in members],
@@ -381,12 +410,18 @@ def compare_runs(session: Session, run_ids: Sequence[int]) -> CompareOut:
             )
         )
     order = {name: index for index, name in enumerate(ALGORITHM_NAMES)}
-    cells.sort(key=lambda c: (order.get(c.algorithm, len(order)), c.algorithm, c.rho_c))
+    cells.sort(
+        key=lambda c: (order.get(c.algorithm, len(order)), c.algorithm, c.method, c.rho_c)
+    )
     algorithms = sorted({c.algorithm for c in cells}, key=lambda a: (order.get(a, len(order)), a))
+    methods = list(dict.fromkeys(c.method for c in cells))  # in the cells' order
     return CompareOut(
         runs=rows,
         matrix=CompareMatrix(
-            algorithms=algorithms, rho_c=sorted({c.rho_c for c in cells}), cells=cells
+            algorithms=algorithms,
+            methods=methods,
+            rho_c=sorted({c.rho_c for c in cells}),
+            cells=cells,
         ),
     )
 

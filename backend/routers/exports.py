@@ -92,13 +92,13 @@ def runs_csv(session: SessionDep, listing: Annotated[RunCsvQuery, Query()]) -> S
 @router.get("/api/compare.csv", response_class=StreamingResponse, responses=CSV_RESPONSE)
 def compare_csv(session: SessionDep, ids: CompareIds) -> StreamingResponse:
     comparison = compare_runs(session, parse_ids(ids))
-    header = ["algorithm", "rho_c", "n", "run_ids"]
+    header = ["algorithm", "method", "rho_c", "n", "run_ids"]
     for key in SUMMARY_KEYS:
         header += [f"{key}_mean", f"{key}_std"]
     rows = []
     for cell in comparison.matrix.cells:
         mean, std = cell.mean.model_dump(by_alias=True), cell.std.model_dump(by_alias=True)
-        row: list[Any] = [cell.algorithm, cell.rho_c, cell.n, cell.run_ids]
+        row: list[Any] = [cell.algorithm, cell.method, cell.rho_c, cell.n, cell.run_ids]
         for key in SUMMARY_KEYS:
             row += [mean[key], std[key]]
         rows.append(row)

@@ -92,10 +92,14 @@ def store_finished_run(
     summary: dict[str, float] | None = None,
     name: str = "",
     tags: tuple[str, ...] = (),
+    **config_fields: Any,
 ) -> int:
     """Queue, claim and complete a run through the real queue, with episodes and a trace."""
     run_id = queue.enqueue(
-        engine, config_dict(algorithm, rho_c=rho_c, seed=seed), name=name, tags=tags
+        engine,
+        config_dict(algorithm, rho_c=rho_c, seed=seed, **config_fields),
+        name=name,
+        tags=tags,
     )
     lease = claim_run(engine, run_id)
     batch = queue.MetricBatch(

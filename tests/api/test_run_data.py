@@ -157,6 +157,38 @@ def test_events_follow_a_live_run(settings_fast_sse: TestClient, engine: Engine)
     assert seen == ["episode", "run", "run", "end"]
 
 
+def test_compare_never_averages_different_arms(client: TestClient, engine: Engine) -> None:
+    k2, k5 = (
+        store_finished_run(engine, algorithm="periodic", hyperparameters={"period_steps": k})
+        for k in (2, 5)
+    )
+    plain = store_finished_run(engine, algorithm="ddqn", seed=0)
+    observing = [
+        store_finished_run(
+            engine,
+            algorithm="ddqn",
+            seed=seed,
+            scenario={"observe_steps_since_event": True},
+            eval_random_episodes=20,
+        )
+        for seed in (0, 1)
+    ]
+    ids = ",".join(str(i) for i in (k2, k5, plain, *observing))
+    body = client.get(f"/api/compare?ids={ids}").json()
+    cells = {cell["method"]: cell for cell in body["matrix"]["cells"]}
+    assert body["matrix"]["methods"] == [
+        "periodic[k2]",
+        "periodic[k5]",
+        "ddqn",
+        "ddqn[k-obs,rand20]",
+    ]
+    assert cells["periodic[k2]"]["run_ids"] == [k2] and cells["periodic[k5]"]["run_ids"] == [k5]
+    assert cells["ddqn"]["n"] == 1 and cells["ddqn[k-obs,rand20]"]["run_ids"] == observing
+    assert {row["method"] for row in body["runs"]} == set(cells)
+    csv = client.get(f"/api/compare.csv?ids={ids}")
+    assert csv.status_code == 200 and "periodic[k5]" in csv.text
+
+
 def test_compare_matrix_mean_and_std(client: TestClient, engine: Engine) -> None:
     def summary(cost: float) -> dict[str, float]:
         return {"return": -cost, "cost": cost, "A_f": 0.5, "E_mpc": 0.1, "mpc_solves": 50,
@@ -178,6 +210,8 @@ def test_compare_matrix_mean_and_std(client: TestClient, engine: Engine) -> None
     assert math.isclose(ddqn["mean"]["return"], -0.7)
     always = next(cell for cell in matrix["cells"] if cell["algorithm"] == "always")
     assert always["n"] == 1 and always["std"]["cost"] == 0.0
+
+    assert ddqn["method"] == "ddqn" and matrix["methods"] == ["always", "ddqn"]
 
     assert client.get(f"/api/compare?ids={a},999").status_code == 404
     for ids in ["", "a,b", "1;2", "-1", "0", ",".join(str(i) for i in range(1, 202))]:

@@ -423,6 +423,34 @@ def test_download_csv_exports(page, server, baseline_runs) -> None:
     assert len(rows) == 6 and all(float(r["A_f"]) >= 0 for r in rows)
 
 
+def test_compare_keeps_baseline_settings_apart(page, server) -> None:
+    """Two periodic schedules at one rho_c: one collapsed column (the better one), or two."""
+    bodies = [
+        {
+            "algorithm": "periodic",
+            "rho_c": 0.1,
+            "scenario": {"episode_duration_s": 4.0},
+            "hyperparameters": {"period_steps": period},
+            "name": f"periodic k{period} at 0.1",
+        }
+        for period in (1, 4)
+    ]
+    runs = [submit_run(server.base_url, body) for body in bodies]
+    done = [wait_for_run(server.base_url, run["id"], {"succeeded"}) for run in runs]
+    costs = {
+        run["config"]["hyperparameters"]["period_steps"]: run["summary"]["cost"] for run in done
+    }
+    cheaper = min(costs, key=lambda k: costs[k])
+    page.goto(f"{server.base_url}/#/compare?ids={done[0]['id']},{done[1]['id']}")
+    collapsed = page.locator('#table-one-matrix tr[data-rho-c="0.1"] td[data-method="periodic"]')
+    expect(collapsed).to_have_count(1)
+    expect(collapsed.locator(".variant-note")).to_have_text(f"k{cheaper}")
+    expect(collapsed).not_to_contain_text("±")  # one run per schedule: nothing was averaged
+    page.uncheck("#best-variant")
+    header = page.locator("#table-one-matrix thead th[data-method]")
+    expect(header).to_have_text(["periodic[k1]", "periodic[k4]"])
+
+
 def test_failed_run_shows_its_error(page, server, screenshot) -> None:
     # A failed run cannot be provoked from the public API, so its API answers are substituted.
     run = httpx.get(f"{server.base_url}/api/runs?limit=1").json()["items"][0]
@@ -495,6 +523,7 @@ def test_frontend_helpers_in_the_browser(page, server) -> None:
         """async () => {
           const stats = await import('/js/stats.js');
           const api = await import('/js/api.js');
+          const methods = await import('/js/methods.js');
           const front = stats.paretoFront([
             {x: 0.5, y: 0.06, id: 'a'}, {x: 0.9, y: 0.05, id: 'b'},
             {x: 0.6, y: 0.07, id: 'dominated'}, {x: 0.2, y: 0.3, id: 'c'},
@@ -508,6 +537,10 @@ def test_frontend_helpers_in_the_browser(page, server) -> None:
             seeds: stats.parseNumberList('0-2, 5', {integers: true}),
             badList: (() => { try { stats.parseNumberList('1, x'); return 'accepted'; }
                               catch (e) { return e.message; } })(),
+            columns: ['periodic[k5,rand20]', 'threshold[tracking_error=0.01]', 'ddqn[k-obs]',
+                      'always'].map((m) => methods.columnOf(m, true)),
+            uncollapsed: methods.columnOf('periodic[k5]', false),
+            parsed: methods.parseMethod('ppo[k-obs,rand20]'),
             fields: api.parseFieldErrors({detail: [
               {field: 'scenario.dt_s', loc: ['body', 'scenario', 'dt_s'], msg: 'too big'},
               {loc: ['body', 'hyperparameters'],
@@ -522,6 +555,10 @@ def test_frontend_helpers_in_the_browser(page, server) -> None:
     assert result["smoothedFirst"] == 10  # debiased: the first point is not pulled towards 0
     assert result["csv"] == 'name,return\r\n"\'=HYPERLINK(""x"")",-0.5\r\n"a,b",\r\n'
     assert result["seeds"] == [0, 1, 2, 5]
+    # a calibrated baseline's setting collapses away; experiment arms (k-obs, randN) never do
+    assert result["columns"] == ["periodic[rand20]", "threshold", "ddqn[k-obs]", "always"]
+    assert result["uncollapsed"] == "periodic[k5]"
+    assert result["parsed"] == {"algorithm": "ppo", "setting": [], "arm": ["k-obs", "rand20"]}
     assert "x" in result["badList"]
     assert result["fields"] == {
         "scenario.dt_s": "too big",

@@ -1,4 +1,4 @@
-// Compare view: the selected runs side by side. Table I matrix (algorithm × rho_c, best per
+// Compare view: the selected runs side by side. Table I matrix (method × rho_c, best per
 // row in bold), A_f vs E_mpc with the Pareto front, training curves with mean ± std bands over
 // seeds, and the evaluation traces overlaid.
 import { ServerUnreachable, api } from "../api.js";
@@ -6,6 +6,7 @@ import { h, replaceChildren } from "../dom.js";
 import { formatNumber, runLabel, statusBadge } from "../format.js";
 import { axisTitle, colorAt, drawPlot, translucent } from "../plots.js";
 import { parseIdList, replaceQuery } from "../router.js";
+import { columnOf, parseMethod } from "../methods.js";
 import { paperCell } from "../paper.js";
 import { meanStd, paretoFront, smooth } from "../stats.js";
 
@@ -45,7 +46,7 @@ export function mount(root, { params }) {
   const chips = h("div", { class: "chips", id: "compare-chips" });
   const csvLink = h("a", { class: "btn", href: "#", download: "", id: "export-compare-csv" }, "Export CSV");
   const head = h("div", { class: "page-head" },
-    h("div", {}, h("h1", {}, "Compare runs"), h("div", { class: "subtitle" }, "Runs sharing algorithm and ρ_c are aggregated over seeds (mean ± std).")),
+    h("div", {}, h("h1", {}, "Compare runs"), h("div", { class: "subtitle" }, "Runs of one method (algorithm and setting) at one ρ_c are aggregated over seeds (mean ± std).")),
     h("form", { class: "actions", onsubmit: (event) => { event.preventDefault(); addIds(idInput.value); } }, idInput, addButton, csvLink));
   const body = h("div", {});
   replaceChildren(root, head, h("div", { class: "card" }, h("div", { class: "card-body" }, chips)), body);
@@ -162,10 +163,12 @@ export function mount(root, { params }) {
   const plotTracking = h("div", { class: "plot plot-tall", id: "plot-compare-tracking" });
   const plotTriggers = h("div", { class: "plot plot-tall", id: "plot-compare-triggers" });
   const traceNote = h("span", { class: "muted" });
-  const showPaper = h("input", { type: "checkbox", id: "show-paper", onchange: () => {
+  const redrawMatrix = () => {
     const current = body.querySelector("#table-one");
     if (current && data) current.replaceWith(renderMatrix());
-  } });
+  };
+  const showPaper = h("input", { type: "checkbox", id: "show-paper", onchange: redrawMatrix });
+  const bestVariant = h("input", { type: "checkbox", id: "best-variant", checked: true, onchange: redrawMatrix });
 
   function renderBody() {
     replaceChildren(body,
@@ -216,36 +219,50 @@ export function mount(root, { params }) {
   }
 
   function renderMatrix() {
-    const matrix = data.matrix || { algorithms: [], rho_c: [], cells: [] };
-    const algorithmsInOrder = [...matrix.algorithms].sort((a, b) => algorithmRank(a) - algorithmRank(b) || a.localeCompare(b));
-    matrix.algorithms = algorithmsInOrder;
-    const cellOf = new Map(matrix.cells.map((c) => [`${c.algorithm}|${c.rho_c}`, c]));
+    const matrix = data.matrix || { algorithms: [], methods: [], rho_c: [], cells: [] };
     if (!matrix.cells.length) {
       return h("div", { class: "card", id: "table-one" }, h("div", { class: "card-head" }, h("h2", {}, "Table I")),
         h("div", { class: "card-body muted" }, "Only succeeded runs enter the matrix; none of the selected runs has finished yet."));
     }
+    // One column per method (runs that differ only in seed); calibrated baselines optionally
+    // collapsed to their best setting per rho_c, which the cell then names.
+    const collapse = bestVariant.checked;
+    const columns = [];
+    const byColumn = new Map(); // `${column}|${rho}` -> best cell
+    for (const cell of matrix.cells) {
+      const column = columnOf(cell.method || cell.algorithm, collapse);
+      if (!columns.includes(column)) columns.push(column);
+      const key = `${column}|${cell.rho_c}`;
+      const held = byColumn.get(key);
+      if (!held || (cell.mean?.cost ?? Infinity) < (held.mean?.cost ?? Infinity)) byColumn.set(key, cell);
+    }
+    columns.sort((a, b) => algorithmRank(parseMethod(a).algorithm) - algorithmRank(parseMethod(b).algorithm) || a.localeCompare(b));
     const rows = [];
     for (const rho of matrix.rho_c) {
-      const cells = matrix.algorithms.map((algorithm) => cellOf.get(`${algorithm}|${rho}`) || null);
+      const cells = columns.map((column) => byColumn.get(`${column}|${rho}`) || null);
       const costs = cells.map((c) => (c && c.mean && typeof c.mean.cost === "number" ? c.mean.cost : Infinity));
       const best = Math.min(...costs);
-      const paper = matrix.algorithms.map((algorithm) => (showPaper.checked ? paperCell(algorithm, rho) : null));
+      // The paper's numbers belong to its protocol: only under columns without arm markers.
+      const paper = columns.map((column) => (showPaper.checked && !parseMethod(column).arm.length ? paperCell(parseMethod(column).algorithm, rho) : null));
       const paperNote = (i, text) => (paper[i] ? h("div", { class: "paper-value", title: "Table I of the paper" }, `paper ${text(paper[i])}`) : null);
+      const settingNote = (c, i) => (c && c.method !== columns[i] ? h("div", { class: "variant-note muted", title: "lowest-cost setting at this ρ_c" }, parseMethod(c.method).setting.join(",")) : null);
       rows.push(h("tr", { class: "group-start", "data-rho-c": rho },
         h("td", { rowspan: 2 }, h("strong", {}, `ρ_c = ${rho}`)),
         h("td", { class: "metric" }, "cost −R"),
-        cells.map((c, i) => h("td", { class: c && costs[i] === best && Number.isFinite(best) ? "best" : "", "data-algorithm": matrix.algorithms[i], title: c ? `${c.n} run(s): ${c.run_ids.join(", ")}` : "no finished run" },
-          c ? cellText(c, "cost") : "–", paperNote(i, (v) => formatNumber(v.cost))))));
+        cells.map((c, i) => h("td", { class: c && costs[i] === best && Number.isFinite(best) ? "best" : "", "data-algorithm": parseMethod(columns[i]).algorithm, "data-method": columns[i], title: c ? `${c.method}: ${c.n} run(s): ${c.run_ids.join(", ")}` : "no finished run" },
+          c ? cellText(c, "cost") : "–", settingNote(c, i), paperNote(i, (v) => formatNumber(v.cost))))));
       rows.push(h("tr", { "data-rho-c": rho },
         h("td", { class: "metric" }, "A_f / E_mpc"),
         cells.map((c, i) => h("td", {}, c ? [formatNumber(c.mean.A_f), " / ", formatNumber(c.mean.E_mpc)] : "–",
           paperNote(i, (v) => `${formatNumber(v.A_f)} / ${formatNumber(v.E_mpc)}`)))));
     }
     return h("div", { class: "card", id: "table-one" },
-      h("div", { class: "card-head" }, h("h2", {}, "Table I"), h("span", { class: "muted" }, "evaluation cost −R (lower is better; best per row in bold), trigger frequency A_f and tracking cost E_mpc; mean ± std over seeds"),
-        h("div", { class: "tools" }, h("label", { class: "inline-control", for: "show-paper", title: "The paper's numbers (P = 50 m, its budgets) under each cell" }, showPaper, "paper values"))),
+      h("div", { class: "card-head" }, h("h2", {}, "Table I"), h("span", { class: "muted" }, "evaluation cost −R (lower is better; best per row in bold), trigger frequency A_f and tracking cost E_mpc; mean ± std over seeds of one method (k-obs: observes steps-since-event; randN: N randomised evaluation starts)"),
+        h("div", { class: "tools" },
+          h("label", { class: "inline-control", for: "best-variant", title: "Periodic, threshold and random baselines: one column each, with the lowest-cost setting per ρ_c" }, bestVariant, "best calibrated setting"),
+          h("label", { class: "inline-control", for: "show-paper", title: "The paper's numbers (P = 50 m, its budgets) under each cell" }, showPaper, "paper values"))),
       h("div", { class: "table-wrap" }, h("table", { class: "data matrix", id: "table-one-matrix" },
-        h("thead", {}, h("tr", {}, h("th", {}, "ρ_c"), h("th", {}, ""), matrix.algorithms.map((a) => h("th", {}, a)))),
+        h("thead", {}, h("tr", {}, h("th", {}, "ρ_c"), h("th", {}, ""), columns.map((column) => h("th", { "data-method": column }, column)))),
         h("tbody", {}, rows))));
   }
 
