@@ -7,7 +7,6 @@ response.
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -15,7 +14,7 @@ from typing import Any
 
 import numpy as np
 from fastapi import HTTPException
-from sqlalchemy import Select, String, cast, func, select
+from sqlalchemy import Select, func, select
 from sqlalchemy.orm import Session, defer
 
 from backend.schemas import (
@@ -32,6 +31,7 @@ from backend.schemas import (
 )
 from backend.trace_cache import TraceCache
 from db.models import SUMMARY_COLUMNS, EpisodeMetric, Run, RunStatus, Sweep, Trace
+from db.queries import has_tag
 from db.traces import decode_trace
 from worker.hyperparams import ALGORITHM_NAMES
 
@@ -146,12 +146,7 @@ class RunFilters:
         if self.sweep_id is not None:
             query = query.where(Run.sweep_id == self.sweep_id)
         if self.tag:
-            # Tags are stored as a JSON list and cannot contain quotes, so the tag's JSON string
-            # (quotes included) occurs in the stored text exactly when it is one of the tags.
-
-            query = query.where(
-                cast(Run.tags, String).contains(json.dumps(self.tag), autoescape=True)
-            )
+            query = query.where(has_tag(self.tag))
         if self.rho_c is not None:
             query = query.where(Run.rho_c == self.rho_c)
         if self.text:
@@ -410,9 +405,7 @@ def compare_runs(session: Session, run_ids: Sequence[int]) -> CompareOut:
             )
         )
     order = {name: index for index, name in enumerate(ALGORITHM_NAMES)}
-    cells.sort(
-        key=lambda c: (order.get(c.algorithm, len(order)), c.algorithm, c.method, c.rho_c)
-    )
+    cells.sort(key=lambda c: (order.get(c.algorithm, len(order)), c.algorithm, c.method, c.rho_c))
     algorithms = sorted({c.algorithm for c in cells}, key=lambda a: (order.get(a, len(order)), a))
     methods = list(dict.fromkeys(c.method for c in cells))  # in the cells' order
     return CompareOut(

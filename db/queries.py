@@ -7,11 +7,12 @@ attempt only, so a reader never sees two copies of an episode.
 
 from __future__ import annotations
 
+import json
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from sqlalchemy import Select, func, select
+from sqlalchemy import ColumnElement, Select, String, cast, func, select
 from sqlalchemy.orm import Session
 
 from db.models import SUMMARY_COLUMNS, EpisodeMetric, Run, RunStatus, Trace
@@ -33,6 +34,15 @@ RUN_SORT_COLUMNS: dict[str, Any] = {
     "status": Run.status,
     "progress": Run.progress,
 }
+
+
+def has_tag(tag: str) -> ColumnElement[bool]:
+    """SQL condition: ``tag`` is one of the run's tags (both SQLite and PostgreSQL).
+
+    Tags are stored as a JSON list and cannot contain quotes, so the tag's JSON string (quotes
+    included) occurs in the stored text exactly when it is one of the tags.
+    """
+    return cast(Run.tags, String).contains(json.dumps(tag), autoescape=True)
 
 
 def get_run(session: Session, run_id: int) -> Run | None:
@@ -74,25 +84,20 @@ def list_runs(
     limit: int = 100,
     offset: int = 0,
 ) -> list[Run]:
-    """Runs filtered and sorted by ``sort`` (a key of RUN_SORT_COLUMNS; NULLs last).
-
-    Filtering by ``tag`` happens in Python after the query (tags are a JSON list, which the two
-    databases index differently), so with ``tag`` the page may hold fewer than ``limit`` rows.
-    """
+    """Runs filtered and sorted by ``sort`` (a key of RUN_SORT_COLUMNS; NULLs last)."""
     if sort not in RUN_SORT_COLUMNS:
         raise ValueError(f"sort: unknown key {sort!r}; known: {', '.join(RUN_SORT_COLUMNS)}")
     column = RUN_SORT_COLUMNS[sort]
     order = column.desc() if descending else column.asc()
+    query = run_filter(status=status, algorithm=algorithm, sweep_id=sweep_id)
+    if tag is not None:
+        query = query.where(has_tag(tag))  # before LIMIT: a page holds `limit` tagged runs
     query = (
-        run_filter(status=status, algorithm=algorithm, sweep_id=sweep_id)
-        .order_by(column.is_(None), order, Run.id.desc() if descending else Run.id.asc())
+        query.order_by(column.is_(None), order, Run.id.desc() if descending else Run.id.asc())
         .limit(min(limit, MAX_PAGE_ROWS))
         .offset(offset)
     )
-    runs = list(session.execute(query).scalars())
-    if tag is not None:
-        runs = [run for run in runs if tag in (run.tags or [])]
-    return runs
+    return list(session.execute(query).scalars())
 
 
 def status_counts(session: Session) -> dict[str, int]:

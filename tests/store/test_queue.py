@@ -126,6 +126,16 @@ def test_enqueue_rejects_bad_config_naming_the_field(engine: Engine, bad: dict, 
         assert session.scalar(select(func.count()).select_from(Run)) == 0
 
 
+def test_tag_filter_applies_before_the_page_limit(engine: Engine) -> None:
+    tagged = [queue.enqueue(engine, config(seed=s), tags=["grid", "x"]) for s in range(3)]
+    for s in range(3, 8):  # newer, untagged runs that would fill a page filtered afterwards
+        queue.enqueue(engine, config(seed=s), tags=["gridx"])
+    with read_session(engine) as session:
+        page = queries.list_runs(session, tag="grid", limit=2)
+        assert [run.id for run in page] == tagged[:0:-1]  # newest first, two of three
+        assert queries.list_runs(session, tag="gri") == [], "a tag matches whole, not a prefix"
+
+
 def test_sweep_enqueues_all_runs_in_one_transaction(engine: Engine) -> None:
     configs = [config(seed=s) for s in range(3)]
     sweep_id, run_ids = queue.enqueue_sweep(
