@@ -74,6 +74,7 @@ TABLE_ONE_RHO_C = (0.0, 0.001, 0.01)
 # A run "diverged" when its E_mpc exceeds this: about 17 times the always-trigger closed loop's
 # 0.058, i.e. the car has left the path for good (tracking-error cost, not trigger cost).
 DIVERGED_E_MPC = 1.0
+TARGET_SEEDS = 3  # the seed count; fewer-seed grids get an extrapolated duration
 
 
 @dataclass(frozen=True)
@@ -449,12 +450,22 @@ def _timing(runs: pd.DataFrame) -> list[str]:
         busy = float(sweep["wall_time_s"].fillna(0).sum())
         done = int(finished.notna().sum())
         name = "The extended grid" if bool(sweep["extended"].all()) else "The Table I grid"
-        lines.append(
+        line = (
             f"- {name} took {span / 60:.1f} min from queueing to its last finished run "
             f"({done} of {len(sweep)} runs finished), including any time it waited while "
             f"interrupted or shared the machine. Its runs add up to {busy / 60:.1f} worker-minutes, "
             f"{busy / 120:.1f} min of wall clock on 2 workers without interruptions."
         )
+        seeds = _seed_count(sweep)
+        if seeds < TARGET_SEEDS:
+            learned = sweep["algorithm"].isin(PAPER_TABLE) & (sweep["algorithm"] != "threshold")
+            learner_s = float(sweep.loc[learned, "wall_time_s"].fillna(0).sum())
+            scaled = busy - learner_s + learner_s * TARGET_SEEDS / seeds
+            line += (
+                f" With {TARGET_SEEDS} seeds instead of {seeds} its learner runs would take "
+                f"about {scaled / 120:.0f} min on 2 workers (learner time x {TARGET_SEEDS}/{seeds})."
+            )
+        lines.append(line)
     return lines
 
 

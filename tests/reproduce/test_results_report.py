@@ -373,3 +373,16 @@ def test_always_reference_pools_its_runs_over_rho_c(report: ModuleType, tmp_path
     saved = _section(text, "MPC wall time saved against always-triggering")
     # reference (2 + 4) / 2 = 3 s and 100 solves: 50 solves avoided x 0.03 s = 1.5 s
     assert "| 1 deterministic | 0.01 | DDQN | 1 | 1.000 | 3.000 | 2.000 | 67 | 1.500 |" in saved
+
+
+def test_timing_per_sweep_and_extrapolated_to_three_seeds(
+    report: ModuleType, tmp_path: Path
+) -> None:
+    text = report.render(_write(tmp_path / "runs.csv", _table_one() + _extended()), "m")
+    lines = [line for line in text.splitlines() if line.startswith("- The ")]
+    table_one = next(line for line in lines if line.startswith("- The Table I grid took"))
+    extended = next(line for line in lines if line.startswith("- The extended grid took"))
+    # every synthetic run took 10 s: Table I 8 runs = 80 s, of which 3 ddqn runs: 50 + 30 x 3/2 s
+    assert "1.3 worker-minutes" in table_one
+    assert "about 1 min on 2 workers (learner time x 3/2)" in table_one
+    assert "With 3 seeds instead of 2" in extended
