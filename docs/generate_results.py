@@ -75,6 +75,16 @@ TABLE_ONE_RHO_C = (0.0, 0.001, 0.01)
 # 0.058, i.e. the car has left the path for good (tracking-error cost, not trigger cost).
 DIVERGED_E_MPC = 1.0
 TARGET_SEEDS = 3  # the issue's seed count; fewer-seed grids get an extrapolated duration
+GRID_EVAL_EVERY_EPISODES = 25  # worker.config.GRID_EVAL_EVERY_EPISODES (periodic evaluations)
+BEST_EVALUATIONS_CSV = "best_evaluations.csv"  # beside runs.csv, written by the export
+BEST_EVALUATION_COLUMNS = (
+    "id",
+    "evaluations",
+    "best_episode",
+    "best_cost",
+    "best_A_f",
+    "best_E_mpc",
+)
 
 
 @dataclass(frozen=True)
@@ -118,7 +128,81 @@ def export_from_api(api: str, sweeps: list[int]) -> Path:
         trace = httpx.get(f"{api}/api/runs/{run_id}/trace.csv", timeout=60)
         if trace.status_code == 200:
             (RESULTS_DIR / f"trace-{run_id}.csv").write_bytes(trace.content)
+    _export_best_evaluations(api, runs, runs_csv.parent / BEST_EVALUATIONS_CSV)
     return runs_csv
+
+
+def _export_best_evaluations(api: str, runs: pd.DataFrame, path: Path) -> None:
+    """Each succeeded Table I learner run's lowest-cost evaluation during training (episodes.csv)."""
+    import io
+
+    import httpx
+
+    annotated = _annotate(runs)
+    learners = annotated[
+        (annotated["status"] == "succeeded")
+        & ~annotated["extended"]
+        & annotated["algorithm"].isin(PAPER_TABLE)
+        & (annotated["algorithm"] != "threshold")
+    ]
+    rows = []
+    for run_id in learners["id"]:
+        response = httpx.get(f"{api}/api/runs/{int(run_id)}/episodes.csv", timeout=60)
+        if response.status_code != 200:  # deleted meanwhile: the run is simply left out
+            continue
+        evaluations = pd.read_csv(io.BytesIO(response.content)).dropna(subset=["cost"])
+        if evaluations.empty:
+            continue
+        best = evaluations.loc[evaluations["cost"].idxmin()]
+        rows.append(
+            {
+                "id": int(run_id),
+                "evaluations": len(evaluations),
+                "best_episode": int(best["episode"]),
+                "best_cost": float(best["cost"]),
+                "best_A_f": float(best["eval_A_f"]),
+                "best_E_mpc": float(best["eval_E_mpc"]),
+            }
+        )
+    pd.DataFrame(rows, columns=BEST_EVALUATION_COLUMNS).to_csv(path, index=False)
+
+
+def _best_evaluations(runs: pd.DataFrame, path: Path) -> list[str]:
+    """Table I's learner cells at each run's best evaluation during training (optimistic)."""
+    if not path.exists():
+        return []
+    best = pd.read_csv(path)
+    if best.empty:
+        return []
+    merged = _succeeded(runs).merge(best, on="id")
+    lines = [
+        "## Learners at their best evaluation during training",
+        "",
+        f"Every {GRID_EVAL_EVERY_EPISODES} training episodes a run evaluates its current policy "
+        "on the deterministic episode; here each run is taken at its lowest-cost evaluation "
+        "(the final one included) instead of its final model. The choice is made on the very "
+        "episode that is scored, so these numbers are optimistic: they show what training "
+        "passed through, not what it delivers. The best checkpoint is saved with each run "
+        "(`best` artifact). Mean ± std over seeds.",
+        "",
+        "| rho_c | method | n | best cost | final cost | paper | best A_f | best E_mpc |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for (rho_c, method), group in sorted(
+        merged.groupby(["rho_c", "algorithm"]),
+        key=lambda kv: (kv[0][0], list(PAPER_TABLE).index(str(kv[0][1]))),
+    ):
+        paper = PAPER_TABLE[str(method)].get(float(rho_c))
+        n = len(group)
+        lines.append(
+            f"| {rho_c:g} | {LABELS[str(method)]} | {n} | "
+            f"{_fmt(float(group['best_cost'].mean()), _std(group['best_cost']), n)} | "
+            f"{_fmt(float(group['cost'].mean()), _std(group['cost']), n)} | "
+            f"{paper[0] if paper else ''} | "
+            f"{_fmt(float(group['best_A_f'].mean()), _std(group['best_A_f']), n)} | "
+            f"{_fmt(float(group['best_E_mpc'].mean()), _std(group['best_E_mpc']), n)} |"
+        )
+    return [*lines, ""]
 
 
 def _bracket(name: str, algorithm: str) -> str:
@@ -862,6 +946,7 @@ def render(runs_csv: Path, machine: str) -> str:
         *(_claims(best, rhos) or ["No Table I learner runs to check the claims against."]),
         "",
         *_differences(runs, best),
+        *_best_evaluations(runs, runs_csv.parent / BEST_EVALUATIONS_CSV),
         *_beyond_the_paper(all_runs),
         "## Figures",
         "",

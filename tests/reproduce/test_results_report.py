@@ -386,3 +386,65 @@ def test_timing_per_sweep_and_extrapolated_to_three_seeds(
     assert "1.3 worker-minutes" in table_one
     assert "about 1 min on 2 workers (learner time x 3/2)" in table_one
     assert "With 3 seeds instead of 2" in extended
+
+
+def test_best_evaluation_table_reads_the_exported_best_evaluations(
+    report: ModuleType, tmp_path: Path
+) -> None:
+    from worker.config import GRID_EVAL_EVERY_EPISODES
+
+    assert report.GRID_EVAL_EVERY_EPISODES == GRID_EVAL_EVERY_EPISODES
+    runs_csv = _write(tmp_path / "runs.csv", _table_one())
+    assert "best evaluation during training" not in report.render(runs_csv, "m")
+    best = [
+        {"id": 4, "evaluations": 20, "best_episode": 99, "best_cost": 0.05, "best_A_f": 0.7,
+         "best_E_mpc": 0.05},
+        {"id": 5, "evaluations": 20, "best_episode": 49, "best_cost": 0.07, "best_A_f": 0.5,
+         "best_E_mpc": 0.06},
+        {"id": 7, "evaluations": 20, "best_episode": 9, "best_cost": 0.4, "best_A_f": 0.3,
+         "best_E_mpc": 0.1},
+    ]  # fmt: skip
+    pd.DataFrame(best).to_csv(tmp_path / report.BEST_EVALUATIONS_CSV, index=False)
+    rows = _section(
+        report.render(runs_csv, "m"), "Learners at their best evaluation during training"
+    )
+    # ddqn at rho_c = 0: best 0.05 and 0.07 -> 0.060 ± 0.010; final 0.055 and 0.065
+    assert (
+        "| 0 | DDQN | 2 | 0.060 ± 0.010 | 0.060 ± 0.005 | 0.056 | 0.600 ± 0.100 | 0.055 ± 0.005 |"
+        in rows
+    )
+    assert "| 0.01 | DDQN | 1 | 0.400 | 0.600 | 0.627 | 0.300 | 0.100 |" in rows
+
+
+def test_export_collects_each_learner_runs_best_evaluation(
+    report: ModuleType, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    episodes = (
+        "episode,env_step,train_return,A_f,E_mpc,length,eval_return,cost,eval_A_f,eval_E_mpc,"
+        "mpc_solves,mpc_time_s\n"
+        "0,100,-1,1,1,100,,,,,,\n"
+        "24,2500,-1,1,1,100,-0.3,0.3,0.5,0.2,50,0.1\n"
+        "49,5000,-1,1,1,100,-0.1,0.1,0.6,0.05,60,0.1\n"
+        "74,7500,-1,1,1,100,-9,9,0.1,9,10,0.1\n"
+    )
+
+    def fake_get(
+        url: str, params: dict[str, Any] | None = None, timeout: float = 0
+    ) -> httpx.Response:
+        request = httpx.Request("GET", url)
+        if url.endswith("/api/runs.csv"):
+            buffer = io.StringIO()
+            pd.DataFrame(_table_one(), columns=COLUMNS).to_csv(buffer, index=False)
+            return httpx.Response(200, content=buffer.getvalue().encode(), request=request)
+        if url.endswith("/api/runs/4/episodes.csv"):
+            return httpx.Response(200, content=episodes.encode(), request=request)
+        return httpx.Response(404, request=request)
+
+    monkeypatch.setattr(httpx, "get", fake_get)
+    runs_csv = report.export_from_api("http://api", [1])
+    best = pd.read_csv(runs_csv.parent / report.BEST_EVALUATIONS_CSV)
+    # only run 4 answered; its best of three evaluations is episode 49
+    assert best.to_dict("records") == [
+        {"id": 4, "evaluations": 3, "best_episode": 49, "best_cost": 0.1, "best_A_f": 0.6,
+         "best_E_mpc": 0.05}
+    ]  # fmt: skip
