@@ -49,6 +49,13 @@ class Settings(BaseSettings):
     worker_cancel_grace_s: float = Field(
         10.0, ge=0.0, le=3600.0, description="A cancelled run that does not stop in time is killed."
     )
+    worker_run_time_limit_s: float | None = Field(
+        None,
+        gt=0.0,
+        description="Fail a run that has run this long (s) unless its config sets "
+        "max_wall_time_s; a run that hangs but whose worker still heartbeats would else hold "
+        "its slot forever. None: no limit.",
+    )
     worker_preload_modules: list[str] = Field(
         default_factory=lambda: [
             "worker.training",

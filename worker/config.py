@@ -120,6 +120,9 @@ class MPCConfig(StrictModel):
     )
 
 
+MAX_RUN_WALL_TIME_S = 30 * 24 * 3600.0  # s, upper bound of a run's time limit (30 days)
+
+
 class RunConfig(StrictModel):
     """One training-and-evaluation run (or, for baselines, one evaluation)."""
 
@@ -140,6 +143,13 @@ class RunConfig(StrictModel):
     )
     eval_random_episodes: int = Field(
         0, ge=0, le=1000, description="Extra randomised-start episodes in the final evaluation."
+    )
+    max_wall_time_s: float | None = Field(
+        None,
+        gt=0.0,
+        le=MAX_RUN_WALL_TIME_S,
+        description="The worker fails the run once it has run this long (s); null: the worker's "
+        "default (EMPC_WORKER_RUN_TIME_LIMIT_S, none unless set).",
     )
     scenario: ScenarioConfig = Field(default_factory=ScenarioConfig)
     mpc: MPCConfig = Field(default_factory=MPCConfig)

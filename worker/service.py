@@ -181,6 +181,7 @@ class RunSlot:
     connection_open: bool = True
     finalize_after: float = 0.0
     started_monotonic: float = field(default_factory=time.monotonic)
+    time_limit_s: float | None = None  # from its config's max_wall_time_s or the worker default
 
 
 class Worker:
@@ -369,8 +370,16 @@ class Worker:
         # The first heartbeat is due one interval after the claim (at once if starting the
         # process took that long on a busy machine).
         first_write_at = claimed_at + self.settings.worker_heartbeat_interval_s
+        limit = lease.config.get("max_wall_time_s") or self.settings.worker_run_time_limit_s
         self.slots.append(
-            RunSlot(lease, process, parent_end, recorder, next_write_at=first_write_at)
+            RunSlot(
+                lease,
+                process,
+                parent_end,
+                recorder,
+                next_write_at=first_write_at,
+                time_limit_s=float(limit) if limit else None,
+            )
         )
 
     # --- one run --------------------------------------------------------------------------
@@ -378,6 +387,17 @@ class Worker:
     def _service(self, slot: RunSlot) -> None:
         self._drain(slot)
         now = time.monotonic()
+        if (
+            slot.time_limit_s is not None
+            and now - slot.started_monotonic > slot.time_limit_s
+            and slot.recorder.failure is None
+            and slot.process.is_alive()
+        ):
+            # A hung run keeps heartbeating through its worker, so nothing else would end it.
+            slot.recorder.failure = (
+                f"time limit: the run was still going after {slot.time_limit_s:g} s "
+                "(max_wall_time_s / EMPC_WORKER_RUN_TIME_LIMIT_S)"
+            )
         if slot.recorder.failure is not None and slot.stop_reason != "failure":
             # NaN guard tripped: the run is over, no point letting it compute further.
             slot.stop_reason = "failure"

@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 import pytest
+from pydantic import ValidationError
 from sqlalchemy import Engine, select
 
 from db import queries, queue
@@ -35,12 +36,14 @@ def enqueue_scripted(
     episodes: int = 1,
     episode_s: float = 0.001,
     max_attempts: int = 3,
+    **config_fields: object,
 ) -> int:
     config = RunConfig(
         algorithm="always",
         seed=doubles.seed_for(behaviour, identity),
         eval_episodes=episodes,
         scenario={"episode_duration_s": episode_s * 100},
+        **config_fields,
     )
     return queue.enqueue(
         engine,
@@ -313,6 +316,28 @@ def test_failing_runs_end_failed_with_readable_errors_and_the_worker_goes_on(
     assert artifact.sha256 == hashlib.sha256(b"checkpoint-bytes").hexdigest()
     assert (workers.data_dir / artifact.path).read_bytes() == b"checkpoint-bytes"
     assert worker.poll() is None  # the worker survived all of it
+
+
+@pytest.mark.timeout(90)
+def test_a_run_past_its_time_limit_fails_and_the_worker_goes_on(
+    engine: Engine, workers: WorkerPool
+) -> None:
+    # The hanging run heartbeats through its worker forever; only the time limit ends it.
+    own_limit = enqueue_scripted(engine, doubles.HANG, identity=1, episodes=3, max_wall_time_s=2.0)
+    worker_limit = enqueue_scripted(engine, doubles.HANG, identity=2, episodes=3)
+    quick = enqueue_scripted(engine, identity=3, max_wall_time_s=60.0)
+    worker = workers.start(concurrency=1, env={"EMPC_WORKER_RUN_TIME_LIMIT_S": "3"})
+    run_ids = [own_limit, worker_limit, quick]
+    wait_until(lambda: all_finished(engine, run_ids), 60, "the time limits to end the runs")
+    for run_id, limit in ((own_limit, "2"), (worker_limit, "3")):
+        run = run_row(engine, run_id)
+        assert run.status == "failed" and run.attempt == 1, (run_id, run.status, run.attempt)
+        assert f"time limit: the run was still going after {limit} s" in (run.error or "")
+        assert current_episodes(engine, run_id) == [0], "what it reported before is kept"
+    assert run_row(engine, quick).status == "succeeded"
+    assert worker.poll() is None
+    with pytest.raises(ValidationError, match="max_wall_time_s"):
+        RunConfig(algorithm="always", max_wall_time_s=0)
 
 
 @pytest.mark.timeout(60)
