@@ -442,6 +442,45 @@ def _differences(runs: pd.DataFrame, best: dict[tuple[str, float], Cell]) -> lis
     return lines
 
 
+def _in_short(best: dict[tuple[str, float], Cell], rhos: list[float]) -> list[str]:
+    """The users' question answered from the table: which trigger policy is best per rho_c."""
+    lines = []
+    for rho_c in rhos:
+        at_rho = {m: c for (m, r), c in best.items() if r == rho_c}
+        if not at_rho:
+            continue
+        overall = min(at_rho.values(), key=lambda c: c.cost_mean)
+        learned = [c for m, c in at_rho.items() if m in DEEP_LEARNERS or m == "lstdq"]
+        always = at_rho.get("always")
+        parts = [
+            f"- **rho_c = {rho_c:g}**: lowest mean cost "
+            f"{_method_label(overall.method, overall.variant, False)} ({overall.cost_mean:.3f} "
+            f"at A_f {overall.a_f_mean:.2f})"
+        ]
+        if learned:
+            top = min(learned, key=lambda c: c.cost_mean)
+            steady = [c for c in learned if c.diverged == 0]
+            parts.append(
+                f"; best learner {LABELS[top.method]} ({top.cost_mean:.3f} at A_f "
+                f"{top.a_f_mean:.2f}); learners without a diverged seed: "
+                + (", ".join(LABELS[c.method] for c in steady) if steady else "none")
+            )
+        if always is not None:
+            parts.append(f"; always-triggering {always.cost_mean:.3f}")
+        lines.append("".join(parts) + ".")
+    if not lines:
+        return []
+    return [
+        "## In short",
+        "",
+        "Which trigger policy balances tracking cost against MPC computation best, per rho_c "
+        "(Table I's cells below, calibrated baselines at their best setting):",
+        "",
+        *lines,
+        "",
+    ]
+
+
 def _pareto(points: list[tuple[float, float]]) -> list[int]:
     """Indices of points not dominated in (A_f, E_mpc), both minimised."""
     front = []
@@ -931,6 +970,7 @@ def render(runs_csv: Path, machine: str) -> str:
         *_completion(all_runs),
         *_timing(all_runs),
         "",
+        *_in_short(best, rhos),
         "## Table I: measured beside the paper",
         "",
         *_or_none(_table(best, rhos), "No Table I runs in this CSV."),

@@ -448,3 +448,14 @@ def test_export_collects_each_learner_runs_best_evaluation(
         {"id": 4, "evaluations": 3, "best_episode": 49, "best_cost": 0.1, "best_A_f": 0.6,
          "best_E_mpc": 0.05}
     ]  # fmt: skip
+
+
+def test_in_short_names_the_best_policy_per_rho(report: ModuleType, tmp_path: Path) -> None:
+    rows = _section(report.render(_write(tmp_path / "runs.csv", _table_one()), "m"), "In short")
+    # rho_c = 0: always 0.05 beats ddqn (0.060) and periodic (k2 0.06)
+    zero = next(row for row in rows if row.startswith("- **rho_c = 0**"))
+    assert "lowest mean cost always (time-triggered) (0.050 at A_f 1.00)" in zero
+    assert (
+        "best learner DDQN (0.060 at A_f 0.50)" in zero and "without a diverged seed: DDQN" in zero
+    )
+    assert any(row.startswith("- **rho_c = 0.01**: lowest mean cost DDQN (0.600") for row in rows)
