@@ -48,7 +48,7 @@ TABLE_ONE_RUNS_PAPER_3_SEEDS = 93
 TABLE_ONE_RUNS_SHORT_1_SEED = 57
 TABLE_ONE_SHORT_NAME = "Reproduce Table I (short budget)"
 # len(worker.config.extended_runs("short", 1)): the grid beyond the paper.
-EXTENDED_RUNS_SHORT_1_SEED = 80
+EXTENDED_RUNS_SHORT_1_SEED = 72
 CHECKPOINT_RUN = {
     "algorithm": "ddqn",
     "total_steps": 300,
