@@ -741,6 +741,8 @@ def _rho_sweep_figure(runs: pd.DataFrame) -> str | None:
             capsize=2,
             label=_method_label(method, variant, False),
         )
+        if method in ("always", "periodic"):
+            continue  # rho_c does not change a fixed schedule: its points coincide, no labels
         for c in line:
             ax.annotate(f"{c.rho_c:g}", (c.a_f_mean, c.e_mpc_mean), fontsize=6, alpha=0.7)
     front = sorted(
@@ -758,7 +760,7 @@ def _rho_sweep_figure(runs: pd.DataFrame) -> str | None:
     ax.set_ylabel("MPC cost E_mpc")
     ax.set_yscale("log")
     ax.legend(fontsize=7, ncol=2)
-    ax.set_title("rho_c sweep: mean A_f vs E_mpc per method (labels: rho_c)")
+    ax.set_title("rho_c sweep: mean A_f vs E_mpc per method (labels: the learners' rho_c)")
     fig.tight_layout()
     fig.savefig(RESULTS_DIR / "pareto_rho_sweep.png", dpi=120)
     plt.close(fig)
