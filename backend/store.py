@@ -33,6 +33,7 @@ from backend.trace_cache import TraceCache
 from db.models import SUMMARY_COLUMNS, EpisodeMetric, Run, RunStatus, Sweep, Trace
 from db.queries import has_tag
 from db.traces import decode_trace
+from worker.config import method_label
 from worker.hyperparams import ALGORITHM_NAMES
 
 SUMMARY_KEYS: tuple[str, ...] = tuple(SUMMARY_COLUMNS)
@@ -327,31 +328,6 @@ def _mean_std(values: list[float]) -> tuple[float | None, float | None]:
     return mean, math.sqrt(variance)
 
 
-def method_of(algorithm: str, config: dict[str, Any] | None) -> str:
-    """The method a run is an instance of: its algorithm plus what makes it a different arm.
-
-    The markers are the ones the reproduce grids put in run names: the baseline's setting
-    (``periodic[k5]``, ``threshold[tracking_error=0.01]``, ``random[p=0.5]``), ``k-obs`` when the
-    policy observes steps-since-event, ``rand<N>`` when its evaluation adds N randomised starts.
-    Runs of one method differ only in seed, so only they may be averaged into one cell.
-    """
-    config = config or {}
-    hyper = config.get("hyperparameters") or {}
-    parts: list[str] = []
-    if algorithm == "periodic" and "period_steps" in hyper:
-        parts.append(f"k{hyper['period_steps']}")
-    elif algorithm == "threshold" and "variant" in hyper and "threshold" in hyper:
-        parts.append(f"{hyper['variant']}={float(hyper['threshold']):g}")
-    elif algorithm == "random" and "trigger_probability" in hyper:
-        parts.append(f"p={float(hyper['trigger_probability']):g}")
-    if (config.get("scenario") or {}).get("observe_steps_since_event"):
-        parts.append("k-obs")
-    random_episodes = config.get("eval_random_episodes") or 0
-    if random_episodes:
-        parts.append(f"rand{random_episodes}")
-    return f"{algorithm}[{','.join(parts)}]" if parts else algorithm
-
-
 def compare_runs(session: Session, run_ids: Sequence[int]) -> CompareOut:
     runs = {
         run.id: run
@@ -366,7 +342,7 @@ def compare_runs(session: Session, run_ids: Sequence[int]) -> CompareOut:
             id=run.id,
             name=run.name or "",
             algorithm=run.algorithm,
-            method=method_of(run.algorithm, run.config),
+            method=method_label(run.algorithm, run.config),
             rho_c=finite_float(run.rho_c) or 0.0,
             seed=run.seed,
             status=run.status,

@@ -234,11 +234,7 @@ def table_one_runs(budget: str = "paper", seeds: int = 3) -> list[PlannedRun]:
     for rho_c in TABLE_ONE_RHO_C:
         planned.append(_planned("always", rho_c, 0, {}, ("baseline",)))
         for period in TABLE_ONE_PERIODS:
-            planned.append(
-                _planned(
-                    "periodic", rho_c, 0, {"period_steps": period}, ("baseline",), f"k{period}"
-                )
-            )
+            planned.append(_planned("periodic", rho_c, 0, {"period_steps": period}, ("baseline",)))
         for variant, thresholds in TABLE_ONE_THRESHOLDS.items():
             for threshold in thresholds:
                 planned.append(
@@ -248,7 +244,6 @@ def table_one_runs(budget: str = "paper", seeds: int = 3) -> list[PlannedRun]:
                         0,
                         {"variant": variant, "threshold": threshold},
                         ("baseline", "threshold-calibration"),
-                        f"{variant}={threshold:g}",
                     )
                 )
         for algorithm in TABLE_ONE_LEARNERS:
@@ -295,12 +290,10 @@ def _planned(
     seed: int,
     hyperparameters: dict[str, Any],
     tags: tuple[str, ...],
-    variant: str = "",
     total_steps: int = 100,
 ) -> PlannedRun:
     config = _grid_config(algorithm, rho_c, seed, hyperparameters, total_steps)
-    label = f"{algorithm}{'[' + variant + ']' if variant else ''} rho_c={rho_c:g} seed={seed}"
-    return PlannedRun(name=label, config=config, tags=("table-i", *tags))
+    return PlannedRun(name=_run_name(config), config=config, tags=("table-i", *tags))
 
 
 # --- beyond the paper: the extended grid -----------------------------------------------------
@@ -327,6 +320,39 @@ EXTENDED_EVAL_RANDOM_EPISODES = 20
 # randomised-start evaluation episodes.
 OBSERVE_STEPS_MARKER = "k-obs"
 RANDOM_EPISODES_MARKER_PREFIX = "rand"
+
+
+def method_label(algorithm: str, config: dict[str, Any] | None) -> str:
+    """The method a run is an instance of: its algorithm plus what makes it a different arm.
+
+    ``config`` is a run's config JSON (``RunConfig.model_dump(mode="json")``). Markers: the
+    baseline's setting (``periodic[k5]``, ``threshold[tracking_error=0.01]``, ``random[p=0.5]``),
+    ``k-obs`` when the policy observes steps-since-event, ``rand<N>`` when its final evaluation
+    adds N randomised starts. Runs of one method differ only in seed, so only they may be
+    averaged; the planned grids name their runs "<method label> rho_c=<rho_c> seed=<seed>".
+    """
+    config = config or {}
+    hyper = config.get("hyperparameters") or {}
+    parts: list[str] = []
+    if algorithm == "periodic" and "period_steps" in hyper:
+        parts.append(f"k{hyper['period_steps']}")
+    elif algorithm == "threshold" and "variant" in hyper and "threshold" in hyper:
+        parts.append(f"{hyper['variant']}={float(hyper['threshold']):g}")
+    elif algorithm == "random" and "trigger_probability" in hyper:
+        parts.append(f"p={float(hyper['trigger_probability']):g}")
+    if (config.get("scenario") or {}).get("observe_steps_since_event"):
+        parts.append(OBSERVE_STEPS_MARKER)
+    random_episodes = config.get("eval_random_episodes") or 0
+    if random_episodes:
+        parts.append(f"{RANDOM_EPISODES_MARKER_PREFIX}{random_episodes}")
+    return f"{algorithm}[{','.join(parts)}]" if parts else algorithm
+
+
+def _run_name(config: RunConfig) -> str:
+    label = method_label(config.algorithm, config.model_dump(mode="json"))
+    return f"{label} rho_c={config.rho_c:g} seed={config.seed}"
+
+
 GRID_NAMES: tuple[str, ...] = ("table1", "extended")
 
 
@@ -357,28 +383,26 @@ def extended_runs(
 
     def add(run: PlannedRun) -> None:
         previous = planned.setdefault(run.name, run)
+        if previous is run:
+            return
         if previous.config != run.config:  # a name is the identity of a cell; never reuse it
             raise ValueError(f"two different runs planned under the name {run.name!r}")
         # A cell serving both parts carries both parts' tags.
         merged = (*previous.tags, *(tag for tag in run.tags if tag not in previous.tags))
         planned[run.name] = previous.model_copy(update={"tags": merged})
 
-    rand = f"{RANDOM_EPISODES_MARKER_PREFIX}{EXTENDED_EVAL_RANDOM_EPISODES}"
     for rho_c in EXTENDED_RHO_C:
-        add(_extended("always", rho_c, 0, {}, ("baseline", "rho-sweep"), [rand]))
+        add(_extended("always", rho_c, 0, {}, ("baseline", "rho-sweep")))
         for period in TABLE_ONE_PERIODS:
-            hyper = {"period_steps": period}
             add(
-                _extended(
-                    "periodic", rho_c, 0, hyper, ("baseline", "rho-sweep"), [f"k{period}", rand]
-                )
+                _extended("periodic", rho_c, 0, {"period_steps": period}, ("baseline", "rho-sweep"))
             )
         for algorithm in learners:
             for seed in range(seeds):
                 add(_extended_learner(algorithm, rho_c, seed, budget, False, ("rho-sweep",)))
     for rho_c in TABLE_ONE_RHO_C:
         # always at the ablation's rho_c values too: the reference of the MPC time saved.
-        add(_extended("always", rho_c, 0, {}, ("baseline", "ablation"), [rand]))
+        add(_extended("always", rho_c, 0, {}, ("baseline", "ablation")))
         for algorithm in ABLATION_LEARNERS:
             for seed in range(seeds):
                 for observe in (False, True):
@@ -404,11 +428,7 @@ def _extended_learner(
     algorithm: str, rho_c: float, seed: int, budget: str, observe: bool, tags: tuple[str, ...]
 ) -> PlannedRun:
     hyper, steps = _learner_budget(algorithm, budget)
-    markers = [OBSERVE_STEPS_MARKER] if observe else []
-    markers.append(f"{RANDOM_EPISODES_MARKER_PREFIX}{EXTENDED_EVAL_RANDOM_EPISODES}")
-    return _extended(
-        algorithm, rho_c, seed, hyper, ("learner", *tags), markers, steps, observe=observe
-    )
+    return _extended(algorithm, rho_c, seed, hyper, ("learner", *tags), steps, observe=observe)
 
 
 def _extended(
@@ -417,7 +437,6 @@ def _extended(
     seed: int,
     hyperparameters: dict[str, Any],
     tags: tuple[str, ...],
-    markers: list[str],
     total_steps: int = 100,
     observe: bool = False,
 ) -> PlannedRun:
@@ -430,8 +449,7 @@ def _extended(
         eval_random_episodes=EXTENDED_EVAL_RANDOM_EPISODES,
         scenario=ScenarioConfig(observe_steps_since_event=observe),
     )
-    label = f"{algorithm}[{','.join(markers)}] rho_c={rho_c:g} seed={seed}"
-    return PlannedRun(name=label, config=config, tags=("extended", *tags))
+    return PlannedRun(name=_run_name(config), config=config, tags=("extended", *tags))
 
 
 def reproduce_sweep_name(
