@@ -25,6 +25,7 @@ import re
 import sys
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import pandas as pd
 
@@ -495,6 +496,21 @@ def _pareto(points: list[tuple[float, float]]) -> list[int]:
     return front
 
 
+def _save_pareto_axes(fig: Any, ax: Any, title: str, filename: str) -> str:
+    """Label an A_f vs E_mpc plot (log E_mpc), save it under RESULTS_DIR; its path for the doc."""
+    import matplotlib.pyplot as plt
+
+    ax.set_xlabel("trigger frequency A_f")
+    ax.set_ylabel("MPC cost E_mpc")
+    ax.set_yscale("log")
+    ax.legend(fontsize=7, ncol=2)
+    ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(RESULTS_DIR / filename, dpi=120)
+    plt.close(fig)
+    return f"results/{filename}"
+
+
 def _figures(runs: pd.DataFrame, best_ids: list[int], traces_dir: Path) -> list[str]:
     import matplotlib
 
@@ -516,15 +532,7 @@ def _figures(runs: pd.DataFrame, best_ids: list[int], traces_dir: Path) -> list[
     front = sorted((points[i] for i in _pareto(points)), key=lambda p: p[0])
     if front:
         ax.plot([p[0] for p in front], [p[1] for p in front], "k--", lw=1, label="Pareto front")
-    ax.set_xlabel("trigger frequency A_f")
-    ax.set_ylabel("MPC cost E_mpc")
-    ax.set_yscale("log")
-    ax.legend(fontsize=7, ncol=2)
-    ax.set_title("A_f vs E_mpc, every succeeded run")
-    fig.tight_layout()
-    fig.savefig(RESULTS_DIR / "pareto.png", dpi=120)
-    plt.close(fig)
-    written.append("results/pareto.png")
+    written.append(_save_pareto_axes(fig, ax, "A_f vs E_mpc, every succeeded run", "pareto.png"))
 
     traces = [(run_id, traces_dir / f"trace-{run_id}.csv") for run_id in best_ids]
     traces = [(run_id, path) for run_id, path in traces if path.exists()]
@@ -756,15 +764,8 @@ def _rho_sweep_figure(runs: pd.DataFrame) -> str | None:
         lw=1,
         label="Pareto front",
     )
-    ax.set_xlabel("trigger frequency A_f")
-    ax.set_ylabel("MPC cost E_mpc")
-    ax.set_yscale("log")
-    ax.legend(fontsize=7, ncol=2)
-    ax.set_title("rho_c sweep: mean A_f vs E_mpc per method (labels: the learners' rho_c)")
-    fig.tight_layout()
-    fig.savefig(RESULTS_DIR / "pareto_rho_sweep.png", dpi=120)
-    plt.close(fig)
-    return "results/pareto_rho_sweep.png"
+    title = "rho_c sweep: mean A_f vs E_mpc per method (labels: the learners' rho_c)"
+    return _save_pareto_axes(fig, ax, title, "pareto_rho_sweep.png")
 
 
 def _ablation_table(runs: pd.DataFrame) -> list[str]:
