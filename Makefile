@@ -4,7 +4,7 @@ PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: install system-deps serve test lint bench
+.PHONY: install system-deps serve test screenshots lint bench
 
 install: $(VENV)/.installed
 
@@ -25,6 +25,12 @@ serve: install
 test: install system-deps
 	$(BIN)/python -m pytest; status=$$?; \
 	if [ $$status -eq 5 ]; then echo 'pytest collected no tests' >&2; exit 1; fi; exit $$status
+
+# Refresh the README's screenshots (docs/screenshots/*.png) on purpose: runs only the browser
+# tests marked readme_screenshots. `make test` writes screenshots to test-artifacts/ only.
+screenshots: install system-deps
+	EMPC_README_SCREENSHOT_DIR=docs/screenshots $(BIN)/python -m pytest tests/browser \
+		-m readme_screenshots -x -q
 
 lint: install
 	$(BIN)/ruff check . && $(BIN)/mypy

@@ -20,6 +20,7 @@ from backend.errors import install_error_handlers
 from backend.routers import (
     algorithms,
     compare,
+    evaluations,
     exports,
     health,
     reproduce,
@@ -70,7 +71,8 @@ def create_app(settings: ServerSettings | None = None, engine: Engine | None = N
 
     # CSV routes first: "/api/runs.csv" must not be taken for a run id.
     for module in (
-        exports, runs, run_data, run_files, sweeps, reproduce, compare, algorithms, health,
+        exports, runs, run_data, run_files, evaluations, sweeps, reproduce, compare, algorithms,
+        health,
     ):  # fmt: skip
         app.include_router(module.router)
     mount_static(app, settings.frontend_dir)

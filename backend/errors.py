@@ -33,9 +33,11 @@ UNAVAILABLE_ERRORS: tuple[type[Exception], ...] = (
 _BUG_ERRORS = (sa_exc.IntegrityError, sa_exc.DataError, sa_exc.ProgrammingError)
 # Locations FastAPI prefixes to every error; the field path is what follows.
 _SOURCE_PREFIXES = {"body", "query", "path", "header", "cookie"}
-# Model-level messages of RunConfig name the nested field themselves ("hyperparameters.x: ...").
+# Model-level messages of RunConfig name the nested field themselves ("hyperparameters.x: ...",
+# "evaluation.action_selection: ...").
 _FIELD_IN_MESSAGE = re.compile(
-    r"^(?:Value error, )?(hyperparameters(?:\.[A-Za-z0-9_]+|\[[0-9]+\])*):"
+    r"^(?:Value error, )?((?:hyperparameters|evaluation|reevaluation)"
+    r"(?:\.[A-Za-z0-9_]+|\[[0-9]+\])*):"
 )
 _PATH_PART = re.compile(r"[A-Za-z0-9_]+")
 
@@ -45,7 +47,8 @@ def field_name(loc: Sequence[Any]) -> str:
     parts = [str(part) for part in loc]
     if parts and parts[0] in _SOURCE_PREFIXES:
         parts = parts[1:]
-    parts = [p for p in parts if not p.startswith("function-")]
+    # pydantic adds "function-..." for validators and "[key]" for a dict key that failed
+    parts = [p for p in parts if not p.startswith("function-") and p != "[key]"]
     return ".".join(parts) or "body"
 
 

@@ -66,7 +66,9 @@ class Page(BaseModel, Generic[Item]):
 
 
 class Summary(BaseModel):
-    """The final evaluation; every value is null until the run succeeded."""
+    """The final evaluation over its scored episodes; every value is null until the run
+    succeeded (the test starts when ``evaluation.test_starts`` > 0, else the x0 episodes plus
+    ``eval_random_episodes``; ``evaluation.summary_sets`` names them)."""
 
     model_config = ConfigDict(populate_by_name=True, serialize_by_alias=True)
 
@@ -81,6 +83,21 @@ class Summary(BaseModel):
     cost_std: float | None = None
     A_f_std: float | None = None
     E_mpc_std: float | None = None
+    outcome_ok: float | None = Field(None, description="Scored episodes that stayed on the path.")
+    outcome_off_path: float | None = Field(
+        None, description="Scored episodes inside the band but with E_mpc > 1 (off the path)."
+    )
+    outcome_left_band: float | None = Field(
+        None, description="Scored episodes that ended early: the car left the band."
+    )
+    validation_cost: float | None = Field(
+        None, description="The final model's mean cost on the validation starts (if any)."
+    )
+    best_cost: float | None = Field(
+        None, description="The checkpoint selected on validation starts, on the scored episodes."
+    )
+    best_A_f: float | None = None
+    best_E_mpc: float | None = None
 
 
 class RunOut(BaseModel):
@@ -94,9 +111,19 @@ class RunOut(BaseModel):
     seed: int
     config: dict[str, Any]
     summary: Summary
+    action_selection: str | None = Field(
+        description="How the final evaluation chose actions (greedy or sample); null before."
+    )
+    evaluation: dict[str, Any] | None = Field(
+        description="The final evaluation: action_selection, stale_prediction, summary_sets, "
+        "models -> set -> aggregates (n, cost, cost_std, cost_median, ..., outcome counts)."
+    )
     error: str | None
     tags: list[str]
     sweep_id: int | None
+    source_run_id: int | None = Field(
+        description="A re-evaluation: the run whose checkpoints it scores."
+    )
     created_at: UtcDatetime
     started_at: UtcDatetime | None
     finished_at: UtcDatetime | None
@@ -110,8 +137,20 @@ class RunSubmission(RunConfig):
     name: RunName | None = Field(None, description="Shown in lists; default from the config.")
     tags: TagList = Field(default_factory=list, description="Free labels to filter by.")
 
+    @field_validator("reevaluation")
+    @classmethod
+    def _no_reevaluation(cls, value: Any) -> Any:
+        if value is not None:
+            raise ValueError(REEVALUATION_ONLY_MESSAGE)
+        return value
+
     def run_config(self) -> RunConfig:
         return RunConfig.model_validate(self.model_dump(exclude={"name", "tags"}))
+
+
+REEVALUATION_ONLY_MESSAGE = (
+    "set by POST /api/runs/{id}/evaluations only (re-evaluate a run's stored checkpoints there)"
+)
 
 
 class CloneRequest(BaseModel):
@@ -122,6 +161,87 @@ class CloneRequest(BaseModel):
     overrides: dict[str, Any] = Field(
         default_factory=dict, description="RunConfig fields to change (nested objects merge)."
     )
+
+
+# Dotted RunConfig keys, as `empc evaluate --set` takes them.
+OverrideKey = Annotated[
+    str, Field(min_length=1, max_length=100, pattern=r"^[A-Za-z0-9_]+(\.[A-Za-z0-9_]+)*$")
+]
+MAX_OVERRIDES = 20
+
+
+class EvaluationRequest(BaseModel):
+    """A re-evaluation of a run's stored checkpoints with other evaluation settings."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    overrides: Annotated[dict[OverrideKey, Any], Field(max_length=MAX_OVERRIDES)] = Field(
+        default_factory=dict,
+        description="Dotted RunConfig keys -> JSON values, e.g. "
+        '{"evaluation.action_selection": "sample", "evaluation.test_starts": 50}; only '
+        "evaluation settings (evaluation.*, eval_episodes, eval_random_episodes) may change.",
+    )
+
+
+class EvaluationEntry(BaseModel):
+    """One evaluation of a run's policy: its own final evaluation or a re-evaluation run."""
+
+    run_id: int
+    name: str
+    status: str
+    error: str | None
+    created_at: UtcDatetime
+    finished_at: UtcDatetime | None
+    action_selection: str | None
+    settings: dict[str, Any] = Field(
+        description="The run's evaluation settings: evaluation, eval_episodes, eval_random_episodes."
+    )
+    changed: dict[str, Any] = Field(
+        description="Dotted settings that differ from the source run's (empty for its own)."
+    )
+    summary: Summary
+    evaluation: dict[str, Any] | None
+
+
+class EvaluationsOut(BaseModel):
+    run_id: int
+    reevaluable: bool = Field(description="Whether POST /api/runs/{id}/evaluations would queue.")
+    reason: str | None = Field(description="Why the run cannot be re-evaluated, else null.")
+    own: EvaluationEntry
+    reevaluations: list[EvaluationEntry] = Field(description="Oldest first.")
+
+
+class MessageError(BaseModel):
+    detail: str
+
+
+class FieldError(BaseModel):
+    field: str = Field(description="Dotted path in the body or the query parameter's name.")
+    loc: list[str | int]
+    msg: str
+    type: str
+
+
+class FieldErrors(BaseModel):
+    detail: list[FieldError]
+
+
+def error_responses(*codes: int) -> dict[int | str, dict[str, Any]]:
+    """OpenAPI ``responses`` for the given error status codes, in the project's error shapes."""
+    descriptions = {
+        401: "Token missing or wrong (the server has EMPC_API_TOKEN set).",
+        404: "Unknown run or sweep.",
+        409: "The run is in a state that does not allow this.",
+        422: "Invalid input; each error names its field.",
+        503: "Database unavailable; retry after Retry-After seconds.",
+    }
+    return {
+        code: {
+            "model": FieldErrors if code == 422 else MessageError,
+            "description": descriptions[code],
+        }
+        for code in codes
+    }
 
 
 # --- episodes and traces -----------------------------------------------------------------
@@ -145,6 +265,9 @@ class EvaluationRow(BaseModel):
     E_mpc: float | None
     mpc_solves: int | None
     mpc_time_s: float | None
+    validation_cost: float | None = Field(
+        None, description="Mean cost on the validation starts (null without validation starts)."
+    )
     has_trace: bool
 
 
@@ -255,6 +378,14 @@ class CompareRun(BaseModel):
     summary: Summary
 
 
+class OutcomeSums(BaseModel):
+    """Outcome counts summed over a cell's runs (null when none of them has counts)."""
+
+    outcome_ok: float | None = None
+    outcome_off_path: float | None = None
+    outcome_left_band: float | None = None
+
+
 class CompareCell(BaseModel):
     """The runs of one method at one rho_c (they differ only in seed): mean and std."""
 
@@ -265,6 +396,7 @@ class CompareCell(BaseModel):
     run_ids: list[int]
     mean: Summary
     std: Summary
+    sum: OutcomeSums
 
 
 class CompareMatrix(BaseModel):

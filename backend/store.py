@@ -7,9 +7,11 @@ response.
 
 from __future__ import annotations
 
+import contextlib
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -23,20 +25,25 @@ from backend.schemas import (
     CompareOut,
     CompareRun,
     EpisodeRow,
+    EvaluationEntry,
     EvaluationRow,
+    EvaluationsOut,
+    OutcomeSums,
     RunOut,
     Summary,
     SweepOut,
     finite_float,
 )
 from backend.trace_cache import TraceCache
+from db import evaluations
 from db.models import SUMMARY_COLUMNS, EpisodeMetric, Run, RunStatus, Sweep, Trace
-from db.queries import has_tag
+from db.queries import has_tag, list_evaluation_episodes
 from db.traces import decode_trace
-from worker.config import method_label
-from worker.hyperparams import ALGORITHM_NAMES
+from worker.config import EVALUATION_SETTING_KEYS, RunConfig, method_label
+from worker.hyperparams import ALGORITHM_NAMES, ALGORITHMS
 
 SUMMARY_KEYS: tuple[str, ...] = tuple(SUMMARY_COLUMNS)
+OUTCOME_KEYS: tuple[str, ...] = ("outcome_ok", "outcome_off_path", "outcome_left_band")
 # Sort keys of GET /api/runs -> column; summary keys sort on their columns.
 SORT_COLUMNS: dict[str, Any] = {
     "id": Run.id,
@@ -93,8 +100,14 @@ def summary_of(run: Run) -> Summary:
     )
 
 
+def action_selection_of(evaluation: dict[str, Any] | None) -> str | None:
+    value = (evaluation or {}).get("action_selection")
+    return value if isinstance(value, str) else None
+
+
 def run_out(run: Run) -> RunOut:
     tags = run.tags if isinstance(run.tags, list) else []
+    evaluation = _json_object(run.evaluation)
     return RunOut(
         id=run.id,
         name=run.name or "",
@@ -106,9 +119,12 @@ def run_out(run: Run) -> RunOut:
         seed=run.seed,
         config=_json_object(run.config) or {},
         summary=summary_of(run),
+        action_selection=action_selection_of(evaluation),
+        evaluation=evaluation,
         error=run.error,
         tags=[str(tag) for tag in tags],
         sweep_id=run.sweep_id,
+        source_run_id=run.source_run_id,
         created_at=run.created_at,
         started_at=run.started_at,
         finished_at=run.finished_at,
@@ -275,6 +291,7 @@ def evaluation_row(metric: EpisodeMetric, traced: set[int]) -> EvaluationRow | N
         E_mpc=finite_float(metric.eval_E_mpc),
         mpc_solves=_finite_int(metric.eval_mpc_solves),
         mpc_time_s=finite_float(metric.eval_mpc_time_s),
+        validation_cost=finite_float(metric.eval_validation_cost),
         has_trace=metric.episode in traced,
     )
 
@@ -369,6 +386,10 @@ def compare_runs(session: Session, run_ids: Sequence[int]) -> CompareOut:
                 if v is not None
             ]
             means[key], stds[key] = _mean_std(values)
+        sums: dict[str, float | None] = {}
+        for key in OUTCOME_KEYS:
+            counts = [v for v in (getattr(m.summary, key) for m in members) if v is not None]
+            sums[key] = math.fsum(counts) if counts else None
         cells.append(
             CompareCell(
                 algorithm=algorithm,
@@ -378,6 +399,7 @@ def compare_runs(session: Session, run_ids: Sequence[int]) -> CompareOut:
                 run_ids=[m.id for m in members],
                 mean=Summary.model_validate(means),
                 std=Summary.model_validate(stds),
+                sum=OutcomeSums.model_validate(sums),
             )
         )
     order = {name: index for index, name in enumerate(ALGORITHM_NAMES)}
@@ -392,6 +414,133 @@ def compare_runs(session: Session, run_ids: Sequence[int]) -> CompareOut:
             rho_c=sorted({c.rho_c for c in cells}),
             cells=cells,
         ),
+    )
+
+
+# --- final evaluations and re-evaluations -------------------------------------------------
+
+EVALUATION_EPISODE_COLUMNS: tuple[str, ...] = (
+    "run_id",
+    "attempt",
+    "model",
+    "set",
+    "index",
+    "return",
+    "cost",
+    "A_f",
+    "E_mpc",
+    "mpc_solves",
+    "mpc_time_s",
+    "length",
+    "outcome",
+)
+
+
+def evaluation_episode_rows(session: Session, run_ids: Sequence[int]) -> list[list[Any]]:
+    """CSV rows (``EVALUATION_EPISODE_COLUMNS``) of the runs' current-attempt final evaluations."""
+    return [
+        [
+            e.run_id,
+            e.attempt,
+            e.model,
+            e.set_name,
+            e.start_index,
+            finite_float(e.return_),
+            finite_float(e.cost),
+            finite_float(e.A_f),
+            finite_float(e.E_mpc),
+            _finite_int(e.mpc_solves),
+            finite_float(e.mpc_time_s),
+            _finite_int(e.length),
+            e.outcome,
+        ]
+        for e in list_evaluation_episodes(session, list(run_ids))
+    ]
+
+
+def existing_run_ids(session: Session, run_ids: Sequence[int]) -> list[int]:
+    """``run_ids`` in the order given; 404 naming the unknown ones."""
+    found = set(session.scalars(select(Run.id).where(Run.id.in_(list(run_ids)))))
+    missing = [run_id for run_id in run_ids if run_id not in found]
+    if missing:
+        raise HTTPException(404, f"runs not found: {', '.join(map(str, missing))}")
+    return list(run_ids)
+
+
+def sweep_run_ids(session: Session, sweep_id: int) -> list[int]:
+    get_sweep(session, sweep_id)  # 404 for an unknown sweep
+    return list(session.scalars(select(Run.id).where(Run.sweep_id == sweep_id).order_by(Run.id)))
+
+
+def reevaluation_checkpoints(session: Session, run: Run, data_dir: Path) -> dict[str, str]:
+    """``db.evaluations.reevaluation_checkpoints`` with a 409 saying why a run has none."""
+    spec = ALGORITHMS.get(run.algorithm)
+    try:
+        return evaluations.reevaluation_checkpoints(
+            session, run, data_dir, learned=spec is not None and spec.learned
+        )
+    except evaluations.ReevaluationRefused as refused:
+        raise HTTPException(409, str(refused)) from None
+
+
+def evaluation_settings(config: dict[str, Any] | None) -> dict[str, Any]:
+    """The config's evaluation settings (``worker.config.EVALUATION_SETTING_KEYS``), with the
+    defaults a config stored before a setting existed stands for."""
+    config = config or {}
+    with contextlib.suppress(ValueError):  # a config of an older schema: what it has
+        config = RunConfig.model_validate(config).model_dump(mode="json")
+    return {key: config[key] for key in EVALUATION_SETTING_KEYS if key in config}
+
+
+def _flatten(values: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    flat: dict[str, Any] = {}
+    for key, value in values.items():
+        if isinstance(value, dict) and value:
+            flat.update(_flatten(value, f"{prefix}{key}."))
+        else:
+            flat[f"{prefix}{key}"] = value
+    return flat
+
+
+def _evaluation_entry(run: Run, source_settings: dict[str, Any] | None) -> EvaluationEntry:
+    evaluation = _json_object(run.evaluation)
+    settings = evaluation_settings(_json_object(run.config))
+    changed: dict[str, Any] = {}
+    if source_settings is not None:
+        before = _flatten(source_settings)
+        changed = {k: v for k, v in _flatten(settings).items() if k not in before or before[k] != v}
+    return EvaluationEntry(
+        run_id=run.id,
+        name=run.name or "",
+        status=run.status,
+        error=run.error,
+        created_at=run.created_at,
+        finished_at=run.finished_at,
+        action_selection=action_selection_of(evaluation),
+        settings=settings,
+        changed=changed,
+        summary=summary_of(run),
+        evaluation=evaluation,
+    )
+
+
+def evaluations_of(session: Session, run: Run, data_dir: Path) -> EvaluationsOut:
+    """The run's own final evaluation and its re-evaluation runs (oldest first)."""
+    reason = None
+    try:
+        reevaluation_checkpoints(session, run, data_dir)
+    except HTTPException as refused:
+        reason = str(refused.detail)
+    own_settings = evaluation_settings(_json_object(run.config))
+    reevaluations = session.scalars(
+        select(Run).options(defer(Run.log)).where(Run.source_run_id == run.id).order_by(Run.id)
+    ).all()
+    return EvaluationsOut(
+        run_id=run.id,
+        reevaluable=reason is None,
+        reason=reason,
+        own=_evaluation_entry(run, None),
+        reevaluations=[_evaluation_entry(other, own_settings) for other in reevaluations],
     )
 
 

@@ -9,8 +9,13 @@ from fastapi import HTTPException
 from pydantic import ValidationError
 
 from backend.errors import validation_errors
-from backend.schemas import SweepCreate
-from worker.config import RunConfig
+from backend.schemas import REEVALUATION_ONLY_MESSAGE, SweepCreate
+from worker.config import (
+    EVALUATION_SETTING_KEYS,
+    RunConfig,
+    reevaluation_config,
+    validation_error_location,
+)
 from worker.hyperparams import ALGORITHMS
 
 # Fields a sweep sets per grid cell; its ``base`` may not set them.
@@ -59,11 +64,55 @@ def merge_overrides(base: dict[str, Any], overrides: dict[str, Any]) -> dict[str
 
 
 def cloned_config(source: dict[str, Any], overrides: dict[str, Any]) -> RunConfig:
+    if "reevaluation" in overrides:
+        raise override_error("reevaluation", REEVALUATION_ONLY_MESSAGE)
+    if source.get("reevaluation"):
+        # A clone of a re-evaluation evaluates the same checkpoints: only evaluation settings
+        # may change, as for POST /api/runs/{id}/evaluations.
+        for key in overrides:
+            if key not in EVALUATION_SETTING_KEYS:
+                raise override_error(
+                    key,
+                    "a re-evaluation scores stored checkpoints; only "
+                    f"{', '.join(EVALUATION_SETTING_KEYS)} may change",
+                )
     merged = merge_overrides(source, overrides)
     if "algorithm" in overrides and overrides["algorithm"] != source.get("algorithm"):
         # The old algorithm's hyperparameters mean nothing to the new one.
         merged["hyperparameters"] = copy.deepcopy(overrides.get("hyperparameters", {}))
     return validate_config(merged, ("overrides",))
+
+
+def override_error(key: str, message: str) -> HTTPException:
+    """A 422 on ``overrides.<key>`` (``key`` dotted), in the shape of validation errors."""
+    return HTTPException(
+        422,
+        [{"field": f"overrides.{key}", "loc": ["body", "overrides", *key.split(".")],
+          "msg": message, "type": "value_error"}],
+    )  # fmt: skip
+
+
+def reevaluation_run_config(
+    source: dict[str, Any],
+    overrides: dict[str, Any],
+    *,
+    source_run_id: int,
+    checkpoints: dict[str, str],
+) -> RunConfig:
+    """The config of a re-evaluation of run ``source_run_id`` (its stored config ``source``).
+
+    A refused override (a training setting) or a bad value is a 422 naming ``overrides.<key>``.
+    """
+    try:
+        return reevaluation_config(
+            source, overrides, source_run_id=source_run_id, checkpoints=checkpoints
+        )
+    except ValidationError as error:
+        where, message = validation_error_location(error)
+        raise override_error(where, message) from None
+    except ValueError as error:  # "<dotted key>: message"
+        where, _, message = str(error).partition(": ")
+        raise override_error(where, message or str(error)) from None
 
 
 def sweep_configs(request: SweepCreate, max_runs: int) -> list[RunConfig]:

@@ -128,6 +128,14 @@ def upgrade_to_head(target: Engine | str | URL) -> None:
     transactional), so a second process waits and then finds the schema at head.
     PostgreSQL: a transaction-level advisory lock serialises concurrent upgrades.
     """
+    upgrade_to(target, "head")
+
+
+def upgrade_to(target: Engine | str | URL, revision: str) -> None:
+    """Upgrade the schema to ``revision`` ("head", "0002", ...), as ``upgrade_to_head`` does.
+
+    Tests use it to build a database of an older revision and migrate it.
+    """
     from alembic import command
     from alembic.config import Config
 
@@ -141,7 +149,7 @@ def upgrade_to_head(target: Engine | str | URL) -> None:
                     text("SELECT pg_advisory_xact_lock(:key)"), {"key": MIGRATION_LOCK_KEY}
                 )
             config.attributes["connection"] = connection
-            command.upgrade(config, "head")
+            command.upgrade(config, revision)
     finally:
         if engine is not target:
             engine.dispose()

@@ -1,4 +1,5 @@
-"""The stored tables: runs (which are also the queue), sweeps, episode metrics, traces, artifacts.
+"""The stored tables: runs (also the queue), sweeps, episode metrics, evaluation episodes, traces,
+artifacts.
 
 Times are naive UTC ``datetime`` values (the same on SQLite and PostgreSQL). A run's config is the
 JSON of ``RunConfig.model_dump(mode="json")``; the caller validates it (``db`` never imports the
@@ -136,6 +137,23 @@ class Run(Base):
     cost_std: Mapped[float | None] = mapped_column(Float, default=None)
     A_f_std: Mapped[float | None] = mapped_column("a_f_std", Float, default=None)
     E_mpc_std: Mapped[float | None] = mapped_column("e_mpc_std", Float, default=None)
+    # Outcome counts over the scored episodes (NULL on runs stored before migration 0003).
+    outcome_ok: Mapped[float | None] = mapped_column(Float, default=None)
+    outcome_off_path: Mapped[float | None] = mapped_column(Float, default=None)
+    outcome_left_band: Mapped[float | None] = mapped_column(Float, default=None)
+    # Optional summary keys: NULL where they do not apply (no validation starts, no best model).
+    validation_cost: Mapped[float | None] = mapped_column(Float, default=None)
+    best_cost: Mapped[float | None] = mapped_column(Float, default=None)
+    best_A_f: Mapped[float | None] = mapped_column("best_a_f", Float, default=None)
+    best_E_mpc: Mapped[float | None] = mapped_column("best_e_mpc", Float, default=None)
+    # What the final evaluation did (worker.sink.RunResult.evaluation): action_selection,
+    # stale_prediction, summary_set, models -> set -> aggregates. NULL until succeeded.
+    evaluation: Mapped[dict[str, Any] | None] = mapped_column(JSON, default=None)
+    # A re-evaluation scores the checkpoints of this run (config.reevaluation); NULL otherwise,
+    # and once the source run is deleted.
+    source_run_id: Mapped[int | None] = mapped_column(
+        ForeignKey("runs.id", ondelete="SET NULL"), index=True, default=None
+    )
 
     # {"python": ..., "packages": {name: version}, "git_commit": ..., "hostname": ...}
     environment: Mapped[dict[str, Any] | None] = mapped_column(JSON, default=None)
@@ -185,6 +203,49 @@ class EpisodeMetric(Base):
     eval_E_mpc: Mapped[float | None] = mapped_column("eval_e_mpc", Float, default=None)
     eval_mpc_solves: Mapped[int | None] = mapped_column(Integer, default=None)
     eval_mpc_time_s: Mapped[float | None] = mapped_column(Float, default=None)
+    # Mean cost over the validation starts at this evaluation (checkpoint selection); NULL when
+    # the run has no validation starts.
+    eval_validation_cost: Mapped[float | None] = mapped_column(Float, default=None)
+
+
+OUTCOMES: tuple[str, ...] = ("ok", "off_path", "left_band")  # worker.sink.OUTCOMES
+EVALUATION_LABEL_MAX_CHARS = 16  # model ("final", "best") and set ("x0", "test", ...) names
+
+
+class EvaluationEpisode(Base):
+    """One episode of a run's final evaluation (or re-evaluation), per attempt, without trace.
+
+    ``(model, set_name, start_index)`` names it within an attempt: test episode 7 of two runs with
+    the same ``evaluation.starts_seed`` started from the same state (paired comparisons).
+    """
+
+    __tablename__ = "evaluation_episodes"
+    __table_args__ = (
+        UniqueConstraint(
+            "run_id",
+            "attempt",
+            "model",
+            "set_name",
+            "start_index",
+            name="uq_evaluation_episodes_run_attempt_model_set_index",
+        ),
+        CheckConstraint("outcome IN ('ok', 'off_path', 'left_band')", name="outcome"),
+    )
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id", ondelete="CASCADE"))
+    attempt: Mapped[int] = mapped_column(Integer)
+    model: Mapped[str] = mapped_column(String(EVALUATION_LABEL_MAX_CHARS))  # "final", "best"
+    set_name: Mapped[str] = mapped_column(String(EVALUATION_LABEL_MAX_CHARS))  # "x0", "test", ...
+    start_index: Mapped[int] = mapped_column(Integer)  # position of the start in its set
+    return_: Mapped[float] = mapped_column("return_value", Float)
+    cost: Mapped[float] = mapped_column(Float)
+    A_f: Mapped[float] = mapped_column("a_f", Float)
+    E_mpc: Mapped[float] = mapped_column("e_mpc", Float)
+    mpc_solves: Mapped[int] = mapped_column(Integer)
+    mpc_time_s: Mapped[float] = mapped_column(Float)
+    length: Mapped[int] = mapped_column(Integer)
+    outcome: Mapped[str] = mapped_column(String(16))  # one of OUTCOMES
 
 
 class Trace(Base):
@@ -234,4 +295,11 @@ SUMMARY_COLUMNS: dict[str, InstrumentedAttribute[float | None]] = {
     "cost_std": Run.cost_std,
     "A_f_std": Run.A_f_std,
     "E_mpc_std": Run.E_mpc_std,
+    "outcome_ok": Run.outcome_ok,
+    "outcome_off_path": Run.outcome_off_path,
+    "outcome_left_band": Run.outcome_left_band,
+    "validation_cost": Run.validation_cost,
+    "best_cost": Run.best_cost,
+    "best_A_f": Run.best_A_f,
+    "best_E_mpc": Run.best_E_mpc,
 }

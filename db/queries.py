@@ -15,7 +15,7 @@ import numpy as np
 from sqlalchemy import ColumnElement, Select, String, cast, func, select
 from sqlalchemy.orm import Session
 
-from db.models import SUMMARY_COLUMNS, EpisodeMetric, Run, RunStatus, Trace
+from db.models import SUMMARY_COLUMNS, EpisodeMetric, EvaluationEpisode, Run, RunStatus, Trace
 from db.traces import decode_trace
 
 MAX_PAGE_ROWS = 10_000
@@ -125,6 +125,31 @@ def list_episodes(
         )
         .order_by(EpisodeMetric.episode)
         .limit(min(limit, MAX_PAGE_ROWS))
+    )
+    return list(session.execute(query).scalars())
+
+
+def list_evaluation_episodes(
+    session: Session, run_ids: Sequence[int] | int
+) -> list[EvaluationEpisode]:
+    """The final-evaluation episodes of each run's current attempt.
+
+    Ordered by run id, model, set name, start index. Empty for unknown runs.
+    """
+    ids = [run_ids] if isinstance(run_ids, int) else list(run_ids)
+    query = (
+        select(EvaluationEpisode)
+        .join(
+            Run,
+            (Run.id == EvaluationEpisode.run_id) & (Run.attempt == EvaluationEpisode.attempt),
+        )
+        .where(EvaluationEpisode.run_id.in_(ids))
+        .order_by(
+            EvaluationEpisode.run_id,
+            EvaluationEpisode.model,
+            EvaluationEpisode.set_name,
+            EvaluationEpisode.start_index,
+        )
     )
     return list(session.execute(query).scalars())
 

@@ -33,11 +33,14 @@ from sqlalchemy.orm import Session
 from db.engine import read_session, write_session
 from db.models import (
     DEFAULT_MAX_ATTEMPTS,
+    EVALUATION_LABEL_MAX_CHARS,
     FINISHED_STATUSES,
     NAME_MAX_CHARS,
+    OUTCOMES,
     SUMMARY_COLUMNS,
     Artifact,
     EpisodeMetric,
+    EvaluationEpisode,
     Run,
     RunStatus,
     Sweep,
@@ -143,7 +146,8 @@ class MetricBatch:
 
     ``episodes``: dicts with the fields of ``worker.sink.EpisodeRecord`` (episode, env_step,
     train_return, A_f, E_mpc, length). ``evaluations``: the fields of ``EvaluationRecord`` without
-    the trace (episode, env_step, eval_return, cost, A_f, E_mpc, mpc_solves, mpc_time_s).
+    the trace (episode, env_step, eval_return, cost, A_f, E_mpc, mpc_solves, mpc_time_s, and
+    validation_cost, None when the run has no validation starts).
     ``traces``: (episode, {name: 1-D array}). ``progress``: the latest fraction, if any.
     """
 
@@ -196,12 +200,17 @@ def _new_run(
     tags: Iterable[str],
     sweep_id: int | None,
     max_attempts: int,
+    source_run_id: int | None = None,
 ) -> Run:
     stored = _check_config(config)
     if len(name) > NAME_MAX_CHARS:
         raise ValueError(f"name: longer than {NAME_MAX_CHARS} characters")
     if max_attempts < 1:
         raise ValueError("max_attempts: must be >= 1")
+    if source_run_id is not None and (
+        isinstance(source_run_id, bool) or not isinstance(source_run_id, int) or source_run_id < 1
+    ):
+        raise ValueError(f"source_run_id: expected a run id, got {source_run_id!r}")
     return Run(
         name=name,
         algorithm=stored["algorithm"],
@@ -210,6 +219,7 @@ def _new_run(
         seed=int(stored["seed"]),
         tags=_check_tags(tags),
         sweep_id=sweep_id,
+        source_run_id=source_run_id,
         status=RunStatus.QUEUED.value,
         cancel_requested=False,
         progress=0.0,
@@ -228,15 +238,19 @@ def enqueue(
     tags: Iterable[str] = (),
     sweep_id: int | None = None,
     max_attempts: int = DEFAULT_MAX_ATTEMPTS,
+    source_run_id: int | None = None,
 ) -> int:
     """Queue one run and return its id.
 
     ``config`` is ``RunConfig.model_dump(mode="json")`` (validated by the caller); ``algorithm``,
-    ``rho_c`` and ``seed`` are copied into columns for filtering. Raises ``ValueError`` naming
-    the bad field.
+    ``rho_c`` and ``seed`` are copied into columns for filtering. ``source_run_id``: the run whose
+    checkpoints a re-evaluation scores (``RunNotFound`` when it does not exist). Raises
+    ``ValueError`` naming the bad field.
     """
-    run = _new_run(config, name, tags, sweep_id, max_attempts)
+    run = _new_run(config, name, tags, sweep_id, max_attempts, source_run_id)
     with write_session(engine) as session:
+        if source_run_id is not None and session.get(Run, source_run_id) is None:
+            raise RunNotFound(source_run_id)
         session.add(run)
         session.flush()
         return run.id
@@ -345,12 +359,15 @@ def retry(engine: Engine, run_id: int) -> None:
         run.worker_id = None
         run.lease_expires_at = None
         run.max_attempts = run.attempt + DEFAULT_MAX_ATTEMPTS
+        run.evaluation = None
         for column in SUMMARY_COLUMNS.values():
             setattr(run, column.key, None)
 
 
 def delete_run(engine: Engine, run_id: int, *, data_dir: Path | None = None) -> list[Path]:
     """Delete a run that is not running, with its metrics, traces and artifact rows.
+
+    Its re-evaluations stay (their ``source_run_id`` becomes NULL).
 
     With ``data_dir`` its artifact files are removed too. Returns the artifact paths (resolved
     against ``data_dir`` when given). A running run must be cancelled first (InvalidTransition).
@@ -367,7 +384,7 @@ def delete_run(engine: Engine, run_id: int, *, data_dir: Path | None = None) -> 
                 select(Artifact.path).where(Artifact.run_id == run_id)
             ).scalars()
         ]
-        for table in (EpisodeMetric, Trace, Artifact):
+        for table in (EpisodeMetric, EvaluationEpisode, Trace, Artifact):
             session.execute(delete(table).where(table.run_id == run_id))
         session.execute(delete(Run).where(Run.id == run_id))
     if data_dir is None:
@@ -390,18 +407,24 @@ def claim(
     *,
     lease_s: float,
     environment: Mapping[str, Any] | None = None,
+    run_id: int | None = None,
 ) -> Lease | None:
     """Atomically take the oldest queued run, or return None when there is none.
 
     One ``UPDATE ... WHERE id = (oldest queued) RETURNING``: under BEGIN IMMEDIATE on SQLite, and
     with ``FOR UPDATE SKIP LOCKED`` in the subquery on PostgreSQL so concurrent workers take
     different rows without waiting. The attempt number goes up by one: the new fencing token.
+    With ``run_id``, only that run is taken (None when it is not queued, e.g. another worker
+    took it first).
     """
     now = utc_now()
     expires = now + timedelta(seconds=lease_s)
+    queued = [Run.status == RunStatus.QUEUED.value]
+    if run_id is not None:
+        queued.append(Run.id == run_id)
     oldest_queued = (
         select(Run.id)
-        .where(Run.status == RunStatus.QUEUED.value)
+        .where(*queued)
         .order_by(Run.id)
         .limit(1)
         .with_for_update(skip_locked=True)
@@ -422,12 +445,7 @@ def claim(
     # Idle workers poll often: look without the write lock first, so that polling an empty queue
     # never makes SQLite writers wait. (A run queued right after this look waits one poll.)
     with read_session(engine) as session:
-        if (
-            session.execute(
-                select(Run.id).where(Run.status == RunStatus.QUEUED.value).limit(1)
-            ).first()
-            is None
-        ):
+        if session.execute(select(Run.id).where(*queued).limit(1)).first() is None:
             return None
     with write_session(engine) as session:
         row = session.execute(
@@ -510,16 +528,28 @@ def finish(
     artifacts: Sequence[Mapping[str, Any]] = (),
     batch: MetricBatch | None = None,
     stopped_early: bool = False,
+    evaluation: Mapping[str, Any] | None = None,
+    evaluation_episodes: Sequence[Mapping[str, Any]] = (),
 ) -> None:
     """The fenced terminal write: store the last ``batch`` and end the run in ``status``.
 
-    ``summary`` has the keys of ``worker.sink.SUMMARY_KEYS`` (finite numbers). ``artifacts``:
-    dicts with kind, path (relative to the data directory), size_bytes, sha256.
+    ``summary`` has the keys of ``worker.sink.SUMMARY_KEYS`` (finite numbers; the optional ones
+    may be absent, their columns stay NULL). ``artifacts``: dicts with kind, path (relative to
+    the data directory), size_bytes, sha256. ``evaluation``: the final evaluation's JSON
+    (``RunResult.evaluation``; strict JSON, every number finite). ``evaluation_episodes``: dicts
+    with the fields of ``worker.sink.EvaluatedEpisodeRecord`` (model, set, index, return_ or
+    return, cost, A_f, E_mpc, mpc_solves, mpc_time_s, length, outcome), stored for this attempt.
+    All in one transaction; a non-finite or malformed value raises ``NonFiniteMetric`` and
+    nothing is written.
     """
     if status not in FINISHED_STATUSES:
         raise ValueError(f"status: {status} is not a finished status")
     batch = batch or MetricBatch()
     episode_rows, evaluation_rows, trace_rows = _prepare_batch(lease, batch)
+    evaluated_rows = [
+        _evaluated_episode_row(lease, position, record)
+        for position, record in enumerate(evaluation_episodes)
+    ]
     values: dict[str, Any] = {
         "status": status.value,
         "finished_at": utc_now(),
@@ -531,7 +561,10 @@ def finish(
             if key not in SUMMARY_COLUMNS:
                 continue  # unknown keys are not stored (the schema is the contract)
             _require_finite(f"summary.{key}", value)
-            values[SUMMARY_COLUMNS[key].key] = float(value)
+            if value is not None:
+                values[SUMMARY_COLUMNS[key].key] = float(value)
+    if evaluation is not None:
+        values["evaluation"] = _finite_json("evaluation", evaluation)
     if status == RunStatus.SUCCEEDED:
         values["progress"] = 1.0
     if error is not None:
@@ -552,6 +585,8 @@ def finish(
         _store_batch(session, lease, batch, episode_rows, evaluation_rows, trace_rows, values)
         if artifact_rows:
             session.execute(insert(Artifact), artifact_rows)
+        if evaluated_rows:
+            session.execute(insert(EvaluationEpisode), evaluated_rows)
 
 
 def complete(
@@ -562,8 +597,10 @@ def complete(
     artifacts: Sequence[Mapping[str, Any]] = (),
     batch: MetricBatch | None = None,
     stopped_early: bool = False,
+    evaluation: Mapping[str, Any] | None = None,
+    evaluation_episodes: Sequence[Mapping[str, Any]] = (),
 ) -> None:
-    """Mark the run succeeded with its summary (fenced)."""
+    """Mark the run succeeded with its summary and final evaluation (fenced; see ``finish``)."""
     finish(
         engine,
         lease,
@@ -572,6 +609,8 @@ def complete(
         artifacts=artifacts,
         batch=batch,
         stopped_early=stopped_early,
+        evaluation=evaluation,
+        evaluation_episodes=evaluation_episodes,
     )
 
 
@@ -708,7 +747,19 @@ _EVALUATION_FIELDS = {
     "E_mpc": ("eval_E_mpc", False),
     "mpc_solves": ("eval_mpc_solves", True),
     "mpc_time_s": ("eval_mpc_time_s", False),
+    "validation_cost": ("eval_validation_cost", False),
 }
+# EvaluatedEpisodeRecord field -> (column attribute, integer?)
+_EVALUATED_EPISODE_FIELDS = {
+    "return": ("return_", False),  # the record's return_ (or return)
+    "cost": ("cost", False),
+    "A_f": ("A_f", False),
+    "E_mpc": ("E_mpc", False),
+    "mpc_solves": ("mpc_solves", True),
+    "mpc_time_s": ("mpc_time_s", False),
+    "length": ("length", True),
+}
+MAX_JSON_DEPTH = 32
 
 
 def _row(
@@ -724,6 +775,74 @@ def _row(
         if value is not None:
             row[column] = int(value) if integer else float(value)
     return row
+
+
+def _evaluated_episode_row(
+    lease: Lease, position: int, record: Mapping[str, Any]
+) -> dict[str, Any]:
+    """A row of ``evaluation_episodes`` from one ``EvaluatedEpisodeRecord`` dict (validated)."""
+    labels = {}
+    for name in ("model", "set"):
+        label = record.get(name)
+        if not isinstance(label, str) or not 0 < len(label) <= EVALUATION_LABEL_MAX_CHARS:
+            raise NonFiniteMetric(
+                f"evaluated episode {position}: {name}: expected a name of 1.."
+                f"{EVALUATION_LABEL_MAX_CHARS} characters, got {label!r}"
+            )
+        labels[name] = label
+    index = record.get("index")
+    if not isinstance(index, int | np.integer) or isinstance(index, bool) or index < 0:
+        raise NonFiniteMetric(
+            f"evaluated episode {position}: index: expected an integer >= 0, got {index!r}"
+        )
+    where = f"evaluated episode {labels['model']}/{labels['set']}/{int(index)}"
+    outcome = record.get("outcome")
+    if outcome not in OUTCOMES:
+        raise NonFiniteMetric(f"{where}: outcome: expected one of {OUTCOMES}, got {outcome!r}")
+    values = {
+        **record,
+        "return": record["return_"] if "return_" in record else record.get("return"),
+    }
+    row: dict[str, Any] = {
+        "run_id": lease.run_id,
+        "attempt": lease.attempt,
+        "model": labels["model"],
+        "set_name": labels["set"],
+        "start_index": int(index),
+        "outcome": outcome,
+    }
+    for name, (column, integer) in _EVALUATED_EPISODE_FIELDS.items():
+        value = values.get(name)
+        if value is None:
+            raise NonFiniteMetric(f"{where}: {name}: missing")
+        _require_finite(f"{where}: {name}", value)
+        row[column] = int(value) if integer else float(value)
+    return row
+
+
+def _finite_json(where: str, value: Any, depth: int = 0) -> Any:
+    """``value`` as plain JSON (numpy scalars made Python numbers); ``NonFiniteMetric`` naming
+    the dotted path of the first NaN/inf or of anything JSON cannot hold."""
+    if depth > MAX_JSON_DEPTH:
+        raise NonFiniteMetric(f"{where}: nested deeper than {MAX_JSON_DEPTH} levels")
+    if value is None or isinstance(value, str | bool):
+        return value
+    if isinstance(value, int | np.integer):
+        return int(value)
+    if isinstance(value, float | np.floating):
+        if not math.isfinite(float(value)):
+            raise NonFiniteMetric(f"{where}: {float(value)} is not a finite number")
+        return float(value)
+    if isinstance(value, Mapping):
+        result = {}
+        for key, item in value.items():
+            if not isinstance(key, str):
+                raise NonFiniteMetric(f"{where}: key {key!r} is not a string")
+            result[key] = _finite_json(f"{where}.{key}", item, depth + 1)
+        return result
+    if isinstance(value, list | tuple):
+        return [_finite_json(f"{where}.{i}", item, depth + 1) for i, item in enumerate(value)]
+    raise NonFiniteMetric(f"{where}: {type(value).__name__} is not JSON")
 
 
 def _prepare_batch(

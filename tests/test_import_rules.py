@@ -1,4 +1,4 @@
-"""The layering rule of DEVELOPERS.md, enforced on the source (static) and at import time.
+"""The layering rule (README, Development), enforced on the source (static) and at import time.
 
 - ``worker.empc`` and ``worker.agents`` import nothing from ``db`` or ``backend``;
 - ``db`` imports neither ``backend`` nor ``worker``;

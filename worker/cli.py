@@ -18,8 +18,13 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "serve": ("backend.server", "Start the REST API and dashboard (with embedded workers)."),
     "worker": ("worker.service", "Claim queued runs from the database and execute them."),
     "run": ("worker.run_command", "Train/evaluate one config headless and print its metrics."),
+    "evaluate": (
+        "worker.evaluate_command",
+        "Re-evaluate a finished learned run's checkpoints under changed evaluation settings.",
+    ),
     "reproduce": ("worker.reproduce", "Queue the paper's Table I grid as one sweep."),
     "migrate": ("db.migrate_command", "Upgrade the database schema to the newest revision."),
+    "report": ("worker.results_report", "Render docs/results.md from a sweep's exported CSVs."),
 }
 
 

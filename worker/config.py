@@ -2,17 +2,23 @@
 
 The REST API validates submitted runs with it, the database stores ``model_dump(mode="json")``
 and the worker rebuilds it with ``RunConfig.model_validate``. Units are in the field names.
-Defaults reproduce the paper's Table I setup (``shared/reference/seed-facts.md``).
+Defaults reproduce the paper's Table I setup (``docs/paper.md``).
 """
 
 from __future__ import annotations
 
+import json
 import math
-from typing import Any
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from worker.hyperparams import ALGORITHM_NAMES, ALGORITHMS, validate_hyperparameters
+from worker.hyperparams import (
+    ALGORITHM_NAMES,
+    ALGORITHMS,
+    STOCHASTIC_POLICY_ALGORITHMS,
+    validate_hyperparameters,
+)
 
 PAPER_INITIAL_STATE: tuple[float, float, float, float, float, float] = (
     0.0,  # l_x, m
@@ -77,6 +83,12 @@ class ScenarioConfig(StrictModel):
     observe_steps_since_event: bool = Field(
         False, description="Append steps-since-last-event to the 12-number observation."
     )
+    stale_prediction: Literal["freeze", "model"] = Field(
+        "freeze",
+        description="x_bar once the plan is used up: freeze = the plan's last predicted state "
+        "(the authors' code), so x_hat - x_bar grows with staleness; model = roll the MPC model "
+        "forward under the held input.",
+    )
 
     @property
     def steps_per_episode(self) -> int:
@@ -120,6 +132,67 @@ class MPCConfig(StrictModel):
     )
 
 
+ActionSelection = Literal["auto", "greedy", "sample"]
+MAX_EVALUATION_STARTS = 1000
+
+
+class EvaluationConfig(StrictModel):
+    """How the final evaluation chooses actions and on which starts it scores the policy.
+
+    Three start sets: the paper's x0 (``RunConfig.eval_episodes`` episodes from
+    ``scenario.initial_state``), ``validation_starts`` and ``test_starts`` randomised starts
+    (x0 plus Gaussian noise of std ``scenario.initial_state_noise``). The validation and test
+    sets are disjoint seeded sets that depend on ``starts_seed`` only, never on the run's seed,
+    so every run of a comparison is scored on the same test episodes (paired statistics).
+    Checkpoints and baseline settings are chosen on validation starts, never on test starts.
+    """
+
+    action_selection: ActionSelection = Field(
+        "auto",
+        description="auto: sample from stochastic policies (ppo, ppo_lstm, sac) and act greedily "
+        "otherwise, as the paper's authors did; greedy: argmax always; sample: sample always "
+        "(stochastic policies only). Sampling is seeded from the run's seed.",
+    )
+    validation_starts: int = Field(
+        0,
+        ge=0,
+        le=MAX_EVALUATION_STARTS,
+        description="Randomised validation starts: checkpoint selection during training and the "
+        "calibration of baselines look at these only (0 = none, the paper's protocol).",
+    )
+    test_starts: int = Field(
+        0,
+        ge=0,
+        le=MAX_EVALUATION_STARTS,
+        description="Randomised test starts scored by the final evaluation; when > 0 the run's "
+        "summary is the mean over them (0 = score the x0 episode, the paper's protocol).",
+    )
+    starts_seed: int = Field(
+        0,
+        ge=0,
+        le=2**31 - 1,
+        description="Seed of the validation and test start sets (shared by every run).",
+    )
+
+    def resolved_action_selection(self, algorithm: str) -> Literal["greedy", "sample"]:
+        """The selection ``auto`` stands for with ``algorithm`` (greedy or sample)."""
+        if self.action_selection == "auto":
+            return "sample" if algorithm in STOCHASTIC_POLICY_ALGORITHMS else "greedy"
+        return self.action_selection
+
+
+class ReevaluationSource(StrictModel):
+    """Marks a run that trains nothing: it evaluates the stored checkpoints of another run."""
+
+    source_run_id: int = Field(..., ge=1, description="The run whose checkpoints are evaluated.")
+    checkpoints: dict[str, str] = Field(
+        ...,
+        min_length=1,
+        description="Checkpoint kind (final, best) -> file path, relative to the data directory "
+        "(the worker resolves it before the run starts).",
+    )
+
+
 MAX_RUN_WALL_TIME_S = 30 * 24 * 3600.0  # s, upper bound of a run's time limit (30 days)
 
 
@@ -153,6 +226,10 @@ class RunConfig(StrictModel):
     )
     scenario: ScenarioConfig = Field(default_factory=ScenarioConfig)
     mpc: MPCConfig = Field(default_factory=MPCConfig)
+    evaluation: EvaluationConfig = Field(default_factory=EvaluationConfig)
+    reevaluation: ReevaluationSource | None = Field(
+        None, description="Set by re-evaluations only: evaluate another run's checkpoints."
+    )
     hyperparameters: dict[str, Any] = Field(
         default_factory=dict, description="Algorithm hyperparameters; missing ones take defaults."
     )
@@ -182,6 +259,23 @@ class RunConfig(StrictModel):
         object.__setattr__(self, "hyperparameters", resolved.model_dump(mode="json"))
         return self
 
+    @model_validator(mode="after")
+    def _consistent_evaluation(self) -> RunConfig:
+        if (
+            self.evaluation.action_selection == "sample"
+            and self.algorithm not in STOCHASTIC_POLICY_ALGORITHMS
+            and self.algorithm in ALGORITHMS
+            and ALGORITHMS[self.algorithm].learned
+        ):
+            raise ValueError(
+                "evaluation.action_selection: 'sample' needs a stochastic policy ("
+                + ", ".join(STOCHASTIC_POLICY_ALGORITHMS)
+                + f"); {self.algorithm} acts greedily on its Q values"
+            )
+        if self.reevaluation is not None and not ALGORITHMS[self.algorithm].learned:
+            raise ValueError("reevaluation: only learned runs have checkpoints to re-evaluate")
+        return self
+
     @property
     def is_learned(self) -> bool:
         return ALGORITHMS[self.algorithm].learned
@@ -189,6 +283,111 @@ class RunConfig(StrictModel):
     def typed_hyperparameters(self) -> Any:
         """The algorithm's hyperparameter model instance."""
         return validate_hyperparameters(self.algorithm, self.hyperparameters)
+
+    @property
+    def action_selection(self) -> Literal["greedy", "sample"]:
+        """The resolved evaluation action selection (``auto`` made concrete)."""
+        return self.evaluation.resolved_action_selection(self.algorithm)
+
+
+# --- overrides: `empc run --set`, `empc evaluate --set`, POST /api/runs/{id}/evaluations -----
+
+# Top-level keys a re-evaluation may change: how the stored policy is scored, never what it
+# was trained on (scenario, MPC, observation, rho_c, hyperparameters, budget).
+EVALUATION_SETTING_KEYS: tuple[str, ...] = ("evaluation", "eval_episodes", "eval_random_episodes")
+
+
+def parse_override_value(text: str) -> Any:
+    """A ``--set`` value: JSON where it parses (numbers, null, lists, objects), else the string."""
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        return text
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """``"dotted.key=value"`` -> (key, value); raises ``ValueError`` on a malformed item."""
+    key, separator, value = text.partition("=")
+    key = key.strip()
+    if not separator or not key:
+        raise ValueError(f"--set {text!r}: expected dotted.key=value")
+    return key, parse_override_value(value)
+
+
+def apply_overrides(config: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:
+    """A copy of the config JSON ``config`` with dotted-key ``overrides`` set (not validated).
+
+    ``{"evaluation.test_starts": 50}`` sets ``config["evaluation"]["test_starts"]``; missing
+    intermediate objects are created. Raises ``ValueError`` naming the key when a part of its
+    path is not an object.
+    """
+    result = json.loads(json.dumps(config))
+    for key, value in overrides.items():
+        parts = key.split(".")
+        if not all(parts):
+            raise ValueError(f"{key}: empty part in the dotted key")
+        node = result
+        for depth, part in enumerate(parts[:-1]):
+            child = node.get(part)
+            if child is None:
+                child = node[part] = {}
+            if not isinstance(child, dict):
+                raise ValueError(f"{'.'.join(parts[: depth + 1])}: is not an object")
+            node = child
+        node[parts[-1]] = value
+    return result
+
+
+def validation_error_location(error: ValidationError) -> tuple[str, str]:
+    """(dotted field location, message) of the first error of a RunConfig validation."""
+    first = error.errors()[0]
+    where = ".".join(str(part) for part in first["loc"]) or "config"
+    message = str(first["msg"]).removeprefix("Value error, ")
+    # A model validator raises "<field>: <message>"; report the field it names.
+    head, separator, rest = message.partition(": ")
+    if separator and " " not in head and where in ("config", head.split(".")[0]):
+        return head, rest
+    return where, message
+
+
+REEVALUATION_TAG = "re-evaluation"  # tag of every re-evaluation run
+REEVALUATION_MARKER = "re-eval"  # method-label marker: never averaged with its source run
+REEVALUATION_NAME_MAX_CHARS = 200  # db.models.NAME_MAX_CHARS
+
+
+def reevaluation_run_name(source_run_id: int, overrides: dict[str, Any]) -> str:
+    """``evaluation of run 12: evaluation.action_selection="sample", ...`` (cut to fit)."""
+    name = f"evaluation of run {source_run_id}"
+    if overrides:
+        name += ": " + ", ".join(f"{key}={json.dumps(value)}" for key, value in overrides.items())
+    if len(name) <= REEVALUATION_NAME_MAX_CHARS:
+        return name
+    return name[: REEVALUATION_NAME_MAX_CHARS - 1] + "…"
+
+
+def reevaluation_config(
+    source: dict[str, Any],
+    overrides: dict[str, Any],
+    *,
+    source_run_id: int,
+    checkpoints: dict[str, str],
+) -> RunConfig:
+    """The config of a re-evaluation of a stored run (its config JSON ``source``).
+
+    Only evaluation settings may change (``EVALUATION_SETTING_KEYS``); anything the policy was
+    trained on is refused with a ``ValueError`` naming the field. Raises pydantic's
+    ``ValidationError`` for a bad value.
+    """
+    for key in overrides:
+        top = key.split(".")[0]
+        if top not in EVALUATION_SETTING_KEYS:
+            raise ValueError(
+                f"{key}: the policy was trained with this setting; a re-evaluation may only "
+                f"change {', '.join(EVALUATION_SETTING_KEYS)}"
+            )
+    changed = apply_overrides(source, overrides)
+    changed["reevaluation"] = {"source_run_id": source_run_id, "checkpoints": dict(checkpoints)}
+    return RunConfig.model_validate(changed)
 
 
 # --- the paper's Table I grid ----------------------------------------------------------------
@@ -201,7 +400,16 @@ TABLE_ONE_THRESHOLDS: dict[str, tuple[float, ...]] = {
     "tracking_error": (0.0025, 0.01, 0.04, 0.16, 0.64),
     "state_deviation": (0.05, 0.1, 0.2, 0.4),
 }
-TABLE_ONE_PERIODS: tuple[int, ...] = (2, 3, 5)
+# Every period from 1 (= always) to 8: the best fixed schedule is chosen on validation starts.
+TABLE_ONE_PERIODS: tuple[int, ...] = tuple(range(1, 9))
+# The robust protocol of every Table I grid run: x0 (Table I as the paper evaluates it) plus
+# validation starts (checkpoint selection, baseline calibration) and test starts (scored).
+GRID_VALIDATION_STARTS = 20
+GRID_TEST_STARTS = 50
+GRID_EVALUATION = EvaluationConfig(
+    validation_starts=GRID_VALIDATION_STARTS, test_starts=GRID_TEST_STARTS
+)
+DEFAULT_GRID_SEEDS = 5
 # "short" is a smoke version of the grid (CI runs it): a few training episodes per learner.
 SHORT_BUDGET_STEPS = 300
 SHORT_BUDGET_HYPERPARAMETERS: dict[str, dict[str, Any]] = {
@@ -219,12 +427,14 @@ class PlannedRun(StrictModel):
     tags: tuple[str, ...] = ()
 
 
-def table_one_runs(budget: str = "paper", seeds: int = 3) -> list[PlannedRun]:
-    """The runs that reproduce Table I: learners x rho_c x seeds, calibrated threshold, baselines.
+def table_one_runs(budget: str = "paper", seeds: int = DEFAULT_GRID_SEEDS) -> list[PlannedRun]:
+    """The runs that reproduce Table I: learners x rho_c x seeds, calibrated baselines.
 
     ``budget="paper"`` uses each algorithm's paper budget (50,000 steps off-policy, 100,000 on
-    PPO); ``"short"`` a smoke budget. Deterministic baselines get one seed. Names are stable, so
-    re-planning the same grid finds the runs that already exist.
+    PPO); ``"short"`` a smoke budget. Deterministic baselines get one seed. Every run is
+    evaluated on x0 (the paper's protocol), 20 validation and 50 test starts (the robust
+    protocol), so one grid feeds both sections of the report. Names are stable, so re-planning
+    the same grid finds the runs that already exist.
     """
     if budget not in ("paper", "short"):
         raise ValueError("budget: must be 'paper' or 'short'")
@@ -292,7 +502,9 @@ def _planned(
     tags: tuple[str, ...],
     total_steps: int = 100,
 ) -> PlannedRun:
-    config = _grid_config(algorithm, rho_c, seed, hyperparameters, total_steps)
+    config = _grid_config(
+        algorithm, rho_c, seed, hyperparameters, total_steps, evaluation=GRID_EVALUATION
+    )
     return PlannedRun(name=_run_name(config), config=config, tags=("table-i", *tags))
 
 
@@ -312,6 +524,7 @@ EXTENDED_RHO_C: tuple[float, ...] = (
 )
 # The two best learners of the paper's Table I: the default learners of the rho_c sweep.
 EXTENDED_DEFAULT_LEARNERS: tuple[str, ...] = ("ddqn_lstm_per", "ppo_lstm")
+EXTENDED_PERIODS: tuple[int, ...] = (2, 3, 5)  # the fixed schedules beside the rho_c sweep
 # Learners without memory: the ones for which observing steps-since-last-event can matter.
 ABLATION_LEARNERS: tuple[str, ...] = ("lstdq", "sac", "ddqn", "ppo")
 EXTENDED_EVAL_RANDOM_EPISODES = 20
@@ -319,6 +532,7 @@ EXTENDED_EVAL_RANDOM_EPISODES = 20
 # which carries no config column: "k-obs" = observes steps-since-event, "rand<N>" = N extra
 # randomised-start evaluation episodes.
 OBSERVE_STEPS_MARKER = "k-obs"
+STALE_MODEL_MARKER = "stale=model"  # x_bar rolled forward past the horizon
 RANDOM_EPISODES_MARKER_PREFIX = "rand"
 
 
@@ -327,8 +541,11 @@ def method_label(algorithm: str, config: dict[str, Any] | None) -> str:
 
     ``config`` is a run's config JSON (``RunConfig.model_dump(mode="json")``). Markers: the
     baseline's setting (``periodic[k5]``, ``threshold[tracking_error=0.01]``, ``random[p=0.5]``),
-    ``k-obs`` when the policy observes steps-since-event, ``rand<N>`` when its final evaluation
-    adds N randomised starts. Runs of one method differ only in seed, so only they may be
+    ``k-obs`` when the policy observes steps-since-event, ``stale=model`` when x_bar rolls
+    forward past the horizon, ``rand<N>`` when its final evaluation adds N randomised starts,
+    ``v<V>t<N>`` with validation and test starts (the summary is then over the test starts),
+    ``greedy``/``sample`` when the action selection is not ``auto``, ``re-eval`` for a
+    re-evaluation of stored checkpoints (never averaged with the run it re-evaluates). Runs of one method differ only in seed, so only they may be
     averaged; the planned grids name their runs "<method label> rho_c=<rho_c> seed=<seed>".
     """
     config = config or {}
@@ -342,9 +559,19 @@ def method_label(algorithm: str, config: dict[str, Any] | None) -> str:
         parts.append(f"p={float(hyper['trigger_probability']):g}")
     if (config.get("scenario") or {}).get("observe_steps_since_event"):
         parts.append(OBSERVE_STEPS_MARKER)
+    if (config.get("scenario") or {}).get("stale_prediction") == "model":
+        parts.append(STALE_MODEL_MARKER)
     random_episodes = config.get("eval_random_episodes") or 0
     if random_episodes:
         parts.append(f"{RANDOM_EPISODES_MARKER_PREFIX}{random_episodes}")
+    evaluation = config.get("evaluation") or {}
+    validation, test = evaluation.get("validation_starts", 0), evaluation.get("test_starts", 0)
+    if validation or test:
+        parts.append(f"v{validation}t{test}")
+    if evaluation.get("action_selection", "auto") != "auto":
+        parts.append(str(evaluation["action_selection"]))
+    if config.get("reevaluation"):
+        parts.append(REEVALUATION_MARKER)
     return f"{algorithm}[{','.join(parts)}]" if parts else algorithm
 
 
@@ -393,7 +620,7 @@ def extended_runs(
 
     for rho_c in EXTENDED_RHO_C:
         add(_extended("always", rho_c, 0, {}, ("baseline", "rho-sweep")))
-        for period in TABLE_ONE_PERIODS:
+        for period in EXTENDED_PERIODS:
             add(
                 _extended("periodic", rho_c, 0, {"period_steps": period}, ("baseline", "rho-sweep"))
             )

@@ -5,7 +5,8 @@ over a pipe to the worker process, and ``should_stop`` turns true when the worke
 shutdown, lost lease). The child never opens a database connection.
 
 ``RunRecorder`` lives in the worker process: it collects one run's messages, applies the NaN guard
-(a record with a NaN or inf is never stored; it makes the run fail with a readable error) and
+(a record with a NaN or inf is never stored, nor a result whose summary, evaluation JSON or
+evaluated episodes hold one; it makes the run fail with a readable error) and
 writes them in batches with ``db.queue.write_batch``, fenced on the run's (run id, attempt): once
 the lease is lost, nothing more of that attempt reaches the database.
 """
@@ -15,7 +16,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import threading
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from multiprocessing.connection import Connection
 from typing import Any
 
@@ -23,7 +24,7 @@ import numpy as np
 from sqlalchemy import Engine
 
 from db.queue import HeartbeatResult, Lease, MetricBatch, write_batch
-from worker.sink import EpisodeRecord, EvaluationRecord
+from worker.sink import EpisodeRecord, EvaluatedEpisodeRecord, EvaluationRecord
 
 # Message tags, child -> worker.
 EPISODE = "episode"
@@ -73,19 +74,54 @@ class PipeSink:
         return self._stop_requested.is_set()
 
     def send_result(
-        self, summary: Mapping[str, float], artifacts: Mapping[str, str], stopped_early: bool
+        self,
+        summary: Mapping[str, float],
+        artifacts: Mapping[str, str],
+        stopped_early: bool,
+        evaluation: Mapping[str, Any] | None = None,
+        evaluation_episodes: Sequence[EvaluatedEpisodeRecord | Mapping[str, Any]] = (),
     ) -> None:
+        """The run's result: summary, checkpoint files, the final evaluation and its episodes.
+
+        ``evaluation`` (``RunResult.evaluation``) travels as plain JSON data, each episode as the
+        dict of its ``EvaluatedEpisodeRecord`` fields.
+        """
         self._send(
             (
                 RESULT,
                 {k: float(v) for k, v in summary.items()},
                 dict(artifacts),
                 bool(stopped_early),
+                plain_json(evaluation) if evaluation else None,
+                [plain_json(_episode_fields(episode)) for episode in evaluation_episodes],
             )
         )
 
     def send_error(self, message: str) -> None:
         self._send((ERROR, message))
+
+
+def _episode_fields(episode: EvaluatedEpisodeRecord | Mapping[str, Any]) -> dict[str, Any]:
+    if isinstance(episode, EvaluatedEpisodeRecord):
+        return dataclasses.asdict(episode)
+    return dict(episode)
+
+
+def plain_json(value: Any) -> Any:
+    """``value`` with numpy scalars and arrays made Python numbers and lists, tuples lists."""
+    if isinstance(value, Mapping):
+        return {str(key): plain_json(item) for key, item in value.items()}
+    if isinstance(value, list | tuple):
+        return [plain_json(item) for item in value]
+    if isinstance(value, np.ndarray):
+        return plain_json(value.tolist())
+    if isinstance(value, np.bool_):
+        return bool(value)
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, np.floating):
+        return float(value)
+    return value
 
 
 def first_non_finite(values: Mapping[str, Any]) -> str | None:
@@ -96,11 +132,30 @@ def first_non_finite(values: Mapping[str, Any]) -> str | None:
     return None
 
 
+def first_non_finite_path(value: Any, path: str = "") -> str | None:
+    """The dotted path of the first NaN or inf anywhere in nested JSON data, else None."""
+    if isinstance(value, float | np.floating):
+        return None if math.isfinite(float(value)) else path
+    if isinstance(value, Mapping):
+        items: Any = value.items()
+    elif isinstance(value, list | tuple):
+        items = enumerate(value)
+    else:
+        return None
+    for key, item in items:
+        found = first_non_finite_path(item, f"{path}.{key}" if path else str(key))
+        if found is not None:
+            return found
+    return None
+
+
 @dataclasses.dataclass
 class RunResultMessage:
     summary: dict[str, float]
     artifacts: dict[str, str]
     stopped_early: bool
+    evaluation: dict[str, Any] | None = None  # RunResult.evaluation; None when it had none
+    evaluation_episodes: list[dict[str, Any]] = dataclasses.field(default_factory=list)
 
 
 class RunRecorder:
@@ -151,16 +206,38 @@ class RunRecorder:
         elif tag == LOG:
             self.pending.log_lines.append(str(message[1]))
         elif tag == RESULT:
-            summary = dict(message[1])
-            bad = first_non_finite(summary)
-            if bad is not None:
-                self.failure = f"NaN guard: summary {bad} is {summary[bad]}"
-            else:
-                self.result = RunResultMessage(summary, dict(message[2]), bool(message[3]))
+            self._take_result(message)
         elif tag == ERROR:
             self.child_error = str(message[1])
         else:
             self.failure = f"unexpected message from the run process: {tag!r}"
+
+    def _take_result(self, message: tuple[Any, ...]) -> None:
+        summary = dict(message[1])
+        evaluation = message[4] if len(message) > 4 and message[4] else None
+        episodes = [dict(e) for e in message[5]] if len(message) > 5 else []
+        bad = first_non_finite(summary)
+        if bad is not None:
+            self.failure = f"NaN guard: summary {bad} is {summary[bad]}"
+            return
+        if evaluation is not None:
+            where = first_non_finite_path(evaluation)
+            if where is not None:
+                self.failure = f"NaN guard: evaluation {where} is not finite"
+                return
+        for episode in episodes:
+            bad = first_non_finite(episode)
+            if bad is not None:
+                name = f"{episode.get('model')}/{episode.get('set')}/{episode.get('index')}"
+                self.failure = f"NaN guard: evaluated episode {name}: {bad} is {episode[bad]}"
+                return
+        self.result = RunResultMessage(
+            summary,
+            dict(message[2]),
+            bool(message[3]),
+            dict(evaluation) if evaluation is not None else None,
+            episodes,
+        )
 
     def _guard(self, where: str, record: Mapping[str, Any]) -> None:
         bad = first_non_finite(record)

@@ -3,7 +3,7 @@
 Light on purpose (pydantic only): the REST API imports this to validate submitted runs and to
 generate the browser's form (``/api/algorithms``), and must not pull torch or casadi.
 
-Defaults follow the paper (Section V-A) and ``shared/reference/seed-facts.md``. Every field has
+Defaults follow the paper (Section V-A) and ``docs/paper.md``. Every field has
 bounds and a description so the form can be generated from the JSON schema.
 """
 
@@ -207,6 +207,9 @@ class AlgorithmSpec(BaseModel):
     learned: bool
     hyperparameters: type[Hyperparameters]
     default_total_steps: int
+    # The learned policy is a distribution over actions (PPO, discrete SAC): evaluation samples
+    # from it under ``evaluation.action_selection = "auto"``, as the paper's authors did.
+    stochastic_policy: bool = False
 
 
 PAPER_OFF_POLICY_STEPS = 50_000  # about 500 episodes of 100 steps (paper Section V-A)
@@ -284,6 +287,7 @@ ALGORITHMS: dict[str, AlgorithmSpec] = {
             learned=True,
             hyperparameters=PPOHyperparameters,
             default_total_steps=PAPER_ON_POLICY_STEPS,
+            stochastic_policy=True,
         ),
         AlgorithmSpec(
             name="ppo_lstm",
@@ -291,6 +295,7 @@ ALGORITHMS: dict[str, AlgorithmSpec] = {
             learned=True,
             hyperparameters=RecurrentPPOHyperparameters,
             default_total_steps=PAPER_ON_POLICY_STEPS,
+            stochastic_policy=True,
         ),
         AlgorithmSpec(
             name="sac",
@@ -298,12 +303,16 @@ ALGORITHMS: dict[str, AlgorithmSpec] = {
             learned=True,
             hyperparameters=SACHyperparameters,
             default_total_steps=PAPER_OFF_POLICY_STEPS,
+            stochastic_policy=True,
         ),
     ]
 }
 
 ALGORITHM_NAMES: tuple[str, ...] = tuple(ALGORITHMS)
 BASELINE_ALGORITHMS: tuple[str, ...] = tuple(n for n, s in ALGORITHMS.items() if not s.learned)
+STOCHASTIC_POLICY_ALGORITHMS: tuple[str, ...] = tuple(
+    n for n, s in ALGORITHMS.items() if s.stochastic_policy
+)
 
 
 def validate_hyperparameters(algorithm: str, values: dict[str, Any]) -> Hyperparameters:

@@ -29,6 +29,7 @@ from db.models import Run
 from db.settings import get_settings
 from db.sweeps import PlannedCell, SweepPlan, ensure_sweep, sweep_status
 from worker.config import (
+    DEFAULT_GRID_SEEDS,
     EXTENDED_DEFAULT_LEARNERS,
     GRID_NAMES,
     grid_runs,
@@ -65,7 +66,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         f"(default {','.join(EXTENDED_DEFAULT_LEARNERS)}; ignored by --grid table1).",
     )
     parser.add_argument(
-        "--seeds", type=int, default=3, help="Seeds per learner and rho_c (default 3)."
+        "--seeds",
+        type=int,
+        default=DEFAULT_GRID_SEEDS,
+        help=f"Seeds per learner and rho_c (default {DEFAULT_GRID_SEEDS}).",
     )
     parser.add_argument(
         "--budget",

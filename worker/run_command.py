@@ -1,9 +1,17 @@
 """``empc run``: train/evaluate one configuration headless and print its metrics.
 
+The config comes from ``--config FILE`` (a RunConfig JSON, the body of ``POST /api/runs``; ``-``
+reads stdin) or from ``--algorithm`` and the other options; options given beside ``--config``
+override it, and repeatable ``--set dotted.key=value`` items are applied last (the value is read
+as JSON where it parses, else as a string). Everything is validated by RunConfig; a bad key or
+value is reported naming the field.
+
 Prints a table of the final evaluation, or with ``--json`` one JSON object on the last line of
-stdout with the keys ``return``, ``cost``, ``A_f``, ``E_mpc``, ``mpc_solves``, ``mpc_time_s``
-(and ``wall_time_s``; ``cost_std``, ``A_f_std``, ``E_mpc_std``: the spread over the final
-evaluation's episodes). Progress goes to stderr.
+stdout with the summary keys (``return``, ``cost``, ``A_f``, ``E_mpc``, ``mpc_solves``,
+``mpc_time_s``, ``wall_time_s``, the spreads ``cost_std``, ``A_f_std``, ``E_mpc_std``, the
+outcome counts ``outcome_ok``, ``outcome_off_path``, ``outcome_left_band`` and, where they apply,
+``validation_cost`` and ``best_*``), ``action_selection`` (the resolved greedy or sample) and
+``evaluation`` (per model and set aggregates). Progress goes to stderr.
 """
 
 from __future__ import annotations
@@ -16,26 +24,35 @@ from typing import Any
 
 from pydantic import ValidationError
 
-from worker.config import RunConfig
-from worker.hyperparams import ALGORITHM_NAMES
-
-TABLE_KEYS: tuple[str, ...] = (
-    "return",
-    "cost",
-    "A_f",
-    "E_mpc",
-    "mpc_solves",
-    "mpc_time_s",
-    "wall_time_s",
-    "cost_std",
-    "A_f_std",
-    "E_mpc_std",
+from worker.config import (
+    RunConfig,
+    apply_overrides,
+    parse_override,
+    validation_error_location,
 )
+from worker.hyperparams import ALGORITHM_NAMES
+from worker.sink import SUMMARY_KEYS
+
+TABLE_KEYS: tuple[str, ...] = SUMMARY_KEYS
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
-        "--algorithm", required=True, choices=ALGORITHM_NAMES, help="Trigger policy."
+        "--config",
+        default=None,
+        metavar="FILE",
+        help="RunConfig JSON (the body of POST /api/runs); '-' reads standard input.",
+    )
+    parser.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="Override a config field by dotted key, e.g. evaluation.test_starts=50 (repeatable).",
+    )
+    parser.add_argument(
+        "--algorithm", default=None, choices=ALGORITHM_NAMES, help="Trigger policy."
     )
     parser.add_argument("--rho-c", type=float, default=None, help="Trigger cost rho_c (eq. 13).")
     parser.add_argument("--seed", type=int, default=None, help="Seed of everything random.")
@@ -60,9 +77,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="Print one JSON object (last line).")
 
 
+def _read_config_file(path: str) -> dict[str, Any]:
+    try:
+        text = sys.stdin.read() if path == "-" else open(path, encoding="utf-8").read()  # noqa: SIM115
+    except OSError as error:
+        raise ValueError(f"config: cannot read {path} ({error.strerror})") from None
+    try:
+        values = json.loads(text)
+    except json.JSONDecodeError as error:
+        raise ValueError(f"config: not valid JSON ({error.msg})") from None
+    if not isinstance(values, dict):
+        raise ValueError("config: must be a JSON object")
+    return values
+
+
 def build_config(args: argparse.Namespace) -> RunConfig:
     """The ``RunConfig`` of the command line (raises ``ValueError`` naming the bad field)."""
-    values: dict[str, Any] = {"algorithm": args.algorithm}
+    values: dict[str, Any] = _read_config_file(args.config) if args.config else {}
+    if args.algorithm is not None:
+        values["algorithm"] = args.algorithm
+    if "algorithm" not in values:
+        raise ValueError("algorithm: give --algorithm or a --config with an algorithm")
     optional = {
         "rho_c": args.rho_c,
         "seed": args.seed,
@@ -76,18 +111,19 @@ def build_config(args: argparse.Namespace) -> RunConfig:
     if args.observe_steps_since_event:
         scenario["observe_steps_since_event"] = True
     if scenario:
-        values["scenario"] = scenario
+        values["scenario"] = {**(values.get("scenario") or {}), **scenario}
     if args.hyperparameters:
         try:
             values["hyperparameters"] = json.loads(args.hyperparameters)
         except json.JSONDecodeError as error:
             raise ValueError(f"hyperparameters: not valid JSON ({error.msg})") from None
+    overrides = dict(parse_override(item) for item in args.overrides)
+    values = apply_overrides(values, overrides)
     try:
         return RunConfig.model_validate(values)
     except ValidationError as error:
-        first = error.errors()[0]
-        where = ".".join(str(part) for part in first["loc"]) or "config"
-        raise ValueError(f"{where}: {first['msg']}") from None
+        where, message = validation_error_location(error)
+        raise ValueError(f"{where}: {message}") from None
 
 
 def format_table(summary: dict[str, float], config: RunConfig) -> str:
@@ -115,7 +151,11 @@ def main(args: argparse.Namespace) -> int:
         print("empc run: the run produced non-finite metrics", file=sys.stderr)
         return 1
     if args.json:
-        print(json.dumps({key: summary[key] for key in TABLE_KEYS if key in summary}))
+        output: dict[str, Any] = {key: summary[key] for key in TABLE_KEYS if key in summary}
+        output["action_selection"] = result.evaluation.get("action_selection")
+        output["evaluation"] = result.evaluation
+        print(json.dumps(output))
     else:
         print(format_table(summary, config))
+        print(f"  action_selection  {result.evaluation.get('action_selection')}")
     return 1 if result.stopped_early else 0

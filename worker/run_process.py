@@ -64,7 +64,13 @@ def run_child(
         train = resolve_run_function(run_function)
         Path(output_dir).mkdir(parents=True, exist_ok=True)
         result = train(run_config, sink, output_dir=Path(output_dir))
-        sink.send_result(result.summary, result.artifacts, result.stopped_early)
+        sink.send_result(
+            result.summary,
+            result.artifacts,
+            result.stopped_early,
+            result.evaluation,
+            result.evaluation_episodes,
+        )
     except BaseException as error:  # report everything, including SystemExit from a library
         frames = traceback.format_exception(error)
         message = f"{type(error).__name__}: {error}\n\n" + "".join(frames)[-8000:]

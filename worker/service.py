@@ -15,6 +15,11 @@ process itself does all database work, in one single-threaded loop:
   readable error, and the worker goes on with the next run;
 - SIGTERM / SIGINT: stop claiming, ask running runs to stop, let them finish for
   ``worker_shutdown_grace_s``, then kill the rest and requeue them (a second signal: at once).
+
+A re-evaluation (``config.reevaluation``) names the checkpoints it scores relative to the data
+directory; the worker hands the run's process a config with them resolved, and fails the run
+without starting it when one is missing. ``run_ids`` restricts a worker to given runs (``empc
+evaluate`` runs one re-evaluation in-process that way).
 """
 
 from __future__ import annotations
@@ -33,6 +38,7 @@ import subprocess
 import sys
 import time
 import uuid
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from importlib import metadata
 from multiprocessing.connection import Connection
@@ -163,6 +169,39 @@ def artifact_rows(paths: dict[str, str], data_dir: Path) -> tuple[list[dict[str,
     return rows, notes
 
 
+class MissingCheckpoint(Exception):
+    """A re-evaluation names a checkpoint file that is not (or no longer) in the data directory."""
+
+
+def resolve_checkpoints(config: dict[str, Any], data_dir: Path) -> dict[str, Any]:
+    """``config`` for the run's process: a re-evaluation's checkpoint paths made absolute.
+
+    ``config["reevaluation"]["checkpoints"]`` maps kind -> path relative to ``data_dir`` (as the
+    artifact rows store them); the stored config keeps those. Other configs come back as they
+    are. Raises ``MissingCheckpoint`` naming the kind and path when a file is missing or lies
+    outside the data directory.
+    """
+    source = config.get("reevaluation")
+    if not source:
+        return config
+    root = data_dir.resolve()
+    resolved: dict[str, str] = {}
+    for kind, stored in dict(source.get("checkpoints") or {}).items():
+        path = (root / str(stored)).resolve()
+        where = (
+            f"re-evaluation of run {source.get('source_run_id')}: checkpoint {kind!r} ({stored})"
+        )
+        if root not in path.parents:
+            raise MissingCheckpoint(f"{where} lies outside the data directory {root}")
+        if not path.is_file():
+            raise MissingCheckpoint(
+                f"{where} is missing from the data directory {root} (deleted with its run, or "
+                "the worker does not share the data directory the API wrote it to)"
+            )
+        resolved[kind] = str(path)
+    return {**config, "reevaluation": {**source, "checkpoints": resolved}}
+
+
 # --- the worker ------------------------------------------------------------------------------
 
 
@@ -194,7 +233,11 @@ class Worker:
         worker_id: str | None = None,
         run_function: str = DEFAULT_RUN_FUNCTION,
         exit_when_idle: bool = False,
+        run_ids: Iterable[int] | None = None,
     ) -> None:
+        """``run_ids``: claim only these runs (each once, oldest first); an id that is not
+        queued when the worker tries it is dropped. With ``exit_when_idle`` the worker then
+        exits once none of them is left to claim and its runs have finished."""
         if concurrency < 1:
             raise ValueError("--concurrency: must be >= 1")
         self.engine = engine
@@ -216,6 +259,8 @@ class Worker:
         self._next_sweep_at = 0.0
         self._queue_empty = False
         self.runs_finished = 0
+        self.run_ids: frozenset[int] | None = None if run_ids is None else frozenset(run_ids)
+        self._unclaimed: set[int] = set(self.run_ids or ())
 
     # --- signals --------------------------------------------------------------------------
 
@@ -328,12 +373,7 @@ class Worker:
     def _claim_if_free(self) -> None:
         while len(self.slots) < self.concurrency and time.monotonic() >= self._next_claim_at:
             try:
-                lease = claim(
-                    self.engine,
-                    self.worker_id,
-                    lease_s=self.settings.worker_lease_s,
-                    environment=self.environment,
-                )
+                lease = self._claim_one()
             except SQLAlchemyError as error:
                 log.error("claim failed: %s", error)
                 self._next_claim_at = time.monotonic() + DB_RETRY_DELAY_S
@@ -345,14 +385,45 @@ class Worker:
             self._queue_empty = False
             self._start(lease, claimed_at=time.monotonic())
 
+    def _claim_one(self) -> Lease | None:
+        """The next run: the oldest queued one, or with ``run_ids`` the oldest of those left."""
+        if self.run_ids is None:
+            return claim(
+                self.engine,
+                self.worker_id,
+                lease_s=self.settings.worker_lease_s,
+                environment=self.environment,
+            )
+        for run_id in sorted(self._unclaimed):
+            lease = claim(
+                self.engine,
+                self.worker_id,
+                lease_s=self.settings.worker_lease_s,
+                environment=self.environment,
+                run_id=run_id,
+            )
+            self._unclaimed.discard(run_id)
+            if lease is not None:
+                return lease
+            log.warning("run %d: not queued (taken, finished or deleted); skipped", run_id)
+        return None
+
     def _start(self, lease: Lease, claimed_at: float) -> None:
         output_dir = (
             self.settings.artifacts_dir / f"run-{lease.run_id}" / f"attempt-{lease.attempt}"
         )
+        try:
+            config = resolve_checkpoints(lease.config, self.settings.data_dir)
+        except MissingCheckpoint as error:
+            log.error("run %d: %s", lease.run_id, error)
+            with contextlib.suppress(LeaseLost, SQLAlchemyError):  # else its lease expires
+                fail(self.engine, lease, str(error))
+            self.runs_finished += 1
+            return
         parent_end, child_end = self.context.Pipe(duplex=True)
         process = self.context.Process(
             target=run_child,
-            args=(child_end, lease.config, str(output_dir.resolve()), self.run_function),
+            args=(child_end, config, str(output_dir.resolve()), self.run_function),
             name=f"empc-run-{lease.run_id}-{lease.attempt}",
         )
         recorder = RunRecorder(self.engine, lease, self.settings.worker_lease_s)
@@ -510,15 +581,17 @@ class Worker:
         if recorder.failure is not None:
             return self._fail(lease, recorder.failure, None if recorder.discard_records else batch)
         if slot.stop_reason == "cancel":
-            summary = recorder.result.summary if recorder.result else None
+            stopped = recorder.result
             try:
                 finish(
                     self.engine,
                     lease,
                     RunStatus.CANCELLED,
-                    summary=summary,
+                    summary=stopped.summary if stopped else None,
                     batch=batch,
                     stopped_early=True,
+                    evaluation=stopped.evaluation if stopped else None,
+                    evaluation_episodes=stopped.evaluation_episodes if stopped else (),
                 )
             except NonFiniteMetric:
                 finish(self.engine, lease, RunStatus.CANCELLED, stopped_early=True)
@@ -539,6 +612,8 @@ class Worker:
                     artifacts=artifacts,
                     batch=batch,
                     stopped_early=result.stopped_early,
+                    evaluation=result.evaluation,
+                    evaluation_episodes=result.evaluation_episodes,
                 )
             except NonFiniteMetric as error:
                 return self._fail(lease, f"NaN guard: {error}", None)
@@ -604,6 +679,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="Exit once the queue is empty and no run is left.",
     )
+    parser.add_argument(
+        "--run-id",
+        type=int,
+        action="append",
+        dest="run_ids",
+        default=None,
+        metavar="ID",
+        help="Claim only this run (repeatable); one that is not queued is skipped.",
+    )
 
 
 def main(args: argparse.Namespace) -> int:
@@ -636,6 +720,7 @@ def main(args: argparse.Namespace) -> int:
             worker_id=args.worker_id,
             run_function=run_function,
             exit_when_idle=args.exit_when_idle,
+            run_ids=getattr(args, "run_ids", None),
         )
         worker.install_signal_handlers()
         return worker.run()

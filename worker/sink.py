@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -29,9 +29,12 @@ TRACE_FIELDS: tuple[str, ...] = (
     "steps_since_event",  # steps since the last successful trigger, after this step
 )
 
-# A run's summary: means over the episodes of its final evaluation (1 deterministic episode
-# plus config.eval_random_episodes from randomised initial states), the spread of the Table I
-# metrics over those episodes (population std, 0 for a single episode), and its wall time.
+# A run's summary: means over the scored episodes of its final evaluation (the test starts when
+# config.evaluation.test_starts > 0, else the x0 episodes plus config.eval_random_episodes
+# randomised ones), the spread of the Table I metrics over those episodes (population std, 0 for
+# a single episode), the outcome counts over them, and its wall time. Optional keys (absent when
+# they do not apply): validation_cost (the final model's mean cost on the validation starts) and
+# best_* (the checkpoint selected on validation starts, scored on the same episodes).
 SUMMARY_KEYS: tuple[str, ...] = (
     "return",
     "cost",
@@ -43,7 +46,49 @@ SUMMARY_KEYS: tuple[str, ...] = (
     "cost_std",
     "A_f_std",
     "E_mpc_std",
+    "outcome_ok",
+    "outcome_off_path",
+    "outcome_left_band",
+    "validation_cost",
+    "best_cost",
+    "best_A_f",
+    "best_E_mpc",
 )
+OPTIONAL_SUMMARY_KEYS: frozenset[str] = frozenset(
+    {"validation_cost", "best_cost", "best_A_f", "best_E_mpc"}
+)
+REQUIRED_SUMMARY_KEYS: tuple[str, ...] = tuple(
+    key for key in SUMMARY_KEYS if key not in OPTIONAL_SUMMARY_KEYS
+)
+
+# Per-episode outcome of an evaluation episode.
+OUTCOME_OK = "ok"
+OUTCOME_OFF_PATH = "off_path"  # stayed inside the band but E_mpc > OFF_PATH_E_MPC
+OUTCOME_LEFT_BAND = "left_band"  # terminated: squared tracking error beyond the band
+OUTCOMES: tuple[str, ...] = (OUTCOME_OK, OUTCOME_OFF_PATH, OUTCOME_LEFT_BAND)
+# An episode whose closed-loop cost exceeds this is off the path: about 17 times the E_mpc of
+# always-triggering from x0 (0.058), i.e. metres of lateral error, not a trigger-cost trade-off.
+OFF_PATH_E_MPC = 1.0
+
+# Evaluation sets of a final evaluation (worker.config.EvaluationConfig).
+SET_X0 = "x0"  # the paper's initial state (config.eval_episodes episodes)
+SET_RANDOM = "random"  # config.eval_random_episodes randomised starts seeded by the run's seed
+SET_VALIDATION = "validation"
+SET_TEST = "test"
+EVALUATION_SETS: tuple[str, ...] = (SET_X0, SET_RANDOM, SET_VALIDATION, SET_TEST)
+# Models of a learned run's final evaluation: the final weights, and the checkpoint selected on
+# validation starts during training (only when config.evaluation.validation_starts > 0).
+MODEL_FINAL = "final"
+MODEL_BEST = "best"
+
+
+def episode_outcome(terminated: bool, E_mpc: float) -> str:
+    """``left_band`` when the episode ended early, ``off_path`` when E_mpc > 1, else ``ok``."""
+    if terminated:
+        return OUTCOME_LEFT_BAND
+    return OUTCOME_OFF_PATH if E_mpc > OFF_PATH_E_MPC else OUTCOME_OK
+
+
 # summary key of a spread -> the per-episode attribute it is taken over
 SPREAD_KEYS: dict[str, str] = {"cost_std": "cost", "A_f_std": "A_f", "E_mpc_std": "E_mpc"}
 
@@ -63,16 +108,18 @@ class EvaluatedEpisode(Protocol):
     def mpc_solves(self) -> int: ...
     @property
     def mpc_time_s(self) -> float: ...
+    @property
+    def outcome(self) -> str: ...
 
 
 def summarize_episodes(episodes: Sequence[EvaluatedEpisode]) -> dict[str, float]:
-    """Every summary key but ``wall_time_s`` from the final evaluation's episodes.
+    """The required summary keys but ``wall_time_s`` from the scored episodes.
 
     No episodes (a run stopped before its first) gives zeros, so a stopped run still has a
     complete, finite summary.
     """
     if not episodes:
-        return {key: 0.0 for key in SUMMARY_KEYS if key != "wall_time_s"}
+        return {key: 0.0 for key in REQUIRED_SUMMARY_KEYS if key != "wall_time_s"}
     summary = {
         "return": float(np.mean([e.return_ for e in episodes])),
         "cost": float(np.mean([e.cost for e in episodes])),
@@ -83,7 +130,31 @@ def summarize_episodes(episodes: Sequence[EvaluatedEpisode]) -> dict[str, float]
     }
     for key, attribute in SPREAD_KEYS.items():
         summary[key] = float(np.std([getattr(e, attribute) for e in episodes]))
+    for outcome in OUTCOMES:
+        summary[f"outcome_{outcome}"] = float(sum(e.outcome == outcome for e in episodes))
     return summary
+
+
+@dataclass(frozen=True)
+class EvaluatedEpisodeRecord:
+    """One episode of a final evaluation (or of a re-evaluation), without its trace.
+
+    ``(model, set, index)`` identifies it within a run: ``index`` is the start's position in
+    its set, so test episode 7 of two runs with the same ``evaluation.starts_seed`` started from
+    the same state (paired comparisons).
+    """
+
+    model: str  # MODEL_FINAL or MODEL_BEST
+    set: str  # one of EVALUATION_SETS
+    index: int
+    return_: float
+    cost: float
+    A_f: float
+    E_mpc: float
+    mpc_solves: int
+    mpc_time_s: float
+    length: int
+    outcome: str  # one of OUTCOMES
 
 
 @dataclass(frozen=True)
@@ -111,15 +182,27 @@ class EvaluationRecord:
     mpc_solves: int
     mpc_time_s: float
     trace: dict[str, np.ndarray] | None = None  # keys TRACE_FIELDS
+    # Mean cost over the validation starts at this point of training (checkpoint selection);
+    # None when the run has no validation starts.
+    validation_cost: float | None = None
 
 
 @dataclass
 class RunResult:
-    """What ``train`` returns: the final evaluation as summary plus saved files."""
+    """What ``train`` returns: the final evaluation as summary plus saved files.
 
-    summary: dict[str, float]  # keys SUMMARY_KEYS
+    ``evaluation`` is JSON data describing the final evaluation: ``action_selection`` (the
+    resolved "greedy" or "sample"), ``stale_prediction``, ``summary_set`` (the set the summary
+    is taken over) and ``models``: model -> set -> aggregate (``n``, ``cost``, ``cost_std``,
+    ``cost_median``, ``cost_q25``, ``cost_q75``, ``A_f``, ``E_mpc``, ``outcome_ok``,
+    ``outcome_off_path``, ``outcome_left_band``); ``evaluation_episodes`` every episode of it.
+    """
+
+    summary: dict[str, float]  # keys SUMMARY_KEYS (optional ones may be absent)
     artifacts: dict[str, str] = field(default_factory=dict)  # kind ("final", "best") -> file path
     stopped_early: bool = False
+    evaluation: dict[str, Any] = field(default_factory=dict)
+    evaluation_episodes: list[EvaluatedEpisodeRecord] = field(default_factory=list)
 
 
 @runtime_checkable

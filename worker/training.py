@@ -1,28 +1,42 @@
 """Train and evaluate one ``RunConfig``, reporting through a ``TrainingSink``.
 
 Baselines (``always``, ``periodic``, ``threshold``, ``random``) have nothing to train: their run is
-``config.eval_episodes`` deterministic evaluation episodes plus ``eval_random_episodes`` from
-randomised initial states, each reported as an episode and an evaluation. Learned algorithms are
-delegated to ``worker.agents``. Nothing here knows about databases.
+the final evaluation (``config.eval_episodes`` x0 episodes, ``eval_random_episodes`` randomised
+ones, then the validation and test starts of ``config.evaluation``), each episode reported as an
+episode and an evaluation. Learned algorithms are delegated to ``worker.agents``; a re-evaluation
+(``config.reevaluation``) evaluates stored checkpoints. Nothing here knows about databases.
 """
 
 from __future__ import annotations
 
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from worker.config import RANDOM_EVALUATION_SEED_OFFSET, RunConfig
+from worker.config import RunConfig
 from worker.sink import (
+    MODEL_FINAL,
+    SET_RANDOM,
+    SET_X0,
     EpisodeRecord,
     EvaluationRecord,
     RunResult,
     TrainingSink,
-    summarize_episodes,
 )
+
+if TYPE_CHECKING:
+    from worker.empc.evaluation import EpisodeEvaluation
+
+# Sets whose episodes keep their per-step trace (the validation and test starts keep metrics).
+TRACED_SETS = frozenset({SET_X0, SET_RANDOM})
 
 
 def train(config: RunConfig, sink: TrainingSink, *, output_dir: Path | None = None) -> RunResult:
     """Run ``config`` to completion (or until ``sink.should_stop()``) and return its summary."""
+    if config.reevaluation is not None:
+        from worker.agents.learning import reevaluate
+
+        return reevaluate(config, sink)
     if config.is_learned:
         from worker.agents.learning import train_learned
 
@@ -31,55 +45,71 @@ def train(config: RunConfig, sink: TrainingSink, *, output_dir: Path | None = No
 
 
 def evaluate_baseline(config: RunConfig, sink: TrainingSink) -> RunResult:
-    """Evaluate a baseline: deterministic episodes, then randomised-start ones.
+    """Evaluate a baseline on every set of its final evaluation (x0, randomised, validation, test).
 
     Each episode is reported as an episode and as an evaluation (index = position in that
-    order); the summary is the mean over all of them, as for learned runs.
+    order; traces for the x0 and randomised episodes only, to keep the store small); the
+    summary is taken over the scored sets, as for learned runs, and ``validation_cost`` is what
+    a calibration picks the baseline's setting by.
     """
-    from worker.empc.evaluation import evaluate
+    from worker.empc.env import EventTriggeredMPCEnv
+    from worker.empc.evaluation import FinalEvaluation, evaluated_sets, iterate_set, set_size
     from worker.empc.triggers import make_baseline_policy
 
     started = time.perf_counter()
     policy = make_baseline_policy(config)
-    plan = [(config.seed + i, False) for i in range(config.eval_episodes)] + [
-        (config.seed + RANDOM_EVALUATION_SEED_OFFSET + i, True)
-        for i in range(config.eval_random_episodes)
-    ]
-    finals = []
-    env_step = 0
+    env = EventTriggeredMPCEnv(config)
+    sets = evaluated_sets(config)
+    total = sum(set_size(config, name) for name in sets)
+    by_set: dict[str, list[EpisodeEvaluation]] = {}
+    episode = env_step = 0
     stopped = False
-    for episode, (seed, randomized) in enumerate(plan):
-        if sink.should_stop():
-            stopped = True
+    for name in sets:
+        for one in iterate_set(policy, config, name, env):
+            by_set.setdefault(name, []).append(one)
+            env_step += one.length
+            _report_baseline_episode(sink, one, episode, env_step, with_trace=name in TRACED_SETS)
+            episode += 1
+            sink.progress(episode / total)
+            if sink.should_stop():
+                stopped = episode < total
+                break
+        if stopped:
             break
-        result = evaluate(policy, config, episodes=1, seed=seed, randomize_initial_state=randomized)
-        one = result.episodes[0]
-        env_step += one.length
-        sink.episode_finished(
-            EpisodeRecord(
-                episode=episode,
-                env_step=env_step,
-                train_return=one.return_,
-                A_f=one.A_f,
-                E_mpc=one.E_mpc,
-                length=one.length,
-            )
-        )
-        sink.evaluation_finished(
-            EvaluationRecord(
-                episode=episode,
-                env_step=env_step,
-                eval_return=one.return_,
-                cost=one.cost,
-                A_f=one.A_f,
-                E_mpc=one.E_mpc,
-                mpc_solves=one.mpc_solves,
-                mpc_time_s=one.mpc_time_s,
-                trace=one.trace,
-            )
-        )
-        finals.append(one)
-        sink.progress((episode + 1) / len(plan))
-    summary = summarize_episodes(finals)
+    evaluation = FinalEvaluation(config, {MODEL_FINAL: by_set})
+    summary = evaluation.summary()
     summary["wall_time_s"] = time.perf_counter() - started
-    return RunResult(summary=summary, stopped_early=stopped)
+    return RunResult(
+        summary=summary,
+        stopped_early=stopped,
+        evaluation=evaluation.description(),
+        evaluation_episodes=evaluation.records(),
+    )
+
+
+def _report_baseline_episode(
+    sink: TrainingSink, one: EpisodeEvaluation, episode: int, env_step: int, *, with_trace: bool
+) -> None:
+    sink.episode_finished(
+        EpisodeRecord(
+            episode=episode,
+            env_step=env_step,
+            train_return=one.return_,
+            A_f=one.A_f,
+            E_mpc=one.E_mpc,
+            length=one.length,
+        )
+    )
+    sink.evaluation_finished(
+        EvaluationRecord(
+            episode=episode,
+            env_step=env_step,
+            eval_return=one.return_,
+            cost=one.cost,
+            A_f=one.A_f,
+            E_mpc=one.E_mpc,
+            mpc_solves=one.mpc_solves,
+            mpc_time_s=one.mpc_time_s,
+            trace=one.trace if with_trace else None,
+        )
+    )

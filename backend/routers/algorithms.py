@@ -13,8 +13,9 @@ from worker.hyperparams import ALGORITHMS
 
 router = APIRouter(tags=["algorithms"])
 
-# Fields of RunConfig the form takes from elsewhere (the algorithm list, its hyperparameters).
-RUN_CONFIG_FORM_EXCLUDES = frozenset({"algorithm", "hyperparameters"})
+# Fields of RunConfig the form takes from elsewhere (the algorithm list, its hyperparameters),
+# and ``reevaluation``, which only POST /api/runs/{id}/evaluations sets.
+RUN_CONFIG_FORM_EXCLUDES = frozenset({"algorithm", "hyperparameters", "reevaluation"})
 
 
 @lru_cache(maxsize=1)

@@ -20,6 +20,7 @@ from db.engine import read_session
 from db.models import Run, RunStatus, Sweep
 from db.sweeps import PlannedCell, ensure_sweep
 from worker.config import (
+    DEFAULT_GRID_SEEDS,
     EXTENDED_DEFAULT_LEARNERS,
     grid_runs,
     reproduce_grid_description,
@@ -35,7 +36,7 @@ class ReproduceRequest(BaseModel):
     budget: Literal["paper", "short"] = Field(
         "paper", description="paper: the paper's training budgets; short: a smoke version."
     )
-    seeds: int = Field(3, ge=1, le=100, description="Seeds per learner and rho_c.")
+    seeds: int = Field(DEFAULT_GRID_SEEDS, ge=1, le=100, description="Seeds per learner and rho_c.")
     grid: Literal["table1", "extended"] = Field(
         "table1",
         description="table1: the paper's Table I; extended: the rho_c sweep with baselines, the "

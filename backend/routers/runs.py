@@ -87,13 +87,20 @@ def clone_run(run_id: RunId, engine: EngineDep, request: CloneRequest | None = N
     request = request or CloneRequest()
     source = _read_run(engine, run_id)
     config = cloned_config(source.config, request.overrides)
+    # A clone of a re-evaluation scores the same checkpoints: it points at the same trained run.
+    trained = config.reevaluation.source_run_id if config.reevaluation is not None else None
     try:
         run_id = queue.enqueue(
             engine,
             config.model_dump(mode="json"),
             name=request.name or default_run_name(config),
             tags=source.tags if request.tags is None else request.tags,
+            source_run_id=trained,
         )
+    except queue.RunNotFound:
+        raise HTTPException(
+            409, f"run {run_id} re-evaluated run {trained}, which no longer exists"
+        ) from None
     except ValueError as error:
         raise stored_value_error(error) from None
     return _read_run(engine, run_id)

@@ -72,7 +72,7 @@ export function parseFieldErrors(body) {
       ? item.field.split(".")
       : Array.isArray(item.loc) ? item.loc.filter((p) => p !== "body" && p !== "query") : [];
     // Model-level validators report "hyperparameters.x: message" at the model's own location.
-    const nested = /^((?:hyperparameters|scenario|mpc|base)(?:\.[\w]+)+):\s*(.*)$/s.exec(message);
+    const nested = /^((?:hyperparameters|scenario|mpc|base|evaluation)(?:\.[\w]+)+):\s*(.*)$/s.exec(message);
     if (nested) {
       const inner = nested[1].split(".");
       if (loc.length && loc[loc.length - 1] === inner[0]) loc = loc.slice(0, -1);

@@ -10,7 +10,10 @@ import pytest
 import torch as th
 
 from tests.agents.standin_env import StandInTriggerEnv
-from worker.agents.base import AgentContext, StepReport
+from worker.agents.base import Agent, AgentContext, StepReport
+from worker.agents.discrete_sac import DiscreteSAC
+from worker.agents.lstdq import LSTDQ
+from worker.agents.recurrent_ddqn import RecurrentDDQN
 from worker.agents.registry import (
     AGENTS,
     LearnedTriggerPolicy,
@@ -18,6 +21,7 @@ from worker.agents.registry import (
     checkpoint_suffix,
     load_agent,
 )
+from worker.agents.sb3_agents import DDQNAgent, SB3Agent
 from worker.hyperparams import ALGORITHMS, validate_hyperparameters
 
 EPISODE_STEPS = 20
@@ -152,3 +156,64 @@ def test_hook_returning_false_stops_training() -> None:
 
         agent.learn(TRAIN_STEPS, hook)
         assert len(seen) == EPISODE_STEPS, name
+
+
+def _learned_layers(agent: Agent) -> dict[str, list[np.ndarray]]:
+    """Copies of what ``learn()`` must train, layer by layer ("<network>.<layer>": its tensors).
+
+    Only what acts or is trained by a loss: the online Q-network (not the target copy), PPO's
+    whole actor-critic, SAC's actor, both critics and its temperature, and LSTD-Q's weights in
+    their three blocks (trigger, no trigger, per-action bias; ``lstdq_features``).
+    """
+    if isinstance(agent, LSTDQ):
+        size = (agent.weights.size - 2) // 2
+        weights = np.array(agent.weights, copy=True)
+        return {
+            "weights.trigger": [weights[:size]],
+            "weights.no_trigger": [weights[size : 2 * size]],
+            "weights.action_bias": [weights[2 * size :]],
+        }
+    extra: dict[str, th.Tensor] = {}
+    if isinstance(agent, DDQNAgent):  # and its prioritised subclass
+        networks: dict[str, th.nn.Module] = {"q_net": agent.model.q_net}  # type: ignore[attr-defined]
+    elif isinstance(agent, SB3Agent):  # PPO and recurrent PPO
+        networks = {"policy": agent.model.policy}
+    elif isinstance(agent, RecurrentDDQN):
+        networks = {"q_net": agent.q_net}
+    elif isinstance(agent, DiscreteSAC):
+        networks = {"actor": agent.actor, "critics": agent.critics}
+        extra = {"log_alpha": agent.log_alpha}
+    else:
+        raise TypeError(f"{type(agent).__name__}: which parameters does it learn?")
+    layers: dict[str, list[np.ndarray]] = {}
+    for network_name, network in networks.items():
+        for name, tensor in network.named_parameters():
+            layer = f"{network_name}.{name.rsplit('.', 1)[0]}" if "." in name else network_name
+            layers.setdefault(layer, []).append(tensor.detach().numpy().copy())
+    for name, value in extra.items():
+        layers[name] = [value.detach().numpy().copy()]
+    return layers
+
+
+@pytest.mark.parametrize("name", sorted(TINY_HYPERPARAMETERS))
+def test_learn_changes_every_learned_layer_and_keeps_it_finite(name: str) -> None:
+    th.manual_seed(0)
+    np.random.seed(0)
+    agent = build_agent(name, _context(name, seed=0))
+    before = _learned_layers(agent)
+    assert before, "nothing to learn"
+    agent.learn(TRAIN_STEPS, lambda report: True)
+    after = _learned_layers(agent)
+    assert after.keys() == before.keys()
+    unchanged = [
+        layer
+        for layer in before
+        if all(
+            np.array_equal(old, new) for old, new in zip(before[layer], after[layer], strict=True)
+        )
+    ]
+    assert not unchanged, f"{name}: learn() left these untouched: {unchanged}"
+    not_finite = [
+        layer for layer, tensors in after.items() if not all(np.isfinite(t).all() for t in tensors)
+    ]
+    assert not not_finite, f"{name}: non-finite parameters after learn(): {not_finite}"

@@ -7,6 +7,7 @@ from typing import Any
 import numpy as np
 import pytest
 import torch as th
+from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.logger import configure
 
 from tests.agents.standin_env import StandInTriggerEnv
@@ -43,7 +44,6 @@ def _set_constant_q(network: th.nn.Module, values: list[float]) -> None:
 @pytest.mark.parametrize("prioritized", [False, True])
 def test_train_uses_the_double_q_target(prioritized: bool) -> None:
     env = StandInTriggerEnv()
-    name = "ddqn_per" if prioritized else "ddqn"
     kwargs: dict[str, Any] = {}
     if prioritized:
         kwargs = {
@@ -80,7 +80,9 @@ def test_train_uses_the_double_q_target(prioritized: bool) -> None:
         assert buffer.tree.priorities(np.array([0]))[0] == pytest.approx(
             (0.9 + 1e-5) ** 0.6, rel=1e-5
         )
-    assert name in ("ddqn", "ddqn_per")
+    else:
+        assert type(model.replay_buffer) is ReplayBuffer  # the uniform path, no priorities
+    assert model._n_updates == 1  # exactly the one gradient step asked for
 
 
 def test_per_agent_builds_a_prioritized_buffer_with_configured_parameters() -> None:

@@ -15,8 +15,9 @@ import torch as th
 from tests.agents.test_agents_all_algorithms import TINY_HYPERPARAMETERS
 from worker.agents.learning import load_trained_policy
 from worker.config import RunConfig
-from worker.empc.evaluation import evaluate
-from worker.sink import SUMMARY_KEYS, TRACE_FIELDS, MemorySink
+from worker.empc.env import EventTriggeredMPCEnv
+from worker.empc.evaluation import evaluate, evaluate_set
+from worker.sink import REQUIRED_SUMMARY_KEYS, SET_VALIDATION, TRACE_FIELDS, MemorySink
 from worker.training import train
 
 TINY_SCENARIO = {"episode_duration_s": 2.0}  # 10 steps per episode
@@ -54,7 +55,7 @@ def test_trains_reports_and_checkpoints_reproduce_the_evaluation(
     sink = MemorySink()
     result = train(config, sink, output_dir=tmp_path)
 
-    assert set(result.summary) == set(SUMMARY_KEYS)
+    assert set(result.summary) == set(REQUIRED_SUMMARY_KEYS)
     assert all(np.isfinite(v) for v in result.summary.values())
     assert not result.stopped_early
     assert len(sink.episodes) == 80 // EPISODE_STEPS
@@ -94,15 +95,37 @@ def test_trains_reports_and_checkpoints_reproduce_the_evaluation(
     assert float(np.mean([e.A_f for e in episodes])) == result.summary["A_f"]
     np.testing.assert_array_equal(deterministic.episodes[0].trace["a"], final.trace["a"])
     np.testing.assert_array_equal(deterministic.episodes[0].trace["l_y"], final.trace["l_y"])
-    # ... and the best checkpoint is the best evaluation seen
-    best = evaluate(
+    # Without validation starts nothing is selected: "best" is the final model.
+    assert result.artifacts["best"] == result.artifacts["final"]
+    assert "best_cost" not in result.summary
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize("algorithm", ["ddqn", "sac"])
+def test_best_checkpoint_is_the_lowest_validation_cost_seen(algorithm: str, tmp_path: Path) -> None:
+    config = tiny_config(algorithm, evaluation={"validation_starts": 2, "test_starts": 2})
+    sink = MemorySink()
+    result = train(config, sink, output_dir=tmp_path)
+    final_validation = evaluate_set(
+        load_trained_policy(config, Path(result.artifacts["final"])),
+        config,
+        SET_VALIDATION,
+        EventTriggeredMPCEnv(config),
+    )
+    seen = [e.validation_cost for e in sink.evaluations[:-1]]
+    seen.append(float(np.mean([e.cost for e in final_validation])))
+    best_validation = evaluate_set(
         load_trained_policy(config, Path(result.artifacts["best"])),
         config,
-        episodes=1,
-        seed=config.seed,
+        SET_VALIDATION,
+        EventTriggeredMPCEnv(config),
     )
-    deterministic_returns = [e.eval_return for e in sink.evaluations[:-1]] + [deterministic.return_]
-    assert best.return_ == pytest.approx(max(deterministic_returns), rel=1e-12)
+    assert float(np.mean([e.cost for e in best_validation])) == pytest.approx(min(seen), rel=1e-12)
+    assert result.summary["validation_cost"] == pytest.approx(seen[-1], rel=1e-12)
+    best_test = [
+        e.cost for e in result.evaluation_episodes if e.model == "best" and e.set == "test"
+    ]
+    assert result.summary["best_cost"] == pytest.approx(float(np.mean(best_test)), rel=1e-12)
 
 
 @pytest.mark.timeout(120)
@@ -126,7 +149,7 @@ def test_stop_request_ends_training_within_one_episode(algorithm: str, tmp_path:
     result = train(config, sink, output_dir=tmp_path)
     assert result.stopped_early
     assert len(sink.episodes) == 2
-    assert set(result.summary) == set(SUMMARY_KEYS)
+    assert set(result.summary) == set(REQUIRED_SUMMARY_KEYS)
     assert all(np.isfinite(v) for v in result.summary.values())
     assert Path(result.artifacts["final"]).is_file()
     assert sink.progress_values[-1] < 0.01
@@ -164,5 +187,5 @@ def test_empc_run_trains_a_learned_algorithm() -> None:
     )
     assert completed.returncode == 0, completed.stderr
     summary = json.loads(completed.stdout.strip().splitlines()[-1])
-    assert set(summary) == set(SUMMARY_KEYS)
+    assert set(summary) == {*REQUIRED_SUMMARY_KEYS, "action_selection", "evaluation"}
     assert 0.0 < summary["A_f"] <= 1.0

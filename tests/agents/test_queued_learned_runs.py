@@ -8,6 +8,7 @@ size and sha256 match the files on disk and which load back into a policy.
 from __future__ import annotations
 
 import hashlib
+import json
 import math
 import os
 import subprocess
@@ -104,4 +105,75 @@ def test_every_learned_algorithm_runs_as_a_queued_job(tmp_path: Path) -> None:
             policy = load_trained_policy(config, final_path)
             replay = evaluate(policy, config, episodes=config.eval_episodes, seed=config.seed)
             assert replay.episodes[0].return_ == pytest.approx(run.summary["return"], abs=1e-9)
+    engine.dispose()
+
+
+def _empc(*argv: str, env: dict[str, str]) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "worker.cli", *argv],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+
+
+@pytest.mark.timeout(420)
+def test_empc_evaluate_rescores_a_finished_run_and_refuses_training_settings(
+    tmp_path: Path,
+) -> None:
+    url = f"sqlite:///{tmp_path / 'queue.sqlite3'}"
+    engine = make_engine(url)
+    upgrade_to_head(engine)
+    trained = RunConfig(
+        algorithm="ppo",
+        seed=3,
+        total_steps=80,
+        eval_every_episodes=2,
+        scenario={"episode_duration_s": 4.0},
+        evaluation={"validation_starts": 2},
+        hyperparameters=TINY["ppo"],
+    )
+    run_id = queue.enqueue(engine, trained.model_dump(mode="json"), name="ppo")
+    baseline_id = queue.enqueue(
+        engine, RunConfig(algorithm="always").model_dump(mode="json"), name="always"
+    )
+    env = {**os.environ, "EMPC_DATA_DIR": str(tmp_path), "EMPC_DATABASE_URL": url}
+    env.pop("EMPC_TEST_RUN_FUNCTION", None)
+    done = _empc("worker", "--exit-when-idle", env=env)
+    assert done.returncode == 0, done.stderr[-3000:]
+
+    rescored = _empc(
+        "evaluate",
+        str(run_id),
+        "--set",
+        "evaluation.test_starts=3",
+        "--set",
+        "evaluation.action_selection=greedy",
+        "--json",
+        env=env,
+    )
+    assert rescored.returncode == 0, rescored.stderr[-3000:]
+    summary = json.loads(rescored.stdout.strip().splitlines()[-1])
+    assert summary["action_selection"] == "greedy"
+    assert summary["outcome_ok"] + summary["outcome_off_path"] + summary["outcome_left_band"] == 3
+    assert set(summary["evaluation"]["models"]) == {"final", "best"}
+    with read_session(engine) as session:
+        stored = session.get(Run, summary["run_id"])
+        assert stored is not None and stored.status == "succeeded"
+        assert stored.source_run_id == run_id
+        assert "re-evaluation" in stored.tags
+        test_rows = [
+            e
+            for e in queries.list_evaluation_episodes(session, [stored.id])
+            if e.set_name == "test"
+        ]
+        assert len(test_rows) == 2 * 3  # final and best on 3 test starts
+
+    refused = _empc("evaluate", str(run_id), "--set", "scenario.path_period_m=100", env=env)
+    assert refused.returncode == 2
+    assert "scenario.path_period_m" in refused.stderr
+    baseline = _empc("evaluate", str(baseline_id), env=env)
+    assert baseline.returncode == 2 and "baseline" in baseline.stderr
     engine.dispose()

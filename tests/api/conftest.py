@@ -92,9 +92,14 @@ def store_finished_run(
     summary: dict[str, float] | None = None,
     name: str = "",
     tags: tuple[str, ...] = (),
+    evaluation: dict[str, Any] | None = None,
+    evaluation_episodes: tuple[dict[str, Any], ...] = (),
+    artifacts: tuple[dict[str, Any], ...] = (),
     **config_fields: Any,
 ) -> int:
-    """Queue, claim and complete a run through the real queue, with episodes and a trace."""
+    """Queue, claim and complete a run through the real queue, with episodes and a trace.
+
+    ``evaluation``, ``evaluation_episodes`` and ``artifacts`` go to ``queue.complete``."""
     run_id = queue.enqueue(
         engine,
         config_dict(algorithm, rho_c=rho_c, seed=seed, **config_fields),
@@ -138,13 +143,21 @@ def store_finished_run(
         "mpc_time_s": 0.4,
         "wall_time_s": 1.5,
     }
-    queue.complete(engine, lease, summary, batch=batch)
+    queue.complete(
+        engine,
+        lease,
+        summary,
+        batch=batch,
+        evaluation=evaluation,
+        evaluation_episodes=evaluation_episodes,
+        artifacts=artifacts,
+    )
     return run_id
 
 
 def claim_run(engine: Engine, run_id: int) -> queue.Lease:
-    """Claim ``run_id`` (it must be the oldest queued run)."""
-    lease = queue.claim(engine, "test-worker", lease_s=60.0)
+    """Claim ``run_id`` (it must be queued)."""
+    lease = queue.claim(engine, "test-worker", lease_s=60.0, run_id=run_id)
     assert lease is not None and lease.run_id == run_id
     return lease
 

@@ -27,7 +27,8 @@ def test_episodes_incremental(client: TestClient, engine: Engine) -> None:
     batch = queue.MetricBatch(
         episodes=[{"episode": i, "env_step": 100 * (i + 1), **episode} for i in range(3)],
         evaluations=[{"episode": 2, "env_step": 300, "eval_return": -0.2, "cost": 0.2, "A_f": 0.3,
-                      "E_mpc": 0.05, "mpc_solves": 30, "mpc_time_s": 0.1}],
+                      "E_mpc": 0.05, "mpc_solves": 30, "mpc_time_s": 0.1,
+                      "validation_cost": 0.25}],
         progress=0.3,
     )  # fmt: skip
     queue.write_batch(engine, lease, batch, lease_s=60)
@@ -36,7 +37,8 @@ def test_episodes_incremental(client: TestClient, engine: Engine) -> None:
     assert page["items"][0] == {"episode": 0, "env_step": 100, **episode}
     assert page["evaluations"] == [
         {"episode": 2, "env_step": 300, "eval_return": -0.2, "cost": 0.2, "A_f": 0.3,
-         "E_mpc": 0.05, "mpc_solves": 30, "mpc_time_s": 0.1, "has_trace": False}
+         "E_mpc": 0.05, "mpc_solves": 30, "mpc_time_s": 0.1, "validation_cost": 0.25,
+         "has_trace": False}
     ]  # fmt: skip
     assert page["last_episode"] == 2 and page["progress"] == 0.3
 

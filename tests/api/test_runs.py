@@ -16,12 +16,13 @@ from tests.api.conftest import claim_run, config_dict, store_finished_run
 
 SUMMARY_KEYS = {
     "return", "cost", "A_f", "E_mpc", "mpc_solves", "mpc_time_s", "wall_time_s",
-    "cost_std", "A_f_std", "E_mpc_std",
+    "cost_std", "A_f_std", "E_mpc_std", "outcome_ok", "outcome_off_path", "outcome_left_band",
+    "validation_cost", "best_cost", "best_A_f", "best_E_mpc",
 }  # fmt: skip
 RUN_KEYS = {
     "id", "name", "algorithm", "status", "progress", "cancel_requested", "rho_c", "seed", "config",
-    "summary", "error", "tags", "sweep_id", "created_at", "started_at", "finished_at", "attempt",
-    "environment",
+    "summary", "action_selection", "evaluation", "error", "tags", "sweep_id", "source_run_id",
+    "created_at", "started_at", "finished_at", "attempt", "environment",
 }  # fmt: skip
 
 
@@ -56,6 +57,8 @@ def test_submit_returns_the_queued_run_with_resolved_config(client: TestClient) 
     assert run["name"] == "mine" and run["tags"] == ["a", "b"]
     assert run["config"]["hyperparameters"] == {"period_steps": 2}  # defaults filled in
     assert set(run["summary"]) == SUMMARY_KEYS and all(v is None for v in run["summary"].values())
+    assert run["action_selection"] is None and run["evaluation"] is None
+    assert run["source_run_id"] is None
     assert run["created_at"].endswith("Z") and run["started_at"] is None
     assert client.get(f"/api/runs/{run['id']}").json() == run
 
@@ -90,6 +93,18 @@ def test_submit_errors_name_the_field(client: TestClient) -> None:
         ({"algorithm": "always", "name": "bad\u0000name"}, "name"),
         ('{"algorithm": "always", "name": "\\ud800"}', "name"),
         ({"rho_c": 0.1}, "algorithm"),
+        (
+            {
+                "algorithm": "ddqn",
+                "reevaluation": {"source_run_id": 1, "checkpoints": {"final": "/etc/passwd"}},
+            },
+            "reevaluation",
+        ),
+        (
+            {"algorithm": "ddqn", "evaluation": {"action_selection": "sample"}},
+            "evaluation.action_selection",
+        ),
+        ({"algorithm": "always", "evaluation": {"test_starts": -1}}, "evaluation.test_starts"),
         ("not json", "body"),
         ("[]", "body"),
     ]

@@ -49,6 +49,7 @@ def test_mutations_need_the_bearer_token(token_client: TestClient, engine: Engin
     run_id = created.json()["id"]
     assert token_client.post(f"/api/runs/{run_id}/cancel").status_code == 401
     assert token_client.post(f"/api/runs/{run_id}/clone").status_code == 401
+    assert token_client.post(f"/api/runs/{run_id}/evaluations", json={}).status_code == 401
     assert token_client.delete(f"/api/runs/{run_id}").status_code == 401
     assert token_client.post("/api/sweeps", json={}).status_code == 401  # auth before validation
     assert token_client.post(f"/api/runs/{run_id}/cancel", headers=good).status_code == 200
@@ -155,14 +156,17 @@ def test_hostile_stored_values_still_serialise(client: TestClient, engine: Engin
     with write_session(engine) as session:  # values no API call could store
         session.execute(
             text(
-                "UPDATE runs SET cost = :inf, return_value = :ninf, "
-                "config = :config, tags = :tags, environment = :env WHERE id = :id"
+                "UPDATE runs SET cost = :inf, return_value = :ninf, outcome_ok = :inf, "
+                "config = :config, tags = :tags, environment = :env, evaluation = :evaluation "
+                "WHERE id = :id"
             ),
             {"inf": float("inf"), "ninf": float("-inf"), "id": run_id,
              "config": '{"algorithm": "always", "rho_c": NaN, "total_steps": Infinity}',
-             "tags": '"not a list"', "env": "[1, 2]"},
+             "tags": '"not a list"', "env": "[1, 2]",
+             "evaluation": '{"action_selection": 3, "models": {"final": {"x0": {"cost": NaN}}}}'},
         )  # fmt: skip
-    for path in [f"/api/runs/{run_id}", "/api/runs", f"/api/compare?ids={run_id}", "/api/runs.csv"]:
+    for path in [f"/api/runs/{run_id}", "/api/runs", f"/api/compare?ids={run_id}", "/api/runs.csv",
+                 f"/api/runs/{run_id}/evaluations"]:  # fmt: skip
         response = client.get(path)
         assert response.status_code == 200, path
         if path.endswith(".csv"):
@@ -172,6 +176,8 @@ def test_hostile_stored_values_still_serialise(client: TestClient, engine: Engin
     run = client.get(f"/api/runs/{run_id}").json()
     assert run["summary"]["cost"] is None and run["summary"]["return"] is None
     assert run["config"]["rho_c"] is None and run["tags"] == [] and run["environment"] is None
+    assert run["action_selection"] is None and run["summary"]["outcome_ok"] is None
+    assert run["evaluation"]["models"]["final"]["x0"]["cost"] is None
 
 
 def test_serve_binds_loopback_by_default() -> None:

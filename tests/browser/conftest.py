@@ -1,9 +1,12 @@
 """Fixtures of the browser tests: a real ``empc serve`` process and Debian's chromium.
 
-One server (with one embedded worker, SQLite in a temporary directory) and one browser per
-module. Screenshots of every view go to ``test-artifacts/screenshots`` (override with
-``EMPC_SCREENSHOT_DIR``); the folder is printed at the end of the run, and the run-detail and
-compare screenshots are copied to ``docs/screenshots`` for the README.
+One shared server (with one embedded worker, SQLite in a temporary directory) and one browser
+per module; ``idle_server`` is a fresh server of a test's own, with an empty database and no
+worker. Screenshots of every view go to ``test-artifacts/screenshots`` (override with
+``EMPC_SCREENSHOT_DIR``); the folder is printed at the end of the run. Tracked files are never
+written: only with ``EMPC_README_SCREENSHOT_DIR`` set (``make screenshots`` sets it to
+``docs/screenshots``) are the README's screenshots copied there too. Relative paths are taken
+from the repository root.
 """
 
 from __future__ import annotations
@@ -24,7 +27,7 @@ from tests.browser.server_process import (
     start_server,
 )
 
-# Flags for a sandbox-less container without network or GPU (DEVELOPERS.md).
+# Flags for a container without a sandbox, network or GPU (CI runs as root in one).
 CHROMIUM_ARGS = [
     "--no-sandbox",
     "--disable-gpu",
@@ -35,18 +38,39 @@ CHROMIUM_ARGS = [
     "--disable-sync",
 ]
 VIEWPORT: ViewportSize = {"width": 1400, "height": 900}
-SCREENSHOT_DIR = Path(
-    os.environ.get("EMPC_SCREENSHOT_DIR", ROOT / "test-artifacts" / "screenshots")
+
+
+def _directory_from_env(name: str) -> Path | None:
+    value = os.environ.get(name)
+    return ROOT / value if value else None  # an absolute value stays as it is
+
+
+SCREENSHOT_DIR = (
+    _directory_from_env("EMPC_SCREENSHOT_DIR") or ROOT / "test-artifacts" / "screenshots"
 )
-DOCS_SCREENSHOT_DIR = ROOT / "docs" / "screenshots"
+README_SCREENSHOT_DIR = _directory_from_env("EMPC_README_SCREENSHOT_DIR")
+# The README's pictures; the tests taking them carry the `readme_screenshots` marker.
 README_SCREENSHOTS = ("run-detail.png", "compare.png")
 
 _screenshots_taken: list[Path] = []
 
 
+def pytest_configure(config: pytest.Config) -> None:
+    config.addinivalue_line(
+        "markers",
+        "readme_screenshots: takes a README screenshot (run by `make screenshots`)",
+    )
+
+
 @pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ServerProcess]:
     yield from start_server(tmp_path_factory)
+
+
+@pytest.fixture
+def idle_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ServerProcess]:
+    """A server of this test's own: empty database, no worker (submitted runs stay queued)."""
+    yield from start_server(tmp_path_factory, workers=0)
 
 
 @pytest.fixture(scope="module")
@@ -63,7 +87,7 @@ def browser() -> Iterator[Browser]:
 
 
 @pytest.fixture
-def page(browser: Browser, server: ServerProcess) -> Iterator[Page]:
+def page(browser: Browser) -> Iterator[Page]:
     """A fresh browser context per test (its own localStorage), with page errors collected."""
     context = browser.new_context(viewport=VIEWPORT, accept_downloads=True)
     context.set_default_timeout(15_000)
@@ -89,9 +113,9 @@ def screenshot() -> Screenshot:
         path = SCREENSHOT_DIR / name
         target_page.screenshot(path=str(path), full_page=True)
         _screenshots_taken.append(path)
-        if name in README_SCREENSHOTS:
-            DOCS_SCREENSHOT_DIR.mkdir(parents=True, exist_ok=True)
-            shutil.copyfile(path, DOCS_SCREENSHOT_DIR / name)
+        if README_SCREENSHOT_DIR is not None and name in README_SCREENSHOTS:
+            README_SCREENSHOT_DIR.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(path, README_SCREENSHOT_DIR / name)
         return path
 
     return take
@@ -105,3 +129,8 @@ def pytest_terminal_summary(
         terminalreporter.write_line(f"{len(_screenshots_taken)} screenshots in {SCREENSHOT_DIR}")
         for path in _screenshots_taken:
             terminalreporter.write_line(f"  {path.name}")
+        if README_SCREENSHOT_DIR is not None:
+            copied = sorted({p.name for p in _screenshots_taken} & set(README_SCREENSHOTS))
+            terminalreporter.write_line(
+                f"README screenshots copied to {README_SCREENSHOT_DIR}: {', '.join(copied) or 'none'}"
+            )

@@ -40,7 +40,11 @@ class ServerProcess:
     """``python -m worker.cli serve`` in its own process group, stopped with SIGTERM."""
 
     def __init__(
-        self, data_dir: Path, log_path: Path, env_extra: dict[str, str] | None = None
+        self,
+        data_dir: Path,
+        log_path: Path,
+        env_extra: dict[str, str] | None = None,
+        workers: int = 1,
     ) -> None:
         self.port = _free_port()
         self.base_url = f"http://127.0.0.1:{self.port}"
@@ -59,7 +63,7 @@ class ServerProcess:
                 "--port",
                 str(self.port),
                 "--workers",
-                "1",
+                str(workers),
             ],
             cwd=ROOT,
             env=env,
@@ -101,11 +105,14 @@ class ServerProcess:
 
 
 def start_server(
-    tmp_path_factory: pytest.TempPathFactory, env_extra: dict[str, str] | None = None
+    tmp_path_factory: pytest.TempPathFactory,
+    env_extra: dict[str, str] | None = None,
+    workers: int = 1,
 ) -> Iterator[ServerProcess]:
+    """A ready server on a new, empty database; ``workers=0``: submitted runs stay queued."""
     require_chromium()
     workdir = tmp_path_factory.mktemp("browser-server")
-    process = ServerProcess(workdir / "data", workdir / "server.log", env_extra)
+    process = ServerProcess(workdir / "data", workdir / "server.log", env_extra, workers)
     try:
         process.wait_ready()
         yield process

@@ -1,7 +1,10 @@
 """The dashboard in a real browser against a real server with one worker.
 
-The tests share one server (module scope) and run in file order: the empty state first, then
-runs are added and later tests use them.
+Every test sets up what it needs and passes in any order: runs another test reads come from
+module-scoped fixtures (``baseline_runs``, ``finished_always_run``, ``checkpoint_run``) on the
+shared server, and a test that counts every run or sweep of the server (the empty state, the
+filters, reproducing Table I) gets a fresh ``idle_server`` of its own. Plan sizes are computed
+from the planners of ``worker.config``, never written down.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from tests.browser.browser_helpers import (
     wait_for_run,
 )
 from tests.browser.server_process import ServerProcess
+from worker.config import grid_runs, reproduce_sweep_name
 
 
 def trace_length(server: ServerProcess, run_id: int) -> int:
@@ -42,15 +46,10 @@ SHORT_EPISODE_S = 4.0  # 20 steps of 0.2 s: the form's scenario section sets it
 SHORT_STEPS = round(SHORT_EPISODE_S / 0.2)
 RUN_DONE_TIMEOUT_MS = 90_000
 LEARNED_STEPS = 2000  # ~20 episodes: long enough to watch it live, short enough for the budget
-# len(worker.config.table_one_runs(budget, seeds)): per rho_c one always, three periodic, nine
-# threshold runs and six learners x seeds.
-TABLE_ONE_RUNS_PAPER_3_SEEDS = 93
-TABLE_ONE_RUNS_SHORT_1_SEED = 57
-TABLE_ONE_SHORT_NAME = "Reproduce Table I (short budget)"
-# len(worker.config.extended_runs("short", 1)): the grid beyond the paper.
-EXTENDED_RUNS_SHORT_1_SEED = 72
+# A small ddqn run at one of Table I's rho_c values: it saves checkpoints and has a paper cell.
 CHECKPOINT_RUN = {
     "algorithm": "ddqn",
+    "rho_c": 0.001,
     "total_steps": 300,
     "scenario": {"episode_duration_s": SHORT_EPISODE_S},
     "hyperparameters": {"hidden_sizes": [16], "learning_starts": 50},
@@ -58,8 +57,38 @@ CHECKPOINT_RUN = {
 }
 
 
-def test_empty_state_offers_new_run_and_table_one(page, server, screenshot) -> None:
-    page.goto(f"{server.base_url}/")
+def planned_runs(grid: str, budget: str, seeds: int) -> int:
+    """How many runs the planner puts in a grid: what the panel and the API must announce."""
+    return len(grid_runs(grid, budget, seeds))
+
+
+def run_total(server: ServerProcess) -> int:
+    return int(httpx.get(f"{server.base_url}/api/runs").json()["total"])
+
+
+@pytest.fixture(scope="module")
+def finished_always_run(server: ServerProcess) -> dict[str, Any]:
+    """A short time-triggered baseline run on the shared server, finished."""
+    run = submit_run(
+        server.base_url,
+        {
+            "algorithm": "always",
+            "scenario": {"episode_duration_s": SHORT_EPISODE_S},
+            "name": "always baseline",
+        },
+    )
+    return wait_for_run(server.base_url, run["id"], {"succeeded"})
+
+
+@pytest.fixture(scope="module")
+def checkpoint_run(server: ServerProcess) -> dict[str, Any]:
+    """``CHECKPOINT_RUN`` on the shared server, finished (it saved its model checkpoints)."""
+    run = submit_run(server.base_url, CHECKPOINT_RUN)
+    return wait_for_run(server.base_url, run["id"], {"succeeded"})
+
+
+def test_empty_state_offers_new_run_and_table_one(page, idle_server, screenshot) -> None:
+    page.goto(f"{idle_server.base_url}/")
     expect(page).to_have_url(re.compile(r"#/runs$"))
     empty = page.locator("#runs-empty")
     expect(empty).to_contain_text("No runs yet")
@@ -70,6 +99,7 @@ def test_empty_state_offers_new_run_and_table_one(page, server, screenshot) -> N
 
 
 def test_validation_error_from_the_api_is_shown_beside_the_field(page, server, screenshot) -> None:
+    runs_before = run_total(server)
     page.goto(f"{server.base_url}/#/new")
     page.select_option("#f-algorithm", "always")
     page.fill("#f-rho_c", "-1")
@@ -84,10 +114,16 @@ def test_validation_error_from_the_api_is_shown_beside_the_field(page, server, s
     expect(page.locator("#f-rho_c")).to_have_attribute("aria-invalid", "true")
     expect(page).to_have_url(re.compile(r"#/new"))  # nothing submitted, still on the form
     screenshot(page, "new-run-validation-error.png")
-    assert httpx.get(f"{server.base_url}/api/runs").json()["total"] == 0
+    assert run_total(server) == runs_before
 
 
 def test_table_one_panel_counts_the_runs_without_queueing(page, server, screenshot) -> None:
+    """The shared server never holds a reproduce sweep (that test has its own server)."""
+    paper_runs = planned_runs("table1", "paper", 3)
+    short_runs = planned_runs("table1", "short", 1)
+    extended_runs = planned_runs("extended", "short", 1)
+    short_name = reproduce_sweep_name("table1", "short")
+    runs_before = run_total(server)
     page.goto(f"{server.base_url}/#/new")
     with page.expect_response(lambda r: "/api/reproduce?dry_run=true" in r.url) as preview:
         page.click("#preset-table1")
@@ -95,30 +131,28 @@ def test_table_one_panel_counts_the_runs_without_queueing(page, server, screensh
     expect(page.locator("#new-run-form")).to_be_hidden()
     expect(page).to_have_url(re.compile(r"#/new\?preset=table1$"))
     expect(page.locator("#reproduce-count")).to_have_text(
-        f"{TABLE_ONE_RUNS_PAPER_3_SEEDS} runs will be queued (new sweep)."
+        f"{paper_runs} runs will be queued (new sweep)."
     )
-    expect(page.locator("#submit-reproduce")).to_have_text(
-        f"Queue {TABLE_ONE_RUNS_PAPER_3_SEEDS} runs"
-    )
+    expect(page.locator("#submit-reproduce")).to_have_text(f"Queue {paper_runs} runs")
     page.click('#reproduce-budget [data-budget="short"]')
     page.fill("#reproduce-seeds", "1")
     expect(page.locator("#reproduce-count")).to_have_text(
-        f"{TABLE_ONE_RUNS_SHORT_1_SEED} runs will be queued (new sweep)."
+        f"{short_runs} runs will be queued (new sweep)."
     )
-    expect(page.locator("#reproduce-sweep-name")).to_have_text(TABLE_ONE_SHORT_NAME)
+    expect(page.locator("#reproduce-sweep-name")).to_have_text(short_name)
     # The extended grid is its own sweep; switching back restores Table I's.
     with page.expect_response(lambda r: "/api/reproduce?dry_run=true" in r.url) as extended:
         page.click('#reproduce-grid [data-grid="extended"]')
     assert extended.value.request.post_data_json["grid"] == "extended"
     expect(page.locator("#reproduce-count")).to_have_text(
-        f"{EXTENDED_RUNS_SHORT_1_SEED} runs will be queued (new sweep)."
+        f"{extended_runs} runs will be queued (new sweep)."
     )
     expect(page.locator("#reproduce-sweep-name")).to_have_text(
-        "Reproduce extended grid (short budget)"
+        reproduce_sweep_name("extended", "short")
     )
     expect(page.locator("#reproduce-grid-text")).to_contain_text("steps-since-event ablation")
     page.click('#reproduce-grid [data-grid="table1"]')
-    expect(page.locator("#reproduce-sweep-name")).to_have_text(TABLE_ONE_SHORT_NAME)
+    expect(page.locator("#reproduce-sweep-name")).to_have_text(short_name)
     page.fill("#reproduce-seeds", "0")
     expect(page.locator('[data-field="seeds"] .field-error')).to_have_text("between 1 and 100")
     expect(page.locator("#submit-reproduce")).to_be_disabled()
@@ -126,7 +160,7 @@ def test_table_one_panel_counts_the_runs_without_queueing(page, server, screensh
     expect(page.locator("#submit-reproduce")).to_be_enabled()
     screenshot(page, "new-run-reproduce.png")
     # The dry runs wrote nothing; Sweep mode brings the ordinary form back.
-    assert httpx.get(f"{server.base_url}/api/runs").json()["total"] == 0
+    assert run_total(server) == runs_before
     page.get_by_role("button", name="Sweep", exact=True).click()
     expect(page.locator("#new-run-form")).to_be_visible()
     expect(page.locator("#reproduce-panel")).to_be_hidden()
@@ -175,6 +209,7 @@ def test_submit_a_run_from_the_form_and_watch_it_finish(page, server, screenshot
     screenshot(page, "run-detail-baseline.png")
 
 
+@pytest.mark.readme_screenshots
 def test_live_training_curves_update_while_running(page, server, screenshot) -> None:
     run = submit_run(
         server.base_url,
@@ -214,8 +249,10 @@ def test_live_training_curves_update_while_running(page, server, screenshot) -> 
     )
 
 
-def test_model_checkpoints_are_listed_and_download(page, server, screenshot) -> None:
-    run = submit_run(server.base_url, CHECKPOINT_RUN)
+def test_model_checkpoints_are_listed_and_download(
+    page, server, checkpoint_run, screenshot
+) -> None:
+    run = checkpoint_run
     page.goto(f"{server.base_url}/#/runs/{run['id']}")
     expect(page.locator(".page-head .badge")).to_have_attribute(
         "data-status", "succeeded", timeout=RUN_DONE_TIMEOUT_MS
@@ -240,10 +277,8 @@ def test_model_checkpoints_are_listed_and_download(page, server, screenshot) -> 
     screenshot(page, "run-detail-checkpoints.png")
 
 
-def test_baseline_run_says_it_has_no_checkpoint(page, server) -> None:
-    baseline = httpx.get(f"{server.base_url}/api/runs", params={"algorithm": "always"}).json()
-    run_id = baseline["items"][0]["id"]  # the form's smoke run, finished
-    page.goto(f"{server.base_url}/#/runs/{run_id}")
+def test_baseline_run_says_it_has_no_checkpoint(page, server, finished_always_run) -> None:
+    page.goto(f"{server.base_url}/#/runs/{finished_always_run['id']}")
     expect(page.locator("#artifacts-empty")).to_contain_text("saved no model checkpoint")
 
 
@@ -300,12 +335,32 @@ def baseline_runs(server: ServerProcess) -> list[dict[str, Any]]:
     return [wait_for_run(server.base_url, run["id"], {"succeeded"}) for run in runs]
 
 
-def test_filter_and_sort_the_runs_table(page, server, baseline_runs, screenshot) -> None:
+# The runs of the filter test: two of one algorithm, one tagged, one to cancel, three rho_c values.
+FILTER_TEST_RUNS: list[dict[str, Any]] = [
+    {"algorithm": "always", "rho_c": 0.001, "name": "browser smoke", "tags": ["browser"]},
+    {"algorithm": "random", "rho_c": 0.01, "seed": 0, "name": "random a"},
+    {"algorithm": "random", "rho_c": 0.01, "seed": 1, "name": "random b"},
+    {
+        "algorithm": "periodic",
+        "rho_c": 0.1,
+        "hyperparameters": {"period_steps": 3},
+        "name": "periodic every 3",
+    },
+    {"algorithm": "ddqn", "rho_c": 0.01, "name": "to cancel"},
+]
+
+
+def test_filter_and_sort_the_runs_table(page, idle_server, screenshot) -> None:
+    """On a server of its own (no worker: the runs stay queued), so every count is known."""
+    server = idle_server
+    runs = [submit_run(server.base_url, body) for body in FILTER_TEST_RUNS]
+    cancelled = httpx.post(f"{server.base_url}/api/runs/{runs[-1]['id']}/cancel", timeout=10.0)
+    assert cancelled.status_code == 200, cancelled.text
+    wait_for_run(server.base_url, runs[-1]["id"], {"cancelled"})
     page.goto(f"{server.base_url}/#/runs")
     table = "#runs-table"
-    # The form's smoke run, ddqn live, ddqn checkpoints, the cancelled one, the three baselines.
-    every_run = 7
-    assert httpx.get(f"{server.base_url}/api/runs").json()["total"] == every_run
+    every_run = len(FILTER_TEST_RUNS)
+    assert run_total(server) == every_run
     expect(page.locator(f"{table} tbody tr")).to_have_count(every_run)
 
     page.select_option("select[name=algorithm]", "random")
@@ -354,7 +409,10 @@ def test_filter_and_sort_the_runs_table(page, server, baseline_runs, screenshot)
     screenshot(page, "runs.png")
 
 
-def test_compare_two_runs(page, server, baseline_runs, screenshot) -> None:
+@pytest.mark.readme_screenshots
+def test_compare_two_runs(
+    page, server, baseline_runs, finished_always_run, checkpoint_run, screenshot
+) -> None:
     first, second = baseline_runs[0]["id"], baseline_runs[1]["id"]
     page.goto(f"{server.base_url}/#/runs?algorithm=random")
     page.check(f'#runs-table tr[data-run-id="{first}"] input[type=checkbox]')
@@ -380,17 +438,16 @@ def test_compare_two_runs(page, server, baseline_runs, screenshot) -> None:
     )
     assert curves == [6, 6, 6] and "tonexty" in fills  # upper, lower (the std band) and mean
 
-    # Add the other finished runs for the picture (and for a matrix with several cells).
-    others = [
-        run["id"]
-        for run in httpx.get(f"{server.base_url}/api/runs?status=succeeded&limit=50").json()[
-            "items"
-        ]
-    ]
+    # Add the other fixture runs for the picture (and for a matrix with several cells).
+    others = [run["id"] for run in (*baseline_runs, finished_always_run, checkpoint_run)]
     page.fill("#compare-add", ",".join(str(i) for i in others))
     page.click("#compare-add + button")
     expect(page.locator("#compare-runs tbody tr")).to_have_count(len(set(others)))
-    expect(page.locator("#table-one-matrix tbody tr")).to_have_count(4)  # two rho_c values × 2 rows
+    rho_c_values = {
+        run["config"]["rho_c"] for run in (*baseline_runs, finished_always_run, checkpoint_run)
+    }
+    # two rows (return, A_f / E_mpc) per rho_c value
+    expect(page.locator("#table-one-matrix tbody tr")).to_have_count(2 * len(rho_c_values))
     page.check("#show-paper")  # the paper's Table I numbers under the reproduced cells
     paper_ddqn = '#table-one-matrix tr[data-rho-c="0.001"] td[data-algorithm="ddqn"] .paper-value'
     expect(page.locator(paper_ddqn)).to_have_text("paper 0.152")
@@ -451,9 +508,9 @@ def test_compare_keeps_baseline_settings_apart(page, server) -> None:
     expect(header).to_have_text(["periodic[k1]", "periodic[k4]"])
 
 
-def test_failed_run_shows_its_error(page, server, screenshot) -> None:
+def test_failed_run_shows_its_error(page, server, finished_always_run, screenshot) -> None:
     # A failed run cannot be provoked from the public API, so its API answers are substituted.
-    run = httpx.get(f"{server.base_url}/api/runs?limit=1").json()["items"][0]
+    run = finished_always_run
     failed = {
         **run,
         "id": 4242,
@@ -490,7 +547,10 @@ def test_failed_run_shows_its_error(page, server, screenshot) -> None:
     screenshot(page, "run-failed.png")
 
 
-def test_banner_when_the_server_goes_away_then_recovers(page, server, screenshot) -> None:
+def test_banner_when_the_server_goes_away_then_recovers(
+    page, server, finished_always_run, screenshot
+) -> None:
+    """A run exists, so the runs view shows its table (not the empty state)."""
     page.goto(f"{server.base_url}/#/runs")
     expect(page.locator("#runs-table")).to_be_visible()
     page.route("**/api/**", lambda route: route.abort("connectionrefused"))
@@ -601,14 +661,17 @@ def test_submit_a_sweep_and_see_its_runs(page, server) -> None:
     expect(page.locator("#compare-runs tbody tr")).to_have_count(4)
 
 
-def test_reproduce_table_one_queues_then_resumes_the_sweep(page, server, screenshot) -> None:
-    """The panel calls POST /api/reproduce (as `empc reproduce`); a second submit resumes."""
+def test_reproduce_table_one_queues_then_resumes_the_sweep(page, idle_server, screenshot) -> None:
+    """The panel calls POST /api/reproduce (as `empc reproduce`); a second submit resumes.
+
+    On a server of its own with no worker: the sweep is new, and its runs stay queued.
+    """
+    server = idle_server
+    planned = planned_runs("table1", "short", 1)
     page.goto(f"{server.base_url}/#/new?preset=table1")
     page.click('#reproduce-budget [data-budget="short"]')
     page.fill("#reproduce-seeds", "1")
-    expect(page.locator("#submit-reproduce")).to_have_text(
-        f"Queue {TABLE_ONE_RUNS_SHORT_1_SEED} runs"
-    )
+    expect(page.locator("#submit-reproduce")).to_have_text(f"Queue {planned} runs")
     with page.expect_response(
         lambda r: r.url.endswith("/api/reproduce") and r.request.method == "POST"
     ) as response:
@@ -621,19 +684,17 @@ def test_reproduce_table_one_queues_then_resumes_the_sweep(page, server, screens
     }
     created = response.value.json()
     sweep_id = created["sweep"]["id"]
-    assert created["sweep"]["name"] == TABLE_ONE_SHORT_NAME
-    assert len(created["created"]) == TABLE_ONE_RUNS_SHORT_1_SEED
+    assert created["sweep"]["name"] == reproduce_sweep_name("table1", "short")
+    assert len(created["created"]) == planned
     try:
         page.wait_for_url(re.compile(rf"#/runs\?sweep_id={sweep_id}$"))
         expect(page.locator(".toast").last).to_have_text(
-            f"Sweep #{sweep_id}: {TABLE_ONE_RUNS_SHORT_1_SEED} runs queued"
+            f"Sweep #{sweep_id}: {planned} runs queued"
         )
-        expect(page.locator(".page-head .subtitle")).to_have_text(
-            f"{TABLE_ONE_RUNS_SHORT_1_SEED} runs match"
-        )
+        expect(page.locator(".page-head .subtitle")).to_have_text(f"{planned} runs match")
         expect(page.locator("select[name=sweep]")).to_have_value(str(sweep_id))
         listed = httpx.get(
-            f"{server.base_url}/api/runs", params={"sweep_id": sweep_id, "limit": 200}
+            f"{server.base_url}/api/runs", params={"sweep_id": sweep_id, "limit": 500}
         ).json()
         algorithms = {run["algorithm"] for run in listed["items"]}
         assert {"always", "periodic", "threshold", "ddqn", "ppo_lstm"} <= algorithms
@@ -643,8 +704,7 @@ def test_reproduce_table_one_queues_then_resumes_the_sweep(page, server, screens
         page.click('#reproduce-budget [data-budget="short"]')
         page.fill("#reproduce-seeds", "1")
         expect(page.locator("#reproduce-count")).to_have_text(
-            f"Sweep #{sweep_id} exists: 0 new, 0 requeued, {TABLE_ONE_RUNS_SHORT_1_SEED} kept "
-            f"of {TABLE_ONE_RUNS_SHORT_1_SEED} runs."
+            f"Sweep #{sweep_id} exists: 0 new, 0 requeued, {planned} kept of {planned} runs."
         )
         expect(page.locator("#submit-reproduce")).to_have_text("Resume (nothing to queue)")
         screenshot(page, "new-run-reproduce-resume.png")
@@ -656,16 +716,16 @@ def test_reproduce_table_one_queues_then_resumes_the_sweep(page, server, screens
         assert again.value.json()["created"] == [] and again.value.json()["requeued"] == []
         page.wait_for_url(re.compile(rf"#/runs\?sweep_id={sweep_id}$"))
         expect(page.locator(".toast").last).to_have_text(
-            f"Sweep #{sweep_id} resumed: 0 new, 0 requeued, {TABLE_ONE_RUNS_SHORT_1_SEED} kept"
+            f"Sweep #{sweep_id} resumed: 0 new, 0 requeued, {planned} kept"
         )
     finally:
-        # The grid is hours of work for the one embedded worker: stop it.
+        # Nothing runs them here; cancelled, they are not left queued either.
         for run_id in created["created"]:
             httpx.post(f"{server.base_url}/api/runs/{run_id}/cancel", timeout=10.0)
     statuses = {
         run["status"]
         for run in httpx.get(
-            f"{server.base_url}/api/runs", params={"sweep_id": sweep_id, "limit": 200}
+            f"{server.base_url}/api/runs", params={"sweep_id": sweep_id, "limit": 500}
         ).json()["items"]
     }
-    assert statuses <= {"cancelled", "running", "succeeded"}, statuses
+    assert statuses == {"cancelled"}, statuses

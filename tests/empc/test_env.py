@@ -98,8 +98,9 @@ def test_observation_pairs_the_state_with_its_own_prediction(
     # Shifted plan, then the last element held once the plan runs out.
     assert np.allclose(applied[:4], plan_U[1:5])
     assert np.allclose(applied[4:], np.tile(plan_U[4], (3, 1)))
-    # Past the horizon x_bar is propagated with the MPC model under the held input.
-    assert not np.allclose(info["x_bar"], plan_X[5])
+    # Past the horizon x_bar stays at the plan's last prediction (scenario.stale_prediction
+    # "freeze", the default; tests/empc/test_evaluation_protocol.py covers "model").
+    assert np.allclose(info["x_bar"], plan_X[5])
 
 
 def test_divergence_terminates_with_penalty() -> None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 from worker.config import RunConfig
-from worker.sink import SUMMARY_KEYS, TRACE_FIELDS, MemorySink
+from worker.sink import REQUIRED_SUMMARY_KEYS, TRACE_FIELDS, MemorySink
 from worker.training import train
 
 
@@ -13,7 +13,7 @@ def test_baseline_run_through_train_reports_finite_metrics() -> None:
     config = RunConfig(algorithm="periodic", hyperparameters={"period_steps": 4}, rho_c=0.01)
     sink = MemorySink()
     result = train(config, sink)
-    assert set(SUMMARY_KEYS) <= set(result.summary)
+    assert set(REQUIRED_SUMMARY_KEYS) <= set(result.summary)
     assert all(math.isfinite(value) for value in result.summary.values())
     assert result.summary["A_f"] == 0.25  # steps 0, 4, ..., 96 of 100
     assert result.summary["mpc_solves"] == 25

@@ -15,8 +15,8 @@ from db.models import Sweep
 from worker.config import (
     ABLATION_LEARNERS,
     EXTENDED_DEFAULT_LEARNERS,
+    EXTENDED_PERIODS,
     EXTENDED_RHO_C,
-    TABLE_ONE_PERIODS,
     TABLE_ONE_RHO_C,
     RunConfig,
     extended_runs,
@@ -47,7 +47,7 @@ def test_rho_sweep_covers_learners_and_baselines_at_every_rho() -> None:
         for p in sweep
         if p.config.algorithm == "periodic"
     )
-    assert set(periods) == {(k, r) for k in TABLE_ONE_PERIODS for r in EXTENDED_RHO_C}
+    assert set(periods) == {(k, r) for k in EXTENDED_PERIODS for r in EXTENDED_RHO_C}
     assert {p.config.rho_c for p in sweep if p.config.algorithm == "always"} == set(EXTENDED_RHO_C)
 
 

@@ -2,7 +2,7 @@
 
 The smoke version of the Table I grid (one seed) runs for real: every run must succeed, a second
 invocation must find every run finished and redo none, the comparison endpoint must hold the
-Table I matrix, and docs/generate_results.py must render the report from the exported CSV.
+Table I matrix, and `empc report` must export the sweep's CSVs and render the report.
 """
 
 from __future__ import annotations
@@ -126,7 +126,9 @@ def test_short_grid_runs_resumes_and_reports(
     rendered = subprocess.run(
         [
             sys.executable,
-            str(ROOT / "docs" / "generate_results.py"),
+            "-m",
+            "worker.cli",
+            "report",
             "--api",
             base,
             "--sweep",
@@ -141,7 +143,9 @@ def test_short_grid_runs_resumes_and_reports(
     )
     assert rendered.returncode == 0, rendered.stderr[-4000:]
     text = output.read_text()
-    assert "## Table I: measured beside the paper" in text
-    assert "DDQN+LSTM+PER" in text and "Threshold [" in text
-    assert (tmp_path / "results" / "pareto.png").stat().st_size > 10_000
-    assert (tmp_path / "results" / "best_traces.png").exists()
+    assert "## Table I under the authors' protocol" in text
+    assert "## Paired differences on the test starts" in text
+    assert "DDQN+LSTM+PER (final)" in text and "threshold [" in text
+    assert (tmp_path / "results" / "runs.csv").exists()
+    assert (tmp_path / "results" / "evaluation_episodes.csv").exists()
+    assert (tmp_path / "results" / "tradeoff.png").stat().st_size > 10_000

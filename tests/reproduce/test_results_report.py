@@ -1,461 +1,691 @@
-"""docs/generate_results.py on a small synthetic runs.csv: the numbers in the rendered tables."""
+"""``empc report`` (worker.results_report) on synthetic CSVs whose every number is known.
+
+The synthetic grid (``_grid``) has two rho_c values. Test start i has a difficulty
+h_i = 0.01 * (i % 5) (mean 0.02) shared by every method, so paired differences are constants or
+known +-0.05 alternations:
+
+rho_c = 0: always 0.10 + h; periodic k2 (validation 0.10) 0.06 + h, k3 (validation 0.20)
+0.03 + h, so the test cost would pick k3 and the validation cost picks k2; threshold
+tracking_error=0.01 (validation 0.15) 0.30 + h, state_deviation=0.1 (validation 0.25) 0.02 + h.
+PPO (2 seeds) final 0.08 + h and 0.094 + h, selected 0.20 + h; DDQN (1 seed) final
+0.07 + h +- 0.05, selected 0.08 + h +- 0.05.
+
+rho_c = 0.01: always 1.10 + h; periodic k2 (0.60) 0.60 + h, k3 (0.45) 0.45 + h; threshold
+tracking_error=0.01 (0.40) 0.40 + h is the calibrated baseline; PPO final 0.50 + h and
+0.52 + h, selected 0.30 + h and 0.32 + h; DDQN final 0.45 + h +- 0.05, selected the same.
+"""
 
 from __future__ import annotations
 
-import importlib.util
+import csv
 import io
-import sys
+import math
 from pathlib import Path
-from types import ModuleType
 from typing import Any
 
 import httpx
+import numpy as np
 import pandas as pd
 import pytest
 
-from backend.routers.exports import RUN_COLUMNS as COLUMNS  # the columns of /api/runs.csv
+from worker import results_report as report
+from worker.cli import SUBCOMMANDS, build_parser
+from worker.cli import main as cli_main
+from worker.config import GRID_TEST_STARTS, GRID_VALIDATION_STARTS
 
 ROOT = Path(__file__).resolve().parents[2]
+MACHINE = "Test CPU, 2 cores, 4 GiB, Linux, Python 3.11; numpy 2"
+
+RUN_COLUMNS = (
+    "id",
+    "name",
+    "algorithm",
+    "method",
+    "status",
+    "rho_c",
+    "seed",
+    "total_steps",
+    "return",
+    "cost",
+    "A_f",
+    "E_mpc",
+    "mpc_solves",
+    "mpc_time_s",
+    "wall_time_s",
+    "cost_std",
+    "A_f_std",
+    "E_mpc_std",
+    "outcome_ok",
+    "outcome_off_path",
+    "outcome_left_band",
+    "validation_cost",
+    "best_cost",
+    "best_A_f",
+    "best_E_mpc",
+    "action_selection",
+    "tags",
+    "sweep_id",
+    "created_at",
+    "started_at",
+    "finished_at",
+)
+EPISODE_COLUMNS = (
+    "run_id",
+    "attempt",
+    "model",
+    "set",
+    "index",
+    "return",
+    "cost",
+    "A_f",
+    "E_mpc",
+    "mpc_solves",
+    "mpc_time_s",
+    "length",
+    "outcome",
+)
+H = [0.01 * (i % 5) for i in range(GRID_TEST_STARTS)]
+ALTERNATING = [0.05 if i % 2 == 0 else -0.05 for i in range(GRID_TEST_STARTS)]
+
+
+def _method(algorithm: str, setting: str = "") -> str:
+    return f"{algorithm}[{setting + ',' if setting else ''}v20t50]"
+
+
+class Grid:
+    """Builds runs.csv and evaluation_episodes.csv rows."""
+
+    def __init__(self) -> None:
+        self.runs: list[dict[str, Any]] = []
+        self.episodes: list[dict[str, Any]] = []
+
+    def run(
+        self,
+        algorithm: str,
+        rho_c: float,
+        *,
+        setting: str = "",
+        seed: int = 0,
+        status: str = "succeeded",
+        validation: float | None = None,
+        wall_time_s: float = 60.0,
+        sweep: int = 1,
+        action_selection: str = "greedy",
+        method: str | None = None,
+        finished_at: str = "2026-01-01T01:00:00Z",
+    ) -> int:
+        run_id = len(self.runs) + 1
+        label = _method(algorithm, setting) if method is None else method
+        self.runs.append(
+            {
+                "id": run_id,
+                "name": f"{label or 'ddqn[k-obs,rand20]'} rho_c={rho_c:g} seed={seed}",
+                "algorithm": algorithm,
+                "method": label,
+                "status": status,
+                "rho_c": rho_c,
+                "seed": seed,
+                "total_steps": 100,
+                "cost": 1.0,
+                "wall_time_s": wall_time_s,
+                "validation_cost": validation,
+                "action_selection": action_selection,
+                "tags": "table-i",
+                "sweep_id": sweep,
+                "created_at": "2026-01-01T00:00:00Z",
+                "started_at": "2026-01-01T00:00:01Z",
+                "finished_at": finished_at if status in ("succeeded", "failed") else "",
+            }
+        )
+        return run_id
+
+    def episodes_of(
+        self,
+        run_id: int,
+        set_name: str,
+        costs: list[float],
+        *,
+        model: str = "final",
+        outcomes: list[str] | None = None,
+        a_f: list[float] | None = None,
+        attempt: int = 1,
+    ) -> None:
+        for index, cost in enumerate(costs):
+            self.episodes.append(
+                {
+                    "run_id": run_id,
+                    "attempt": attempt,
+                    "model": model,
+                    "set": set_name,
+                    "index": index,
+                    "return": -cost,
+                    "cost": cost,
+                    "A_f": 0.5 if a_f is None else a_f[index],
+                    "E_mpc": cost,
+                    "mpc_solves": 50,
+                    "mpc_time_s": 0.1,
+                    "length": 100,
+                    "outcome": "ok" if outcomes is None else outcomes[index],
+                }
+            )
+
+    def baseline(
+        self,
+        algorithm: str,
+        rho_c: float,
+        validation: float,
+        test_offset: float,
+        x0: float,
+        setting: str = "",
+    ) -> int:
+        run_id = self.run(algorithm, rho_c, setting=setting, validation=validation)
+        self.episodes_of(run_id, "x0", [x0])
+        self.episodes_of(run_id, "validation", [validation] * GRID_VALIDATION_STARTS)
+        self.episodes_of(run_id, "test", [test_offset + h for h in H])
+        return run_id
+
+    def learner(
+        self,
+        algorithm: str,
+        rho_c: float,
+        seed: int,
+        final: list[float],
+        best: list[float],
+        *,
+        x0: float,
+        validation: float,
+        wall_time_s: float,
+        action_selection: str,
+        x0_outcome: str = "ok",
+        x0_a_f: float = 0.5,
+        test_outcomes: list[str] | None = None,
+    ) -> int:
+        run_id = self.run(
+            algorithm,
+            rho_c,
+            seed=seed,
+            validation=validation,
+            wall_time_s=wall_time_s,
+            action_selection=action_selection,
+        )
+        self.episodes_of(run_id, "x0", [x0], outcomes=[x0_outcome], a_f=[x0_a_f])
+        self.episodes_of(run_id, "validation", [validation] * GRID_VALIDATION_STARTS)
+        self.episodes_of(run_id, "test", final, outcomes=test_outcomes)
+        self.episodes_of(run_id, "test", best, model="best")
+        return run_id
+
+    def write(self, directory: Path) -> tuple[Path, Path]:
+        directory.mkdir(parents=True, exist_ok=True)
+        runs = directory / report.RUNS_CSV
+        episodes = directory / report.EPISODES_CSV
+        pd.DataFrame(self.runs, columns=list(RUN_COLUMNS)).to_csv(runs, index=False)
+        pd.DataFrame(self.episodes, columns=list(EPISODE_COLUMNS)).to_csv(episodes, index=False)
+        return runs, episodes
+
+
+def _offset(base: float, noise: list[float] | None = None) -> list[float]:
+    return [base + h + (noise[i] if noise else 0.0) for i, h in enumerate(H)]
+
+
+def _grid() -> Grid:
+    grid = Grid()
+    # rho_c = 0
+    always = grid.baseline("always", 0.0, 0.12, 0.10, 0.05)
+    # an older attempt of the always run: must be ignored (only the latest attempt counts)
+    grid.episodes_of(always, "test", [9.0] * GRID_TEST_STARTS, attempt=0)
+    grid.baseline("periodic", 0.0, 0.10, 0.06, 0.07, setting="k2")
+    grid.baseline("periodic", 0.0, 0.20, 0.03, 0.04, setting="k3")
+    grid.baseline("threshold", 0.0, 0.15, 0.30, 0.30, setting="tracking_error=0.01")
+    grid.baseline("threshold", 0.0, 0.25, 0.02, 0.01, setting="state_deviation=0.1")
+    troubled = ["left_band"] * 3 + ["off_path"] * 2 + ["ok"] * (GRID_TEST_STARTS - 5)
+    for seed, (final, x0, outcome, a_f, validation, outcomes) in enumerate(
+        [(0.08, 0.1, "ok", 0.9, 0.11, None), (0.094, 0.3, "left_band", 0.7, 0.13, troubled)]
+    ):
+        grid.learner(
+            "ppo",
+            0.0,
+            seed,
+            _offset(final),
+            _offset(0.20),
+            x0=x0,
+            x0_outcome=outcome,
+            x0_a_f=a_f,
+            validation=validation,
+            wall_time_s=600.0,
+            action_selection="sample",
+            test_outcomes=outcomes,
+        )
+    ddqn_outcomes = [
+        "left_band" if i % 10 == 0 else "off_path" if i % 10 == 5 else "ok"
+        for i in range(GRID_TEST_STARTS)
+    ]
+    grid.learner(
+        "ddqn",
+        0.0,
+        0,
+        _offset(0.07, ALTERNATING),
+        _offset(0.08, ALTERNATING),
+        x0=0.2,
+        validation=0.1,
+        wall_time_s=300.0,
+        action_selection="greedy",
+        test_outcomes=ddqn_outcomes,
+    )
+    # rho_c = 0.01
+    grid.baseline("always", 0.01, 1.12, 1.10, 1.05)
+    grid.baseline("periodic", 0.01, 0.60, 0.60, 0.6, setting="k2")
+    grid.baseline("periodic", 0.01, 0.45, 0.45, 0.5, setting="k3")
+    grid.baseline("threshold", 0.01, 0.40, 0.40, 0.4, setting="tracking_error=0.01")
+    grid.baseline("threshold", 0.01, 0.90, 0.90, 0.9, setting="state_deviation=0.1")
+    for seed, (final, best) in enumerate([(0.50, 0.30), (0.52, 0.32)]):
+        grid.learner(
+            "ppo",
+            0.01,
+            seed,
+            _offset(final),
+            _offset(best),
+            x0=0.6,
+            validation=0.5,
+            wall_time_s=600.0,
+            action_selection="sample",
+        )
+    grid.learner(
+        "ddqn",
+        0.01,
+        0,
+        _offset(0.45, ALTERNATING),
+        _offset(0.45, ALTERNATING),
+        x0=0.5,
+        validation=0.5,
+        wall_time_s=300.0,
+        action_selection="greedy",
+    )
+    # not succeeded: counted in the completeness table, left out of every other one
+    grid.run("ppo", 0.0, seed=2, status="queued", wall_time_s=math.nan)
+    failed = grid.run(
+        "ppo", 0.0, seed=3, status="failed", wall_time_s=999.0, finished_at="2026-01-01T02:00:00Z"
+    )
+    grid.episodes_of(failed, "test", [0.0] * GRID_TEST_STARTS)
+    # the extended grid's sweep: a method Table I does not plan; empty method column (old export)
+    grid.run("ddqn", 0.01, sweep=2, method="", wall_time_s=120.0)
+    return grid
 
 
 @pytest.fixture()
-def report(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> ModuleType:
-    spec = importlib.util.spec_from_file_location(
-        "generate_results", ROOT / "docs/generate_results.py"
+def rendered(tmp_path: Path) -> tuple[str, Path]:
+    runs, episodes = _grid().write(tmp_path / "csv")
+    output = tmp_path / "docs" / "results.md"
+    return report.render(runs, episodes, output, MACHINE), output
+
+
+def _section(text: str, title: str) -> str:
+    start = text.index(f"## {title}")
+    end = text.find("\n## ", start + 1)
+    return text[start : end if end >= 0 else len(text)]
+
+
+def _row(text: str, *cells: str) -> str:
+    """The one table row that starts with ``cells``."""
+    prefix = "| " + " | ".join(cells) + " |"
+    rows = [line for line in text.splitlines() if line.startswith(prefix)]
+    assert len(rows) == 1, f"{prefix!r}: {len(rows)} rows in\n{text}"
+    return rows[0]
+
+
+# --- statistics --------------------------------------------------------------------------------
+
+
+def test_summarize_mean_sample_std_median_and_quartiles() -> None:
+    spread = report.summarize([4.0, 1.0, 3.0, 2.0])
+    assert (spread.n, spread.mean, spread.median, spread.q25, spread.q75) == (
+        4,
+        2.5,
+        2.5,
+        1.75,
+        3.25,
     )
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    monkeypatch.setitem(sys.modules, "generate_results", module)  # dataclasses look it up
-    spec.loader.exec_module(module)
-    monkeypatch.setattr(module, "RESULTS_DIR", tmp_path / "results")
-    (tmp_path / "results").mkdir()
-    return module
+    assert spread.std == pytest.approx(math.sqrt(5 / 3))
+    assert math.isnan(report.summarize([1.0]).std)
+    assert report.summarize([]).n == 0
 
 
-def _run(
-    run_id: int,
-    name: str,
-    algorithm: str,
-    rho_c: float,
-    cost: float,
-    a_f: float,
-    e_mpc: float,
-    mpc_time_s: float,
-    *,
-    seed: int = 0,
-    sweep: int = 1,
-    tags: str = "table-i",
-    status: str = "succeeded",
-    spread: tuple[float, float, float] | None = None,
-) -> dict[str, Any]:
-    """One row of runs.csv; ``spread``: (cost, A_f, E_mpc) std over the run's episodes."""
-    cost_std, a_f_std, e_mpc_std = spread if spread is not None else (None, None, None)
-    return {
-        "id": run_id,
-        "name": f"{name} rho_c={rho_c:g} seed={seed}",
-        "algorithm": algorithm,
-        "status": status,
-        "progress": 1.0,
-        "rho_c": rho_c,
-        "seed": seed,
-        "total_steps": 100,
-        "return": -cost,
-        "cost": cost,
-        "A_f": a_f,
-        "E_mpc": e_mpc,
-        "mpc_solves": 100 * a_f,
-        "mpc_time_s": mpc_time_s,
-        "wall_time_s": 10.0,
-        "cost_std": cost_std,
-        "A_f_std": a_f_std,
-        "E_mpc_std": e_mpc_std,
-        "tags": tags,
-        "sweep_id": sweep,
-        "created_at": "2026-12-12T00:00:00Z",
-        "started_at": "2026-12-12T00:00:01Z",
-        "finished_at": "2026-12-12T00:10:00Z",
-        "error": "",
-    }
+def test_outcome_counts_and_unknown_outcome() -> None:
+    outcomes = ["ok", "left_band", "ok", "off_path", "ok"]
+    assert report.outcome_counts(outcomes) == (3, 1, 1)
+    with pytest.raises(ValueError, match="diverged"):
+        report.outcome_counts(["ok", "diverged"])
 
 
-def _table_one() -> list[dict[str, Any]]:
-    return [
-        _run(1, "always", "always", 0.0, 0.05, 1.0, 0.05, 2.0),
-        _run(2, "periodic[k2]", "periodic", 0.0, 0.06, 0.5, 0.06, 1.0),
-        _run(3, "periodic[k5]", "periodic", 0.0, 0.07, 0.2, 0.07, 0.4),
-        _run(4, "ddqn", "ddqn", 0.0, 0.055, 0.8, 0.055, 1.5),
-        _run(5, "ddqn", "ddqn", 0.0, 0.065, 0.2, 0.065, 0.5, seed=1),
-        _run(6, "always", "always", 0.01, 1.05, 1.0, 0.05, 2.0),
-        _run(7, "ddqn", "ddqn", 0.01, 0.6, 0.5, 0.1, 1.2),
-        _run(8, "threshold[tracking_error=0.01]", "threshold", 0.0, 1.6, 0.1, 1.6, 0.2),
+def test_choose_by_validation_ignores_missing_costs() -> None:
+    assert report.choose_by_validation({"a": 0.3, "b": 0.1, "c": math.nan}) == "b"
+    assert report.choose_by_validation({"b": 0.2, "a": 0.2}) == "a"  # ties: first in order
+    assert report.choose_by_validation({"a": math.nan}) is None
+    assert report.choose_by_validation({}) is None
+
+
+def test_paired_costs_align_starts_by_index() -> None:
+    learner = pd.DataFrame(
+        {"run_id": [2, 1, 1, 2, 1, 2], "index": [1, 0, 1, 0, 2, 2], "cost": [4, 1, 2, 3, 5, 6]}
+    )
+    baseline = pd.DataFrame({"index": [1, 0], "cost": [0.5, 0.25]})  # start 2 not scored
+    costs, reference = report.paired_costs(learner, baseline)
+    np.testing.assert_array_equal(costs, [[1.0, 2.0], [3.0, 4.0]])
+    np.testing.assert_array_equal(reference, [0.25, 0.5])
+
+
+def test_paired_bootstrap_constant_difference_is_exact() -> None:
+    costs = np.array([[1.1, 2.1, 3.1], [1.1, 2.1, 3.1]])
+    d = report.paired_bootstrap(costs, np.array([1.0, 2.0, 3.0]))
+    assert (d.n_seeds, d.n_starts) == (2, 3)
+    assert d.mean == pytest.approx(0.1)
+    assert d.low == pytest.approx(0.1) and d.high == pytest.approx(0.1)
+    assert d.excludes_zero
+
+
+def test_paired_bootstrap_resamples_seeds_too() -> None:
+    # Seeds differ, starts do not: a bootstrap over starts alone would give a zero-width
+    # interval. Resampled seeds give means 0, 0.5 or 1 (1/4, 1/2, 1/4): the interval is [0, 1].
+    costs = np.array([[0.0] * 10, [1.0] * 10])
+    d = report.paired_bootstrap(costs, np.zeros(10))
+    assert d.mean == pytest.approx(0.5)
+    assert (d.low, d.high) == (0.0, 1.0)
+    assert not d.excludes_zero
+
+
+def test_paired_bootstrap_sign_and_reproducibility() -> None:
+    rng = np.random.default_rng(1)
+    baseline = rng.uniform(0.1, 0.2, 30)
+    cheaper = baseline - 0.05 + rng.normal(0, 0.01, (3, 30))  # every seed clearly cheaper
+    d = report.paired_bootstrap(cheaper, baseline)
+    assert d.high < 0 and d.excludes_zero
+    assert report.paired_bootstrap(cheaper, baseline) == d  # fixed generator seed
+    noise = baseline + np.array([[0.05, -0.05] * 15])
+    assert not report.paired_bootstrap(noise, baseline).excludes_zero
+    with pytest.raises(ValueError):
+        report.paired_bootstrap(np.zeros((0, 3)), np.zeros(3))
+    with pytest.raises(ValueError):
+        report.paired_bootstrap(np.zeros((2, 3)), np.zeros(2))
+
+
+def test_claims_are_stated_only_where_the_interval_excludes_zero() -> None:
+    def comparison(low: float, high: float) -> report.Comparison:
+        d = report.PairedDifference((low + high) / 2, low, high, 5, 50)
+        return report.Comparison(0.01, "PPO (final)", "periodic [k3]", "calibrated", d)
+
+    assert report.claim(comparison(-0.2, -0.1)).startswith(
+        "PPO (final) is cheaper than periodic [k3] at rho_c=0.01"
+    )
+    assert report.claim(comparison(0.1, 0.2)).startswith(
+        "PPO (final) costs more than periodic [k3] at rho_c=0.01"
+    )
+    assert report.claim(comparison(-0.1, 0.2)) == (
+        "PPO (final) vs periodic [k3] at rho_c=0.01: no difference shown "
+        "(interval [-0.1000, +0.2000] contains 0)."
+    )
+
+
+# --- calibration and the rendered report -------------------------------------------------------
+
+
+def test_calibration_picks_by_validation_cost_not_test_cost(tmp_path: Path) -> None:
+    runs, episodes = _grid().write(tmp_path)
+    data = report.prepare(report.load_runs(runs), report.load_episodes(episodes))
+    at_zero = report.calibrate(data, 0.0)
+    # k3 and state_deviation=0.1 are cheaper on the test starts (and on x0): not chosen
+    assert at_zero.periodic == _method("periodic", "k2")
+    assert at_zero.threshold == _method("threshold", "tracking_error=0.01")
+    assert at_zero.calibrated == _method("periodic", "k2")
+    assert at_zero.always == _method("always")
+    at_one = report.calibrate(data, 0.01)
+    assert at_one.periodic == _method("periodic", "k3")
+    assert at_one.calibrated == _method("threshold", "tracking_error=0.01")
+
+
+def test_report_header_and_completeness(rendered: tuple[str, Path]) -> None:
+    text, _ = rendered
+    assert text.startswith("# Results: Table I reproduced\n")
+    assert "Generated by `empc report`" in text and "do not edit by hand" in text
+    assert f"Report generated on: {MACHINE}" in text
+    completeness = _section(text, "Completeness")
+    assert _row(completeness, "1") == "| 1 | 18 | 16 | 1 | 1 | **partial** |"
+    assert _row(completeness, "2") == "| 2 | 1 | 1 | 0 | 0 | complete |"
+    assert "**Partial results:**" in completeness
+    assert "Seeds per learner cell (learner x rho_c): 0..2." in completeness
+    # (600 s PPO + 300 s DDQN) x 3 rho_c = 45 worker-minutes per seed; baselines 10 x 60 s;
+    # (5 x 45 + 10) / 2 workers = 117.5 min
+    assert "Fewer than 5 seeds" in completeness
+    assert "one seed of every learner cell takes 45 worker-minutes" in completeness
+    assert "(10 worker-minutes) would need about 2.0 h of wall clock on 2 workers" in completeness
+    assert "Not measured (no succeeded run): LSTDQ, SAC, DDQN+LSTM+PER, PPO+LSTM." in completeness
+
+
+def test_complete_sweep_with_five_seeds_has_no_flag_or_sentence(tmp_path: Path) -> None:
+    grid = Grid()
+    for algorithm in report.TABLE_ONE_LEARNERS:
+        for rho_c in report.TABLE_ONE_RHO_C:
+            for seed in range(5):
+                grid.run(algorithm, rho_c, seed=seed)
+    runs, episodes = grid.write(tmp_path)
+    text = report.render(runs, episodes, tmp_path / "results.md", MACHINE)
+    completeness = _section(text, "Completeness")
+    assert "complete |" in completeness and "partial" not in completeness.lower()
+    assert "Seeds per learner cell (learner x rho_c): 5..5." in completeness
+    assert "Fewer than" not in completeness
+
+
+def test_table_one_x0_final_model(rendered: tuple[str, Path]) -> None:
+    table = _section(rendered[0], "Table I under the authors' protocol")
+    ppo = _row(table, "0", "PPO (final)")
+    # x0 costs 0.1 and 0.3 over 2 seeds; one left the band; A_f 0.9 and 0.7; the paper's PPO row
+    assert ppo == (
+        "| 0 | PPO (final) | 2 | 0.200 ± 0.141 | 0.200 [0.150, 0.250] | 1/0/1 of 2 | 0.800 | "
+        "0.200 | 0.055 | 0.990 | 0.058 | sample |"
+    )
+    assert _row(table, "0", "DDQN (final)").startswith("| 0 | DDQN (final) | 1 | 0.200 | ")
+    assert _row(table, "0", "always (k1)").startswith("| 0 | always (k1) | 1 | 0.050 |")
+    # chosen on validation: k2 and tracking_error=0.01, although k3 and state_deviation are
+    # cheaper on x0
+    assert _row(table, "0", "periodic [k2]").startswith("| 0 | periodic [k2] | 1 | 0.070 |")
+    threshold = _row(table, "0", "threshold [tracking_error=0.01]")
+    assert "| 1.606 | 0.118 | 1.606 |" in threshold
+    assert "periodic [k3]" not in table.split("| 0.01 |")[0]
+    assert "state_deviation" not in table
+    assert "(selected)" not in table
+
+
+def test_robust_tables_pool_seeds_and_test_starts(rendered: tuple[str, Path]) -> None:
+    robust = _section(rendered[0], "Robust protocol")
+    ppo = np.array(_offset(0.08) + _offset(0.094))
+    expected = f"{ppo.mean():.3f} ± {ppo.std(ddof=1):.3f}"
+    assert _row(robust, "0", "PPO (final)").startswith(
+        f"| 0 | PPO (final) | 2 | 0.120 | {expected} | "
+    )
+    assert "| 95/2/3 of 100 |" in _row(robust, "0", "PPO (final)")
+    assert "| 40/5/5 of 50 |" in _row(robust, "0", "DDQN (final)")
+    assert _row(robust, "0", "PPO (selected)").startswith("| 0 | PPO (selected) | 2 | — | 0.220 ")
+    # the always run's older attempt (cost 9) and the failed PPO run (cost 0) are left out
+    assert _row(robust, "0", "always (k1)").startswith("| 0 | always (k1) | 1 | 0.120 | 0.120 ")
+    calibration = _section(rendered[0], "Robust protocol").split("### Calibration")[1]
+    assert _row(calibration, "0", "periodic [k2]") == (
+        "| 0 | periodic [k2] | 0.100 | 0.080 | **calibrated baseline** |"
+    )
+    assert _row(calibration, "0", "periodic [k3]") == "| 0 | periodic [k3] | 0.200 | 0.050 |  |"
+    assert _row(calibration, "0", "threshold [tracking_error=0.01]").endswith(
+        "| 0.150 | 0.320 | best of its kind |"
+    )
+    assert _row(calibration, "0.01", "threshold [tracking_error=0.01]").endswith(
+        "| **calibrated baseline** |"
+    )
+
+
+def test_paired_differences_and_claims(rendered: tuple[str, Path]) -> None:
+    paired = _section(rendered[0], "Paired differences")
+    # PPO final seeds 0.08 + h, 0.094 + h against always 0.10 + h: resampled seed means give
+    # -0.02, -0.013 or -0.006
+    assert _row(paired, "0", "PPO (final)", "always (k1)") == (
+        "| 0 | PPO (final) | always (k1) | 2 | 50 | -0.0130 | [-0.0200, -0.0060] |"
+    )
+    assert _row(paired, "0", "PPO (final)", "periodic [k2]") == (
+        "| 0 | PPO (final) | periodic [k2] | 2 | 50 | +0.0270 | [+0.0200, +0.0340] |"
+    )
+    assert _row(paired, "0.01", "PPO (selected)", "threshold [tracking_error=0.01]").endswith(
+        "| -0.0900 | [-0.1000, -0.0800] |"
+    )
+    claims = paired.split("### Claims")[1]
+    assert (
+        "- PPO (final) is cheaper than always (k1) at rho_c=0 (mean paired difference -0.0130"
+        in claims
+    )
+    assert "- PPO (final) costs more than periodic [k2] at rho_c=0 (" in claims
+    assert (
+        "- PPO (selected) is cheaper than threshold [tracking_error=0.01] at rho_c=0.01 (" in claims
+    )
+    assert "- DDQN (final) vs periodic [k2] at rho_c=0: no difference shown (interval [" in claims
+    # 2 rho_c x 2 learners x 2 models x 2 references
+    assert claims.count("\n- ") == 16
+
+
+def test_in_short_answers_per_rho(rendered: tuple[str, Path]) -> None:
+    short = _section(rendered[0], "In short")
+    line_zero = next(line for line in short.splitlines() if line.startswith("- **rho_c = 0**"))
+    assert "lowest test cost periodic [k2] (0.080)" in line_zero
+    assert "best learner DDQN (final) (0.090)" in line_zero
+    assert "no learner beats the calibrated baseline periodic [k2]" in line_zero
+    assert "misses it by a mean paired difference of +0.0100" in line_zero
+    line_one = next(line for line in short.splitlines() if line.startswith("- **rho_c = 0.01**"))
+    assert "lowest test cost PPO (selected) (0.330)" in line_one
+    assert (
+        "beats the calibrated baseline threshold [tracking_error=0.01] with an interval below 0: "
+        "PPO (selected) ([-0.1000, -0.0800])." in line_one
+    )
+
+
+def test_figure_timing_other_runs_and_regenerate(rendered: tuple[str, Path]) -> None:
+    text, output = rendered
+    figure = output.parent / "results" / "tradeoff.png"
+    assert figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and figure.stat().st_size > 10_000
+    assert "![A_f vs E_mpc](results/tradeoff.png)" in text
+    timing = _section(text, "Timing")
+    # PPO 4 x 600 s, DDQN 2 x 300 s, 10 baselines x 60 s; the failed run's 999 s left out
+    assert _row(timing, "1") == (
+        "| 1 | 60.0 | 120.0 | always 2.0, ddqn 10.0, periodic 4.0, ppo 40.0, threshold 4.0 |"
+    )
+    assert _row(timing, "2").startswith("| 2 | 2.0 | 60.0 |")
+    other = _section(text, "Runs outside the Table I grid")
+    assert _row(other, "ddqn[k-obs,rand20]") == "| ddqn[k-obs,rand20] | 0.01 | 1 | 1.000 |"
+    regenerate = _section(text, "How to regenerate")
+    assert ".venv/bin/empc reproduce --grid table1 --seeds 5 --workers 2" in regenerate
+    assert ".venv/bin/empc serve --port 8000 --workers 0 &" in regenerate
+    assert ".venv/bin/empc report --api http://127.0.0.1:8000 --sweep 1 --sweep 2" in regenerate
+    assert "superseded" in _section(text, "Protocol")
+
+
+def test_empty_export_says_no_runs(tmp_path: Path) -> None:
+    runs, episodes = Grid().write(tmp_path)
+    text = report.render(runs, episodes, tmp_path / "results.md", MACHINE)
+    for title in (
+        "Completeness",
+        "In short",
+        "Table I under the authors' protocol",
+        "Robust protocol",
+        "Paired differences",
+        "Trade-off",
+        "Timing",
+        "Runs outside the Table I grid",
+    ):
+        assert "No runs." in _section(text, title), title
+    assert not (tmp_path / "results" / "tradeoff.png").exists()
+
+
+# --- export and command ------------------------------------------------------------------------
+
+
+def _csv_text(rows: list[dict[str, Any]], columns: tuple[str, ...]) -> str:
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=list(columns), lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    return buffer.getvalue()
+
+
+def _server(grid: Grid, seen: list[httpx.URL]) -> httpx.MockTransport:
+    def handler(request: httpx.Request) -> httpx.Response:
+        seen.append(request.url)
+        sweep = int(request.url.params["sweep_id"])
+        if request.url.path == "/api/runs.csv":
+            rows = [r for r in grid.runs if r["sweep_id"] == sweep]
+            return httpx.Response(200, text=_csv_text(rows, RUN_COLUMNS))
+        if request.url.path == "/api/evaluation_episodes.csv":
+            ids = {r["id"] for r in grid.runs if r["sweep_id"] == sweep}
+            rows = [e for e in grid.episodes if e["run_id"] in ids]
+            return httpx.Response(200, text=_csv_text(rows, EPISODE_COLUMNS))
+        return httpx.Response(404)
+
+    return httpx.MockTransport(handler)
+
+
+def test_export_concatenates_sweeps_and_renders_the_same(tmp_path: Path) -> None:
+    grid = _grid()
+    seen: list[httpx.URL] = []
+    with httpx.Client(base_url="http://server", transport=_server(grid, seen)) as client:
+        runs, episodes = report.export_csvs(client, [1, 2], tmp_path / "results")
+    assert (runs, episodes) == (
+        tmp_path / "results" / "runs.csv",
+        tmp_path / "results" / "evaluation_episodes.csv",
+    )
+    assert [(u.path, dict(u.params)) for u in seen] == [
+        ("/api/runs.csv", {"sweep_id": "1", "limit": "100000"}),
+        ("/api/runs.csv", {"sweep_id": "2", "limit": "100000"}),
+        ("/api/evaluation_episodes.csv", {"sweep_id": "1"}),
+        ("/api/evaluation_episodes.csv", {"sweep_id": "2"}),
     ]
+    exported = pd.read_csv(runs, dtype=str, keep_default_na=False)
+    assert len(exported) == len(grid.runs) and list(exported.columns) == list(RUN_COLUMNS)
+    assert exported.loc[exported["status"] == "queued", "finished_at"].tolist() == [""]
+    assert len(pd.read_csv(episodes)) == len(grid.episodes)
+    direct = _grid().write(tmp_path / "direct")
+    output = tmp_path / "results.md"
+    from_export = report.render(runs, episodes, output, MACHINE)
+    from_direct = report.render(*direct, output, MACHINE)
+    strip = [line for line in from_export.splitlines() if not line.startswith("Generated by")]
+    assert strip == [line for line in from_direct.splitlines() if not line.startswith("Generated")]
 
 
-def _extended() -> list[dict[str, Any]]:
-    sweep: dict[str, Any] = {"sweep": 2, "tags": "extended;baseline;rho-sweep"}
-    learner: dict[str, Any] = {"sweep": 2, "tags": "extended;learner;rho-sweep"}
-    ablation: dict[str, Any] = {"sweep": 2, "tags": "extended;learner;ablation"}
-    return [
-        _run(101, "always[rand20]", "always", 0.0, 0.08, 1.0, 0.08, 3.0, **sweep),
-        _run(102, "always[rand20]", "always", 0.1, 10.08, 1.0, 0.08, 3.0, **sweep),
-        _run(103, "periodic[k5,rand20]", "periodic", 0.0, 0.1, 0.2, 0.1, 0.6, **sweep),
-        _run(104, "periodic[k5,rand20]", "periodic", 0.1, 2.1, 0.2, 0.1, 0.6, **sweep),
-        _run(105, "ddqn_lstm_per[rand20]", "ddqn_lstm_per", 0.0, 0.09, 0.9, 0.09, 2.5, **learner),
-        _run(
-            106,
-            "ddqn_lstm_per[rand20]",
-            "ddqn_lstm_per",
-            0.0,
-            0.09,
-            0.7,
-            0.07,
-            2.1,
-            seed=1,
-            **learner,
-        ),
-        _run(107, "ddqn_lstm_per[rand20]", "ddqn_lstm_per", 0.1, 1.0, 0.1, 0.3, 0.5, **learner),
-        _run(
-            108,
-            "ddqn_lstm_per[rand20]",
-            "ddqn_lstm_per",
-            0.1,
-            1.2,
-            0.3,
-            0.5,
-            0.9,
-            seed=1,
-            **learner,
-        ),
-        _run(109, "ddqn[rand20]", "ddqn", 0.01, 2.0, 0.4, 1.0, 1.0, spread=(1, 0.1, 0), **ablation),
-        _run(
-            110,
-            "ddqn[rand20]",
-            "ddqn",
-            0.01,
-            4.0,
-            0.6,
-            2.0,
-            1.4,
-            seed=1,
-            spread=(1, 0.1, 0),
-            **ablation,
-        ),
-        _run(111, "ddqn[k-obs,rand20]", "ddqn", 0.01, 0.5, 0.3, 0.1, 0.8, **ablation),
-        _run(112, "ddqn[k-obs,rand20]", "ddqn", 0.01, 0.7, 0.5, 0.1, 1.2, seed=1, **ablation),
-        _run(
-            114,
-            "always[rand20]",
-            "always",
-            0.01,
-            1.08,
-            1.0,
-            0.08,
-            3.0,
-            sweep=2,
-            tags="extended;baseline;ablation",
-        ),
-        _run(
-            113, "ppo[k-obs,rand20]", "ppo", 0.01, 0.5, 0.3, 0.1, 0.8, status="failed", **ablation
-        ),
-    ]
+def test_export_fails_on_a_server_error(tmp_path: Path) -> None:
+    transport = httpx.MockTransport(lambda request: httpx.Response(500))
+    with (
+        httpx.Client(base_url="http://server", transport=transport) as client,
+        pytest.raises(httpx.HTTPStatusError),
+    ):
+        report.export_csvs(client, [1], tmp_path)
 
 
-def _write(path: Path, rows: list[dict[str, Any]]) -> Path:
-    pd.DataFrame(rows, columns=COLUMNS).to_csv(path, index=False)
-    return path
+def test_command_renders_from_csv_dir(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    _grid().write(tmp_path / "csv")
+    output = tmp_path / "docs" / "results.md"
+    argv = ["report", "--csv-dir", str(tmp_path / "csv"), "--output", str(output)]
+    assert cli_main(argv) == 0
+    assert f"wrote {output}" in capsys.readouterr().out
+    text = output.read_text()
+    assert "## Paired differences on the test starts" in text
+    assert "Report generated on: " in text and " cores, " in text
+    assert (tmp_path / "docs" / "results" / "tradeoff.png").exists()
 
 
-def _section(text: str, heading: str) -> list[str]:
-    start = text.index(f"## {heading}")
-    end = text.find("\n## ", start + 3)
-    return text[start : end if end >= 0 else None].splitlines()
+def test_command_argument_errors(capsys: pytest.CaptureFixture[str]) -> None:
+    assert cli_main(["report"]) == 2
+    assert cli_main(["report", "--api", "http://127.0.0.1:9"]) == 2
+    assert "--sweep is required" in capsys.readouterr().err
 
 
-def test_table_one_output_is_unchanged_by_extended_runs(report: ModuleType, tmp_path: Path) -> None:
-    alone = report.render(_write(tmp_path / "t1.csv", _table_one()), "test machine")
-    both = report.render(_write(tmp_path / "both.csv", _table_one() + _extended()), "test machine")
-    for heading in ("Table I: measured beside the paper", "Baselines beyond the paper"):
-        assert _section(alone, heading) == _section(both, heading)
-    table = _section(both, "Table I: measured beside the paper")
-    assert (
-        "| 0 | DDQN | 2 | 0.060 ± 0.005 | 0.056 | 0.060 | 0 | 0.500 ± 0.300 | 0.902 | 0.060 ± 0.005 | 0.056 |"
-        in table
+def test_registered_subcommand_and_layering() -> None:
+    assert SUBCOMMANDS["report"] == (
+        "worker.results_report",
+        "Render docs/results.md from a sweep's exported CSVs.",
     )
-    # Table I alone has no extended sections, but does get the time saved against always.
-    assert "## Ablation" not in alone and "## rho_c sweep" not in alone
-    assert "## MPC wall time saved against always-triggering" in alone
-
-
-def test_claims_compare_the_best_learner_with_the_best_fixed_schedule(
-    report: ModuleType, tmp_path: Path
-) -> None:
-    rows = [
-        _run(1, "periodic[k2]", "periodic", 0.0, 0.05, 0.5, 0.05, 1.0),
-        _run(2, "periodic[k5]", "periodic", 0.0, 0.09, 0.2, 0.09, 0.4),
-        _run(3, "ddqn", "ddqn", 0.0, 0.07, 0.8, 0.07, 1.5),
-        _run(4, "periodic[k5]", "periodic", 0.01, 1.0, 0.2, 0.8, 0.4),
-        _run(5, "ddqn", "ddqn", 0.01, 0.6, 0.5, 0.1, 1.2),
-    ]
-    text = report.render(_write(tmp_path / "runs.csv", rows), "m")
-    claims = _section(text, "The paper's claims, checked")
-    assert any(
-        row.startswith("- rho_c = 0 (not a claim")
-        and "(DDQN, 0.070) **does not beat**" in row
-        and "periodic [k2] (0.050)" in row
-        for row in claims
-    )
-    assert any(
-        row.startswith("- rho_c = 0.01 (not a claim")
-        and "**beats**" in row
-        and "periodic [k5] (1.000)" in row
-        for row in claims
-    )
-
-
-def test_mpc_time_saved_per_protocol_and_rho(report: ModuleType, tmp_path: Path) -> None:
-    text = report.render(_write(tmp_path / "runs.csv", _table_one() + _extended()), "m")
-    rows = _section(text, "MPC wall time saved against always-triggering")
-    # ddqn: 1.5 and 0.5 s against always's 2.0 s: saved 0.5 and 1.5, mean 1.0 ± 0.5 (50 %);
-    # from solve counts: (100 - 80) and (100 - 20) solves x always's 0.02 s per solve.
-    assert (
-        "| 1 deterministic | 0 | DDQN | 2 | 1.000 ± 0.500 | 2.000 | 1.000 ± 0.500 | 50 | "
-        "1.000 ± 0.600 |" in rows
-    )
-    # periodic is shown at its lowest-cost period (k2: cost 0.06 < k5: 0.07).
-    assert (
-        "| 1 deterministic | 0 | periodic [k2] | 1 | 1.000 | 2.000 | 1.000 | 50 | 1.000 |" in rows
-    )
-    assert "| 1 deterministic | 0.01 | DDQN | 1 | 1.200 | 2.000 | 0.800 | 40 | 1.000 |" in rows
-    # The extended grid compares against its own (randomised) always run: 3.0 s.
-    assert (
-        "| 1 deterministic + 20 randomised | 0.1 | DDQN+LSTM+PER | 2 | 0.700 ± 0.200 | 3.000 | "
-        "2.300 ± 0.200 | 77 | 2.400 ± 0.300 |" in rows
-    )
-    # The ablation's cells against the extended grid's always run at their rho_c.
-    assert (
-        "| 1 deterministic + 20 randomised | 0.01 | DDQN + steps-since-event | 2 | 1.000 ± 0.200 | "
-        "3.000 | 2.000 ± 0.200 | 67 | 1.800 ± 0.300 |" in rows
-    )
-    assert (
-        "| 1 deterministic + 20 randomised | 0.01 | DDQN | 2 | 1.200 ± 0.200 | 3.000 | "
-        "1.800 ± 0.200 | 60 | 1.500 ± 0.300 |" in rows
-    )
-    # No always run at rho_c = 0.1 in the Table I grid: no deterministic rows there.
-    assert not any(row.startswith("| 1 deterministic | 0.1 |") for row in rows)
-
-
-def test_rho_sweep_table_front_and_figure(report: ModuleType, tmp_path: Path) -> None:
-    text = report.render(_write(tmp_path / "runs.csv", _table_one() + _extended()), "m")
-    rows = _section(text, "rho_c sweep: the A_f vs E_mpc trade-off")
-    assert "| DDQN+LSTM+PER | 0 | 2 | 0.090 ± 0.000 | 0.800 ± 0.100 | 0.080 ± 0.010 | yes |" in rows
-    assert (
-        "| DDQN+LSTM+PER | 0.1 | 2 | 1.100 ± 0.100 | 0.200 ± 0.100 | 0.400 ± 0.100 | no |" in rows
-    )
-    # periodic k5 (A_f 0.2, E_mpc 0.1) dominates DDQN+LSTM+PER at rho_c = 0.1 (0.2, 0.4).
-    assert "| periodic [k5] | 0 | 1 | 0.100 | 0.200 | 0.100 | yes |" in rows
-    # always (1.0, 0.08) is dominated by DDQN+LSTM+PER at rho_c = 0 (0.8, 0.08).
-    assert "| always (time-triggered) | 0 | 1 | 0.080 | 1.000 | 0.080 | no |" in rows
-    # The ablation runs (tag "ablation") are not part of the sweep.
-    assert not any("| DDQN |" in row for row in rows)
-    assert "![pareto_rho_sweep](results/pareto_rho_sweep.png)" in text
-    assert (tmp_path / "results" / "pareto_rho_sweep.png").stat().st_size > 10_000
-
-
-def test_ablation_pairs_with_and_without_the_observation(
-    report: ModuleType, tmp_path: Path
-) -> None:
-    text = report.render(_write(tmp_path / "runs.csv", _table_one() + _extended()), "m")
-    rows = _section(text, "Ablation: observing steps-since-last-event")
-    assert (
-        "| 0.01 | DDQN | 2 / 2 | 3.000 ± 1.000 | 0.600 ± 0.100 | 0.500 ± 0.100 | 0.400 ± 0.100 | "
-        "1.500 ± 0.500 | 0.100 ± 0.000 |" in rows
-    )
-    assert (
-        "- Observing steps-since-event lowers the mean cost in **1 of 1** (algorithm, rho_c) cells."
-        in rows
-    )
-    assert not any("| PPO |" in row for row in rows), "a failed run has no pair"
-    assert "1 run(s) did not succeed and are left out: 113" in text
-
-
-def test_robustness_note_compares_deterministic_and_randomised(
-    report: ModuleType, tmp_path: Path
-) -> None:
-    text = report.render(_write(tmp_path / "runs.csv", _table_one() + _extended()), "m")
-    rows = _section(text, "Robustness: randomised initial states")
-    assert any("plus 20 episodes from randomised initial states" in row for row in rows)
-    # runs without a stored spread fall back to the std over seeds, flagged with a dagger
-    always = "| 0 | always (time-triggered) | 1 | 0.050 | 0.080 ± 0.000 † | 1.000 | 1.000 ± 0.000 †"
-    assert any(row.startswith(always) for row in rows)
-    assert any(row.startswith("†") for row in rows)
-    # pooled over seeds: sqrt(mean of per-run variances + variance of per-run means)
-    assert (
-        "| 0.01 | DDQN | 2 | 0.600 | 3.000 ± 1.414 | 0.500 | 0.500 ± 0.141 | 0.100 | 1.500 ± 0.500 |"
-        in rows
-    )
-    assert any(row.startswith("| 0.1 | always (time-triggered) | 1 | — | 10.080") for row in rows)
-
-
-def test_how_to_regenerate_names_the_commands_and_sweeps(
-    report: ModuleType, tmp_path: Path
-) -> None:
-    text = report.render(_write(tmp_path / "runs.csv", _table_one() + _extended()), "m")
-    rows = _section(text, "How to regenerate")
-    # the seed counts are the data's: 2 seeds per learner cell in both synthetic grids
-    assert ".venv/bin/empc reproduce --budget paper --seeds 2" in rows
-    assert any("--grid extended" in row and row.endswith("--seeds 2") for row in rows)
-    assert any(row.endswith("--api http://127.0.0.1:8000 --sweep 1 --sweep 2") for row in rows)
-
-
-def test_export_merges_several_sweeps(
-    report: ModuleType, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    by_sweep = {1: _table_one(), 2: _extended()}
-
-    def fake_get(
-        url: str, params: dict[str, Any] | None = None, timeout: float = 0
-    ) -> httpx.Response:
-        if url.endswith("/api/runs.csv") and params is not None:
-            buffer = io.StringIO()
-            pd.DataFrame(by_sweep[params["sweep_id"]], columns=COLUMNS).to_csv(buffer, index=False)
-            return httpx.Response(
-                200, content=buffer.getvalue().encode(), request=httpx.Request("GET", url)
-            )
-        return httpx.Response(404, request=httpx.Request("GET", url))
-
-    monkeypatch.setattr(httpx, "get", fake_get)
-    runs_csv = report.export_from_api("http://api", [1, 2])
-    merged = pd.read_csv(runs_csv)
-    assert sorted(merged["id"]) == sorted(r["id"] for r in _table_one() + _extended())
-
-
-def test_unfinished_sweep_is_flagged_as_partial(report: ModuleType, tmp_path: Path) -> None:
-    finished = report.render(_write(tmp_path / "done.csv", _table_one()), "m")
-    assert "Partial results" not in finished
-    rows = _table_one()
-    rows[6] = {**rows[6], "status": "running", "cost": None, "A_f": None, "E_mpc": None}
-    rows.append({**_run(9, "ddqn", "ddqn", 0.01, 0.0, 0.0, 0.0, 0.0, seed=1), "status": "queued"})
-    partial = report.render(_write(tmp_path / "partial.csv", rows), "m")
-    assert "**Partial results: 7 of 9 runs have succeeded; 2 are still queued or running" in partial
-
-
-def test_diverged_seeds_are_counted_and_the_median_resists_them(
-    report: ModuleType, tmp_path: Path
-) -> None:
-    rows = [
-        _run(1, "always", "always", 0.0, 0.058, 1.0, 0.058, 2.0),
-        _run(2, "ppo", "ppo", 0.0, 0.058, 0.9, 0.058, 1.8),
-        _run(3, "ppo", "ppo", 0.0, 0.060, 0.9, 0.060, 1.8, seed=1),
-        _run(4, "ppo", "ppo", 0.0, 300.0, 0.1, 300.0, 0.2, seed=2),  # left the path
-        _run(5, "sac", "sac", 0.0, 0.07, 0.9, 0.07, 1.8),
-    ]
-    text = report.render(_write(tmp_path / "runs.csv", rows), "m")
-    table = _section(text, "Table I: measured beside the paper")
-    ppo = next(row for row in table if row.startswith("| 0 | PPO |"))
-    cells = [c.strip() for c in ppo.strip("|").split("|")]
-    assert cells[2] == "3" and cells[5] == "0.060" and cells[6] == "1", cells
-    claims = _section(text, "The paper's claims, checked")
-    # by mean SAC wins (0.07 < 100); by median PPO does (0.060 < 0.07)
-    assert any("measured best is SAC" in row for row in claims)
-    assert any("by median cost" in row and "is PPO (0.060" in row for row in claims)
-    assert not any("fixed schedule" in row for row in claims), "no periodic run in this CSV"
-    differences = _section(text, "What differs from the paper, and why")
-    assert any("1 of 4 learner runs" in row and "PPO 1/3" in row for row in differences)
-
-
-def test_always_reference_pools_its_runs_over_rho_c(report: ModuleType, tmp_path: Path) -> None:
-    rows = [
-        _run(1, "always", "always", 0.0, 0.058, 1.0, 0.058, 2.0),
-        _run(2, "always", "always", 0.01, 1.058, 1.0, 0.058, 4.0),  # same loop, a busier moment
-        _run(3, "ddqn", "ddqn", 0.01, 0.5, 0.5, 0.1, 1.0),
-    ]
-    text = report.render(_write(tmp_path / "runs.csv", rows), "m")
-    saved = _section(text, "MPC wall time saved against always-triggering")
-    # reference (2 + 4) / 2 = 3 s and 100 solves: 50 solves avoided x 0.03 s = 1.5 s
-    assert "| 1 deterministic | 0.01 | DDQN | 1 | 1.000 | 3.000 | 2.000 | 67 | 1.500 |" in saved
-
-
-def test_timing_per_sweep_and_extrapolated_to_three_seeds(
-    report: ModuleType, tmp_path: Path
-) -> None:
-    text = report.render(_write(tmp_path / "runs.csv", _table_one() + _extended()), "m")
-    lines = [line for line in text.splitlines() if line.startswith("- The ")]
-    table_one = next(line for line in lines if line.startswith("- The Table I grid took"))
-    extended = next(line for line in lines if line.startswith("- The extended grid took"))
-    # every synthetic run took 10 s: Table I 8 runs = 80 s, of which 3 ddqn runs: 50 + 30 x 3/2 s
-    assert "1.3 worker-minutes" in table_one
-    assert "about 1 min on 2 workers (learner time x 3/2)" in table_one
-    assert "With 3 seeds instead of 2" in extended
-
-
-def test_best_evaluation_table_reads_the_exported_best_evaluations(
-    report: ModuleType, tmp_path: Path
-) -> None:
-    from worker.config import GRID_EVAL_EVERY_EPISODES
-
-    assert report.GRID_EVAL_EVERY_EPISODES == GRID_EVAL_EVERY_EPISODES
-    runs_csv = _write(tmp_path / "runs.csv", _table_one())
-    assert "best evaluation during training" not in report.render(runs_csv, "m")
-    best = [
-        {"id": 4, "evaluations": 20, "best_episode": 99, "best_cost": 0.05, "best_A_f": 0.7,
-         "best_E_mpc": 0.05},
-        {"id": 5, "evaluations": 20, "best_episode": 49, "best_cost": 0.07, "best_A_f": 0.5,
-         "best_E_mpc": 0.06},
-        {"id": 7, "evaluations": 20, "best_episode": 9, "best_cost": 0.4, "best_A_f": 0.3,
-         "best_E_mpc": 0.1},
-    ]  # fmt: skip
-    pd.DataFrame(best).to_csv(tmp_path / report.BEST_EVALUATIONS_CSV, index=False)
-    rows = _section(
-        report.render(runs_csv, "m"), "Learners at their best evaluation during training"
-    )
-    # ddqn at rho_c = 0: best 0.05 and 0.07 -> 0.060 ± 0.010; final 0.055 and 0.065
-    assert (
-        "| 0 | DDQN | 2 | 0.060 ± 0.010 | 0.060 ± 0.005 | 0.056 | 0.600 ± 0.100 | 0.055 ± 0.005 |"
-        in rows
-    )
-    assert "| 0.01 | DDQN | 1 | 0.400 | 0.600 | 0.627 | 0.300 | 0.100 |" in rows
-
-
-def test_export_collects_each_learner_runs_best_evaluation(
-    report: ModuleType, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    episodes = (
-        "episode,env_step,train_return,A_f,E_mpc,length,eval_return,cost,eval_A_f,eval_E_mpc,"
-        "mpc_solves,mpc_time_s\n"
-        "0,100,-1,1,1,100,,,,,,\n"
-        "24,2500,-1,1,1,100,-0.3,0.3,0.5,0.2,50,0.1\n"
-        "49,5000,-1,1,1,100,-0.1,0.1,0.6,0.05,60,0.1\n"
-        "74,7500,-1,1,1,100,-9,9,0.1,9,10,0.1\n"
-    )
-
-    def fake_get(
-        url: str, params: dict[str, Any] | None = None, timeout: float = 0
-    ) -> httpx.Response:
-        request = httpx.Request("GET", url)
-        if url.endswith("/api/runs.csv"):
-            buffer = io.StringIO()
-            pd.DataFrame(_table_one(), columns=COLUMNS).to_csv(buffer, index=False)
-            return httpx.Response(200, content=buffer.getvalue().encode(), request=request)
-        if url.endswith("/api/runs/4/episodes.csv"):
-            return httpx.Response(200, content=episodes.encode(), request=request)
-        return httpx.Response(404, request=request)
-
-    monkeypatch.setattr(httpx, "get", fake_get)
-    runs_csv = report.export_from_api("http://api", [1])
-    best = pd.read_csv(runs_csv.parent / report.BEST_EVALUATIONS_CSV)
-    # only run 4 answered; its best of three evaluations is episode 49
-    assert best.to_dict("records") == [
-        {"id": 4, "evaluations": 3, "best_episode": 49, "best_cost": 0.1, "best_A_f": 0.6,
-         "best_E_mpc": 0.05}
-    ]  # fmt: skip
-
-
-def test_in_short_names_the_best_policy_per_rho(report: ModuleType, tmp_path: Path) -> None:
-    rows = _section(report.render(_write(tmp_path / "runs.csv", _table_one()), "m"), "In short")
-    # rho_c = 0: always 0.05 beats ddqn (0.060) and periodic (k2 0.06)
-    zero = next(row for row in rows if row.startswith("- **rho_c = 0**"))
-    assert "lowest mean cost always (time-triggered) (0.050 at A_f 1.00)" in zero
-    assert (
-        "best learner DDQN (0.060 at A_f 0.50)" in zero and "without a diverged seed: DDQN" in zero
-    )
-    assert any(row.startswith("- **rho_c = 0.01**: lowest mean cost DDQN (0.600") for row in rows)
+    args = build_parser(["report"]).parse_args(["report", "--csv-dir", "x", "--sweep", "3"])
+    assert args.sweep == [3] and args.output == Path("docs/results.md")
+    for package in ("backend", "db"):
+        for path in (ROOT / package).rglob("*.py"):
+            assert "results_report" not in path.read_text(), path
+    assert not (ROOT / "docs" / "generate_results.py").exists()

@@ -14,7 +14,7 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -93,6 +93,7 @@ class WorkerPool:
         *,
         env: dict[str, str] | None = None,
         exit_when_idle: bool = False,
+        args: Sequence[str] = (),
     ) -> subprocess.Popen[bytes]:
         number = len(self.processes)
         environment = {
@@ -118,6 +119,7 @@ class WorkerPool:
         ]
         if exit_when_idle:
             command.append("--exit-when-idle")
+        command.extend(args)
         log = open(self.log_dir / f"worker-{number}.log", "wb")  # noqa: SIM115 (lives with the process)
         process = subprocess.Popen(
             command,

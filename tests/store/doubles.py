@@ -7,6 +7,11 @@ that behave differently:
 - ``eval_episodes`` is the number of episodes it reports;
 - ``scenario.episode_duration_s / 100`` is how long each episode sleeps (1.0 -> 10 ms).
 
+Its result carries an evaluation JSON and one evaluated (final model, x0 set) episode per
+reported episode. A re-evaluation config (``config.reevaluation``) first reads each checkpoint
+it names (the worker must have made the paths absolute) and logs "checkpoint <kind>: <path>
+(<bytes> bytes)".
+
 Each execution appends "run_id attempt pid" to the file named by ``EMPC_TEST_EXECUTION_LOG`` (the
 run id and attempt come from ``output_dir``, ``.../run-<id>/attempt-<n>``), so tests can check that
 every run executed exactly once.
@@ -23,7 +28,13 @@ from pathlib import Path
 import numpy as np
 
 from worker.config import RunConfig
-from worker.sink import EpisodeRecord, EvaluationRecord, RunResult, TrainingSink
+from worker.sink import (
+    EpisodeRecord,
+    EvaluatedEpisodeRecord,
+    EvaluationRecord,
+    RunResult,
+    TrainingSink,
+)
 
 OK = 0
 RAISE = 1
@@ -34,6 +45,7 @@ HANG = 5  # ignores should_stop, sleeps "forever"
 NAN_TRACE = 6
 WRITE_ARTIFACT = 7
 DUPLICATE_EPISODE = 8  # reports episode index 0 every time
+NAN_EVALUATION = 9  # an evaluated episode of the result has a NaN cost
 BEHAVIOURS = {
     OK: "ok",
     RAISE: "raise",
@@ -44,6 +56,7 @@ BEHAVIOURS = {
     NAN_TRACE: "nan_trace",
     WRITE_ARTIFACT: "artifact",
     DUPLICATE_EPISODE: "duplicate_episode",
+    NAN_EVALUATION: "nan_evaluation",
 }
 HANG_S = 3600.0
 TRACE_STEPS = 5
@@ -74,10 +87,15 @@ def _trace(episode: int, poison: bool) -> dict[str, np.ndarray]:
 def scripted(config: RunConfig, sink: TrainingSink, *, output_dir: Path | None = None) -> RunResult:
     _record_execution(output_dir)
     behaviour = config.seed % 100
+    if config.reevaluation is not None:
+        for kind, path in config.reevaluation.checkpoints.items():
+            if not Path(path).is_absolute():
+                raise RuntimeError(f"checkpoint {kind}: {path} was not resolved")
+            sink.log(f"checkpoint {kind}: {path} ({len(Path(path).read_bytes())} bytes)")
     pause_s = config.scenario.episode_duration_s / 100
     if behaviour == RAISE:
         raise RuntimeError("scripted failure: the MPC solver diverged")
-    env_step = 0
+    env_step = completed = 0
     stopped = False
     for episode in range(config.eval_episodes):
         if sink.should_stop() and behaviour != HANG:
@@ -107,6 +125,7 @@ def scripted(config: RunConfig, sink: TrainingSink, *, output_dir: Path | None =
         )
         sink.progress((episode + 1) / config.eval_episodes)
         sink.log(f"episode {episode} done")
+        completed += 1
     artifacts = {}
     if behaviour == WRITE_ARTIFACT and output_dir is not None:
         path = output_dir / "final.bin"
@@ -123,4 +142,31 @@ def scripted(config: RunConfig, sink: TrainingSink, *, output_dir: Path | None =
     }
     if behaviour == NAN_SUMMARY:
         summary["E_mpc"] = math.inf
-    return RunResult(summary=summary, artifacts=artifacts, stopped_early=stopped)
+    evaluated = [
+        EvaluatedEpisodeRecord(
+            model="final",
+            set="x0",
+            index=index,
+            return_=-1.0 - index,
+            cost=math.nan if behaviour == NAN_EVALUATION else 1.0 + index,
+            A_f=0.8,
+            E_mpc=0.05,
+            mpc_solves=4,
+            mpc_time_s=0.01,
+            length=TRACE_STEPS,
+            outcome="ok",
+        )
+        for index in range(completed)
+    ]
+    evaluation = {
+        "action_selection": config.action_selection,
+        "summary_sets": ["x0"],
+        "models": {"final": {"x0": {"n": float(len(evaluated)), "cost": 1.0}}},
+    }
+    return RunResult(
+        summary=summary,
+        artifacts=artifacts,
+        stopped_early=stopped,
+        evaluation=evaluation,
+        evaluation_episodes=evaluated,
+    )

@@ -16,7 +16,7 @@ from db import queries, queue
 from db.engine import make_engine, read_session, upgrade_to_head
 from worker.config import RunConfig
 from worker.db_sink import STOP, PipeSink, RunRecorder
-from worker.sink import EpisodeRecord, EvaluationRecord
+from worker.sink import EpisodeRecord, EvaluatedEpisodeRecord, EvaluationRecord
 
 pytestmark = pytest.mark.timeout(60)
 LEASE_S = 30.0
@@ -114,6 +114,75 @@ def test_nan_guard_names_the_record_and_field(
     relay(then_more, recorder)
     assert recorder.failure is not None and message in recorder.failure
     assert recorder.pending.episodes == [] and recorder.result is None
+
+
+def evaluated(index: int, **changes: float) -> EvaluatedEpisodeRecord:
+    values = {"return_": -0.2, "cost": 0.2, "A_f": 0.5, "E_mpc": 0.06, "mpc_time_s": 0.3}
+    values.update(changes)
+    return EvaluatedEpisodeRecord(
+        model="final", set="test", index=index, mpc_solves=50, length=100, outcome="ok", **values
+    )
+
+
+def test_the_result_carries_the_evaluation_and_its_episodes(sqlite_engine: Engine) -> None:
+    lease = claimed(sqlite_engine)
+    recorder = RunRecorder(sqlite_engine, lease, LEASE_S)
+    evaluation = {
+        "action_selection": "sample",
+        "models": {"final": {"test": {"n": np.float64(2.0), "cost": np.float32(0.25)}}},
+        "summary_sets": ("test",),
+    }
+
+    def report(sink: PipeSink) -> None:
+        sink.send_result({"cost": 0.2}, {}, False, evaluation, [evaluated(0), evaluated(1)])
+
+    relay(report, recorder)
+    assert recorder.failure is None and recorder.result is not None
+    assert recorder.result.evaluation == {
+        "action_selection": "sample",
+        "models": {"final": {"test": {"n": 2.0, "cost": 0.25}}},
+        "summary_sets": ["test"],
+    }
+    assert type(recorder.result.evaluation["models"]["final"]["test"]["n"]) is float
+    assert [e["index"] for e in recorder.result.evaluation_episodes] == [0, 1]
+    assert recorder.result.evaluation_episodes[0]["return_"] == -0.2
+    queue.complete(
+        sqlite_engine,
+        lease,
+        recorder.result.summary,
+        evaluation=recorder.result.evaluation,
+        evaluation_episodes=recorder.result.evaluation_episodes,
+    )
+    with read_session(sqlite_engine) as session:
+        assert len(queries.list_evaluation_episodes(session, lease.run_id)) == 2
+
+
+def test_a_result_without_evaluation_has_none(sqlite_engine: Engine) -> None:
+    recorder = RunRecorder(sqlite_engine, claimed(sqlite_engine), LEASE_S)
+    relay(lambda s: s.send_result({"cost": 0.2}, {}, False, {}, []), recorder)
+    assert recorder.result is not None and recorder.result.evaluation is None
+    assert recorder.result.evaluation_episodes == []
+
+
+@pytest.mark.parametrize(
+    ("evaluation", "episodes", "message"),
+    [
+        (
+            {"models": {"final": {"test": {"cost_median": math.nan}}}},
+            [],
+            "evaluation models.final.test.cost_median is not finite",
+        ),
+        ({"quartiles": [0.1, math.inf]}, [], "evaluation quartiles.1 is not finite"),
+        (None, [evaluated(0), evaluated(3, E_mpc=math.nan)], "final/test/3: E_mpc is nan"),
+    ],
+)
+def test_nan_guard_covers_the_evaluation(
+    sqlite_engine: Engine, evaluation: dict | None, episodes: list, message: str
+) -> None:
+    recorder = RunRecorder(sqlite_engine, claimed(sqlite_engine), LEASE_S)
+    relay(lambda s: s.send_result({"cost": 0.2}, {}, False, evaluation, episodes), recorder)
+    assert recorder.failure is not None and message in recorder.failure
+    assert recorder.result is None
 
 
 def test_a_rejected_write_keeps_the_records(sqlite_engine: Engine) -> None:

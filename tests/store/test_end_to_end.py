@@ -18,7 +18,7 @@ from db import queries, queue
 from db.engine import read_session
 from tests.store.conftest import ROOT, WorkerPool, run_row, wait_until
 from worker.config import RunConfig
-from worker.sink import SUMMARY_KEYS, TRACE_FIELDS
+from worker.sink import OPTIONAL_SUMMARY_KEYS, SUMMARY_KEYS, TRACE_FIELDS
 
 pytestmark = pytest.mark.skipif(
     not (ROOT / "worker" / "empc" / "READY").exists() and not os.environ.get("CI"),
@@ -64,7 +64,15 @@ def test_always_baseline_runs_end_to_end(engine: Engine, workers: WorkerPool) ->
         assert run.status == "succeeded", run.error
         summary = run.summary
         assert summary is not None and set(summary) == set(SUMMARY_KEYS)
-        assert all(math.isfinite(v) for v in summary.values()), summary
+        required = {k: v for k, v in summary.items() if k not in OPTIONAL_SUMMARY_KEYS}
+        assert all(math.isfinite(v) for v in required.values()), summary
+        # no validation starts and no best checkpoint: the optional keys stay NULL
+        assert all(summary[k] is None for k in OPTIONAL_SUMMARY_KEYS), summary
+        assert (
+            summary["outcome_ok"] + summary["outcome_off_path"] + summary["outcome_left_band"]
+            == 2.0
+        )
+        assert run.evaluation is not None and run.evaluation["action_selection"] == "greedy"
         assert summary["A_f"] == 1.0  # always triggers at every step
         assert summary["mpc_solves"] == 5.0
         assert summary["cost"] == pytest.approx(-summary["return"])
@@ -87,6 +95,12 @@ def test_always_baseline_runs_end_to_end(engine: Engine, workers: WorkerPool) ->
                 for e in episodes
             )
             trace = queries.get_trace(session, run_id, 1)
+            evaluated = queries.list_evaluation_episodes(session, run_id)
+        assert [(e.model, e.set_name, e.start_index) for e in evaluated] == [
+            ("final", "x0", 0),
+            ("final", "x0", 1),
+        ]
+        assert all(e.length == 5 and e.mpc_solves == 5 for e in evaluated)
         assert trace is not None and tuple(trace) == TRACE_FIELDS
         assert all(len(values) == 5 for values in trace.values())
         assert set(trace["a"].tolist()) == {1}

@@ -70,7 +70,25 @@ def test_schema_upgrade_is_idempotent_and_matches_models(engine: Engine) -> None
 
     with engine.connect() as connection:
         differences = compare_metadata(MigrationContext.configure(connection), Base.metadata)
+        if engine.dialect.name == "sqlite":
+            # Migration 0003 adds runs.source_run_id's foreign key as a column constraint (ADD
+            # COLUMN ... REFERENCES), whose ON DELETE SQLAlchemy's SQLite reflection does not
+            # parse; SQLite's own catalogue shows it.
+            differences = [d for d in differences if not _is_source_run_fk(d)]
+            keys = connection.exec_driver_sql("PRAGMA foreign_key_list(runs)").all()
+            assert ("runs", "source_run_id", "id", "SET NULL") in [
+                (k[2], k[3], k[4], k[6]) for k in keys
+            ]
     assert differences == [], f"models and migrations differ: {differences}"
+
+
+def _is_source_run_fk(difference: tuple) -> bool:
+    kind, constraint = difference[0], difference[1]
+    return (
+        kind in ("add_fk", "remove_fk")
+        and constraint.table.name == "runs"
+        and [c.name for c in constraint.columns] == ["source_run_id"]
+    )
 
 
 def test_sqlite_connection_settings(tmp_path) -> None:
@@ -250,7 +268,16 @@ def test_batches_metrics_traces_and_completion(engine: Engine) -> None:
             "cost_std": 0.1,
             "A_f_std": 0.0,
             "E_mpc_std": 0.01,
+            # keys the summary did not give (stored before they existed, or optional) stay None
+            "outcome_ok": None,
+            "outcome_off_path": None,
+            "outcome_left_band": None,
+            "validation_cost": None,
+            "best_cost": None,
+            "best_A_f": None,
+            "best_E_mpc": None,
         }
+        assert run.evaluation is None
         assert "hello" in run.log
         assert [a.kind for a in run.artifacts] == ["final"]
         rows = queries.list_episodes(session, run_id)

@@ -70,6 +70,14 @@ class Agent(ABC):
         """Recurrent state at an episode start (None for feed-forward agents)."""
         return None
 
+    def action_probabilities(self, observation: np.ndarray, state: Any) -> tuple[np.ndarray, Any]:
+        """The policy's distribution over actions and the recurrent state to pass next time.
+
+        Only stochastic policies (``worker.hyperparams.STOCHASTIC_POLICY_ALGORITHMS``) have one;
+        evaluation samples from it when ``evaluation.action_selection`` resolves to "sample".
+        """
+        raise NotImplementedError(f"{self.algorithm}: not a stochastic policy; it acts greedily")
+
     @abstractmethod
     def save(self, path: Path) -> None:
         """Write everything ``load`` needs to act exactly as now into one file."""

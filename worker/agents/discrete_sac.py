@@ -72,6 +72,13 @@ class DiscreteSAC(Agent):
             )
         return int(logits.argmax(dim=1).item()), None
 
+    def action_probabilities(self, observation: np.ndarray, state: Any) -> tuple[np.ndarray, Any]:
+        with th.no_grad():
+            logits = self.actor(
+                th.as_tensor(np.asarray(observation, dtype=np.float32)).reshape(1, -1)
+            )
+        return F.softmax(logits, dim=1).reshape(-1).numpy().astype(np.float64), None
+
     def _sample_action(self, observation: np.ndarray) -> int:
         if self.steps < self.hp.learning_starts:
             return int(self.rng.integers(self.n_actions))

@@ -1,11 +1,12 @@
 """Training driver of the learned trigger policies: ``train_learned(config, sink)``.
 
 Builds the eMPC env and the agent from the ``RunConfig``, trains for ``config.total_steps`` env
-steps, reports each training episode, evaluates the greedy policy every
-``config.eval_every_episodes`` episodes on a separate env (one deterministic episode from the
-fixed initial state, with the same ``evaluate`` as the baselines), keeps the best-by-evaluation
-checkpoint, and ends with a final evaluation (``eval_episodes`` deterministic episodes plus
-``eval_random_episodes`` randomised-start ones) whose means are the run's summary.
+steps, reports each training episode, evaluates the policy every ``config.eval_every_episodes``
+episodes on a separate env (one x0 episode for the training curve and, with validation starts,
+their mean cost), keeps the checkpoint with the lowest validation cost as "best", and ends with a
+final evaluation of the final and the best model on every set (x0, randomised, validation, test;
+``worker.empc.evaluation.run_final_evaluation``). Actions follow
+``config.evaluation.action_selection`` (sampled for PPO and SAC under "auto").
 
 ``sink.should_stop()`` is asked after every training episode; training then ends at once and the
 final evaluation reports the partial result. SB3's on-policy learners (``ppo``, ``ppo_lstm``)
@@ -15,6 +16,7 @@ collect whole rollouts, so their budget is rounded up to a multiple of ``n_steps
 from __future__ import annotations
 
 import os
+import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,13 +28,16 @@ from stable_baselines3.common.utils import set_random_seed
 
 from worker.agents.base import Agent, AgentContext, StepReport
 from worker.agents.registry import LearnedTriggerPolicy, build_agent, checkpoint_suffix, load_agent
-from worker.config import RANDOM_EVALUATION_SEED_OFFSET, RunConfig
+from worker.config import RunConfig
 from worker.sink import (
+    MODEL_BEST,
+    MODEL_FINAL,
+    SET_VALIDATION,
+    SET_X0,
     EpisodeRecord,
     EvaluationRecord,
     RunResult,
     TrainingSink,
-    summarize_episodes,
 )
 
 TORCH_THREADS_PER_PROCESS = 1  # runs are parallelised across processes, not inside one
@@ -63,11 +68,12 @@ class _TrainingMonitor:
     sink: TrainingSink
     agent: Agent
     eval_env: Any
-    output_dir: Path | None
+    checkpoint_dir: Path
     steps: int = 0
     episodes: int = 0
     stopped: bool = False
-    best_return: float = -np.inf
+    best_validation_cost: float = np.inf
+    best_env_step: int | None = None
     best_path: Path | None = None
     tally: _EpisodeTally = field(default_factory=_EpisodeTally)
 
@@ -90,8 +96,8 @@ class _TrainingMonitor:
                 episode=self.episodes,
                 env_step=self.steps,
                 train_return=tally.reward_sum,
-                # As evaluate() defines it: triggers per step actually taken.
-                A_f=tally.triggers / max(1, tally.length),
+                # As evaluate() defines it (eq. 15): triggers over the episode's T_e steps.
+                A_f=tally.triggers / self.config.scenario.steps_per_episode,
                 E_mpc=tally.stage_cost_dt_sum,
                 length=tally.length,
             )
@@ -103,16 +109,16 @@ class _TrainingMonitor:
             self.evaluate_periodically()
 
     def evaluate_periodically(self) -> None:
-        from worker.empc.evaluation import evaluate
+        """One x0 episode (the training curve and trace) and, with validation starts, their
+        mean cost: the only thing checkpoint selection looks at."""
+        from worker.empc.evaluation import evaluate_set
 
-        result = evaluate(
-            LearnedTriggerPolicy(self.agent),
-            self.config,
-            episodes=1,
-            seed=self.config.seed,
-            env=self.eval_env,
-        )
-        one = result.episodes[0]
+        policy = evaluation_policy(self.config, self.agent)
+        one = evaluate_set(policy, self.config, SET_X0, self.eval_env, count=1)[0]
+        validation_cost = None
+        if self.config.evaluation.validation_starts:
+            validation = evaluate_set(policy, self.config, SET_VALIDATION, self.eval_env)
+            validation_cost = float(np.mean([episode.cost for episode in validation]))
         self.sink.evaluation_finished(
             EvaluationRecord(
                 episode=self.episodes - 1,
@@ -124,21 +130,27 @@ class _TrainingMonitor:
                 mpc_solves=one.mpc_solves,
                 mpc_time_s=one.mpc_time_s,
                 trace=one.trace,
+                validation_cost=validation_cost,
             )
+        )
+        validation_text = (
+            "" if validation_cost is None else f", validation cost {validation_cost:.4f}"
         )
         self.sink.log(
             f"evaluation after episode {self.episodes}: return {one.return_:.4f}, A_f {one.A_f:.3f}, "
-            f"E_mpc {one.E_mpc:.4f}"
+            f"E_mpc {one.E_mpc:.4f}{validation_text}"
         )
-        self.consider_best(one.return_)
+        if validation_cost is not None:
+            self.consider_best(validation_cost)
 
-    def consider_best(self, eval_return: float) -> None:
-        if eval_return > self.best_return:
-            self.best_return = eval_return
-            if self.output_dir is not None:
-                self.best_path = save_checkpoint(
-                    self.agent, self.config.algorithm, self.output_dir, BEST_MODEL_NAME
-                )
+    def consider_best(self, validation_cost: float) -> None:
+        """Keep the checkpoint with the lowest validation cost so far (ties: the earlier one)."""
+        if validation_cost < self.best_validation_cost:
+            self.best_validation_cost = validation_cost
+            self.best_env_step = self.steps
+            self.best_path = save_checkpoint(
+                self.agent, self.config.algorithm, self.checkpoint_dir, BEST_MODEL_NAME
+            )
 
 
 def save_checkpoint(agent: Agent, algorithm: str, output_dir: Path, name: str) -> Path:
@@ -161,42 +173,69 @@ def agent_context(config: RunConfig, env: Any) -> AgentContext:
     )
 
 
+def evaluation_policy(config: RunConfig, agent: Agent) -> LearnedTriggerPolicy:
+    """``agent`` as the trigger policy evaluation uses: the config's resolved action selection."""
+    return LearnedTriggerPolicy(agent, config.action_selection, seed=config.seed)
+
+
 def load_trained_policy(config: RunConfig, checkpoint: Path) -> LearnedTriggerPolicy:
-    """The greedy trigger policy of a checkpoint written by ``train_learned`` for ``config``."""
+    """The evaluation policy of a checkpoint written by ``train_learned`` for ``config``."""
     from worker.empc.env import EventTriggeredMPCEnv
 
-    return LearnedTriggerPolicy(
-        load_agent(
-            config.algorithm, checkpoint, agent_context(config, EventTriggeredMPCEnv(config))
+    agent = load_agent(
+        config.algorithm, checkpoint, agent_context(config, EventTriggeredMPCEnv(config))
+    )
+    return evaluation_policy(config, agent)
+
+
+def _final_result(
+    config: RunConfig,
+    sink: TrainingSink,
+    policies: dict[str, Any],
+    env: Any,
+    *,
+    episode: int,
+    env_step: int,
+) -> tuple[dict[str, float], dict[str, Any], list[Any]]:
+    """Run the final evaluation of ``policies``, report it, return (summary, JSON, episodes)."""
+    from worker.empc.evaluation import run_final_evaluation
+
+    evaluation = run_final_evaluation(policies, config, env)
+    summary = evaluation.summary()
+    sink.evaluation_finished(
+        EvaluationRecord(
+            episode=episode,
+            env_step=env_step,
+            eval_return=summary["return"],
+            cost=summary["cost"],
+            A_f=summary["A_f"],
+            E_mpc=summary["E_mpc"],
+            mpc_solves=round(summary["mpc_solves"]),
+            mpc_time_s=summary["mpc_time_s"],
+            trace=evaluation.first_trace(),
+            validation_cost=summary.get("validation_cost"),
         )
     )
-
-
-def final_evaluation(config: RunConfig, agent: Agent, env: Any) -> list[Any]:
-    """Episodes of the final evaluation: deterministic ones, then randomised-start ones."""
-    from worker.empc.evaluation import evaluate
-
-    policy = LearnedTriggerPolicy(agent)
-    episodes = list(
-        evaluate(policy, config, episodes=config.eval_episodes, seed=config.seed, env=env).episodes
-    )
-    if config.eval_random_episodes:
-        randomised = evaluate(
-            policy,
-            config,
-            episodes=config.eval_random_episodes,
-            seed=config.seed + RANDOM_EVALUATION_SEED_OFFSET,
-            randomize_initial_state=True,
-            env=env,
-        )
-        episodes += list(randomised.episodes)
-    return episodes
+    return summary, evaluation.description(), evaluation.records()
 
 
 def train_learned(
     config: RunConfig, sink: TrainingSink, *, output_dir: Path | None = None
 ) -> RunResult:
-    """Train ``config.algorithm``, evaluate it, save final and best checkpoints under ``output_dir``."""
+    """Train ``config.algorithm``, evaluate it, save final and best checkpoints under ``output_dir``.
+
+    "best" is the checkpoint with the lowest mean cost on the validation starts among the
+    periodic evaluations (and the final model); without validation starts nothing is selected
+    and "best" is the final model. Both are scored on every evaluation set. Without
+    ``output_dir`` the checkpoints live in a temporary directory for the run's duration.
+    """
+    with tempfile.TemporaryDirectory(prefix="empc-checkpoints-") as scratch:
+        return _train_learned(config, sink, output_dir, Path(scratch))
+
+
+def _train_learned(
+    config: RunConfig, sink: TrainingSink, output_dir: Path | None, scratch: Path
+) -> RunResult:
     from worker.empc.env import EventTriggeredMPCEnv
 
     started = time.perf_counter()
@@ -205,33 +244,35 @@ def train_learned(
     env = EventTriggeredMPCEnv(config)
     eval_env = EventTriggeredMPCEnv(config)
     agent = build_agent(config.algorithm, agent_context(config, env))
-    monitor = _TrainingMonitor(config, sink, agent, eval_env, output_dir)
+    checkpoint_dir = output_dir if output_dir is not None else scratch
+    monitor = _TrainingMonitor(config, sink, agent, eval_env, checkpoint_dir)
     sink.log(
-        f"training {config.algorithm} for {config.total_steps} env steps (rho_c={config.rho_c}, seed={config.seed})"
+        f"training {config.algorithm} for {config.total_steps} env steps (rho_c={config.rho_c}, "
+        f"seed={config.seed}, evaluation actions: {config.action_selection})"
     )
     agent.learn(config.total_steps, monitor.on_step)
 
-    episodes = final_evaluation(config, agent, eval_env)
-    first = episodes[0]
-    summary = summarize_episodes(episodes)
-    sink.evaluation_finished(
-        EvaluationRecord(
-            episode=max(0, monitor.episodes - 1),
-            env_step=monitor.steps,
-            eval_return=summary["return"],
-            cost=summary["cost"],
-            A_f=summary["A_f"],
-            E_mpc=summary["E_mpc"],
-            mpc_solves=round(summary["mpc_solves"]),
-            mpc_time_s=summary["mpc_time_s"],
-            trace=first.trace,
-        )
+    final_path = save_checkpoint(agent, config.algorithm, checkpoint_dir, FINAL_MODEL_NAME)
+    policies: dict[str, Any] = {MODEL_FINAL: evaluation_policy(config, agent)}
+    if config.evaluation.validation_starts:
+        # The final model competes for "best" on the validation starts, like every other.
+        from worker.empc.evaluation import evaluate_set
+
+        validation = evaluate_set(policies[MODEL_FINAL], config, SET_VALIDATION, eval_env)
+        monitor.consider_best(float(np.mean([episode.cost for episode in validation])))
+        assert monitor.best_path is not None
+        policies[MODEL_BEST] = load_trained_policy(config, monitor.best_path)
+    summary, evaluation, episodes = _final_result(
+        config,
+        sink,
+        policies,
+        eval_env,
+        episode=max(0, monitor.episodes - 1),
+        env_step=monitor.steps,
     )
+    evaluation["best_env_step"] = monitor.best_env_step
     artifacts: dict[str, str] = {}
     if output_dir is not None:
-        final_path = save_checkpoint(agent, config.algorithm, output_dir, FINAL_MODEL_NAME)
-        # The final model competes for "best" on its deterministic evaluation, like every other.
-        monitor.consider_best(first.return_)
         best_path = monitor.best_path or final_path
         artifacts = {"final": str(final_path), "best": str(best_path)}
     if not monitor.stopped:
@@ -241,4 +282,42 @@ def train_learned(
         f"finished after {monitor.steps} steps / {monitor.episodes} episodes: return {summary['return']:.4f}, "
         f"A_f {summary['A_f']:.3f}, E_mpc {summary['E_mpc']:.4f}"
     )
-    return RunResult(summary=summary, artifacts=artifacts, stopped_early=monitor.stopped)
+    return RunResult(
+        summary=summary,
+        artifacts=artifacts,
+        stopped_early=monitor.stopped,
+        evaluation=evaluation,
+        evaluation_episodes=episodes,
+    )
+
+
+def reevaluate(config: RunConfig, sink: TrainingSink) -> RunResult:
+    """Evaluate another run's stored checkpoints (``config.reevaluation``) under ``config``'s
+    evaluation settings; trains nothing and writes no checkpoint."""
+    from worker.empc.env import EventTriggeredMPCEnv
+
+    source = config.reevaluation
+    if source is None:
+        raise ValueError("reevaluation: not set; nothing to re-evaluate")
+    started = time.perf_counter()
+    th.set_num_threads(TORCH_THREADS_PER_PROCESS)
+    set_random_seed(config.seed)
+    policies: dict[str, Any] = {}
+    for model in (MODEL_FINAL, MODEL_BEST):
+        path = source.checkpoints.get(model)
+        if path is not None:
+            if not Path(path).is_file():
+                raise FileNotFoundError(f"reevaluation.checkpoints.{model}: no file {path}")
+            policies[model] = load_trained_policy(config, Path(path))
+    if MODEL_FINAL not in policies:
+        raise ValueError("reevaluation.checkpoints: the final checkpoint is required")
+    sink.log(
+        f"re-evaluating run {source.source_run_id} ({', '.join(policies)}; evaluation actions: "
+        f"{config.action_selection})"
+    )
+    summary, evaluation, episodes = _final_result(
+        config, sink, policies, EventTriggeredMPCEnv(config), episode=0, env_step=0
+    )
+    sink.progress(1.0)
+    summary["wall_time_s"] = time.perf_counter() - started
+    return RunResult(summary=summary, evaluation=evaluation, evaluation_episodes=episodes)

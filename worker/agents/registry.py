@@ -68,17 +68,38 @@ def checkpoint_suffix(algorithm: str) -> str:
 
 
 class LearnedTriggerPolicy:
-    """A trained agent as a trigger policy: greedy actions, recurrent state reset per episode."""
+    """A trained agent as a trigger policy; recurrent state reset per episode.
 
-    def __init__(self, agent: Agent) -> None:
+    ``action_selection``: "greedy" takes the agent's best action; "sample" draws from the
+    policy's distribution with this object's own generator, restarted by ``reseed`` at every
+    evaluation episode, so the same episode seed gives the same actions (and nothing else in the
+    process, e.g. torch's global generator during training, is disturbed).
+    """
+
+    def __init__(self, agent: Agent, action_selection: str = "greedy", seed: int = 0) -> None:
+        if action_selection not in ("greedy", "sample"):
+            raise ValueError(f"action_selection: {action_selection!r} is not greedy or sample")
         self.agent = agent
+        self.action_selection = action_selection
+        self._rng = np.random.default_rng(seed)
         self._state: Any = agent.initial_state()
+
+    def reseed(self, seed: int) -> None:
+        self._rng = np.random.default_rng(seed)
 
     def reset(self) -> None:
         self._state = self.agent.initial_state()
 
     def act(self, observation: np.ndarray, info: dict[str, Any] | None = None) -> int:
-        action, self._state = self.agent.predict(
-            np.asarray(observation, dtype=np.float32), self._state
+        observation = np.asarray(observation, dtype=np.float32)
+        if self.action_selection == "greedy":
+            action, self._state = self.agent.predict(observation, self._state)
+            return action
+        probabilities, self._state = self.agent.action_probabilities(observation, self._state)
+        cumulative = np.cumsum(probabilities)
+        return int(
+            min(
+                np.searchsorted(cumulative, self._rng.random() * cumulative[-1], "right"),
+                len(cumulative) - 1,
+            )
         )
-        return action

@@ -114,6 +114,30 @@ class SB3Agent(Agent):
         )
         return int(np.asarray(action).reshape(-1)[0]), new_state
 
+    def action_probabilities(self, observation: np.ndarray, state: Any) -> tuple[np.ndarray, Any]:
+        """pi(.|s) of the actor-critic policies (PPO, RecurrentPPO); same state as ``predict``."""
+        policy: Any = self.model.policy  # ActorCriticPolicy or RecurrentActorCriticPolicy
+        policy.set_training_mode(False)
+        obs, _ = policy.obs_to_tensor(observation)
+        new_state: Any = None
+        with th.no_grad():
+            if not self.recurrent:
+                distribution = policy.get_distribution(obs)
+            else:
+                episode_start = state is None
+                if state is None:  # zero LSTM state at an episode start, as predict() uses
+                    zeros = np.zeros(policy.lstm_hidden_state_shape, dtype=np.float32)
+                    state = (zeros, zeros)
+                lstm_states = (
+                    th.as_tensor(state[0], dtype=th.float32),
+                    th.as_tensor(state[1], dtype=th.float32),
+                )
+                starts = th.tensor([float(episode_start)])
+                distribution, lstm_states = policy.get_distribution(obs, lstm_states, starts)
+                new_state = (lstm_states[0].numpy(), lstm_states[1].numpy())
+        probabilities = distribution.distribution.probs.reshape(-1).numpy().astype(np.float64)
+        return probabilities, new_state
+
     def save(self, path: Path) -> None:
         # The replay buffer is not saved: it is not needed to act, and it is large.
         self.model.save(path)

@@ -84,9 +84,16 @@ class EventTriggeredMPCEnv(gym.Env[np.ndarray, np.int64]):
     ## Observation Space
     ``Box(-1e6, 1e6, (12,), float32)``: ``x_hat`` (the measured state after the step) followed by
     ``x_bar`` (the prediction of that same state by the last successful plan: ``X[j]`` with j the
-    steps since that plan was computed; past the horizon the MPC model is propagated further with
-    the held input). State order ``[l_x, v_x, l_y, v_y, psi, r]``. With
+    steps since that plan was computed). Past the horizon (j > p), ``scenario.stale_prediction``
+    decides: ``freeze`` (default, the authors' code) keeps ``X[p]``, the plan's last predicted
+    state, so ``x_hat - x_bar`` grows with staleness; ``model`` propagates the MPC model further
+    under the held input. State order ``[l_x, v_x, l_y, v_y, psi, r]``. With
     ``scenario.observe_steps_since_event`` a 13th entry holds j.
+
+    ## Past the horizon
+    The held input is the plan's last element U[p-1]. With ``mpc.terminal_weight = 0`` the
+    terminal state is not costed, so that element is exactly [0, 0]: a car past its plan coasts
+    with no torque and no steering (as in the authors' code).
 
     ## Rewards
     ``r_t = -l(x_hat_{t+1}, u_t) dt - rho_c a_t`` (eq. 13) with the MPC's stage cost evaluated on
@@ -146,6 +153,7 @@ class EventTriggeredMPCEnv(gym.Env[np.ndarray, np.int64]):
         self.dt_s = float(self.scenario.dt_s)
         self.steps_per_episode = self.scenario.steps_per_episode
         self.horizon = self.mpc_config.horizon
+        self._roll_stale_prediction = self.scenario.stale_prediction == "model"
         self.nmpc = NMPC(self.scenario, self.mpc_config)
         step_function = _closed_loop_step_function(self.config)
         compiled = compile_functions([step_function], "empc_env", enabled=self.mpc_config.compile)
@@ -220,7 +228,10 @@ class EventTriggeredMPCEnv(gym.Env[np.ndarray, np.int64]):
         stage = float(cost[0])
         terminated = False
         reward = -stage * self.dt_s - self.rho_c * executed
-        if not (math.isfinite(plant_check[0]) and (within_plan or math.isfinite(model_check[0]))):
+        rolled_forward = not within_plan and self._roll_stale_prediction
+        if not (
+            math.isfinite(plant_check[0]) and (not rolled_forward or math.isfinite(model_check[0]))
+        ):
             # The plant left the model's domain (e.g. v_x -> 0): end the episode as diverged,
             # keeping the last finite state so that nothing non-finite is ever reported.
             stage = self.mpc_config.q_tracking * self.scenario.divergence_threshold_m2
@@ -228,9 +239,12 @@ class EventTriggeredMPCEnv(gym.Env[np.ndarray, np.int64]):
             terminated = True
         else:
             self._x = x_next.copy()
-            self._x_bar = (
-                self._plan_X[self._steps_since_event] if within_plan else x_bar_model.copy()
-            )
+            if within_plan:
+                self._x_bar = self._plan_X[self._steps_since_event]
+            elif rolled_forward:
+                self._x_bar = x_bar_model.copy()
+            else:  # "freeze": the plan's last predicted state, so x_hat - x_bar grows
+                self._x_bar = self._plan_X[self.horizon]
             self._error = float(error[0])
             if self._error**2 > self.scenario.divergence_threshold_m2:
                 reward -= self.scenario.divergence_penalty

@@ -6,7 +6,7 @@ Input ``u = [T_f, beta_f]``: front axle torque (N*m) and front steering angle (r
 rear steering and road grade are zero in this task.
 
 The MPC predicts with ``MPC_MODEL_PARAMETERS``; the simulated plant uses ``PLANT_PARAMETERS``, a
-deliberately mismatched set (values from ``shared/reference/seed-facts.md``).
+deliberately mismatched set (values from ``docs/paper.md``).
 """
 
 from __future__ import annotations

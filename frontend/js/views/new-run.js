@@ -11,7 +11,8 @@ import { buildReproducePanel } from "./reproduce-panel.js";
 
 const MAX_SWEEP_RUNS = 500; // the API's cap (docs/api.md)
 
-const SECTION_OF_PREFIX = { scenario: "Scenario", mpc: "MPC" };
+// evaluation.* (action selection, validation and test starts) sit with the budget fields.
+const SECTION_OF_PREFIX = { scenario: "Scenario", mpc: "MPC", evaluation: "Budget" };
 
 function parseTags(text) {
   return String(text || "").split(",").map((t) => t.trim()).filter(Boolean);

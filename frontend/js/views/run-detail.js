@@ -1,5 +1,6 @@
 // Run detail: status, summary, config and environment; live training curves from
-// server-sent events; the evaluation episode plotted like the paper's figures; downloads.
+// server-sent events; the evaluation episode plotted like the paper's figures; the run's
+// evaluations and re-evaluations (run-evaluations.js); downloads.
 import { ApiError, ServerUnreachable, api } from "../api.js";
 import { h, replaceChildren, toast } from "../dom.js";
 import {
@@ -22,6 +23,7 @@ import {
 import { axisTitle, colorAt, drawPlot, resizePlots, translucent } from "../plots.js";
 import { navigate } from "../router.js";
 import { smooth } from "../stats.js";
+import { buildEvaluationsCard, describeOutcomes, summarySets } from "./run-evaluations.js";
 
 const REDRAW_THROTTLE_MS = 400; // many episodes can land per second; redraw at most this often
 const TRACE_REFRESH_THROTTLE_MS = 2000;
@@ -97,6 +99,8 @@ export function mount(root, { id }) {
       plotCell("Path: l_x vs l_y with the reference", plotPath),
       h("div", { class: "grid-2" }, plotCell("Inputs: torque T_f and steering β_f", plotInputs), plotCell(["MPC solve time per trigger ", solveMeta], plotSolves))));
 
+  const evaluationsPanel = buildEvaluationsCard(id); // own final evaluation, re-evaluations, form
+
   const downloadsNode = h("div", { id: "downloads" }); // CSV buttons above the checkpoint list
   const configNode = h("div", {});
   const environmentNode = h("div", {});
@@ -118,6 +122,7 @@ export function mount(root, { id }) {
     replaceChildren(subtitleNode,
       `#${run.id} · ${runAlgorithm(run)} · ρ_c = ${formatNumber(runRhoC(run))} · seed ${runSeed(run) ?? "–"}`,
       sweepId !== null ? [" · ", h("a", { href: `#/runs?sweep_id=${sweepId}` }, `sweep #${sweepId}`)] : null,
+      run.source_run_id ? [" · re-evaluation of ", h("a", { href: `#/runs/${run.source_run_id}`, id: "source-run-link" }, `run #${run.source_run_id}`)] : null,
       " · created ", formatTimestamp(run.created_at));
     replaceChildren(statusNode, statusBadge(run.status),
       run.status === "running" || run.status === "queued" ? [progressBar(run.progress, true), h("span", { class: "muted mono", id: "progress-text" }, formatPercent(run.progress))] : null);
@@ -153,11 +158,13 @@ export function mount(root, { id }) {
 
   function renderMetrics() {
     const summary = runSummary(run);
-    // With randomised-start evaluation episodes the summary is a mean over several episodes:
-    // show their spread (std over the final evaluation's episodes) beside it.
-    const evalEpisodes = (run.config?.eval_episodes ?? 1) + (run.config?.eval_random_episodes ?? 0);
+    // The summary is a mean over the scored episodes (the test starts when there are any, else
+    // x0 plus the randomised ones): with several, show their spread (population std) beside it.
+    const testStarts = run.config?.evaluation?.test_starts ?? 0;
+    const evalEpisodes = testStarts > 0 ? testStarts : (run.config?.eval_episodes ?? 1) + (run.config?.eval_random_episodes ?? 0);
     const withSpread = (value, std) =>
       evalEpisodes > 1 && typeof std === "number" ? `${formatNumber(value)} ± ${formatNumber(std)}` : formatNumber(value);
+    const sets = summarySets(run.evaluation);
     const cards = [
       ["Return", formatNumber(summary.return)],
       ["Cost −R", withSpread(summary.cost, summary.cost_std)],
@@ -167,9 +174,24 @@ export function mount(root, { id }) {
       ["MPC time / episode", formatDuration(summary.mpc_time_s)],
       ["Wall time", formatDuration(summary.wall_time_s)],
       ["Episodes", String(episodes.length)],
+      ["Action selection", run.action_selection || "–", "How the final evaluation chose actions"],
+      ["Outcomes", describeOutcomes(summary), sets.length ? `Scored episodes (${sets.join(", ")} starts): on the path, off it (E_mpc > 1), left the band` : "Scored episodes: on the path, off it (E_mpc > 1), left the band"],
     ];
-    replaceChildren(metricsNode, cards.map(([label, value]) => h("div", { class: "metric-card", "data-metric": label },
+    if (typeof summary.validation_cost === "number") cards.push(["Validation cost", formatNumber(summary.validation_cost), "The final model's mean cost on the validation starts"]);
+    if (typeof summary.best_cost === "number") cards.push(["Best model cost", formatNumber(summary.best_cost), "The checkpoint selected on validation starts, on the scored episodes"]);
+    replaceChildren(metricsNode, cards.map(([label, value, title]) => h("div", { class: "metric-card", "data-metric": label, title },
       h("div", { class: "label" }, label), h("div", { class: "value" }, value))));
+  }
+
+  function describeEvaluationSettings(config) {
+    if (config.eval_episodes === undefined) return undefined;
+    const evaluation = config.evaluation || {};
+    const parts = [`${config.eval_episodes} x0 episode(s)`];
+    if (config.eval_random_episodes) parts.push(`${config.eval_random_episodes} randomised`);
+    if (evaluation.validation_starts) parts.push(`${evaluation.validation_starts} validation starts`);
+    if (evaluation.test_starts) parts.push(`${evaluation.test_starts} test starts (scored)`);
+    const every = config.reevaluation ? "" : `, every ${config.eval_every_episodes} training episodes`;
+    return `${parts.join(" + ")}${every}; actions ${evaluation.action_selection || "auto"}`;
   }
 
   function renderConfig() {
@@ -181,7 +203,9 @@ export function mount(root, { id }) {
       ["ρ_c", config.rho_c],
       ["Seed", config.seed],
       ["Training budget", config.total_steps !== undefined ? `${config.total_steps} steps` : undefined],
-      ["Evaluation", config.eval_episodes !== undefined ? `${config.eval_episodes} episode(s), every ${config.eval_every_episodes} training episodes` : undefined],
+      ["Evaluation", describeEvaluationSettings(config)],
+      ["Re-evaluates", config.reevaluation ? `run #${config.reevaluation.source_run_id}: ${Object.keys(config.reevaluation.checkpoints || {}).join(", ")} checkpoint(s)` : undefined],
+      ["Stale prediction", scenario.stale_prediction],
       ["Episode", scenario.episode_duration_s !== undefined ? `${scenario.episode_duration_s} s at dt = ${scenario.dt_s} s` : undefined],
       ["Path", scenario.path_period_m !== undefined ? `l_y = ${scenario.path_amplitude_m} sin(2π l_x / ${scenario.path_period_m})` : undefined],
       ["MPC", mpc.horizon !== undefined ? `horizon ${mpc.horizon}, Q_t = ${mpc.q_tracking}, |T_f| ≤ ${mpc.torque_bound_nm} N·m, |β_f| ≤ ${mpc.steering_bound_rad} rad` : undefined],
@@ -454,6 +478,7 @@ export function mount(root, { id }) {
       renderAlerts();
       loadTrace();
       loadArtifacts();
+      evaluationsPanel.load();
     }).catch(() => {
       /* the server went away: the banner shows it and the view re-renders when it is back */
     });
@@ -603,7 +628,7 @@ export function mount(root, { id }) {
     if (disposed) return;
     replaceChildren(root,
       h("div", { class: "page-head" }, h("div", {}, titleNode, subtitleNode), statusNode, actionsNode),
-      alertsNode, metricsNode, trainingCard, evaluationCard, infoRow);
+      alertsNode, metricsNode, trainingCard, evaluationCard, evaluationsPanel.element, infoRow);
     for (const details of root.querySelectorAll("details")) details.addEventListener("toggle", () => resizePlots(root));
     applyRun(run);
     renderConfig();
@@ -611,6 +636,7 @@ export function mount(root, { id }) {
     loadArtifacts();
     drawTraining();
     drawTrace();
+    evaluationsPanel.load();
     await loadTrace();
     if (disposed) return;
     if (!TERMINAL_STATUSES.has(run.status)) openEvents();
@@ -618,6 +644,7 @@ export function mount(root, { id }) {
 
   return () => {
     disposed = true;
+    evaluationsPanel.dispose();
     stopLive();
     clearTimeout(redrawTimer);
     clearTimeout(traceTimer);

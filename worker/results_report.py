@@ -1,0 +1,1186 @@
+"""``empc report``: render docs/results.md from a sweep's exported CSVs.
+
+    # export runs.csv and evaluation_episodes.csv of the sweep(s) into docs/results/, then render
+    empc report --api http://127.0.0.1:8000 --sweep 1 [--sweep 2] [--output docs/results.md]
+    # render from CSV files already exported
+    empc report --csv-dir docs/results
+
+Nothing in the output is typed by hand but the paper's Table I (``PAPER_TABLE``): the tables,
+the calibration of the baselines, the paired comparisons, the claims, the timings and the
+figure are computed from the two CSV files. Baseline settings are chosen on validation starts
+only (``validation_cost``), never on the x0 or test cost; test starts are only scored.
+
+Statistics are pure functions (``summarize``, ``outcome_counts``, ``choose_by_validation``,
+``paired_costs``, ``paired_bootstrap``) so that they can be tested on numbers known in advance.
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import math
+import os
+import platform
+import sys
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import httpx
+import numpy as np
+import pandas as pd
+
+from worker.config import (
+    DEFAULT_GRID_SEEDS,
+    GRID_TEST_STARTS,
+    GRID_VALIDATION_STARTS,
+    TABLE_ONE_LEARNERS,
+    TABLE_ONE_PERIODS,
+    TABLE_ONE_RHO_C,
+    method_label,
+    table_one_runs,
+)
+from worker.sink import (
+    MODEL_BEST,
+    MODEL_FINAL,
+    OFF_PATH_E_MPC,
+    OUTCOMES,
+    SET_TEST,
+    SET_VALIDATION,
+    SET_X0,
+)
+
+RUNS_CSV = "runs.csv"
+EPISODES_CSV = "evaluation_episodes.csv"
+FIGURE = "tradeoff.png"
+RESULTS_SUBDIR = "results"  # beside the output: exported CSVs and the figure
+DEFAULT_OUTPUT = Path("docs/results.md")
+REPORT_WORKERS = 2  # the wall-time estimate's worker count (the project's machines: 2 cores)
+BOOTSTRAP_RESAMPLES = 10_000
+BOOTSTRAP_SEED = 20_240_601  # fixed: the same CSVs always give the same intervals
+CONFIDENCE = 0.95
+EXPORT_LIMIT = 100_000
+SUCCEEDED = "succeeded"
+UNFINISHED = frozenset({"queued", "running"})
+MACHINE_PACKAGES = (
+    "numpy",
+    "pandas",
+    "matplotlib",
+    "casadi",
+    "torch",
+    "stable-baselines3",
+    "sb3-contrib",
+    "gymnasium",
+)
+
+# Table I of the paper: (return as cost, A_f, E_mpc) per (method, rho_c).
+PAPER_TABLE: dict[str, dict[float, tuple[float, float, float]]] = {
+    "threshold": {
+        0.0: (1.606, 0.118, 1.606),
+        0.001: (1.618, 0.118, 1.606),
+        0.01: (1.728, 0.118, 1.606),
+    },
+    "lstdq": {0.0: (0.062, 0.902, 0.062), 0.001: (0.157, 0.931, 0.157), 0.01: (0.66, 0.559, 0.660)},
+    "sac": {0.0: (0.058, 0.99, 0.058), 0.001: (0.158, 0.98, 0.058), 0.01: (1.015, 0.922, 0.075)},
+    "ddqn": {0.0: (0.056, 0.902, 0.056), 0.001: (0.152, 0.951, 0.055), 0.01: (0.627, 0.5, 0.117)},
+    "ddqn_lstm_per": {
+        0.0: (0.058, 0.99, 0.058),
+        0.001: (0.137, 0.794, 0.056),
+        0.01: (0.431, 0.255, 0.171),
+    },
+    "ppo": {0.0: (0.055, 0.99, 0.058), 0.001: (0.119, 0.594, 0.059), 0.01: (0.634, 0.515, 0.114)},
+    "ppo_lstm": {
+        0.0: (0.055, 0.99, 0.055),
+        0.001: (0.112, 0.594, 0.059),
+        0.01: (0.529, 0.515, 0.069),
+    },
+}
+LABELS: dict[str, str] = {
+    "lstdq": "LSTDQ",
+    "sac": "SAC",
+    "ddqn": "DDQN",
+    "ddqn_lstm_per": "DDQN+LSTM+PER",
+    "ppo": "PPO",
+    "ppo_lstm": "PPO+LSTM",
+    "always": "always (k1)",
+    "periodic": "periodic",
+    "threshold": "threshold",
+    "random": "random",
+}
+MODEL_LABELS = {MODEL_FINAL: "final", MODEL_BEST: "selected"}
+
+RUN_NUMERIC = (
+    "id",
+    "rho_c",
+    "seed",
+    "total_steps",
+    "return",
+    "cost",
+    "A_f",
+    "E_mpc",
+    "mpc_solves",
+    "mpc_time_s",
+    "wall_time_s",
+    "cost_std",
+    "A_f_std",
+    "E_mpc_std",
+    "outcome_ok",
+    "outcome_off_path",
+    "outcome_left_band",
+    "validation_cost",
+    "best_cost",
+    "best_A_f",
+    "best_E_mpc",
+    "sweep_id",
+)
+RUN_TEXT = (
+    "name",
+    "algorithm",
+    "method",
+    "status",
+    "action_selection",
+    "tags",
+    "created_at",
+    "started_at",
+    "finished_at",
+)
+EPISODE_NUMERIC = (
+    "run_id",
+    "attempt",
+    "index",
+    "return",
+    "cost",
+    "A_f",
+    "E_mpc",
+    "mpc_solves",
+    "mpc_time_s",
+    "length",
+)
+EPISODE_TEXT = ("model", "set", "outcome")
+
+
+# --- the Table I grid's methods ----------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class GridMethod:
+    """A method of the Table I grid: its label in runs.csv, algorithm and baseline setting."""
+
+    label: str
+    algorithm: str
+    setting: str  # "k3", "tracking_error=0.01"; "" for learners and always
+
+    @property
+    def display(self) -> str:
+        name = LABELS.get(self.algorithm, self.algorithm)
+        return f"{name} [{self.setting}]" if self.setting else name
+
+
+def _setting(algorithm: str, hyperparameters: Mapping[str, Any]) -> str:
+    if algorithm == "periodic":
+        return f"k{hyperparameters['period_steps']}"
+    if algorithm == "threshold":
+        return f"{hyperparameters['variant']}={float(hyperparameters['threshold']):g}"
+    return ""
+
+
+def grid_methods() -> dict[str, GridMethod]:
+    """label -> method, for every method ``worker.config.table_one_runs`` plans."""
+    methods: dict[str, GridMethod] = {}
+    for planned in table_one_runs("paper", 1):
+        config = planned.config
+        label = method_label(config.algorithm, config.model_dump(mode="json"))
+        methods[label] = GridMethod(
+            label, config.algorithm, _setting(config.algorithm, config.hyperparameters)
+        )
+    return methods
+
+
+# --- export --------------------------------------------------------------------------------------
+
+
+def _download(client: httpx.Client, path: str, params: Mapping[str, int]) -> pd.DataFrame:
+    response = client.get(path, params=dict(params))
+    response.raise_for_status()
+    return pd.read_csv(io.BytesIO(response.content), dtype=str, keep_default_na=False)
+
+
+def export_csvs(client: httpx.Client, sweeps: Sequence[int], directory: Path) -> tuple[Path, Path]:
+    """Download runs.csv and evaluation_episodes.csv of ``sweeps`` (concatenated) into ``directory``.
+
+    ``client`` has the server's base URL. Cells are copied as text, so the files hold exactly
+    what the server sent. Returns the paths of (runs.csv, evaluation_episodes.csv).
+    """
+    if not sweeps:
+        raise ValueError("sweeps: give at least one sweep id")
+    runs = [
+        _download(client, "/api/runs.csv", {"sweep_id": sweep, "limit": EXPORT_LIMIT})
+        for sweep in sweeps
+    ]
+    episodes = [
+        _download(client, "/api/evaluation_episodes.csv", {"sweep_id": sweep}) for sweep in sweeps
+    ]
+    directory.mkdir(parents=True, exist_ok=True)
+    paths = (directory / RUNS_CSV, directory / EPISODES_CSV)
+    for frames, path in zip((runs, episodes), paths, strict=True):
+        pd.concat(frames, ignore_index=True).to_csv(path, index=False)
+    return paths
+
+
+# --- loading -------------------------------------------------------------------------------------
+
+
+def _typed(frame: pd.DataFrame, numeric: Iterable[str], text: Iterable[str]) -> pd.DataFrame:
+    """``frame`` with every expected column present: numbers (NaN for NULL) and strings."""
+    frame = frame.copy()
+    for column in numeric:
+        if column in frame:
+            frame[column] = pd.to_numeric(frame[column], errors="coerce").astype(float)
+        else:
+            frame[column] = pd.Series(np.nan, index=frame.index, dtype=float)
+    for column in text:
+        frame[column] = frame[column].astype(str) if column in frame else ""
+    return frame
+
+
+def _method_from_name(name: str) -> str:
+    """The method label of a planned name "<method label> rho_c=<rho_c> seed=<seed>"."""
+    return name.split(" rho_c=", 1)[0]
+
+
+def load_runs(path: Path) -> pd.DataFrame:
+    """runs.csv, typed; ``method`` falls back to the planned name where the column is empty."""
+    runs = _typed(pd.read_csv(path, dtype=str, keep_default_na=False), RUN_NUMERIC, RUN_TEXT)
+    missing = runs["method"] == ""
+    runs.loc[missing, "method"] = [_method_from_name(n) for n in runs.loc[missing, "name"]]
+    return runs
+
+
+def load_episodes(path: Path) -> pd.DataFrame:
+    """evaluation_episodes.csv, typed, with only each run's latest attempt."""
+    raw = pd.read_csv(path, dtype=str, keep_default_na=False) if path.exists() else pd.DataFrame()
+    episodes = _typed(raw, EPISODE_NUMERIC, EPISODE_TEXT)
+    episodes["attempt"] = episodes["attempt"].fillna(0.0)
+    latest = episodes.groupby("run_id")["attempt"].transform("max")
+    return episodes[episodes["attempt"] == latest].reset_index(drop=True)
+
+
+@dataclass(frozen=True)
+class ReportData:
+    """Every row of runs.csv, the succeeded Table I grid runs, and their evaluation episodes."""
+
+    runs: pd.DataFrame  # all rows, every status
+    grid: pd.DataFrame  # succeeded runs of Table I grid methods, with algorithm and setting
+    episodes: pd.DataFrame  # episodes of ``grid`` runs, with method, algorithm, rho_c, seed
+    methods: dict[str, GridMethod]
+
+
+def prepare(runs: pd.DataFrame, episodes: pd.DataFrame) -> ReportData:
+    methods = grid_methods()
+    grid = runs[(runs["status"] == SUCCEEDED) & runs["method"].isin(methods)].copy()
+    grid["setting"] = [methods[m].setting for m in grid["method"]]
+    joined = episodes.merge(
+        grid[["id", "method", "algorithm", "rho_c", "seed"]],
+        left_on="run_id",
+        right_on="id",
+        how="inner",
+    )
+    return ReportData(runs=runs, grid=grid, episodes=joined, methods=methods)
+
+
+# --- statistics (pure) ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Spread:
+    """Mean, sample std (NaN for one value), median and quartiles of some values."""
+
+    n: int
+    mean: float
+    std: float
+    median: float
+    q25: float
+    q75: float
+
+
+def summarize(values: Iterable[float]) -> Spread:
+    array = np.asarray(list(values), dtype=float)
+    if array.size == 0:
+        nan = float("nan")
+        return Spread(0, nan, nan, nan, nan, nan)
+    q25, median, q75 = np.percentile(array, [25, 50, 75])
+    std = float(array.std(ddof=1)) if array.size > 1 else float("nan")
+    return Spread(int(array.size), float(array.mean()), std, float(median), float(q25), float(q75))
+
+
+def outcome_counts(outcomes: Iterable[str]) -> tuple[int, int, int]:
+    """(ok, off_path, left_band) counts; an unknown outcome raises ``ValueError``."""
+    counts = dict.fromkeys(OUTCOMES, 0)
+    for outcome in outcomes:
+        if outcome not in counts:
+            raise ValueError(f"outcome: {outcome!r} is not one of {', '.join(OUTCOMES)}")
+        counts[outcome] += 1
+    ok, off_path, left_band = (counts[name] for name in OUTCOMES)
+    return ok, off_path, left_band
+
+
+def choose_by_validation(validation_costs: Mapping[str, float]) -> str | None:
+    """The key with the lowest finite validation cost (ties: the first key in sorted order)."""
+    finite = [(cost, key) for key, cost in validation_costs.items() if math.isfinite(cost)]
+    return min(finite)[1] if finite else None
+
+
+def paired_costs(learner: pd.DataFrame, baseline: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
+    """(seeds x starts) learner costs and the baseline's costs on the same starts.
+
+    ``learner`` rows: ``run_id``, ``index``, ``cost`` (one run per seed); ``baseline`` rows:
+    ``index``, ``cost`` (averaged per index if it has several runs). Only starts that every
+    learner seed and the baseline were scored on are kept, in index order.
+    """
+    table = learner.pivot_table(index="run_id", columns="index", values="cost", aggfunc="mean")
+    base = baseline.groupby("index")["cost"].mean()
+    common = sorted(i for i in table.columns if i in base.index and table[i].notna().all())
+    return table[common].to_numpy(dtype=float), base.loc[common].to_numpy(dtype=float)
+
+
+@dataclass(frozen=True)
+class PairedDifference:
+    """Mean over starts of (learner's mean over seeds - baseline) and its bootstrap interval."""
+
+    mean: float
+    low: float
+    high: float
+    n_seeds: int
+    n_starts: int
+
+    @property
+    def excludes_zero(self) -> bool:
+        return self.high < 0.0 or self.low > 0.0
+
+
+def paired_bootstrap(
+    costs: np.ndarray,
+    baseline: np.ndarray,
+    resamples: int = BOOTSTRAP_RESAMPLES,
+    seed: int = BOOTSTRAP_SEED,
+) -> PairedDifference:
+    """d_i = mean_s costs[s, i] - baseline[i]; mean d and a two-level bootstrap interval.
+
+    Each resample draws seeds with replacement, then starts with replacement, and takes the
+    mean paired difference over the drawn starts of the drawn seeds' mean; the interval is the
+    central ``CONFIDENCE`` percentile interval of the resampled means. A fresh generator seeded
+    with ``seed`` makes every interval reproducible and independent of the others.
+    """
+    costs = np.asarray(costs, dtype=float)
+    baseline = np.asarray(baseline, dtype=float)
+    if costs.ndim != 2 or costs.shape[0] == 0 or costs.shape[1] == 0:
+        raise ValueError("costs: need a (seeds, starts) array with at least one of each")
+    if baseline.shape != (costs.shape[1],):
+        raise ValueError("baseline: one cost per start of costs")
+    n_seeds, n_starts = costs.shape
+    rng = np.random.default_rng(seed)
+    seeds = rng.integers(0, n_seeds, size=(resamples, n_seeds))
+    starts = rng.integers(0, n_starts, size=(resamples, n_starts))
+    per_start = costs[seeds].mean(axis=1)  # (resamples, starts): mean over the drawn seeds
+    drawn = np.take_along_axis(per_start, starts, axis=1) - baseline[starts]
+    tail = 100.0 * (1.0 - CONFIDENCE) / 2.0
+    low, high = np.percentile(drawn.mean(axis=1), [tail, 100.0 - tail])
+    mean = float((costs.mean(axis=0) - baseline).mean())
+    return PairedDifference(mean, float(low), float(high), n_seeds, n_starts)
+
+
+# --- aggregation over the grid -------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class PolicyStats:
+    """A method's (one model's) episodes on one set at one rho_c."""
+
+    name: str
+    method: str
+    model: str
+    learner: bool
+    seeds: int
+    cost: Spread  # over seeds (x0, per-seed means) or over every episode (pooled)
+    outcomes: tuple[int, int, int]
+    a_f: float
+    e_mpc: float
+
+    @property
+    def episodes(self) -> int:
+        return sum(self.outcomes)
+
+
+def policy_stats(name: str, rows: pd.DataFrame, per_seed: bool, learner: bool) -> PolicyStats:
+    """Stats of the episodes ``rows`` of one method and model; ``per_seed``: spread of run means."""
+    costs = rows.groupby("run_id")["cost"].mean() if per_seed else rows["cost"]
+    return PolicyStats(
+        name=name,
+        method=str(rows["method"].iloc[0]),
+        model=str(rows["model"].iloc[0]),
+        learner=learner,
+        seeds=int(rows["run_id"].nunique()),
+        cost=summarize(costs),
+        outcomes=outcome_counts(rows["outcome"]),
+        a_f=float(rows["A_f"].mean()),
+        e_mpc=float(rows["E_mpc"].mean()),
+    )
+
+
+def _episodes(data: ReportData, set_name: str, rho_c: float) -> pd.DataFrame:
+    e = data.episodes
+    return e[(e["set"] == set_name) & np.isclose(e["rho_c"], rho_c)]
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """The baselines of one rho_c chosen on validation starts (method labels, None if absent)."""
+
+    rho_c: float
+    validation: dict[str, float]  # method label -> mean validation_cost of its runs
+    always: str | None
+    periodic: str | None
+    threshold: str | None
+
+    @property
+    def calibrated(self) -> str | None:
+        """The better of the best periodic and the best threshold, by validation cost."""
+        pair = {m: self.validation[m] for m in (self.periodic, self.threshold) if m is not None}
+        return choose_by_validation(pair)
+
+
+def calibrate(data: ReportData, rho_c: float) -> Calibration:
+    at_rho = data.grid[np.isclose(data.grid["rho_c"], rho_c)]
+    validation = {
+        str(m): float(v) for m, v in at_rho.groupby("method")["validation_cost"].mean().items()
+    }
+
+    def best(algorithm: str) -> str | None:
+        labels = set(at_rho.loc[at_rho["algorithm"] == algorithm, "method"])
+        return choose_by_validation({m: validation[m] for m in labels})
+
+    always = sorted(set(at_rho.loc[at_rho["algorithm"] == "always", "method"]))
+    return Calibration(
+        rho_c, validation, always[0] if always else None, best("periodic"), best("threshold")
+    )
+
+
+def _rhos(data: ReportData) -> list[float]:
+    present = {float(r) for r in data.grid["rho_c"]}
+    return [r for r in TABLE_ONE_RHO_C if r in present] + sorted(present - set(TABLE_ONE_RHO_C))
+
+
+def _is_learner(data: ReportData, method: str) -> bool:
+    return data.methods[method].algorithm in TABLE_ONE_LEARNERS
+
+
+def _display(data: ReportData, method: str, model: str = MODEL_FINAL) -> str:
+    """ "PPO (final)", "PPO (selected)" for learners; "periodic [k3]" for baselines."""
+    name = data.methods[method].display
+    return f"{name} ({MODEL_LABELS[model]})" if _is_learner(data, method) else name
+
+
+def _learner_methods(data: ReportData) -> list[str]:
+    by_algorithm = {m.algorithm: label for label, m in data.methods.items()}
+    return [by_algorithm[a] for a in TABLE_ONE_LEARNERS if a in by_algorithm]
+
+
+def _baselines(calibration: Calibration) -> list[str]:
+    chosen = (calibration.always, calibration.periodic, calibration.threshold)
+    return [m for m in chosen if m is not None]
+
+
+def policies_at(
+    data: ReportData, calibration: Calibration, set_name: str, per_seed: bool, models: Sequence[str]
+) -> list[PolicyStats]:
+    """Learners (each of ``models``) then always, best periodic and best threshold on a set."""
+    rows = _episodes(data, set_name, calibration.rho_c)
+    found: list[PolicyStats] = []
+    for method in _learner_methods(data):
+        for model in models:
+            subset = rows[(rows["method"] == method) & (rows["model"] == model)]
+            if len(subset):
+                name = _display(data, method, model)
+                found.append(policy_stats(name, subset, per_seed, learner=True))
+    for method in _baselines(calibration):
+        subset = rows[(rows["method"] == method) & (rows["model"] == MODEL_FINAL)]
+        if len(subset):
+            found.append(policy_stats(_display(data, method), subset, per_seed, learner=False))
+    return found
+
+
+@dataclass(frozen=True)
+class Comparison:
+    rho_c: float
+    learner: str  # display name with model
+    baseline: str  # display name
+    reference: str  # "always" or "calibrated"
+    difference: PairedDifference
+
+
+def _compare(
+    data: ReportData, rows: pd.DataFrame, method: str, model: str, baseline: str
+) -> PairedDifference | None:
+    learner = rows[(rows["method"] == method) & (rows["model"] == model)]
+    base = rows[(rows["method"] == baseline) & (rows["model"] == MODEL_FINAL)]
+    if learner.empty or base.empty:
+        return None
+    costs, reference = paired_costs(learner, base)
+    if costs.size == 0:
+        return None
+    return paired_bootstrap(costs, reference)
+
+
+def comparisons(data: ReportData, calibration: Calibration) -> list[Comparison]:
+    """Every learner (final, selected) against always and against the calibrated baseline."""
+    rows = _episodes(data, SET_TEST, calibration.rho_c)
+    references = [("always", calibration.always), ("calibrated", calibration.calibrated)]
+    found = []
+    for method in _learner_methods(data):
+        for model in (MODEL_FINAL, MODEL_BEST):
+            for reference, baseline in references:
+                if baseline is None:
+                    continue
+                difference = _compare(data, rows, method, model, baseline)
+                if difference is not None:
+                    found.append(
+                        Comparison(
+                            calibration.rho_c,
+                            _display(data, method, model),
+                            _display(data, baseline),
+                            reference,
+                            difference,
+                        )
+                    )
+    return found
+
+
+# --- formatting ----------------------------------------------------------------------------------
+
+
+def _num(value: float, digits: int = 3) -> str:
+    return f"{value:.{digits}f}" if math.isfinite(value) else "—"
+
+
+def _mean_std(spread: Spread, digits: int = 3) -> str:
+    if spread.n > 1:
+        return f"{_num(spread.mean, digits)} ± {_num(spread.std, digits)}"
+    return _num(spread.mean, digits)
+
+
+def _median_iqr(spread: Spread) -> str:
+    return f"{_num(spread.median)} [{_num(spread.q25)}, {_num(spread.q75)}]"
+
+
+def _outcomes(stats: PolicyStats) -> str:
+    ok, off_path, left_band = stats.outcomes
+    return f"{ok}/{off_path}/{left_band} of {stats.episodes}"
+
+
+def _interval(difference: PairedDifference) -> str:
+    return f"[{difference.low:+.4f}, {difference.high:+.4f}]"
+
+
+def _or_no_runs(lines: list[str]) -> list[str]:
+    return lines if lines else ["No runs.", ""]
+
+
+def claim(comparison: Comparison) -> str:
+    """One claim, stated only where the interval excludes 0."""
+    d = comparison.difference
+    what = f"mean paired difference {d.mean:+.4f}, 95% interval {_interval(d)}"
+    where = f"at rho_c={comparison.rho_c:g}"
+    if d.high < 0.0:
+        return f"{comparison.learner} is cheaper than {comparison.baseline} {where} ({what})."
+    if d.low > 0.0:
+        return f"{comparison.learner} costs more than {comparison.baseline} {where} ({what})."
+    return (
+        f"{comparison.learner} vs {comparison.baseline} {where}: no difference shown "
+        f"(interval {_interval(d)} contains 0)."
+    )
+
+
+# --- sections ------------------------------------------------------------------------------------
+
+
+def package_versions() -> str:
+    found = []
+    for name in MACHINE_PACKAGES:
+        try:
+            found.append(f"{name} {metadata.version(name)}")
+        except metadata.PackageNotFoundError:
+            continue
+    return ", ".join(found)
+
+
+def _cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown CPU"
+
+
+def _memory_gib() -> float:
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemTotal:"):
+                return int(line.split()[1]) / 2**20
+    except OSError:
+        pass
+    return float("nan")
+
+
+def machine_line() -> str:
+    """CPU model, cores, memory, OS, Python and package versions of this machine."""
+    return (
+        f"{_cpu_model()}, {os.cpu_count()} cores, {_memory_gib():.0f} GiB, "
+        f"{platform.system()} {platform.release()}, Python {platform.python_version()}; "
+        f"{package_versions()}"
+    )
+
+
+def _sweep_ids(runs: pd.DataFrame) -> list[int]:
+    return sorted({int(s) for s in runs["sweep_id"].dropna()})
+
+
+def _per_sweep(runs: pd.DataFrame) -> list[tuple[str, pd.DataFrame]]:
+    groups = [(str(s), runs[runs["sweep_id"] == s]) for s in _sweep_ids(runs)]
+    loose = runs[runs["sweep_id"].isna()]
+    return groups + ([("none", loose)] if len(loose) else [])
+
+
+def _seed_range(data: ReportData) -> tuple[int, int]:
+    """(min, max) seeds over every learner x rho_c cell of the grid (0 for an empty cell)."""
+    learners = data.grid[data.grid["algorithm"].isin(TABLE_ONE_LEARNERS)]
+    counts = learners.groupby(["algorithm", "rho_c"])["seed"].nunique()
+    cells = [int(counts.get((a, r), 0)) for a in TABLE_ONE_LEARNERS for r in TABLE_ONE_RHO_C]
+    return min(cells), max(cells)
+
+
+def _learner_minutes_per_seed(data: ReportData) -> tuple[float, list[str]]:
+    """Worker-minutes of one seed of every learner cell, and the learners never measured."""
+    learners = data.grid[data.grid["algorithm"].isin(TABLE_ONE_LEARNERS)]
+    per_run = learners.groupby("algorithm")["wall_time_s"].mean()
+    measured = [a for a in TABLE_ONE_LEARNERS if a in per_run.index and math.isfinite(per_run[a])]
+    seconds = sum(float(per_run[a]) * len(TABLE_ONE_RHO_C) for a in measured)
+    return seconds / 60.0, [LABELS[a] for a in TABLE_ONE_LEARNERS if a not in measured]
+
+
+def _seed_sentence(data: ReportData) -> list[str]:
+    low, high = _seed_range(data)
+    if high == 0:
+        return ["No succeeded learner runs.", ""]
+    lines = [f"Seeds per learner cell (learner x rho_c): {low}..{high}.", ""]
+    if low >= DEFAULT_GRID_SEEDS:
+        return lines
+    per_seed, unmeasured = _learner_minutes_per_seed(data)
+    baselines = data.grid[~data.grid["algorithm"].isin(TABLE_ONE_LEARNERS)]
+    baseline_minutes = float(baselines["wall_time_s"].fillna(0).sum()) / 60.0
+    total = DEFAULT_GRID_SEEDS * per_seed + baseline_minutes
+    sentence = (
+        f"Fewer than {DEFAULT_GRID_SEEDS} seeds in some learner cells, so the spreads over seeds "
+        f"rest on few values. Measured: one seed of every learner cell takes {per_seed:.0f} "
+        f"worker-minutes (mean wall_time_s per learner run x {len(TABLE_ONE_RHO_C)} rho_c values, "
+        f"summed over the learners); {DEFAULT_GRID_SEEDS} seeds plus the baselines "
+        f"({baseline_minutes:.0f} worker-minutes) would need about "
+        f"{total / REPORT_WORKERS / 60:.1f} h of wall clock on {REPORT_WORKERS} workers."
+    )
+    if unmeasured:
+        sentence += f" Not measured (no succeeded run): {', '.join(unmeasured)}."
+    return [*lines, sentence, ""]
+
+
+def completeness(data: ReportData) -> list[str]:
+    lines = [
+        "## Completeness",
+        "",
+        "| sweep | runs planned | succeeded | queued or running | failed or cancelled | state |",
+        "|---|---|---|---|---|---|",
+    ]
+    for sweep, rows in _per_sweep(data.runs):
+        done = int((rows["status"] == SUCCEEDED).sum())
+        unfinished = int(rows["status"].isin(UNFINISHED).sum())
+        other = len(rows) - done - unfinished
+        state = "complete" if done == len(rows) else "**partial**"
+        lines.append(f"| {sweep} | {len(rows)} | {done} | {unfinished} | {other} | {state} |")
+    if len(lines) == 4:
+        return ["## Completeness", "", "No runs.", ""]
+    partial = any(state_row.endswith("**partial** |") for state_row in lines[4:])
+    lines.append("")
+    if partial:
+        lines += [
+            "**Partial results:** runs that have not succeeded are left out of every table; "
+            "cells with fewer seeds than the others are incomplete.",
+            "",
+        ]
+    return [*lines, *_seed_sentence(data)]
+
+
+def protocol() -> list[str]:
+    return [
+        "## Protocol",
+        "",
+        f"Every run of the Table I grid is scored on three sets of initial states. **x0**: the "
+        f"paper's initial state, Table I as the authors evaluate it (the final model's x0 "
+        f"episode). **Validation starts**: {GRID_VALIDATION_STARTS} starts, x0 plus Gaussian "
+        "noise; they select the learners' checkpoint during training (the *selected* model) and "
+        "calibrate the baselines (the period and the threshold setting are chosen per rho_c by "
+        "the lowest mean validation cost, `validation_cost`). **Test starts**: "
+        f"{GRID_TEST_STARTS} further starts from a separate seeded stream, only scored, never "
+        "used for a choice. Every run sees the same starts (test start i is the same state for "
+        "every run), so costs pair across runs by start.",
+        "",
+        "Actions are chosen with `action_selection = auto`, as the authors' code does: PPO, "
+        "PPO+LSTM and SAC sample from their policy (seeded by the run's seed); DDQN, "
+        "DDQN+LSTM+PER and LSTDQ act greedily on their Q values. Past the MPC horizon x_bar stays "
+        "frozen at the plan's last predicted state, so x_hat - x_bar grows with staleness.",
+        "",
+        "Cost = -return = E_mpc + rho_c x triggers (plus the divergence penalty of an episode "
+        "that leaves the band). Each episode has an outcome: **left_band** = terminated because "
+        "the squared tracking error exceeded the band; **off_path** = stayed inside the band "
+        f"but E_mpc > {OFF_PATH_E_MPC:g}; **ok** otherwise. A_f = triggers / 100 steps, also "
+        "for an episode that ended early. Outcome columns read ok/off_path/left_band of the "
+        "episodes counted. Spreads are sample standard deviations; IQR = [25th, 75th "
+        "percentile].",
+        "",
+        "The results previously in this file were produced under the old protocol (greedy "
+        "evaluation of every learner, x_bar rolled forward under the held input past the "
+        "horizon, x0 episode only) and are superseded.",
+        "",
+    ]
+
+
+def _paper_cells(algorithm: str, rho_c: float) -> str:
+    paper = PAPER_TABLE.get(algorithm, {}).get(rho_c)
+    return " | ".join(_num(v) for v in paper) if paper else "— | — | —"
+
+
+def _action_selection(data: ReportData, method: str, rho_c: float) -> str:
+    g = data.grid
+    values = g.loc[(g["method"] == method) & np.isclose(g["rho_c"], rho_c), "action_selection"]
+    found = sorted({v for v in values if v})
+    return ", ".join(found) if found else "—"
+
+
+def table_one(data: ReportData, calibrations: Sequence[Calibration]) -> list[str]:
+    lines = [
+        "| rho_c | policy | n | cost mean ± std | median [IQR] | outcomes | A_f | E_mpc | "
+        "paper cost | paper A_f | paper E_mpc | actions |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for calibration in calibrations:
+        for stats in policies_at(data, calibration, SET_X0, True, (MODEL_FINAL,)):
+            algorithm = data.methods[stats.method].algorithm
+            lines.append(
+                f"| {calibration.rho_c:g} | {stats.name} | {stats.seeds} | "
+                f"{_mean_std(stats.cost)} | {_median_iqr(stats.cost)} | {_outcomes(stats)} | "
+                f"{_num(stats.a_f)} | {_num(stats.e_mpc)} | "
+                f"{_paper_cells(algorithm, calibration.rho_c)} | "
+                f"{_action_selection(data, stats.method, calibration.rho_c)} |"
+            )
+    body = [
+        "## Table I under the authors' protocol (x0, final model)",
+        "",
+        "The final model's x0 episode per run; n = seeds, mean ± std and median [IQR] over "
+        "seeds, outcomes over the x0 episodes. Baselines: always-triggering, and the best period "
+        "and threshold setting per rho_c chosen on validation starts (the setting in brackets). "
+        "The paper's threshold row stands beside the calibrated threshold.",
+        "",
+        *lines,
+        "",
+    ]
+    return body if len(lines) > 2 else [*body[:2], "No runs.", ""]
+
+
+def robust_table(data: ReportData, calibrations: Sequence[Calibration]) -> list[str]:
+    lines = [
+        "| rho_c | policy | seeds | validation cost | test cost mean ± std | median [IQR] | "
+        "outcomes | A_f | E_mpc |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for calibration in calibrations:
+        models = (MODEL_FINAL, MODEL_BEST)
+        for stats in policies_at(data, calibration, SET_TEST, False, models):
+            validation = _set_cost(
+                data, SET_VALIDATION, stats.method, stats.model, calibration.rho_c
+            )
+            lines.append(
+                f"| {calibration.rho_c:g} | {stats.name} | {stats.seeds} | {_num(validation)} | "
+                f"{_mean_std(stats.cost)} | {_median_iqr(stats.cost)} | {_outcomes(stats)} | "
+                f"{_num(stats.a_f)} | {_num(stats.e_mpc)} |"
+            )
+    head = [
+        "## Robust protocol: validation and test starts",
+        "",
+        f"Pooled over seeds x {GRID_TEST_STARTS} test starts: mean ± std, median [IQR] and "
+        "outcomes over every test episode; validation cost: the mean over seeds x "
+        f"{GRID_VALIDATION_STARTS} validation starts (— where not exported). *final*: the model at the end of training; "
+        "*selected*: the checkpoint with the lowest validation cost during training, scored on "
+        "the same test starts. Baselines at the settings chosen on validation starts (below).",
+        "",
+    ]
+    return [
+        *head,
+        *(lines if len(lines) > 2 else ["No runs."]),
+        "",
+        *calibration_table(data, calibrations),
+    ]
+
+
+def _set_cost(data: ReportData, set_name: str, method: str, model: str, rho_c: float) -> float:
+    """Mean cost of a method's ``model`` episodes on a set at ``rho_c`` (NaN without any)."""
+    rows = _episodes(data, set_name, rho_c)
+    rows = rows[(rows["method"] == method) & (rows["model"] == model)]
+    return float(rows["cost"].mean()) if len(rows) else float("nan")
+
+
+def calibration_table(data: ReportData, calibrations: Sequence[Calibration]) -> list[str]:
+    lines = [
+        "| rho_c | baseline | validation cost | test cost | chosen |",
+        "|---|---|---|---|---|",
+    ]
+    for calibration in calibrations:
+        chosen = {calibration.periodic, calibration.threshold}
+        for method, cost in sorted(calibration.validation.items(), key=lambda kv: kv[0]):
+            if data.methods[method].algorithm not in ("periodic", "threshold"):
+                continue
+            mark = "best of its kind" if method in chosen else ""
+            if method == calibration.calibrated:
+                mark = "**calibrated baseline**"
+            lines.append(
+                f"| {calibration.rho_c:g} | {_display(data, method)} | {_num(cost)} | "
+                f"{_num(_set_cost(data, SET_TEST, method, MODEL_FINAL, calibration.rho_c))} | {mark} |"
+            )
+    head = [
+        "### Calibration of the baselines (validation starts)",
+        "",
+        "Each period and threshold setting's final-model mean cost on the validation starts "
+        "(`validation_cost`) and, for reference only, on the test starts. The best of each kind "
+        "and the calibrated baseline (the better of the two) are chosen by the validation cost.",
+        "",
+    ]
+    return [*head, *(lines if len(lines) > 2 else ["No runs."]), ""]
+
+
+def paired_section(found: Sequence[Comparison]) -> list[str]:
+    lines = [
+        "| rho_c | learner | against | seeds | starts | mean d | 95% interval |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for c in found:
+        d = c.difference
+        lines.append(
+            f"| {c.rho_c:g} | {c.learner} | {c.baseline} | {d.n_seeds} | {d.n_starts} | "
+            f"{d.mean:+.4f} | {_interval(d)} |"
+        )
+    head = [
+        "## Paired differences on the test starts",
+        "",
+        "For each test start i, d_i = (the learner's mean cost over its seeds on start i) - "
+        "(the baseline's cost on start i); mean d over the starts, negative = the learner is "
+        f"cheaper. The interval is a two-level bootstrap ({BOOTSTRAP_RESAMPLES:,} resamples: "
+        "seeds with replacement, then test starts with replacement; 2.5th and 97.5th "
+        f"percentiles; numpy generator seeded with {BOOTSTRAP_SEED}). Against: always-triggering, "
+        "and the calibrated baseline of that rho_c (the best period or the best threshold, "
+        "whichever has the lower validation cost).",
+        "",
+    ]
+    if not found:
+        return [*head, "No runs.", ""]
+    claims = [f"- {claim(c)}" for c in found]
+    return [*head, *lines, "", "### Claims", "", *claims, ""]
+
+
+def _in_short_line(
+    rho_c: float, policies: Sequence[PolicyStats], found: Sequence[Comparison]
+) -> str:
+    overall = min(policies, key=lambda p: p.cost.mean)
+    text = f"- **rho_c = {rho_c:g}**: lowest test cost {overall.name} ({_num(overall.cost.mean)})"
+    learners = [p for p in policies if p.learner]
+    if not learners:
+        return text + "; no learner runs."
+    best = min(learners, key=lambda p: p.cost.mean)
+    text += f"; best learner {best.name} ({_num(best.cost.mean)})"
+    against = [c for c in found if c.reference == "calibrated"]
+    if not against:
+        return text + "; no calibrated baseline to compare with."
+    winners = [c for c in against if c.difference.high < 0.0]
+    if winners:
+        names = ", ".join(f"{c.learner} ({_interval(c.difference)})" for c in winners)
+        return (
+            text
+            + f"; beats the calibrated baseline {against[0].baseline} with an interval below 0: {names}."
+        )
+    text += (
+        f"; no learner beats the calibrated baseline {against[0].baseline} with an interval below 0"
+    )
+    missed = next((c for c in against if c.learner == best.name), None)
+    if missed is not None:
+        d = missed.difference
+        side = "costs more on average" if d.mean > 0 else "cheaper on average, not shown"
+        text += (
+            f"; the best learner misses it by a mean paired difference of {d.mean:+.4f} "
+            f"(interval {_interval(d)}; {side})"
+        )
+    return text + "."
+
+
+def in_short(
+    data: ReportData, calibrations: Sequence[Calibration], found: Sequence[Comparison]
+) -> list[str]:
+    lines = []
+    for calibration in calibrations:
+        policies = policies_at(data, calibration, SET_TEST, False, (MODEL_FINAL, MODEL_BEST))
+        if policies:
+            at_rho = [c for c in found if c.rho_c == calibration.rho_c]
+            lines.append(_in_short_line(calibration.rho_c, policies, at_rho))
+    head = [
+        "## In short",
+        "",
+        "Per rho_c, on the test starts: the lowest mean cost among the learners (final and "
+        "selected models) and the baselines of the tables below, the best learner, and whether "
+        "any learner is cheaper than the calibrated baseline (fixed period or threshold, chosen "
+        "on validation starts) with a paired 95% interval below 0.",
+        "",
+    ]
+    return [*head, *(lines or ["No runs."]), ""]
+
+
+def _figure_points(data: ReportData, rho_c: float) -> list[tuple[GridMethod, float, float]]:
+    """(label, mean A_f, mean E_mpc) on the test starts: learners, periodic k1..k8, threshold."""
+    rows = _episodes(data, SET_TEST, rho_c)
+    rows = rows[rows["model"] == MODEL_FINAL]
+    calibration = calibrate(data, rho_c)
+    methods = [*_learner_methods(data)]
+    methods += [
+        label
+        for label, m in data.methods.items()
+        if m.algorithm == "periodic" and m.setting in {f"k{k}" for k in TABLE_ONE_PERIODS}
+    ]
+    if calibration.threshold is not None:
+        methods.append(calibration.threshold)
+    points = []
+    for method in methods:
+        subset = rows[rows["method"] == method]
+        if len(subset):
+            a_f, e_mpc = float(subset["A_f"].mean()), float(subset["E_mpc"].mean())
+            points.append((data.methods[method], a_f, e_mpc))
+    return points
+
+
+def tradeoff_figure(data: ReportData, rhos: Sequence[float], path: Path) -> bool:
+    """A_f vs E_mpc per rho_c panel (test starts, final model); False when there is no point."""
+    panels = [(rho_c, _figure_points(data, rho_c)) for rho_c in rhos]
+    panels = [(r, p) for r, p in panels if p]
+    if not panels:
+        return False
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.5 * len(panels), 4.2), squeeze=False)
+    for ax, (rho_c, points) in zip(axes[0], panels, strict=True):
+        periodic = sorted((p for p in points if p[0].algorithm == "periodic"), key=lambda p: -p[1])
+        if periodic:
+            xs, ys = [p[1] for p in periodic], [p[2] for p in periodic]
+            ax.plot(xs, ys, "k.-", lw=0.8, label="periodic k1..k8")
+            for method, a_f, e_mpc in periodic:
+                ax.annotate(method.setting, (a_f, e_mpc), fontsize=6, alpha=0.7)
+        for method, a_f, e_mpc in points:
+            if method.algorithm == "periodic":
+                continue
+            marker = "*" if method.algorithm == "threshold" else "o"
+            ax.scatter([a_f], [e_mpc], marker=marker, s=36, label=method.display)
+        if all(p[2] > 0 for p in points):
+            ax.set_yscale("log")
+        ax.set_title(f"rho_c = {rho_c:g}")
+        ax.set_xlabel("trigger frequency A_f")
+        ax.set_ylabel("MPC cost E_mpc")
+        ax.legend(fontsize=6)
+    fig.suptitle("Test starts, final models: mean A_f vs mean E_mpc per method")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return True
+
+
+def figure_section(data: ReportData, rhos: Sequence[float], path: Path, link: str) -> list[str]:
+    head = ["## Trade-off: A_f vs E_mpc", ""]
+    if not tradeoff_figure(data, rhos, path):
+        return [*head, "No runs.", ""]
+    return [
+        *head,
+        "Mean over seeds and test starts per method (learners: final model; every period "
+        "k1..k8; the threshold setting chosen on validation starts); one panel per rho_c.",
+        "",
+        f"![A_f vs E_mpc]({link})",
+        "",
+    ]
+
+
+def _minutes(seconds: float) -> str:
+    return f"{seconds / 60:.1f}"
+
+
+def timing(runs: pd.DataFrame) -> list[str]:
+    lines = [
+        "| sweep | worker-minutes | wall minutes | worker-minutes per algorithm |",
+        "|---|---|---|---|",
+    ]
+    for sweep, rows in _per_sweep(runs):
+        done = rows[rows["status"] == SUCCEEDED]
+        created = pd.to_datetime(rows["created_at"], utc=True, errors="coerce")
+        finished = pd.to_datetime(rows["finished_at"], utc=True, errors="coerce")
+        span = float("nan")
+        if finished.notna().any() and created.notna().any():
+            span = (finished.max() - created.min()).total_seconds()
+        per_algorithm = done.groupby("algorithm")["wall_time_s"].sum()
+        algorithms = ", ".join(f"{a} {_minutes(float(s))}" for a, s in per_algorithm.items())
+        lines.append(
+            f"| {sweep} | {_minutes(float(done['wall_time_s'].fillna(0).sum()))} | "
+            f"{_minutes(span) if math.isfinite(span) else '—'} | {algorithms or '—'} |"
+        )
+    head = [
+        "## Timing",
+        "",
+        "Worker-minutes: the sum of the succeeded runs' wall_time_s. Wall minutes: from the "
+        "sweep's first created_at to its last finished_at, including any time the sweep waited "
+        "(interrupted, sharing the machine).",
+        "",
+    ]
+    return [*head, *(lines if len(lines) > 2 else ["No runs."]), ""]
+
+
+def other_runs(data: ReportData) -> list[str]:
+    done = data.runs[(data.runs["status"] == SUCCEEDED) & ~data.runs["method"].isin(data.methods)]
+    lines = ["| method | rho_c | runs | summary cost mean ± std |", "|---|---|---|---|"]
+    for (method, rho_c), rows in done.groupby(["method", "rho_c"]):
+        lines.append(
+            f"| {method} | {float(rho_c):g} | {len(rows)} | {_mean_std(summarize(rows['cost']))} |"
+        )
+    head = [
+        "## Runs outside the Table I grid",
+        "",
+        "Succeeded runs of methods the Table I grid does not plan (e.g. the extended grid); "
+        "their run summary as stored, not part of the tables above.",
+        "",
+    ]
+    return [*head, *(lines if len(lines) > 2 else ["No runs."]), ""]
+
+
+def regenerate(runs: pd.DataFrame) -> list[str]:
+    sweeps = " ".join(f"--sweep {s}" for s in _sweep_ids(runs)) or "--sweep 1"
+    return [
+        "## How to regenerate",
+        "",
+        "```sh",
+        "# the Table I grid (re-running resumes without redoing finished runs)",
+        f".venv/bin/empc reproduce --grid table1 --seeds {DEFAULT_GRID_SEEDS} --workers 2",
+        "# serve the same database, then export and render (sweep ids: GET /api/sweeps)",
+        ".venv/bin/empc serve --port 8000 --workers 0 &",
+        f".venv/bin/empc report --api http://127.0.0.1:8000 {sweeps}",
+        "```",
+        "",
+    ]
+
+
+def render(runs_csv: Path, episodes_csv: Path, output: Path, machine: str) -> str:
+    """The text of results.md; writes the figure to ``<output dir>/results/tradeoff.png``."""
+    data = prepare(load_runs(runs_csv), load_episodes(episodes_csv))
+    rhos = _rhos(data)
+    calibrations = [calibrate(data, rho_c) for rho_c in rhos]
+    found = [c for calibration in calibrations for c in comparisons(data, calibration)]
+    figure = output.parent / RESULTS_SUBDIR / FIGURE
+    lines = [
+        "# Results: Table I reproduced",
+        "",
+        f"Generated by `empc report` from `{_relative(runs_csv, output)}` and "
+        f"`{_relative(episodes_csv, output)}`; do not edit by hand.",
+        "",
+        f"Report generated on: {machine}",
+        "",
+        *completeness(data),
+        *protocol(),
+        *in_short(data, calibrations, found),
+        *table_one(data, calibrations),
+        *robust_table(data, calibrations),
+        *paired_section(found),
+        *figure_section(data, rhos, figure, f"{RESULTS_SUBDIR}/{FIGURE}"),
+        *timing(data.runs),
+        *other_runs(data),
+        *regenerate(data.runs),
+    ]
+    return "\n".join(lines)
+
+
+def _relative(path: Path, output: Path) -> str:
+    try:
+        return str(path.resolve().relative_to(output.resolve().parent))
+    except ValueError:
+        return str(path)
+
+
+# --- command -------------------------------------------------------------------------------------
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--api", help="Base URL of a running server to export the sweep(s) from.")
+    parser.add_argument(
+        "--sweep",
+        type=int,
+        action="append",
+        default=[],
+        help="Sweep id to export (with --api); repeat it to report several sweeps together.",
+    )
+    parser.add_argument(
+        "--csv-dir",
+        type=Path,
+        help=f"Render from {RUNS_CSV} and {EPISODES_CSV} already exported into this directory.",
+    )
+    parser.add_argument(
+        "--output",
+        type=Path,
+        default=DEFAULT_OUTPUT,
+        help=f"The report (default {DEFAULT_OUTPUT}); exports and the figure go to "
+        f"{RESULTS_SUBDIR}/ beside it.",
+    )
+    parser.add_argument(
+        "--timeout-s", type=float, default=120.0, help="HTTP timeout of each download (s)."
+    )
+
+
+def _csv_paths(args: argparse.Namespace) -> tuple[Path, Path]:
+    if args.api:
+        directory = args.output.parent / RESULTS_SUBDIR
+        with httpx.Client(base_url=args.api, timeout=args.timeout_s) as client:
+            return export_csvs(client, args.sweep, directory)
+    return args.csv_dir / RUNS_CSV, args.csv_dir / EPISODES_CSV
+
+
+def main(args: argparse.Namespace) -> int:
+    if bool(args.api) == bool(args.csv_dir):
+        print("empc report: give --api with --sweep, or --csv-dir", file=sys.stderr)
+        return 2
+    if args.api and not args.sweep:
+        print("empc report: --sweep is required with --api", file=sys.stderr)
+        return 2
+    try:
+        runs_csv, episodes_csv = _csv_paths(args)
+    except httpx.HTTPError as error:
+        print(f"empc report: export failed: {error}", file=sys.stderr)
+        return 1
+    if not runs_csv.exists():
+        print(f"empc report: {runs_csv} does not exist", file=sys.stderr)
+        return 2
+    text = render(runs_csv, episodes_csv, args.output, machine_line())
+    args.output.parent.mkdir(parents=True, exist_ok=True)
+    args.output.write_text(text, encoding="utf-8")
+    print(f"wrote {args.output}")
+    return 0
