@@ -219,11 +219,11 @@ def test_overrides_parse_json_values_and_dotted_keys() -> None:
         "model",
     )
     assert parse_override("max_wall_time_s=null") == ("max_wall_time_s", None)
-    with pytest.raises(ValueError, match="dotted.key=value"):
+    with pytest.raises(ValueError, match=r"dotted\.key=value"):
         parse_override("no-equals-sign")
     merged = apply_overrides({"scenario": {"dt_s": 0.2}}, {"scenario.path_period_m": 100})
     assert merged == {"scenario": {"dt_s": 0.2, "path_period_m": 100}}
-    with pytest.raises(ValueError, match="scenario.dt_s"):
+    with pytest.raises(ValueError, match=r"scenario\.dt_s"):
         apply_overrides({"scenario": {"dt_s": 0.2}}, {"scenario.dt_s.x": 1})
 
 
