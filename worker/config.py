@@ -394,6 +394,15 @@ def reevaluation_config(
 
 TABLE_ONE_RHO_C: tuple[float, ...] = (0.0, 0.001, 0.01)
 TABLE_ONE_LEARNERS: tuple[str, ...] = ("lstdq", "sac", "ddqn", "ddqn_lstm_per", "ppo", "ppo_lstm")
+# The same learners by their measured wall time per paper-budget run on 2 cores, longest first.
+TABLE_ONE_LEARNERS_LONGEST_FIRST: tuple[str, ...] = (
+    "ppo_lstm",
+    "sac",
+    "ddqn_lstm_per",
+    "ppo",
+    "ddqn",
+    "lstdq",
+)
 # The threshold baseline is calibrated, not hand-picked: every value is run and the report
 # takes the best per rho_c (tag "threshold-calibration").
 TABLE_ONE_THRESHOLDS: dict[str, tuple[float, ...]] = {
@@ -456,8 +465,12 @@ def table_one_runs(budget: str = "paper", seeds: int = DEFAULT_GRID_SEEDS) -> li
                         ("baseline", "threshold-calibration"),
                     )
                 )
-        for algorithm in TABLE_ONE_LEARNERS:
-            for seed in range(seeds):
+    # Seed-major, longest learners first within a seed: workers claim in this order, so a grid
+    # stopped part-way has every cell at the same number of seeds, and a round ends with the
+    # short runs instead of one long run keeping a worker busy alone.
+    for seed in range(seeds):
+        for algorithm in TABLE_ONE_LEARNERS_LONGEST_FIRST:
+            for rho_c in TABLE_ONE_RHO_C:
                 hyper, steps = _learner_budget(algorithm, budget)
                 planned.append(
                     _planned(algorithm, rho_c, seed, hyper, ("learner",), total_steps=steps)

@@ -78,3 +78,14 @@ def test_replanning_resumes_without_redoing_finished_runs(tmp_path: Path) -> Non
     counts = sweep_status(engine, first.sweep_id)
     assert counts["succeeded"] == 5 and counts["queued"] == total - 5
     engine.dispose()
+
+
+def test_learners_are_planned_seed_by_seed_longest_first() -> None:
+    from worker.config import TABLE_ONE_LEARNERS_LONGEST_FIRST, TABLE_ONE_RHO_C
+
+    learners = [p.config for p in table_one_runs("paper", 3) if "learner" in p.tags]
+    per_round = len(TABLE_ONE_LEARNERS_LONGEST_FIRST) * len(TABLE_ONE_RHO_C)
+    # Every cell gets seed s before any cell gets seed s + 1 (workers claim in plan order).
+    assert [c.seed for c in learners] == [s for s in range(3) for _ in range(per_round)]
+    first_round = [c.algorithm for c in learners[:per_round]]
+    assert first_round == [a for a in TABLE_ONE_LEARNERS_LONGEST_FIRST for _ in TABLE_ONE_RHO_C]
