@@ -6,13 +6,20 @@ BIN := $(VENV)/bin
 
 .PHONY: install system-deps serve test screenshots lint bench
 
-install: $(VENV)/.installed
+install: $(VENV)/.installed node_modules/.installed
 
 $(VENV)/.installed: pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 	$(BIN)/python -m pip install -q -e '.[dev]'
 	touch $@
+
+# Biome, the frontend's formatter and linter, at package-lock.json's version. Without npm this
+# only says so (tests/test_frontend_lint.py then skips, or fails with CI set).
+node_modules/.installed: package.json package-lock.json
+	@if command -v npm >/dev/null 2>&1; then \
+		npm ci --no-audit --no-fund --loglevel=error && touch $@; \
+	else echo 'install: npm not found; Biome (frontend lint) is not installed' >&2; fi
 
 # Debian's postgresql (reliability tests) and chromium (browser tests).
 system-deps:
@@ -33,7 +40,7 @@ screenshots: install system-deps
 		-m readme_screenshots -x -q
 
 lint: install
-	$(BIN)/ruff check . && $(BIN)/mypy
+	$(BIN)/ruff check . && $(BIN)/mypy && npx --no-install biome ci --error-on-warnings frontend
 
 bench: install
 	$(BIN)/python bench/run_all.py

@@ -1,7 +1,7 @@
 """The FastAPI application factory.
 
 ``create_app()`` wires settings, the database engine, middleware (body limit, optional CORS), error
-handlers, the routers and the static files. It never migrates the schema: ``empc serve`` does that
+handlers, the routers, the OpenAPI document (``backend.openapi``) and the static files. It never migrates the schema: ``empc serve`` does that
 once before the server starts.
 """
 
@@ -17,12 +17,14 @@ from sqlalchemy import Engine, event
 
 from backend.body_limit import BodySizeLimit
 from backend.errors import install_error_handlers
+from backend.openapi import install_openapi
 from backend.routers import (
     algorithms,
     compare,
     evaluations,
     exports,
     health,
+    paper,
     reproduce,
     run_data,
     run_files,
@@ -72,9 +74,10 @@ def create_app(settings: ServerSettings | None = None, engine: Engine | None = N
     # CSV routes first: "/api/runs.csv" must not be taken for a run id.
     for module in (
         exports, runs, run_data, run_files, evaluations, sweeps, reproduce, compare, algorithms,
-        health,
+        paper, health,
     ):  # fmt: skip
         app.include_router(module.router)
+    install_openapi(app, token_required=bool(settings.api_token))
     mount_static(app, settings.frontend_dir)
     return app
 

@@ -6,14 +6,13 @@ from collections.abc import Iterator
 from typing import Annotated
 
 from fastapi import Depends, Path, Request
-from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy import Engine
 from sqlalchemy.orm import Session
 
-from backend.schemas import MAX_ID
 from backend.security import check_bearer_token
 from backend.settings import ServerSettings
 from backend.trace_cache import TraceCache
+from backend.values import MAX_ID
 from db.engine import read_session
 
 
@@ -38,17 +37,10 @@ def get_trace_cache(request: Request) -> TraceCache:
     return cache
 
 
-# Declares the scheme in the OpenAPI document; the check itself is ``check_bearer_token``.
-BEARER_SCHEME = HTTPBearer(
-    auto_error=False, description="Required on POST/DELETE when the server has EMPC_API_TOKEN set."
-)
-
-
 def require_token(
-    request: Request,
-    settings: Annotated[ServerSettings, Depends(get_settings)],
-    _credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(BEARER_SCHEME)],
+    request: Request, settings: Annotated[ServerSettings, Depends(get_settings)]
 ) -> None:
+    """The bearer token check of mutating routes (``backend.openapi`` declares the scheme)."""
     check_bearer_token(request, settings.api_token)
 
 

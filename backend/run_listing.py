@@ -2,48 +2,68 @@
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Any
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, WithJsonSchema
 
-from backend.schemas import MAX_ID, TAG_MAX_CHARS
-from backend.store import RUN_STATUSES, SORT_COLUMNS, RunFilters, split_list
+from backend.values import MAX_ID, TEXT_PATTERN, SortKey, TagFilter
+from db.queries import RUN_STATUSES, RunFilters
 from worker.hyperparams import ALGORITHM_NAMES
 
 DEFAULT_PAGE_SIZE = 50
 MAX_PAGE_SIZE = 500
-SORT_PATTERN = "^-?(" + "|".join(SORT_COLUMNS) + ")$"
+MAX_CSV_ROWS = 100_000
+
+
+def comma_list(names: tuple[str, ...]) -> Any:
+    """A list of query values, each one of ``names`` or several joined by commas (``a,b``); the
+    schema says exactly that (an enumeration, or a comma list of it)."""
+    choice = "|".join(names)
+    item_schema = {
+        "anyOf": [
+            {"type": "string", "enum": list(names)},
+            {"type": "string", "pattern": f"^({choice})(,({choice}))+$"},
+        ]
+    }
+
+    def check(values: list[str]) -> list[str]:
+        parts = [part for value in values for part in value.split(",")]
+        unknown = [part for part in parts if part not in names]
+        if unknown:
+            raise ValueError(f"unknown value {unknown[0]!r}; allowed: {', '.join(names)}")
+        return parts
+
+    return Annotated[
+        list[Annotated[str, WithJsonSchema(item_schema)]],
+        AfterValidator(check),
+        Field(description="Repeatable; each value one of the enumeration or a comma list of it."),
+    ]
 
 
 class RunListQuery(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    status: list[str] = Field(
-        default_factory=list, description=f"Repeatable or comma list of {', '.join(RUN_STATUSES)}."
-    )
-    algorithm: list[str] = Field(default_factory=list, description="Repeatable or comma list.")
+    status: comma_list(RUN_STATUSES) = Field(default_factory=list)  # type: ignore[valid-type]
+    algorithm: comma_list(ALGORITHM_NAMES) = Field(default_factory=list)  # type: ignore[valid-type]
     sweep_id: Annotated[int | None, Field(ge=1, le=MAX_ID)] = None
-    tag: Annotated[str | None, Field(min_length=1, max_length=TAG_MAX_CHARS)] = None
+    tag: Annotated[TagFilter | None, Field(description="Runs with this (whole) tag.")] = None
     rho_c: Annotated[float | None, Field(ge=0.0, le=1e3, allow_inf_nan=False)] = None
-    q: Annotated[str | None, Field(max_length=200, description="Text in the name.")] = None
-    sort: Annotated[
-        str, Field(pattern=SORT_PATTERN, description="Column; '-' prefix: descending.")
-    ] = "-id"
+    q: Annotated[
+        str | None, Field(max_length=200, pattern=TEXT_PATTERN, description="Text in the name.")
+    ] = None
+    sort: SortKey = "-id"
     limit: Annotated[int, Field(ge=1, le=MAX_PAGE_SIZE)] = DEFAULT_PAGE_SIZE
     offset: Annotated[int, Field(ge=0, le=MAX_ID)] = 0
 
     def filters(self) -> RunFilters:
         return RunFilters(
-            statuses=split_list(self.status, RUN_STATUSES, "status"),
-            algorithms=split_list(self.algorithm, ALGORITHM_NAMES, "algorithm"),
+            statuses=self.status,
+            algorithms=self.algorithm,
             sweep_id=self.sweep_id,
             tag=self.tag,
             rho_c=self.rho_c,
             text=self.q,
         )
-
-
-MAX_CSV_ROWS = 100_000
 
 
 class RunCsvQuery(RunListQuery):

@@ -3,54 +3,38 @@
 from __future__ import annotations
 
 import math
-from datetime import UTC, datetime
-from typing import Annotated, Any, Generic, TypeVar
+from typing import TYPE_CHECKING, Annotated, Any, Generic, TypeVar
 
-from pydantic import (
-    AfterValidator,
-    BaseModel,
-    ConfigDict,
-    Field,
-    PlainSerializer,
-    StringConstraints,
-    field_validator,
+from pydantic import BaseModel, ConfigDict, Field
+
+from backend.run_models import (
+    GREEDY_ACTION_SELECTIONS,
+    GREEDY_LEARNERS,
+    REEVALUATION_ONLY_MESSAGE,
+    SWEEP_GRID_FIELDS,
+    SWEEP_GRID_MESSAGE,
+    TRAINING_SETTING_MESSAGE,
+    CloneOverrides,
+    ReevaluationOverrides,
+    SweepBase,
+    SweepHyperparameters,
+    strict_body,
 )
-
-from worker.config import MAX_ABS_VALUE, RunConfig
+from backend.values import (
+    MAX_ID,
+    NAME_MAX_CHARS,
+    NAME_PATTERN,
+    AlgorithmName,
+    RunName,
+    RunStatusName,
+    TagList,
+    UtcDatetime,
+    unique_list,
+)
+from worker.config import MAX_ABS_VALUE
 from worker.hyperparams import ALGORITHM_NAMES
 
-MAX_ID = 2**31 - 1  # ids are 32-bit integers on PostgreSQL
-NAME_MAX_CHARS = 200
-TAG_MAX_CHARS = 50
-MAX_TAGS = 20
-# Tags are matched as whole JSON strings and joined with ";" in CSV files, hence the exclusions.
-TAG_PATTERN = r'^[^\x00-\x1f\x7f",;\\]+$'
-NAME_PATTERN = r"^[^\x00-\x1f\x7f]*$"
-
-
-def _encodable(text: str) -> str:
-    """Reject lone surrogates: they cannot be stored as UTF-8."""
-    text.encode("utf-8")
-    return text
-
-
-def _iso_utc(value: datetime) -> str:
-    if value.tzinfo is None:
-        value = value.replace(tzinfo=UTC)
-    return value.astimezone(UTC).isoformat().replace("+00:00", "Z")
-
-
-UtcDatetime = Annotated[datetime, PlainSerializer(_iso_utc, return_type=str)]
-RunName = Annotated[
-    str, Field(max_length=NAME_MAX_CHARS, pattern=NAME_PATTERN), AfterValidator(_encodable)
-]
-Tag = Annotated[
-    str,
-    StringConstraints(strip_whitespace=True),  # " x " and "x" are one tag; "  " is none
-    Field(min_length=1, max_length=TAG_MAX_CHARS, pattern=TAG_PATTERN),
-    AfterValidator(_encodable),
-]
-TagList = Annotated[list[Tag], Field(max_length=MAX_TAGS)]
+__all__ = ["MAX_ID", "UtcDatetime"]
 
 Item = TypeVar("Item")
 
@@ -98,13 +82,39 @@ class Summary(BaseModel):
     )
     best_A_f: float | None = None
     best_E_mpc: float | None = None
+    guard_solves: float | None = Field(
+        None, description="Mean solves per scored episode that the guard forced (guard.*)."
+    )
 
 
-class RunOut(BaseModel):
+class MethodParts(BaseModel):
+    """What a run is an instance of (``worker.config.method_parts``): runs of one method differ
+    only in seed and rho_c."""
+
+    method: str = Field(
+        description="Algorithm plus arm markers, e.g. periodic[k5], ddqn[k-obs,rand20]."
+    )
+    baseline_setting: str | None = Field(
+        description="A calibrated baseline's setting (k3, tracking_error=0.01, p=0.5); null for "
+        "learners and always."
+    )
+    method_family: str = Field(
+        description="The method without its baseline setting (periodic[v20t50] for "
+        "periodic[k5,v20t50]): the runs among which a baseline's setting is calibrated."
+    )
+    observation: str = Field(
+        description="paper, k-obs (plus steps-since-event) or features; '+norm' when normalised."
+    )
+    evaluation_protocol: str = Field(
+        description="x0 without test starts, else v<V>t<T>; '+rand<N>' with N randomised starts."
+    )
+
+
+class RunOut(MethodParts):
     id: int
     name: str
     algorithm: str
-    status: str
+    status: RunStatusName
     progress: float
     cancel_requested: bool
     rho_c: float
@@ -131,43 +141,16 @@ class RunOut(BaseModel):
     environment: dict[str, Any] | None
 
 
-class RunSubmission(RunConfig):
-    """A RunConfig plus how to label the run."""
-
-    name: RunName | None = Field(None, description="Shown in lists; default from the config.")
-    tags: TagList = Field(default_factory=list, description="Free labels to filter by.")
-
-    @field_validator("reevaluation")
-    @classmethod
-    def _no_reevaluation(cls, value: Any) -> Any:
-        if value is not None:
-            raise ValueError(REEVALUATION_ONLY_MESSAGE)
-        return value
-
-    def run_config(self) -> RunConfig:
-        return RunConfig.model_validate(self.model_dump(exclude={"name", "tags"}))
-
-
-REEVALUATION_ONLY_MESSAGE = (
-    "set by POST /api/runs/{id}/evaluations only (re-evaluate a run's stored checkpoints there)"
-)
-
-
 class CloneRequest(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     name: RunName | None = None
     tags: TagList | None = Field(None, description="Default: the source run's tags.")
-    overrides: dict[str, Any] = Field(
-        default_factory=dict, description="RunConfig fields to change (nested objects merge)."
+    overrides: CloneOverrides = Field(
+        default_factory=CloneOverrides,
+        description="RunConfig fields to change (nested objects merge). Values that do not fit "
+        "the source run (e.g. hyperparameters of another algorithm) are a 409.",
     )
-
-
-# Dotted RunConfig keys, as `empc evaluate --set` takes them.
-OverrideKey = Annotated[
-    str, Field(min_length=1, max_length=100, pattern=r"^[A-Za-z0-9_]+(\.[A-Za-z0-9_]+)*$")
-]
-MAX_OVERRIDES = 20
 
 
 class EvaluationRequest(BaseModel):
@@ -175,12 +158,24 @@ class EvaluationRequest(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    overrides: Annotated[dict[OverrideKey, Any], Field(max_length=MAX_OVERRIDES)] = Field(
-        default_factory=dict,
+    overrides: ReevaluationOverrides = Field(
+        default_factory=ReevaluationOverrides,
         description="Dotted RunConfig keys -> JSON values, e.g. "
         '{"evaluation.action_selection": "sample", "evaluation.test_starts": 50}; only '
-        "evaluation settings (evaluation.*, eval_episodes, eval_random_episodes) may change.",
+        "evaluation settings (evaluation.*, eval_episodes, eval_random_episodes) may change. "
+        "A value the run's policy cannot take (sample for a greedy learner) is a 409.",
     )
+
+
+# Request bodies are validated as JSON, strictly (``backend.run_models.strict_json``).
+if TYPE_CHECKING:
+    CloneBody = CloneRequest
+    EvaluationBody = EvaluationRequest
+else:
+    CloneBody = strict_body(
+        CloneRequest, {("overrides", "reevaluation"): REEVALUATION_ONLY_MESSAGE}
+    )
+    EvaluationBody = strict_body(EvaluationRequest, {("overrides", "*"): TRAINING_SETTING_MESSAGE})
 
 
 class EvaluationEntry(BaseModel):
@@ -188,7 +183,7 @@ class EvaluationEntry(BaseModel):
 
     run_id: int
     name: str
-    status: str
+    status: RunStatusName
     error: str | None
     created_at: UtcDatetime
     finished_at: UtcDatetime | None
@@ -217,7 +212,9 @@ class MessageError(BaseModel):
 
 class FieldError(BaseModel):
     field: str = Field(description="Dotted path in the body or the query parameter's name.")
-    loc: list[str | int]
+    loc: list[str | int] = Field(
+        description="pydantic's location, after where it is: body, query, path or header."
+    )
     msg: str
     type: str
 
@@ -226,20 +223,23 @@ class FieldErrors(BaseModel):
     detail: list[FieldError]
 
 
+ERROR_DESCRIPTIONS: dict[int, str] = {
+    400: "The body is not UTF-8 text.",
+    401: "Token missing or wrong (the server has EMPC_API_TOKEN set).",
+    403: "A limit of the server's settings refuses the request.",
+    404: "Unknown run, sweep, artifact, trace or trace field.",
+    409: "The stored state does not allow this (the run's status, or values that do not fit it).",
+    413: "The body is larger than EMPC_MAX_BODY_BYTES.",
+    422: "The request does not match this document; each error names its field.",
+    503: "Database unavailable; retry after Retry-After seconds.",
+}
+
+
 def error_responses(*codes: int) -> dict[int | str, dict[str, Any]]:
     """OpenAPI ``responses`` for the given error status codes, in the project's error shapes."""
-    descriptions = {
-        401: "Token missing or wrong (the server has EMPC_API_TOKEN set).",
-        404: "Unknown run or sweep.",
-        409: "The run is in a state that does not allow this.",
-        422: "Invalid input; each error names its field.",
-        503: "Database unavailable; retry after Retry-After seconds.",
-    }
+    shapes: dict[int, Any] = {422: FieldErrors, 409: MessageError | FieldErrors}
     return {
-        code: {
-            "model": FieldErrors if code == 422 else MessageError,
-            "description": descriptions[code],
-        }
+        code: {"model": shapes.get(code, MessageError), "description": ERROR_DESCRIPTIONS[code]}
         for code in codes
     }
 
@@ -273,7 +273,7 @@ class EvaluationRow(BaseModel):
 
 class EpisodesOut(BaseModel):
     run_id: int
-    status: str
+    status: RunStatusName
     progress: float
     items: list[EpisodeRow]
     evaluations: list[EvaluationRow]
@@ -296,58 +296,62 @@ FiniteRho = Annotated[float, Field(ge=0.0, le=1e3, allow_inf_nan=False)]
 Seed = Annotated[int, Field(ge=0, le=2**31 - 1)]
 
 
-def _no_duplicates(values: list[Any]) -> list[Any]:
-    if len(set(values)) != len(values):
-        raise ValueError("duplicate values")
-    return values
+def _sample_needs_a_stochastic_learner(schema: dict[str, Any]) -> None:
+    """RunConfig's rule across the grid: no ``sample`` when a greedy learner is in it."""
+    schema["anyOf"] = [
+        {"properties": {"algorithms": {"items": {"not": {"enum": list(GREEDY_LEARNERS)}}}}},
+        {
+            "properties": {
+                "base": {
+                    "properties": {
+                        "evaluation": {
+                            "properties": {
+                                "action_selection": {"enum": list(GREEDY_ACTION_SELECTIONS)}
+                            }
+                        }
+                    }
+                }
+            }
+        },
+    ]
 
 
 class SweepCreate(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    model_config = ConfigDict(
+        extra="forbid", allow_inf_nan=False, json_schema_extra=_sample_needs_a_stochastic_learner
+    )
 
-    name: Annotated[
-        str,
-        Field(min_length=1, max_length=NAME_MAX_CHARS, pattern=NAME_PATTERN),
-        AfterValidator(_encodable),
-    ]
-    algorithms: Annotated[list[str], Field(min_length=1, max_length=len(ALGORITHM_NAMES))]
-    rho_c: Annotated[list[FiniteRho], Field(min_length=1, max_length=500)]
-    seeds: Annotated[list[Seed], Field(min_length=1, max_length=500)]
-    base: dict[str, Any] = Field(
-        default_factory=dict,
+    name: Annotated[str, Field(min_length=1, max_length=NAME_MAX_CHARS, pattern=NAME_PATTERN)]
+    algorithms: unique_list(  # type: ignore[valid-type]
+        AlgorithmName, min_length=1, max_length=len(ALGORITHM_NAMES)
+    )
+    rho_c: unique_list(FiniteRho, min_length=1, max_length=500)  # type: ignore[valid-type]
+    seeds: unique_list(Seed, min_length=1, max_length=500)  # type: ignore[valid-type]
+    base: SweepBase = Field(
+        default_factory=SweepBase,
         description="RunConfig fields of every run (not algorithm, rho_c, seed, hyperparameters).",
     )
-    hyperparameters: dict[str, dict[str, Any]] = Field(
-        default_factory=dict, description="Per algorithm name: its hyperparameters."
+    hyperparameters: SweepHyperparameters = Field(
+        default_factory=SweepHyperparameters, description="Per algorithm name: its hyperparameters."
     )
     tags: TagList = Field(default_factory=list)
-
-    @field_validator("algorithms")
-    @classmethod
-    def _known_algorithms(cls, values: list[str]) -> list[str]:
-        for value in values:
-            if value not in ALGORITHM_NAMES:
-                raise ValueError(
-                    f"unknown algorithm {value!r}; known: {', '.join(ALGORITHM_NAMES)}"
-                )
-        return _no_duplicates(values)
-
-    @field_validator("rho_c", "seeds")
-    @classmethod
-    def _unique(cls, values: list[Any]) -> list[Any]:
-        return _no_duplicates(values)
-
-    @field_validator("hyperparameters")
-    @classmethod
-    def _known_keys(cls, value: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
-        for key in value:
-            if key not in ALGORITHM_NAMES:
-                raise ValueError(f"unknown algorithm {key!r}")
-        return value
 
     @property
     def grid_size(self) -> int:
         return len(self.algorithms) * len(self.rho_c) * len(self.seeds)
+
+
+if TYPE_CHECKING:
+    SweepBody = SweepCreate
+else:
+    SweepBody = strict_body(
+        SweepCreate,
+        {
+            **{("base", name): SWEEP_GRID_MESSAGE for name in SWEEP_GRID_FIELDS},
+            ("base", "reevaluation"): REEVALUATION_ONLY_MESSAGE,
+            ("hyperparameters", "*"): "not an algorithm; known: " + ", ".join(ALGORITHM_NAMES),
+        },
+    )
 
 
 class SweepOut(BaseModel):
@@ -367,14 +371,13 @@ class SweepCreated(BaseModel):
 # --- comparison --------------------------------------------------------------------------
 
 
-class CompareRun(BaseModel):
+class CompareRun(MethodParts):
     id: int
     name: str
     algorithm: str
-    method: str = Field(description="Algorithm plus arm markers, e.g. periodic[k5], ddqn[k-obs].")
     rho_c: float
     seed: int
-    status: str
+    status: RunStatusName
     summary: Summary
 
 
@@ -386,11 +389,10 @@ class OutcomeSums(BaseModel):
     outcome_left_band: float | None = None
 
 
-class CompareCell(BaseModel):
+class CompareCell(MethodParts):
     """The runs of one method at one rho_c (they differ only in seed): mean and std."""
 
     algorithm: str
-    method: str
     rho_c: float
     n: int
     run_ids: list[int]
@@ -448,6 +450,21 @@ class AlgorithmOut(BaseModel):
 class AlgorithmsOut(BaseModel):
     items: list[AlgorithmOut]
     run_config: ModelForm
+
+
+class PaperCell(BaseModel):
+    algorithm: str
+    rho_c: float
+    cost: float
+    A_f: float
+    E_mpc: float
+
+
+class PaperTableOut(BaseModel):
+    """Table I of the paper (``worker.paper``): its printed numbers, one cell per row."""
+
+    source: str
+    cells: list[PaperCell]
 
 
 class HealthOut(BaseModel):

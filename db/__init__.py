@@ -10,13 +10,24 @@ Public API (import from the submodules; names are stable):
   ``Artifact``, ``RunStatus``, ``FINISHED_STATUSES``, ``SUMMARY_COLUMNS`` (summary key -> Run
   column; ``Run.summary`` gives the dict with key "return" etc.), ``utc_now()``.
 - ``db.queue``: ``enqueue`` (``source_run_id=`` for re-evaluations), ``enqueue_sweep``, ``cancel``, ``retry``, ``delete_run`` (user
-  actions); ``claim``, ``heartbeat``, ``write_batch``, ``complete``, ``fail``, ``finish``,
+  actions); ``new_run`` (an unsaved queued row, for callers with their own transaction);
+  ``claim``, ``heartbeat``, ``write_batch``, ``complete``, ``fail``, ``finish``,
   ``release``, ``requeue_stalled`` (worker side, fenced on (run id, attempt); ``complete`` and
-  ``finish`` also store the final evaluation's JSON and episodes); errors
-  ``RunNotFound``, ``InvalidTransition``, ``LeaseLost``, ``NonFiniteMetric``.
-- ``db.queries``: ``get_run``, ``list_runs``, ``run_filter``, ``status_counts``,
-  ``list_episodes(session, run_id, after_episode=N)``, ``list_evaluation_episodes(session,
-  run_ids)``, ``list_trace_episodes``, ``get_trace``, ``RUN_SORT_COLUMNS``.
+  ``finish`` also store the final evaluation's JSON and episodes); ``DEFAULT_MAX_ATTEMPTS``;
+  errors ``RunNotFound``, ``InvalidTransition``, ``LeaseLost``, ``NonFiniteMetric``.
+- ``db.queries`` (the read layer: everything the API and CLI read): ``list_runs(session,
+  RunFilters(...), sort="-id", limit, offset)`` -> (runs, total), ``SORT_KEYS``, ``get_run``,
+  ``get_runs``, ``existing_run_ids``, ``run_log``, ``list_reevaluations``, ``status_counts(session,
+  sweep_id=None)``, ``list_artifacts``, ``artifact_file``, ``list_episodes(session, run_id,
+  after_episode=N)``, ``list_trace_episodes``, ``load_trace`` (and ``get_trace``),
+  ``list_evaluation_episodes(session, run_ids)``, ``get_sweep``, ``find_sweep``,
+  ``sweep_run_ids``, ``list_sweeps``.
+- ``db.errors``: ``NotFound`` (``RunNotFound``, ``RunsNotFound``, ``SweepNotFound``,
+  ``TraceNotFound``, ``TraceFieldsNotFound``, ``ArtifactNotFound``) and ``Conflict``
+  (``InvalidTransition``, ``ReevaluationRefused``): what ``backend.errors`` maps to 404 and 409.
+- ``db.sweeps``: ``ensure_sweep(engine, name, grid, cells)`` -> ``SweepPlan`` (plan or resume a
+  named sweep; ``dry_run=True`` -> ``SweepPreview``, nothing written), ``cells_of``,
+  ``sweep_status``.
 - ``db.traces``: ``encode_trace``, ``decode_trace`` (named numpy arrays <-> compressed bytes).
 
 ``db`` imports neither ``worker`` nor ``backend``: callers validate configs with ``RunConfig``.

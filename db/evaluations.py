@@ -2,7 +2,8 @@
 
 Shared by ``empc evaluate`` and ``POST /api/runs/{id}/evaluations``; the caller builds the new
 config with ``worker.config.reevaluation_config`` (``db`` never imports the worker, so whether
-an algorithm is learned is the caller's to say).
+an algorithm is learned is the caller's to say). ``ReevaluationRefused`` (``db.errors``, re-exported
+here) says why a run has nothing to re-evaluate.
 """
 
 from __future__ import annotations
@@ -13,15 +14,18 @@ from typing import Any
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from db.errors import ReevaluationRefused
 from db.models import Artifact, Run, RunStatus
-from db.queue import QueueError
+
+__all__ = [
+    "CHECKPOINT_KINDS",
+    "ReevaluationRefused",
+    "reevaluation_checkpoints",
+    "reevaluation_source",
+]
 
 # Artifact kinds a re-evaluation scores (the final weights and the validation-selected ones).
 CHECKPOINT_KINDS: tuple[str, ...] = ("final", "best")
-
-
-class ReevaluationRefused(QueueError):
-    """The run cannot be re-evaluated; the message says why (the API answers 409)."""
 
 
 def reevaluation_checkpoints(

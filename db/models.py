@@ -146,6 +146,8 @@ class Run(Base):
     best_cost: Mapped[float | None] = mapped_column(Float, default=None)
     best_A_f: Mapped[float | None] = mapped_column("best_a_f", Float, default=None)
     best_E_mpc: Mapped[float | None] = mapped_column("best_e_mpc", Float, default=None)
+    # Mean solves the guard forced per scored episode (0 without a guard; NULL before 0004).
+    guard_solves: Mapped[float | None] = mapped_column(Float, default=None)
     # What the final evaluation did (worker.sink.RunResult.evaluation): action_selection,
     # stale_prediction, summary_set, models -> set -> aggregates. NULL until succeeded.
     evaluation: Mapped[dict[str, Any] | None] = mapped_column(JSON, default=None)
@@ -302,4 +304,5 @@ SUMMARY_COLUMNS: dict[str, InstrumentedAttribute[float | None]] = {
     "best_cost": Run.best_cost,
     "best_A_f": Run.best_A_f,
     "best_E_mpc": Run.best_E_mpc,
+    "guard_solves": Run.guard_solves,
 }

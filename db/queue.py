@@ -31,6 +31,7 @@ from sqlalchemy import Engine, delete, insert, select, update
 from sqlalchemy.orm import Session
 
 from db.engine import read_session, write_session
+from db.errors import InvalidTransition, QueueError, RunNotFound
 from db.models import (
     DEFAULT_MAX_ATTEMPTS,
     EVALUATION_LABEL_MAX_CHARS,
@@ -56,6 +57,7 @@ MAX_ERROR_CHARS = 20_000
 CANCEL_RETRIES = 5
 
 __all__ = [
+    "DEFAULT_MAX_ATTEMPTS",
     "HeartbeatResult",
     "InvalidTransition",
     "Lease",
@@ -74,30 +76,12 @@ __all__ = [
     "fail",
     "finish",
     "heartbeat",
+    "new_run",
     "release",
     "requeue_stalled",
     "retry",
     "write_batch",
 ]
-
-
-class QueueError(Exception):
-    """Base of the queue's errors."""
-
-
-class RunNotFound(QueueError, LookupError):
-    def __init__(self, run_id: int) -> None:
-        super().__init__(f"run {run_id} does not exist")
-        self.run_id = run_id
-
-
-class InvalidTransition(QueueError):
-    """The run's current status does not allow the requested change (e.g. delete while running)."""
-
-    def __init__(self, run_id: int, status: str, action: str) -> None:
-        super().__init__(f"run {run_id} is {status}: cannot {action}")
-        self.run_id = run_id
-        self.status = status
 
 
 class LeaseLost(QueueError):
@@ -194,14 +178,18 @@ def _check_tags(tags: Iterable[str]) -> list[str]:
     return result
 
 
-def _new_run(
+def new_run(
     config: Mapping[str, Any],
-    name: str,
-    tags: Iterable[str],
-    sweep_id: int | None,
-    max_attempts: int,
+    *,
+    name: str = "",
+    tags: Iterable[str] = (),
+    sweep_id: int | None = None,
+    max_attempts: int = DEFAULT_MAX_ATTEMPTS,
     source_run_id: int | None = None,
 ) -> Run:
+    """A checked, unsaved ``queued`` run row, for callers that add runs inside their own write
+    transaction (``db.sweeps``); ``enqueue`` is this plus the insert. Raises ``ValueError``
+    naming the bad field (see ``enqueue``)."""
     stored = _check_config(config)
     if len(name) > NAME_MAX_CHARS:
         raise ValueError(f"name: longer than {NAME_MAX_CHARS} characters")
@@ -247,7 +235,14 @@ def enqueue(
     checkpoints a re-evaluation scores (``RunNotFound`` when it does not exist). Raises
     ``ValueError`` naming the bad field.
     """
-    run = _new_run(config, name, tags, sweep_id, max_attempts, source_run_id)
+    run = new_run(
+        config,
+        name=name,
+        tags=tags,
+        sweep_id=sweep_id,
+        max_attempts=max_attempts,
+        source_run_id=source_run_id,
+    )
     with write_session(engine) as session:
         if source_run_id is not None and session.get(Run, source_run_id) is None:
             raise RunNotFound(source_run_id)
@@ -285,7 +280,7 @@ def enqueue_sweep(
         list(run_names) if run_names is not None else [f"{name} #{i}" for i in range(len(configs))]
     )
     runs = [
-        _new_run(config, run_name, tag_list, None, max_attempts)
+        new_run(config, name=run_name, tags=tag_list, max_attempts=max_attempts)
         for config, run_name in zip(configs, names, strict=True)
     ]
     with write_session(engine) as session:

@@ -2,8 +2,8 @@
 
 - ``worker.empc`` and ``worker.agents`` import nothing from ``db`` or ``backend``;
 - ``db`` imports neither ``backend`` nor ``worker``;
-- ``backend`` may import ``db`` and ``worker.config`` (and what that needs: ``worker.hyperparams``)
-  only, and importing ``backend`` never pulls torch or casadi.
+- ``backend`` may import ``db``, ``worker.config`` (and what that needs: ``worker.hyperparams``) and
+  ``worker.paper`` only, and importing ``backend`` never pulls torch or casadi.
 """
 
 from __future__ import annotations
@@ -18,7 +18,13 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
-ALLOWED_WORKER_MODULES_FOR_BACKEND = {"worker", "worker.config", "worker.hyperparams"}
+# worker.paper: the paper's Table I numbers (imports nothing), served by GET /api/paper/table1.
+ALLOWED_WORKER_MODULES_FOR_BACKEND = {
+    "worker",
+    "worker.config",
+    "worker.hyperparams",
+    "worker.paper",
+}
 
 
 def _imports(path: Path) -> list[str]:

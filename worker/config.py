@@ -80,9 +80,6 @@ class ScenarioConfig(StrictModel):
         100.0, gt=0.0, le=1e6, description="Squared tracking error that terminates an episode."
     )
     divergence_penalty: float = Field(10.0, ge=0.0, le=1e6, description="Extra cost on divergence.")
-    observe_steps_since_event: bool = Field(
-        False, description="Append steps-since-last-event to the 12-number observation."
-    )
     stale_prediction: Literal["freeze", "model"] = Field(
         "freeze",
         description="x_bar once the plan is used up: freeze = the plan's last predicted state "
@@ -94,10 +91,17 @@ class ScenarioConfig(StrictModel):
     def steps_per_episode(self) -> int:
         return round(self.episode_duration_s / self.dt_s)
 
-    @field_validator("initial_state_noise")
+    train_initial_state_noise: tuple[float, float, float, float, float, float] | None = Field(
+        None,
+        description="Std of the Gaussian perturbation of x0 at every training episode start, "
+        "drawn from the training env's seeded generator; null: training episodes start from "
+        "x0 (the paper). Evaluation starts never change.",
+    )
+
+    @field_validator("initial_state_noise", "train_initial_state_noise")
     @classmethod
-    def _noise_non_negative(cls, value: tuple[float, ...]) -> tuple[float, ...]:
-        if any(v < 0 for v in value):
+    def _noise_non_negative(cls, value: tuple[float, ...] | None) -> tuple[float, ...] | None:
+        if value is not None and any(v < 0 for v in value):
             raise ValueError("standard deviations must be >= 0")
         return value
 
@@ -130,6 +134,57 @@ class MPCConfig(StrictModel):
     compile: bool = Field(
         True, description="Compile the solver with the C compiler when available."
     )
+
+
+ObservationKind = Literal["paper", "features"]
+
+
+class ObservationConfig(StrictModel):
+    """What the trigger policy observes (``docs/simulation.md``, "Observations")."""
+
+    kind: ObservationKind = Field(
+        "paper",
+        description="paper: (x_hat, x_bar), the paper's 12 numbers; features: 11 path-relative "
+        "features scaled to O(1) (path phase, lateral and heading error, velocities, plan "
+        "deviation, steps since the event and plan steps left).",
+    )
+    steps_since_event: bool = Field(
+        False,
+        description="Append the steps since the last event to the paper observation (beyond "
+        "the paper; the features observation always contains them).",
+    )
+    normalize: bool = Field(
+        False,
+        description="Learners normalise observations by running mean and std (SB3 VecNormalize "
+        "or an equivalent), saved with the checkpoint and frozen at evaluation.",
+    )
+
+
+class GuardConfig(StrictModel):
+    """Safe eMPC (beyond the paper): solve whatever the policy asks once a bound is reached.
+
+    Applies to every policy, learned or baseline, during training and evaluation. A forced
+    solve counts in A_f and is charged rho_c like any other solve. Both bounds off (null) by
+    default, as in the paper.
+    """
+
+    max_steps_since_event: int | None = Field(
+        None,
+        ge=1,
+        le=10_000,
+        description="Force a solve when the plan in force is this many steps old (steps since "
+        "the last successful solve >= this); null = no bound.",
+    )
+    max_tracking_error_m: float | None = Field(
+        None,
+        gt=0.0,
+        le=1e3,
+        description="Force a solve when |tracking error| >= this at the decision; null = no bound.",
+    )
+
+    @property
+    def enabled(self) -> bool:
+        return self.max_steps_since_event is not None or self.max_tracking_error_m is not None
 
 
 ActionSelection = Literal["auto", "greedy", "sample"]
@@ -224,8 +279,17 @@ class RunConfig(StrictModel):
         description="The worker fails the run once it has run this long (s); null: the worker's "
         "default (EMPC_WORKER_RUN_TIME_LIMIT_S, none unless set).",
     )
+    reward_scale: float = Field(
+        1.0,
+        gt=0.0,
+        le=1e6,
+        description="Multiplies the reward learners see during training; never the reported "
+        "returns, costs or training curves.",
+    )
     scenario: ScenarioConfig = Field(default_factory=ScenarioConfig)
     mpc: MPCConfig = Field(default_factory=MPCConfig)
+    observation: ObservationConfig = Field(default_factory=ObservationConfig)
+    guard: GuardConfig = Field(default_factory=GuardConfig)
     evaluation: EvaluationConfig = Field(default_factory=EvaluationConfig)
     reevaluation: ReevaluationSource | None = Field(
         None, description="Set by re-evaluations only: evaluate another run's checkpoints."
@@ -233,6 +297,29 @@ class RunConfig(StrictModel):
     hyperparameters: dict[str, Any] = Field(
         default_factory=dict, description="Algorithm hyperparameters; missing ones take defaults."
     )
+
+    @model_validator(mode="before")
+    @classmethod
+    def _migrate_stored_configs(cls, data: Any) -> Any:
+        """Configs stored before ``observation`` existed: ``scenario.observe_steps_since_event``
+        moves to ``observation.steps_since_event`` (a true flag wins over the new field)."""
+        if not isinstance(data, dict):
+            return data
+        scenario = data.get("scenario")
+        if not isinstance(scenario, dict) or "observe_steps_since_event" not in scenario:
+            return data
+        data = dict(data)
+        scenario = dict(scenario)
+        flag = scenario.pop("observe_steps_since_event")
+        data["scenario"] = scenario
+        if flag:
+            observation = data.get("observation")
+            if isinstance(observation, BaseModel):
+                observation = observation.model_dump()
+            observation = dict(observation) if isinstance(observation, dict) else {}
+            observation["steps_since_event"] = flag
+            data["observation"] = observation
+        return data
 
     @field_validator("algorithm")
     @classmethod
@@ -254,7 +341,10 @@ class RunConfig(StrictModel):
         except ValidationError as error:
             first = error.errors()[0]
             where = ".".join(str(part) for part in first["loc"])
-            raise ValueError(f"hyperparameters.{where}: {first['msg']}") from None
+            message = str(first["msg"]).removeprefix("Value error, ")
+            if not where:  # a model validator names its field: "<field>: <message>"
+                where, _, message = message.partition(": ")
+            raise ValueError(f"hyperparameters.{where}: {message}") from None
         # Store the complete set so that a stored run says exactly what it ran with.
         object.__setattr__(self, "hyperparameters", resolved.model_dump(mode="json"))
         return self
@@ -274,6 +364,11 @@ class RunConfig(StrictModel):
             )
         if self.reevaluation is not None and not ALGORITHMS[self.algorithm].learned:
             raise ValueError("reevaluation: only learned runs have checkpoints to re-evaluate")
+        if self.observation.kind == "features" and self.observation.steps_since_event:
+            raise ValueError(
+                "observation.steps_since_event: the features observation always holds the "
+                "steps since the event; the flag extends the paper observation only"
+            )
         return self
 
     @property
@@ -409,6 +504,10 @@ TABLE_ONE_THRESHOLDS: dict[str, tuple[float, ...]] = {
     "tracking_error": (0.0025, 0.01, 0.04, 0.16, 0.64),
     "state_deviation": (0.05, 0.1, 0.2, 0.4),
 }
+# The guarded threshold (variant tracking_error_or_steps): squared tracking error thresholds x
+# the most steps between solves, calibrated on validation starts like the other baselines.
+TABLE_ONE_GUARDED_THRESHOLDS: tuple[float, ...] = (0.0025, 0.01, 0.04)
+TABLE_ONE_GUARDED_MAX_STEPS: tuple[int, ...] = (3, 4, 5, 6)
 # Every period from 1 (= always) to 8: the best fixed schedule is chosen on validation starts.
 TABLE_ONE_PERIODS: tuple[int, ...] = tuple(range(1, 9))
 # The robust protocol of every Table I grid run: x0 (Table I as the paper evaluates it) plus
@@ -462,6 +561,21 @@ def table_one_runs(budget: str = "paper", seeds: int = DEFAULT_GRID_SEEDS) -> li
                         rho_c,
                         0,
                         {"variant": variant, "threshold": threshold},
+                        ("baseline", "threshold-calibration"),
+                    )
+                )
+        for threshold in TABLE_ONE_GUARDED_THRESHOLDS:
+            for max_steps in TABLE_ONE_GUARDED_MAX_STEPS:
+                planned.append(
+                    _planned(
+                        "threshold",
+                        rho_c,
+                        0,
+                        {
+                            "variant": "tracking_error_or_steps",
+                            "threshold": threshold,
+                            "max_steps": max_steps,
+                        },
                         ("baseline", "threshold-calibration"),
                     )
                 )
@@ -547,15 +661,47 @@ EXTENDED_EVAL_RANDOM_EPISODES = 20
 OBSERVE_STEPS_MARKER = "k-obs"
 STALE_MODEL_MARKER = "stale=model"  # x_bar rolled forward past the horizon
 RANDOM_EPISODES_MARKER_PREFIX = "rand"
+FEATURES_MARKER = "features"  # observation.kind = features
+NORMALIZE_MARKER = "norm"  # observation.normalize
+GUARD_MARKER_PREFIX = "guard="  # guard=k4, guard=e0.05, guard=k4+e0.05
+REWARD_SCALE_MARKER_PREFIX = "rs="  # reward_scale != 1
+TRAIN_NOISE_MARKER = "train-noise"  # randomised training starts (=<stds> unless the eval noise)
+SEPARATE_NETWORKS_MARKER = "sep"  # PPO family with separate actor and critic networks
+
+
+def _guard_marker(guard: dict[str, Any]) -> str | None:
+    bounds = []
+    if guard.get("max_steps_since_event") is not None:
+        bounds.append(f"k{int(guard['max_steps_since_event'])}")
+    if guard.get("max_tracking_error_m") is not None:
+        bounds.append(f"e{float(guard['max_tracking_error_m']):g}")
+    return GUARD_MARKER_PREFIX + "+".join(bounds) if bounds else None
+
+
+def _train_noise_marker(scenario: dict[str, Any]) -> str | None:
+    noise = scenario.get("train_initial_state_noise")
+    if noise is None:
+        return None
+    evaluation_noise = scenario.get("initial_state_noise", ScenarioConfig().initial_state_noise)
+    if [float(v) for v in noise] == [float(v) for v in evaluation_noise]:
+        return TRAIN_NOISE_MARKER
+    return TRAIN_NOISE_MARKER + "=" + "/".join(f"{float(v):g}" for v in noise)
 
 
 def method_label(algorithm: str, config: dict[str, Any] | None) -> str:
     """The method a run is an instance of: its algorithm plus what makes it a different arm.
 
     ``config`` is a run's config JSON (``RunConfig.model_dump(mode="json")``). Markers: the
-    baseline's setting (``periodic[k5]``, ``threshold[tracking_error=0.01]``, ``random[p=0.5]``),
-    ``k-obs`` when the policy observes steps-since-event, ``stale=model`` when x_bar rolls
-    forward past the horizon, ``rand<N>`` when its final evaluation adds N randomised starts,
+    baseline's setting (``periodic[k5]``, ``threshold[tracking_error=0.01]``,
+    ``threshold[tracking_error_or_steps=0.01,k4]``, ``random[p=0.5]``), ``k-obs`` when the
+    policy observes steps-since-event (``observation.steps_since_event``, or the
+    ``scenario.observe_steps_since_event`` of configs stored before it), ``features`` and
+    ``norm`` for the features observation and normalised observations, ``stale=model`` when
+    x_bar rolls forward past the horizon, ``guard=k4``/``guard=e0.05``/``guard=k4+e0.05`` for
+    the guard's bounds, ``train-noise`` for randomised training starts (``train-noise=<stds>``
+    when they differ from the evaluation noise), ``rs=<scale>`` for a reward scale other than 1,
+    ``sep`` for PPO with separate actor and critic networks,
+    ``rand<N>`` when its final evaluation adds N randomised starts,
     ``v<V>t<N>`` with validation and test starts (the summary is then over the test starts),
     ``greedy``/``sample`` when the action selection is not ``auto``, ``re-eval`` for a
     re-evaluation of stored checkpoints (never averaged with the run it re-evaluates). Runs of one method differ only in seed, so only they may be
@@ -568,12 +714,32 @@ def method_label(algorithm: str, config: dict[str, Any] | None) -> str:
         parts.append(f"k{hyper['period_steps']}")
     elif algorithm == "threshold" and "variant" in hyper and "threshold" in hyper:
         parts.append(f"{hyper['variant']}={float(hyper['threshold']):g}")
+        if hyper.get("max_steps") is not None:
+            parts.append(f"k{int(hyper['max_steps'])}")
     elif algorithm == "random" and "trigger_probability" in hyper:
         parts.append(f"p={float(hyper['trigger_probability']):g}")
-    if (config.get("scenario") or {}).get("observe_steps_since_event"):
+    scenario = config.get("scenario") or {}
+    observation = config.get("observation") or {}
+    # Stored configs from before ``observation`` keep the flag in the scenario (same label).
+    if observation.get("steps_since_event") or scenario.get("observe_steps_since_event"):
         parts.append(OBSERVE_STEPS_MARKER)
-    if (config.get("scenario") or {}).get("stale_prediction") == "model":
+    if observation.get("kind", "paper") != "paper":
+        parts.append(FEATURES_MARKER)
+    if observation.get("normalize"):
+        parts.append(NORMALIZE_MARKER)
+    if scenario.get("stale_prediction") == "model":
         parts.append(STALE_MODEL_MARKER)
+    guard_marker = _guard_marker(config.get("guard") or {})
+    if guard_marker:
+        parts.append(guard_marker)
+    train_noise_marker = _train_noise_marker(scenario)
+    if train_noise_marker:
+        parts.append(train_noise_marker)
+    reward_scale = float(config.get("reward_scale", 1.0))
+    if reward_scale != 1.0:
+        parts.append(f"{REWARD_SCALE_MARKER_PREFIX}{reward_scale:g}")
+    if hyper.get("separate_networks"):
+        parts.append(SEPARATE_NETWORKS_MARKER)
     random_episodes = config.get("eval_random_episodes") or 0
     if random_episodes:
         parts.append(f"{RANDOM_EPISODES_MARKER_PREFIX}{random_episodes}")
@@ -586,6 +752,52 @@ def method_label(algorithm: str, config: dict[str, Any] | None) -> str:
     if config.get("reevaluation"):
         parts.append(REEVALUATION_MARKER)
     return f"{algorithm}[{','.join(parts)}]" if parts else algorithm
+
+
+def method_parts(algorithm: str, config: dict[str, Any] | None) -> dict[str, str | None]:
+    """``method_label`` and the parts of it that tables group and filter by (API and CSV columns).
+
+    - ``method``: the label itself;
+    - ``baseline_setting``: a calibrated baseline's setting (``k5``, ``tracking_error=0.01``,
+      ``tracking_error_or_steps=0.01,k4``, ``p=0.5``); None for learners and ``always``;
+    - ``method_family``: the label without that setting (``periodic[v20t50]`` for
+      ``periodic[k5,v20t50]``, the label itself for everything else): the runs among which a
+      baseline's setting is calibrated;
+    - ``observation``: ``paper`` (the paper's 12 numbers), ``k-obs`` (plus steps-since-event) or
+      ``features``, with ``+norm`` when observations are normalised;
+    - ``evaluation_protocol``: ``x0`` when the run has no test starts, else ``v<V>t<T>`` (the
+      summary is over the test starts), with ``+rand<N>`` when the final evaluation adds N
+      randomised starts.
+    """
+    config = config or {}
+    hyper = config.get("hyperparameters") or {}
+    method = method_label(algorithm, config)
+    setting_label = method_label(algorithm, {"hyperparameters": hyper})
+    # The label is "<algorithm>[<markers>]": what the hyperparameters alone add is the setting.
+    setting = setting_label[len(algorithm) + 1 : -1] if setting_label != algorithm else None
+    family = method_label(algorithm, {**config, "hyperparameters": {}}) if setting else method
+    scenario = config.get("scenario") or {}
+    observation_config = config.get("observation") or {}
+    if observation_config.get("kind", "paper") != "paper":
+        observation = FEATURES_MARKER
+    elif observation_config.get("steps_since_event") or scenario.get("observe_steps_since_event"):
+        observation = OBSERVE_STEPS_MARKER
+    else:
+        observation = "paper"
+    if observation_config.get("normalize"):
+        observation += f"+{NORMALIZE_MARKER}"
+    evaluation = config.get("evaluation") or {}
+    test, validation = evaluation.get("test_starts", 0), evaluation.get("validation_starts", 0)
+    protocol = f"v{validation}t{test}" if test else "x0"
+    if config.get("eval_random_episodes"):
+        protocol += f"+{RANDOM_EPISODES_MARKER_PREFIX}{config['eval_random_episodes']}"
+    return {
+        "method": method,
+        "baseline_setting": setting,
+        "method_family": family,
+        "observation": observation,
+        "evaluation_protocol": protocol,
+    }
 
 
 def _run_name(config: RunConfig) -> str:
@@ -687,7 +899,7 @@ def _extended(
         hyperparameters,
         total_steps,
         eval_random_episodes=EXTENDED_EVAL_RANDOM_EPISODES,
-        scenario=ScenarioConfig(observe_steps_since_event=observe),
+        observation=ObservationConfig(steps_since_event=observe),
     )
     return PlannedRun(name=_run_name(config), config=config, tags=("extended", *tags))
 

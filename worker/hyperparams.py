@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 
 class Hyperparameters(BaseModel):
@@ -33,16 +33,40 @@ class PeriodicHyperparameters(Hyperparameters):
     )
 
 
+THRESHOLD_VARIANTS: tuple[str, ...] = (
+    "tracking_error",
+    "state_deviation",
+    "tracking_error_or_steps",
+)
+
+
 class ThresholdHyperparameters(Hyperparameters):
     variant: str = Field(
         "tracking_error",
-        pattern="^(tracking_error|state_deviation)$",
+        pattern="^(" + "|".join(THRESHOLD_VARIANTS) + ")$",
         description=(
             "tracking_error: trigger when the squared tracking error exceeds the threshold; "
-            "state_deviation: trigger when ||x_hat - x_bar|| exceeds it."
+            "state_deviation: trigger when ||x_hat - x_bar|| exceeds it; "
+            "tracking_error_or_steps: trigger when the squared tracking error exceeds the "
+            "threshold or max_steps steps have passed since the last solve."
         ),
     )
     threshold: float = Field(0.01, gt=0.0, le=1e6, description="Trigger threshold.")
+    max_steps: int | None = Field(
+        None,
+        ge=1,
+        le=1000,
+        description="tracking_error_or_steps only (required there): also trigger once this "
+        "many steps have passed since the last successful solve.",
+    )
+
+    @model_validator(mode="after")
+    def _max_steps_with_its_variant(self) -> ThresholdHyperparameters:
+        if self.variant == "tracking_error_or_steps" and self.max_steps is None:
+            raise ValueError("max_steps: required with variant tracking_error_or_steps")
+        if self.variant != "tracking_error_or_steps" and self.max_steps is not None:
+            raise ValueError("max_steps: only used by variant tracking_error_or_steps")
+        return self
 
 
 class RandomHyperparameters(Hyperparameters):
@@ -155,6 +179,13 @@ class PPOHyperparameters(NetworkHyperparameters):
     gae_lambda: float = Field(0.95, ge=0.0, le=1.0, description="GAE lambda.")
     clip_range: float = Field(0.2, gt=0.0, le=1.0, description="PPO clipping epsilon.")
     ent_coef: float = Field(0.0, ge=0.0, le=10.0, description="Entropy bonus coefficient.")
+    separate_networks: bool = Field(
+        False,
+        description="Separate actor and critic networks: no shared features extractor "
+        "(ppo_lstm: its FC layers; the LSTMs are separate either way). ppo's actor and critic "
+        "MLPs are separate already, so for ppo this only unshares the parameter-free flatten "
+        "layer.",
+    )
 
 
 class RecurrentPPOHyperparameters(PPOHyperparameters):

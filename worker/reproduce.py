@@ -6,9 +6,11 @@ see ``worker.config.extended_runs``). Each grid and budget (and learner choice) 
 sweep; a larger ``--seeds`` grows it by the missing seeds' runs.
 
 Re-running the same command resumes: finished runs are kept, failed or cancelled ones are
-requeued, missing ones are added (``db.sweeps.ensure_sweep``). With ``--workers N`` (default 2)
-the command starts N local worker processes for the duration; with ``--workers 0`` it relies on
-workers already running against the same database (``empc serve`` or ``empc worker``).
+requeued, missing ones are added (``db.sweeps.ensure_sweep``, the planner ``POST
+/api/reproduce`` uses too); ``--dry-run`` prints what it would do and writes nothing. With
+``--workers N`` (default 2) the command starts N local worker processes for the duration; with
+``--workers 0`` it relies on workers already running against the same database (``empc serve``
+or ``empc worker``).
 """
 
 from __future__ import annotations
@@ -21,13 +23,15 @@ import subprocess
 import sys
 import time
 from collections.abc import Sequence
+from typing import Any
 
 from sqlalchemy import Engine
 
+from db import queries
 from db.engine import make_engine, read_session, upgrade_to_head
-from db.models import Run
+from db.errors import RunNotFound
 from db.settings import get_settings
-from db.sweeps import PlannedCell, SweepPlan, ensure_sweep, sweep_status
+from db.sweeps import PlannedCell, SweepPlan, SweepPreview, cells_of, ensure_sweep, sweep_status
 from worker.config import (
     DEFAULT_GRID_SEEDS,
     EXTENDED_DEFAULT_LEARNERS,
@@ -85,12 +89,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--no-wait", action="store_true", help="Queue the sweep and return.")
     parser.add_argument(
+        "--dry-run",
+        action="store_true",
+        help="Print what planning the sweep would do (new, requeued, kept runs); write nothing.",
+    )
+    parser.add_argument(
         "--timeout-s", type=float, default=None, help="Give up waiting after this long."
     )
 
 
 def sweep_name(budget: str) -> str:
     return reproduce_sweep_name("table1", budget)
+
+
+def _sweep(
+    grid: str, budget: str, seeds: int, learners: tuple[str, ...]
+) -> tuple[str, dict[str, Any], list[PlannedCell]]:
+    """(name, description, cells) of a named grid's sweep, as ``POST /api/reproduce`` plans it."""
+    return (
+        reproduce_sweep_name(grid, budget, learners),
+        reproduce_grid_description(grid, budget, seeds, learners),
+        cells_of(grid_runs(grid, budget, seeds, learners)),
+    )
 
 
 def plan_grid(
@@ -100,18 +120,19 @@ def plan_grid(
     seeds: int,
     learners: tuple[str, ...] = EXTENDED_DEFAULT_LEARNERS,
 ) -> SweepPlan:
-    if grid == "table1":
-        learners = EXTENDED_DEFAULT_LEARNERS  # not part of Table I (nor of its sweep name)
-    cells = [
-        PlannedCell(name=p.name, config=p.config.model_dump(mode="json"), tags=p.tags)
-        for p in grid_runs(grid, budget, seeds, learners)
-    ]
-    return ensure_sweep(
-        engine,
-        reproduce_sweep_name(grid, budget, learners),
-        reproduce_grid_description(grid, budget, seeds, learners),
-        cells,
-    )
+    """Plan the named grid as its sweep: create it, or resume and grow it."""
+    return ensure_sweep(engine, *_sweep(grid, budget, seeds, learners))
+
+
+def preview_grid(
+    engine: Engine,
+    grid: str,
+    budget: str,
+    seeds: int,
+    learners: tuple[str, ...] = EXTENDED_DEFAULT_LEARNERS,
+) -> SweepPreview:
+    """What ``plan_grid`` would do, written nowhere (``--dry-run``)."""
+    return ensure_sweep(engine, *_sweep(grid, budget, seeds, learners), dry_run=True)
 
 
 def plan_table_one(engine: Engine, budget: str, seeds: int) -> SweepPlan:
@@ -148,13 +169,18 @@ def _print_progress(counts: dict[str, int], started: float) -> None:
 
 
 def _summary_rows(engine: Engine, run_ids: Sequence[int]) -> list[dict[str, object]]:
+    """The runs' summaries (runs deleted meanwhile are left out)."""
     with read_session(engine) as session:
-        runs = [session.get(Run, run_id) for run_id in run_ids]
-        return [
-            {"id": run.id, "name": run.name, "status": run.status, **(run.summary or {})}
-            for run in runs
-            if run is not None
-        ]
+        rows = []
+        for run_id in run_ids:
+            try:
+                run = queries.get_run(session, run_id)
+            except RunNotFound:
+                continue
+            rows.append(
+                {"id": run.id, "name": run.name, "status": run.status, **(run.summary or {})}
+            )
+        return rows
 
 
 def main(args: argparse.Namespace) -> int:
@@ -162,6 +188,19 @@ def main(args: argparse.Namespace) -> int:
     settings.data_dir.mkdir(parents=True, exist_ok=True)
     engine = make_engine(settings.resolved_database_url)
     upgrade_to_head(engine)
+    if args.dry_run:
+        preview = preview_grid(engine, args.grid, args.budget, args.seeds, args.learners)
+        summary = {
+            "dry_run": True,
+            "name": preview.name,
+            "sweep_id": preview.sweep_id,
+            "planned": preview.planned,
+            "new": len(preview.new),
+            "requeued": len(preview.requeued),
+            "kept": len(preview.kept),
+        }
+        print(json.dumps(summary))
+        return 0
     plan = plan_grid(engine, args.grid, args.budget, args.seeds, args.learners)
     print(
         f"sweep {plan.sweep_id}: {len(plan.run_ids)} runs ({len(plan.created)} new, "

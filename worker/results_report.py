@@ -5,7 +5,7 @@
     # render from CSV files already exported
     empc report --csv-dir docs/results
 
-Nothing in the output is typed by hand but the paper's Table I (``PAPER_TABLE``): the tables,
+Nothing in the output is typed by hand but the paper's Table I (``worker.paper.TABLE_ONE``): the tables,
 the calibration of the baselines, the paired comparisons, the claims, the timings and the
 figure are computed from the two CSV files. Baseline settings are chosen on validation starts
 only (``validation_cost``), never on the x0 or test cost; test starts are only scored.
@@ -19,14 +19,10 @@ from __future__ import annotations
 import argparse
 import io
 import math
-import os
-import platform
 import sys
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
-from importlib import metadata
 from pathlib import Path
-from typing import Any
 
 import httpx
 import numpy as np
@@ -39,9 +35,11 @@ from worker.config import (
     TABLE_ONE_LEARNERS,
     TABLE_ONE_PERIODS,
     TABLE_ONE_RHO_C,
-    method_label,
+    method_parts,
     table_one_runs,
 )
+from worker.machine import machine_info
+from worker.paper import table_one_cell
 from worker.sink import (
     MODEL_BEST,
     MODEL_FINAL,
@@ -50,6 +48,7 @@ from worker.sink import (
     SET_TEST,
     SET_VALIDATION,
     SET_X0,
+    SUMMARY_KEYS,
 )
 
 RUNS_CSV = "runs.csv"
@@ -75,28 +74,6 @@ MACHINE_PACKAGES = (
     "gymnasium",
 )
 
-# Table I of the paper: (return as cost, A_f, E_mpc) per (method, rho_c).
-PAPER_TABLE: dict[str, dict[float, tuple[float, float, float]]] = {
-    "threshold": {
-        0.0: (1.606, 0.118, 1.606),
-        0.001: (1.618, 0.118, 1.606),
-        0.01: (1.728, 0.118, 1.606),
-    },
-    "lstdq": {0.0: (0.062, 0.902, 0.062), 0.001: (0.157, 0.931, 0.157), 0.01: (0.66, 0.559, 0.660)},
-    "sac": {0.0: (0.058, 0.99, 0.058), 0.001: (0.158, 0.98, 0.058), 0.01: (1.015, 0.922, 0.075)},
-    "ddqn": {0.0: (0.056, 0.902, 0.056), 0.001: (0.152, 0.951, 0.055), 0.01: (0.627, 0.5, 0.117)},
-    "ddqn_lstm_per": {
-        0.0: (0.058, 0.99, 0.058),
-        0.001: (0.137, 0.794, 0.056),
-        0.01: (0.431, 0.255, 0.171),
-    },
-    "ppo": {0.0: (0.055, 0.99, 0.058), 0.001: (0.119, 0.594, 0.059), 0.01: (0.634, 0.515, 0.114)},
-    "ppo_lstm": {
-        0.0: (0.055, 0.99, 0.055),
-        0.001: (0.112, 0.594, 0.059),
-        0.01: (0.529, 0.515, 0.069),
-    },
-}
 LABELS: dict[str, str] = {
     "lstdq": "LSTDQ",
     "sac": "SAC",
@@ -111,30 +88,7 @@ LABELS: dict[str, str] = {
 }
 MODEL_LABELS = {MODEL_FINAL: "final", MODEL_BEST: "selected"}
 
-RUN_NUMERIC = (
-    "id",
-    "rho_c",
-    "seed",
-    "total_steps",
-    "return",
-    "cost",
-    "A_f",
-    "E_mpc",
-    "mpc_solves",
-    "mpc_time_s",
-    "wall_time_s",
-    "cost_std",
-    "A_f_std",
-    "E_mpc_std",
-    "outcome_ok",
-    "outcome_off_path",
-    "outcome_left_band",
-    "validation_cost",
-    "best_cost",
-    "best_A_f",
-    "best_E_mpc",
-    "sweep_id",
-)
+RUN_NUMERIC = ("id", "rho_c", "seed", "total_steps", *SUMMARY_KEYS, "sweep_id")
 RUN_TEXT = (
     "name",
     "algorithm",
@@ -178,23 +132,14 @@ class GridMethod:
         return f"{name} [{self.setting}]" if self.setting else name
 
 
-def _setting(algorithm: str, hyperparameters: Mapping[str, Any]) -> str:
-    if algorithm == "periodic":
-        return f"k{hyperparameters['period_steps']}"
-    if algorithm == "threshold":
-        return f"{hyperparameters['variant']}={float(hyperparameters['threshold']):g}"
-    return ""
-
-
 def grid_methods() -> dict[str, GridMethod]:
     """label -> method, for every method ``worker.config.table_one_runs`` plans."""
     methods: dict[str, GridMethod] = {}
     for planned in table_one_runs("paper", 1):
         config = planned.config
-        label = method_label(config.algorithm, config.model_dump(mode="json"))
-        methods[label] = GridMethod(
-            label, config.algorithm, _setting(config.algorithm, config.hyperparameters)
-        )
+        parts = method_parts(config.algorithm, config.model_dump(mode="json"))
+        label = parts["method"] or config.algorithm
+        methods[label] = GridMethod(label, config.algorithm, parts["baseline_setting"] or "")
     return methods
 
 
@@ -605,43 +550,9 @@ def claim(comparison: Comparison) -> str:
 # --- sections ------------------------------------------------------------------------------------
 
 
-def package_versions() -> str:
-    found = []
-    for name in MACHINE_PACKAGES:
-        try:
-            found.append(f"{name} {metadata.version(name)}")
-        except metadata.PackageNotFoundError:
-            continue
-    return ", ".join(found)
-
-
-def _cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
-
-
-def _memory_gib() -> float:
-    try:
-        for line in Path("/proc/meminfo").read_text().splitlines():
-            if line.startswith("MemTotal:"):
-                return int(line.split()[1]) / 2**20
-    except OSError:
-        pass
-    return float("nan")
-
-
 def machine_line() -> str:
     """CPU model, cores, memory, OS, Python and package versions of this machine."""
-    return (
-        f"{_cpu_model()}, {os.cpu_count()} cores, {_memory_gib():.0f} GiB, "
-        f"{platform.system()} {platform.release()}, Python {platform.python_version()}; "
-        f"{package_versions()}"
-    )
+    return machine_info(MACHINE_PACKAGES, load=False)
 
 
 def _sweep_ids(runs: pd.DataFrame) -> list[int]:
@@ -756,7 +667,7 @@ def protocol() -> list[str]:
 
 
 def _paper_cells(algorithm: str, rho_c: float) -> str:
-    paper = PAPER_TABLE.get(algorithm, {}).get(rho_c)
+    paper = table_one_cell(algorithm, rho_c)
     return " | ".join(_num(v) for v in paper) if paper else "— | — | —"
 
 

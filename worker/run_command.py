@@ -9,7 +9,8 @@ value is reported naming the field.
 Prints a table of the final evaluation, or with ``--json`` one JSON object on the last line of
 stdout with the summary keys (``return``, ``cost``, ``A_f``, ``E_mpc``, ``mpc_solves``,
 ``mpc_time_s``, ``wall_time_s``, the spreads ``cost_std``, ``A_f_std``, ``E_mpc_std``, the
-outcome counts ``outcome_ok``, ``outcome_off_path``, ``outcome_left_band`` and, where they apply,
+outcome counts ``outcome_ok``, ``outcome_off_path``, ``outcome_left_band``, ``guard_solves``
+and, where they apply,
 ``validation_cost`` and ``best_*``), ``action_selection`` (the resolved greedy or sample) and
 ``evaluation`` (per model and set aggregates). Progress goes to stderr.
 """
@@ -69,7 +70,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--observe-steps-since-event",
         action="store_true",
-        help="Append steps-since-last-event to the observation (beyond the paper).",
+        help="Append steps-since-last-event to the observation (beyond the paper; the same "
+        "as --set observation.steps_since_event=true).",
     )
     parser.add_argument(
         "--hyperparameters", default=None, metavar="JSON", help="e.g. '{\"period_steps\": 3}'"
@@ -108,10 +110,10 @@ def build_config(args: argparse.Namespace) -> RunConfig:
     scenario: dict[str, Any] = {}
     if args.path_period_m is not None:
         scenario["path_period_m"] = args.path_period_m
-    if args.observe_steps_since_event:
-        scenario["observe_steps_since_event"] = True
     if scenario:
         values["scenario"] = {**(values.get("scenario") or {}), **scenario}
+    if args.observe_steps_since_event:
+        values["observation"] = {**(values.get("observation") or {}), "steps_since_event": True}
     if args.hyperparameters:
         try:
             values["hyperparameters"] = json.loads(args.hyperparameters)

@@ -27,6 +27,7 @@ TRACE_FIELDS: tuple[str, ...] = (
     "solver_status",  # 0 = no solve, 1 = solved, 2 = solver failed (fallback applied)
     "solve_time_s",  # s, wall time of this step's MPC solve (0 when not triggered)
     "steps_since_event",  # steps since the last successful trigger, after this step
+    "forced",  # 1 when the guard (config.guard) forced this step's solve, else 0 (step 0: 0)
 )
 
 # A run's summary: means over the scored episodes of its final evaluation (the test starts when
@@ -35,6 +36,7 @@ TRACE_FIELDS: tuple[str, ...] = (
 # a single episode), the outcome counts over them, and its wall time. Optional keys (absent when
 # they do not apply): validation_cost (the final model's mean cost on the validation starts) and
 # best_* (the checkpoint selected on validation starts, scored on the same episodes).
+# guard_solves: the mean number of solves per scored episode that the guard forced.
 SUMMARY_KEYS: tuple[str, ...] = (
     "return",
     "cost",
@@ -53,6 +55,7 @@ SUMMARY_KEYS: tuple[str, ...] = (
     "best_cost",
     "best_A_f",
     "best_E_mpc",
+    "guard_solves",
 )
 OPTIONAL_SUMMARY_KEYS: frozenset[str] = frozenset(
     {"validation_cost", "best_cost", "best_A_f", "best_E_mpc"}
@@ -110,6 +113,8 @@ class EvaluatedEpisode(Protocol):
     def mpc_time_s(self) -> float: ...
     @property
     def outcome(self) -> str: ...
+    @property
+    def guard_solves(self) -> int: ...
 
 
 def summarize_episodes(episodes: Sequence[EvaluatedEpisode]) -> dict[str, float]:
@@ -127,6 +132,7 @@ def summarize_episodes(episodes: Sequence[EvaluatedEpisode]) -> dict[str, float]
         "E_mpc": float(np.mean([e.E_mpc for e in episodes])),
         "mpc_solves": float(np.mean([float(e.mpc_solves) for e in episodes])),
         "mpc_time_s": float(np.mean([e.mpc_time_s for e in episodes])),
+        "guard_solves": float(np.mean([float(e.guard_solves) for e in episodes])),
     }
     for key, attribute in SPREAD_KEYS.items():
         summary[key] = float(np.std([getattr(e, attribute) for e in episodes]))

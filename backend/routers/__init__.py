@@ -1,1 +1,2 @@
-"""One router module per resource; each is thin and delegates queries to ``backend.store``."""
+"""One router module per resource; each is thin: it reads through ``db.queries``, writes through
+``db.queue`` and shapes bodies with ``backend.responses``."""

@@ -4,31 +4,29 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Query
+from fastapi import APIRouter, Query, Request
 from fastapi.responses import StreamingResponse
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from backend.comparison import compare_runs
 from backend.csv_export import csv_response
 from backend.dependencies import RunId, SessionDep, TraceCacheDep
-from backend.routers.compare import IDS_PATTERN, CompareIds, parse_ids
-from backend.run_listing import RunCsvQuery
-from backend.schemas import MAX_ID, RunOut, error_responses
-from backend.store import (
+from backend.errors import InvalidRequest, error_item, validation_error_items
+from backend.responses import (
+    EPISODE_CSV_COLUMNS,
     EVALUATION_EPISODE_COLUMNS,
     OUTCOME_KEYS,
     SUMMARY_KEYS,
-    compare_runs,
-    episode_metrics,
-    evaluation_episode_rows,
-    existing_run_ids,
-    field_error,
-    get_run,
-    list_runs,
-    load_trace,
+    episode_csv_row,
+    evaluation_episode_row,
     run_out,
-    sweep_run_ids,
 )
+from backend.routers.compare import CompareIds, ids_pattern, parse_ids
+from backend.run_listing import RunCsvQuery
+from backend.schemas import MethodParts, RunOut, error_responses
 from backend.trace_query import TraceCsvQuery, parse_episode
-from worker.config import method_label
+from backend.values import MAX_ID
+from db import queries
 
 router = APIRouter(tags=["csv"])
 
@@ -36,11 +34,12 @@ MAX_EXPORT_RUNS = 1000  # run ids one evaluation-episodes export takes
 CSV_RESPONSE: dict[int | str, dict[str, Any]] = {
     200: {"content": {"text/csv": {}}, "description": "A CSV attachment."}
 }
+METHOD_COLUMNS: tuple[str, ...] = tuple(MethodParts.model_fields)
 RUN_COLUMNS = (
     "id",
     "name",
     "algorithm",
-    "method",
+    *METHOD_COLUMNS,
     "status",
     "progress",
     "rho_c",
@@ -56,21 +55,6 @@ RUN_COLUMNS = (
     "finished_at",
     "error",
 )
-EPISODE_COLUMNS = (
-    "episode",
-    "env_step",
-    "train_return",
-    "A_f",
-    "E_mpc",
-    "length",
-    "eval_return",
-    "cost",
-    "eval_A_f",
-    "eval_E_mpc",
-    "mpc_solves",
-    "mpc_time_s",
-    "eval_validation_cost",
-)
 
 
 def _run_row(run: RunOut) -> list[Any]:
@@ -79,7 +63,7 @@ def _run_row(run: RunOut) -> list[Any]:
         run.id,
         run.name,
         run.algorithm,
-        method_label(run.algorithm, run.config),
+        *(getattr(run, column) for column in METHOD_COLUMNS),
         run.status,
         run.progress,
         run.rho_c,
@@ -99,22 +83,28 @@ def _run_row(run: RunOut) -> list[Any]:
 
 @router.get("/api/runs.csv", response_class=StreamingResponse, responses=CSV_RESPONSE)
 def runs_csv(session: SessionDep, listing: Annotated[RunCsvQuery, Query()]) -> StreamingResponse:
-    runs, _ = list_runs(session, listing.filters(), listing.sort, listing.limit, listing.offset)
-    rows = [_run_row(run_out(run)) for run in runs]
-    return csv_response("runs", RUN_COLUMNS, rows)
+    runs, _ = queries.list_runs(
+        session, listing.filters(), sort=listing.sort, limit=listing.limit, offset=listing.offset
+    )
+    return csv_response("runs", RUN_COLUMNS, [_run_row(run_out(run)) for run in runs])
 
 
-@router.get("/api/compare.csv", response_class=StreamingResponse, responses=CSV_RESPONSE)
+@router.get(
+    "/api/compare.csv",
+    response_class=StreamingResponse,
+    responses={**CSV_RESPONSE, **error_responses(404)},
+)
 def compare_csv(session: SessionDep, ids: CompareIds) -> StreamingResponse:
-    comparison = compare_runs(session, parse_ids(ids))
-    header = ["algorithm", "method", "rho_c", "n", "run_ids"]
+    comparison = compare_runs(queries.get_runs(session, parse_ids(ids)))
+    header = ["algorithm", *METHOD_COLUMNS, "rho_c", "n", "run_ids"]
     for key in SUMMARY_KEYS:
         header += [f"{key}_mean", f"{key}_std"]
     header += [f"{key}_sum" for key in OUTCOME_KEYS]
     rows = []
     for cell in comparison.matrix.cells:
         mean, std = cell.mean.model_dump(by_alias=True), cell.std.model_dump(by_alias=True)
-        row: list[Any] = [cell.algorithm, cell.method, cell.rho_c, cell.n, cell.run_ids]
+        row: list[Any] = [cell.algorithm, *(getattr(cell, column) for column in METHOD_COLUMNS)]
+        row += [cell.rho_c, cell.n, cell.run_ids]
         for key in SUMMARY_KEYS:
             row += [mean[key], std[key]]
         row += [getattr(cell.sum, key) for key in OUTCOME_KEYS]
@@ -123,80 +113,109 @@ def compare_csv(session: SessionDep, ids: CompareIds) -> StreamingResponse:
 
 
 @router.get(
-    "/api/runs/{run_id}/episodes.csv", response_class=StreamingResponse, responses=CSV_RESPONSE
+    "/api/runs/{run_id}/episodes.csv",
+    response_class=StreamingResponse,
+    responses={**CSV_RESPONSE, **error_responses(404)},
 )
 def episodes_csv(run_id: RunId, session: SessionDep) -> StreamingResponse:
-    run = get_run(session, run_id)
-    metrics = episode_metrics(session, run, after=-1, limit=10_000_000)
-    rows = [
-        [
-            m.episode,
-            m.env_step,
-            m.train_return,
-            m.A_f,
-            m.E_mpc,
-            m.length,
-            m.eval_return,
-            m.eval_cost,
-            m.eval_A_f,
-            m.eval_E_mpc,
-            m.eval_mpc_solves,
-            m.eval_mpc_time_s,
-            m.eval_validation_cost,
-        ]
-        for m in metrics
-    ]
-    return csv_response(f"run-{run.id}-episodes", EPISODE_COLUMNS, rows)
+    run = queries.get_run(session, run_id)
+    rows = [episode_csv_row(m) for m in queries.list_episodes(session, run.id)]
+    return csv_response(f"run-{run.id}-episodes", EPISODE_CSV_COLUMNS, rows)
+
+
+def _evaluation_episode_rows(session: Any, run_ids: list[int]) -> list[list[Any]]:
+    return [evaluation_episode_row(e) for e in queries.list_evaluation_episodes(session, run_ids)]
 
 
 @router.get(
     "/api/runs/{run_id}/evaluation_episodes.csv",
     response_class=StreamingResponse,
-    responses={**CSV_RESPONSE, **error_responses(404, 422, 503)},
+    responses={**CSV_RESPONSE, **error_responses(404)},
 )
 def run_evaluation_episodes_csv(run_id: RunId, session: SessionDep) -> StreamingResponse:
     """Every episode of the run's final evaluation (current attempt), one row each."""
-    run = get_run(session, run_id)
-    rows = evaluation_episode_rows(session, [run.id])
+    run = queries.get_run(session, run_id)
+    rows = _evaluation_episode_rows(session, [run.id])
     return csv_response(f"run-{run.id}-evaluation-episodes", EVALUATION_EPISODE_COLUMNS, rows)
+
+
+class SweepSelection(BaseModel):
+    model_config = ConfigDict(extra="forbid", title="The runs of a sweep")
+
+    sweep_id: int = Field(ge=1, le=MAX_ID, description="The runs of this sweep.")
+
+
+class IdsSelection(BaseModel):
+    model_config = ConfigDict(extra="forbid", title="Listed runs")
+
+    ids: str = Field(
+        max_length=MAX_EXPORT_RUNS * 11,
+        pattern=ids_pattern(MAX_EXPORT_RUNS),
+        description=f"Comma list of run ids (at most {MAX_EXPORT_RUNS}).",
+    )
+
+
+# Exactly one of sweep_id and ids: one query parameter object (form style, exploded: its
+# properties are the query keys), one of two shapes.
+SELECTION_PARAMETER = {
+    "name": "selection",
+    "in": "query",
+    "required": True,
+    "style": "form",
+    "explode": True,
+    "description": "Either sweep_id=N or ids=1,2,3 (not both).",
+    "schema": {
+        "oneOf": [
+            SweepSelection.model_json_schema(),
+            IdsSelection.model_json_schema(),
+        ]
+    },
+}
+
+
+def _selection(request: Request) -> SweepSelection | IdsSelection:
+    values = dict(request.query_params)
+    model: type[SweepSelection | IdsSelection]
+    if ("sweep_id" in values) == ("ids" in values):
+        raise InvalidRequest(
+            [
+                error_item(
+                    ["query", "sweep_id"], "give either sweep_id or ids (a comma list of run ids)"
+                )
+            ]
+        )
+    model = SweepSelection if "sweep_id" in values else IdsSelection
+    try:
+        return model.model_validate(values)
+    except ValidationError as error:
+        raise InvalidRequest(validation_error_items(error, ("query",))) from None
 
 
 @router.get(
     "/api/evaluation_episodes.csv",
     response_class=StreamingResponse,
-    responses={**CSV_RESPONSE, **error_responses(404, 422, 503)},
+    responses={**CSV_RESPONSE, **error_responses(404, 422)},
+    openapi_extra={"parameters": [SELECTION_PARAMETER]},
 )
-def evaluation_episodes_csv(
-    session: SessionDep,
-    sweep_id: Annotated[
-        int | None, Query(ge=1, le=MAX_ID, description="The runs of this sweep.")
-    ] = None,
-    ids: Annotated[
-        str | None,
-        Query(
-            min_length=1,
-            max_length=MAX_EXPORT_RUNS * 11,
-            pattern=IDS_PATTERN,
-            description=f"Comma list of run ids (at most {MAX_EXPORT_RUNS}).",
-        ),
-    ] = None,
-) -> StreamingResponse:
+def evaluation_episodes_csv(request: Request, session: SessionDep) -> StreamingResponse:
     """The final-evaluation episodes of many runs (a sweep's or the listed ones), for paired
     statistics: episode ``index`` of set ``test`` started from the same state in every run with
     the same ``evaluation.starts_seed``. Give ``sweep_id`` or ``ids``, not both."""
-    if (sweep_id is None) == (ids is None):
-        raise field_error("sweep_id", "give either sweep_id or ids (a comma list of run ids)")
-    if sweep_id is not None:
-        run_ids, name = sweep_run_ids(session, sweep_id), f"sweep-{sweep_id}-evaluation-episodes"
+    selection = _selection(request)
+    if isinstance(selection, SweepSelection):
+        run_ids = queries.sweep_run_ids(session, selection.sweep_id)
+        name = f"sweep-{selection.sweep_id}-evaluation-episodes"
     else:
-        assert ids is not None
-        run_ids = existing_run_ids(session, parse_ids(ids, MAX_EXPORT_RUNS))
+        run_ids = queries.existing_run_ids(session, parse_ids(selection.ids))
         name = "evaluation-episodes"
-    return csv_response(name, EVALUATION_EPISODE_COLUMNS, evaluation_episode_rows(session, run_ids))
+    rows = _evaluation_episode_rows(session, run_ids)
+    return csv_response(name, EVALUATION_EPISODE_COLUMNS, rows)
 
 
 @router.get(
-    "/api/runs/{run_id}/trace.csv", response_class=StreamingResponse, responses=CSV_RESPONSE
+    "/api/runs/{run_id}/trace.csv",
+    response_class=StreamingResponse,
+    responses={**CSV_RESPONSE, **error_responses(404)},
 )
 def trace_csv(
     run_id: RunId,
@@ -204,9 +223,8 @@ def trace_csv(
     cache: TraceCacheDep,
     query: Annotated[TraceCsvQuery, Query()],
 ) -> StreamingResponse:
-    run = get_run(session, run_id)
-    episode, arrays = load_trace(session, run, parse_episode(query.episode), cache)
+    run = queries.get_run(session, run_id)
+    episode, arrays = queries.load_trace(session, run, parse_episode(query.episode), cache=cache)
     names = list(arrays)
-    columns = [arrays[name].tolist() for name in names]
-    rows = zip(*columns, strict=True)
+    rows = zip(*(arrays[name].tolist() for name in names), strict=True)
     return csv_response(f"run-{run.id}-trace-episode-{episode}", names, rows)

@@ -1,33 +1,38 @@
 """``/api/reproduce``: queue (or resume) the paper's Table I grid, or the extended grid, as a sweep.
 
 The same sweep as ``empc reproduce [--grid ...]``: planned by ``worker.config.grid_runs`` and
-stored with ``db.sweeps.ensure_sweep`` under the same name (``worker.config.reproduce_sweep_name``),
-so the CLI and the dashboard resume each other's grid instead of starting a second one.
+``db.sweeps.ensure_sweep`` (the dry run too) under the same name
+(``worker.config.reproduce_sweep_name``), so the CLI and the dashboard resume each other's grid
+instead of starting a second one.
 """
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import TYPE_CHECKING, Annotated, Literal
 
 from fastapi import APIRouter, Query, Response
 from pydantic import BaseModel, ConfigDict, Field, field_validator
-from sqlalchemy import Engine, select
 
 from backend.dependencies import TOKEN_REQUIRED, EngineDep
+from backend.responses import sweep_out
+from backend.run_models import strict_body
 from backend.schemas import SweepOut
-from backend.store import get_sweep, sweep_out
+from backend.values import LEARNED_ALGORITHMS, LearnedAlgorithmName, unique_list
+from db import queries
 from db.engine import read_session
-from db.models import Run, RunStatus, Sweep
-from db.sweeps import PlannedCell, ensure_sweep
+from db.sweeps import cells_of, ensure_sweep
 from worker.config import (
     DEFAULT_GRID_SEEDS,
     EXTENDED_DEFAULT_LEARNERS,
+    GRID_NAMES,
     grid_runs,
     reproduce_grid_description,
     reproduce_sweep_name,
 )
 
 router = APIRouter(tags=["sweeps"])
+
+GridName = Literal.__getitem__(GRID_NAMES)
 
 
 class ReproduceRequest(BaseModel):
@@ -37,30 +42,31 @@ class ReproduceRequest(BaseModel):
         "paper", description="paper: the paper's training budgets; short: a smoke version."
     )
     seeds: int = Field(DEFAULT_GRID_SEEDS, ge=1, le=100, description="Seeds per learner and rho_c.")
-    grid: Literal["table1", "extended"] = Field(
+    grid: GridName = Field(  # type: ignore[valid-type]
         "table1",
         description="table1: the paper's Table I; extended: the rho_c sweep with baselines, the "
         "steps-since-event ablation and randomised-start evaluation (beyond the paper).",
     )
-    learners: list[str] = Field(
+    learners: unique_list(LearnedAlgorithmName, min_length=1) = Field(  # type: ignore[valid-type]
         default_factory=lambda: list(EXTENDED_DEFAULT_LEARNERS),
-        min_length=1,
-        max_length=20,
         description="Learners of the extended grid's rho_c sweep (ignored by table1).",
     )
 
-    @field_validator("learners")
+    @field_validator("learners", mode="before")
     @classmethod
-    def _known_learners(cls, value: list[str]) -> list[str]:
-        # Planning a one-seed short grid checks every name (learned, no repeats) cheaply.
-        try:
-            grid_runs("extended", "short", 1, tuple(value))
-        except ValueError as error:
-            raise ValueError(str(error).removeprefix("learners: ")) from None
+    def _learned_only(cls, value: object) -> object:
+        for name in value if isinstance(value, list) else []:
+            if isinstance(name, str) and name not in LEARNED_ALGORITHMS:
+                raise ValueError(
+                    f"{name!r} is not a learned algorithm; learned: {', '.join(LEARNED_ALGORITHMS)}"
+                )
         return value
 
-    def planned_learners(self) -> tuple[str, ...]:
-        return tuple(self.learners) if self.grid == "extended" else EXTENDED_DEFAULT_LEARNERS
+
+if TYPE_CHECKING:
+    ReproduceBody = ReproduceRequest
+else:
+    ReproduceBody = strict_body(ReproduceRequest)
 
 
 class ReproduceOut(BaseModel):
@@ -82,30 +88,6 @@ class ReproducePreview(BaseModel):
     kept: int = Field(description="Queued, running or succeeded runs; a submit leaves them.")
 
 
-_RETRIED_STATUSES = (RunStatus.FAILED.value, RunStatus.CANCELLED.value)
-
-
-def preview_sweep(engine: Engine, name: str, cells: list[PlannedCell]) -> ReproducePreview:
-    """Classify ``cells`` the way ``ensure_sweep`` would, read-only."""
-    with read_session(engine) as session:
-        sweep_id = session.execute(select(Sweep.id).where(Sweep.name == name)).scalars().first()
-        status_by_name: dict[str, str] = {}
-        if sweep_id is not None:
-            rows = session.execute(select(Run.name, Run.status).where(Run.sweep_id == sweep_id))
-            status_by_name = {run_name: status for run_name, status in rows}
-    statuses = [status_by_name.get(cell.name) for cell in cells]
-    requeued = sum(status in _RETRIED_STATUSES for status in statuses)
-    new = statuses.count(None)
-    return ReproducePreview(
-        name=name,
-        sweep_id=sweep_id,
-        planned=len(cells),
-        new=new,
-        requeued=requeued,
-        kept=len(cells) - new - requeued,
-    )
-
-
 @router.post(
     "/api/reproduce",
     status_code=201,
@@ -121,25 +103,28 @@ def preview_sweep(engine: Engine, name: str, cells: list[PlannedCell]) -> Reprod
 def reproduce(
     engine: EngineDep,
     response: Response,
-    request: ReproduceRequest | None = None,
-    dry_run: bool = Query(False, description="Only count what a submit would do."),
+    request: ReproduceBody | None = None,
+    dry_run: Annotated[bool, Query(description="Only count what a submit would do.")] = False,
 ) -> ReproduceOut | ReproducePreview:
     request = request or ReproduceRequest()
-    learners = request.planned_learners()
+    learners = tuple(request.learners)
     name = reproduce_sweep_name(request.grid, request.budget, learners)
-    cells = [
-        PlannedCell(
-            name=planned.name, config=planned.config.model_dump(mode="json"), tags=planned.tags
-        )
-        for planned in grid_runs(request.grid, request.budget, request.seeds, learners)
-    ]
+    grid = reproduce_grid_description(request.grid, request.budget, request.seeds, learners)
+    cells = cells_of(grid_runs(request.grid, request.budget, request.seeds, learners))
     if dry_run:
         response.status_code = 200
-        return preview_sweep(engine, name, cells)
-    grid = reproduce_grid_description(request.grid, request.budget, request.seeds, learners)
+        preview = ensure_sweep(engine, name, grid, cells, dry_run=True)
+        return ReproducePreview(
+            name=name,
+            sweep_id=preview.sweep_id,
+            planned=preview.planned,
+            new=len(preview.new),
+            requeued=len(preview.requeued),
+            kept=len(preview.kept),
+        )
     plan = ensure_sweep(engine, name, grid, cells)
     if not plan.created:
         response.status_code = 200
     with read_session(engine) as session:
-        sweep = sweep_out(session, get_sweep(session, plan.sweep_id))
+        sweep = sweep_out(session, queries.get_sweep(session, plan.sweep_id))
     return ReproduceOut(sweep=sweep, created=plan.created, requeued=plan.requeued, kept=plan.kept)

@@ -15,10 +15,11 @@ from starlette.concurrency import run_in_threadpool
 
 from backend.dependencies import EngineDep, RunId, SessionDep, SettingsDep, TraceCacheDep
 from backend.downsampling import downsample_columns, min_points_for
-from backend.schemas import EpisodesOut, TraceOut
+from backend.responses import episode_rows, run_out
+from backend.schemas import EpisodesOut, TraceOut, error_responses
 from backend.sse import format_comment, format_event
-from backend.store import episode_rows, field_error, get_run, load_trace, run_out
-from backend.trace_query import TraceQuery, parse_episode, select_fields
+from backend.trace_query import TraceQuery, parse_episode, parse_fields
+from db import queries
 from db.engine import read_session
 from db.models import FINISHED_STATUSES
 
@@ -28,7 +29,7 @@ MAX_EPISODES_PER_READ = 10_000
 EVENT_BATCH_EPISODES = 1_000  # rows read per poll of an event stream
 
 
-@router.get("/{run_id}/episodes", response_model=EpisodesOut)
+@router.get("/{run_id}/episodes", response_model=EpisodesOut, responses=error_responses(404))
 def run_episodes(
     run_id: RunId,
     session: SessionDep,
@@ -37,7 +38,7 @@ def run_episodes(
     ] = -1,
     limit: Annotated[int, Query(ge=1, le=MAX_EPISODES_PER_READ)] = MAX_EPISODES_PER_READ,
 ) -> EpisodesOut:
-    run = get_run(session, run_id)
+    run = queries.get_run(session, run_id)
     episodes, evaluations, last = episode_rows(session, run, after, limit)
     summary = run_out(run)
     return EpisodesOut(
@@ -50,23 +51,23 @@ def run_episodes(
     )
 
 
-@router.get("/{run_id}/trace", response_model=TraceOut)
+@router.get("/{run_id}/trace", response_model=TraceOut, responses=error_responses(404))
 def run_trace(
     run_id: RunId,
     session: SessionDep,
     cache: TraceCacheDep,
     query: Annotated[TraceQuery, Query()],
 ) -> TraceOut:
-    run = get_run(session, run_id)
-    episode, arrays = load_trace(session, run, parse_episode(query.episode), cache)
-    names = select_fields(arrays, query.fields)
-    columns = {name: arrays[name] for name in names}
+    """The trace of an episode, at most ``max_points`` steps: min/max buckets keep every field's
+    extremes when ``max_points`` >= 2 + 2 x (fields other than t), else evenly spaced steps."""
+    run = queries.get_run(session, run_id)
+    episode, columns = queries.load_trace(
+        session, run, parse_episode(query.episode), fields=parse_fields(query.fields), cache=cache
+    )
+    names = list(columns)
     keep_extremes_of = [name for name in names if name != "t"]
-    needed = min_points_for(len(keep_extremes_of))
-    if query.max_points < needed:
-        raise field_error(
-            "max_points", f"must be >= {needed} for {len(keep_extremes_of)} fields (or ask fewer)"
-        )
+    if query.max_points < min_points_for(len(keep_extremes_of)):
+        keep_extremes_of = []
     sampled, original = downsample_columns(columns, query.max_points, keep_extremes_of)
     returned = len(next(iter(sampled.values()))) if sampled else 0
     return TraceOut(
@@ -90,7 +91,10 @@ def _as_list(values: np.ndarray) -> list[float | None]:
 @router.get(
     "/{run_id}/events",
     response_class=StreamingResponse,
-    responses={200: {"content": {"text/event-stream": {}}, "description": "Server-sent events."}},
+    responses={
+        200: {"content": {"text/event-stream": {}}, "description": "Server-sent events."},
+        **error_responses(404),
+    },
 )
 async def run_events(
     run_id: RunId,
@@ -122,7 +126,7 @@ def _snapshot(
     engine: Engine, run_id: int, after: int
 ) -> tuple[JsonObject, list[JsonObject], list[JsonObject], int]:
     with read_session(engine) as session:
-        run = get_run(session, run_id)
+        run = queries.get_run(session, run_id)
         episodes, evaluations, last = episode_rows(session, run, after, EVENT_BATCH_EPISODES)
         return (
             run_out(run).model_dump(mode="json"),

@@ -5,16 +5,15 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-from fastapi import APIRouter, HTTPException
+from fastapi import APIRouter
 from fastapi.responses import FileResponse
 from pydantic import BaseModel
-from sqlalchemy import select
 
 from backend.csv_export import safe_filename
 from backend.dependencies import ArtifactId, RunId, SessionDep, SettingsDep
-from backend.schemas import UtcDatetime
-from backend.store import get_run
-from db.models import Artifact, Run
+from backend.schemas import error_responses
+from backend.values import UtcDatetime
+from db import queries
 
 router = APIRouter(prefix="/api/runs", tags=["run data"])
 
@@ -37,24 +36,16 @@ class ArtifactOut(BaseModel):
     url: str
 
 
-@router.get("/{run_id}/log", response_model=RunLog)
+@router.get("/{run_id}/log", response_model=RunLog, responses=error_responses(404))
 def run_log(run_id: RunId, session: SessionDep) -> RunLog:
     """The last lines the run logged (the worker keeps the tail, about 20,000 characters)."""
-    log = session.execute(select(Run.log).where(Run.id == run_id)).scalar_one_or_none()
-    if log is None:
-        get_run(session, run_id)  # 404 for an unknown run
-    return RunLog(run_id=run_id, log=log or "")
+    return RunLog(run_id=run_id, log=queries.run_log(session, run_id))
 
 
-@router.get("/{run_id}/artifacts", response_model=list[ArtifactOut])
+@router.get("/{run_id}/artifacts", response_model=list[ArtifactOut], responses=error_responses(404))
 def run_artifacts(run_id: RunId, session: SessionDep) -> list[ArtifactOut]:
     """Files of the run's current attempt, oldest first."""
-    run = get_run(session, run_id)
-    artifacts = session.scalars(
-        select(Artifact)
-        .where(Artifact.run_id == run.id, Artifact.attempt == run.attempt)
-        .order_by(Artifact.id)
-    )
+    run = queries.get_run(session, run_id)
     return [
         ArtifactOut(
             id=artifact.id,
@@ -65,25 +56,23 @@ def run_artifacts(run_id: RunId, session: SessionDep) -> list[ArtifactOut]:
             created_at=artifact.created_at,
             url=f"/api/runs/{run.id}/artifacts/{artifact.id}",
         )
-        for artifact in artifacts
+        for artifact in queries.list_artifacts(session, run)
     ]
 
 
 @router.get(
     "/{run_id}/artifacts/{artifact_id}",
     response_class=FileResponse,
-    responses={200: {"content": {"application/octet-stream": {}}, "description": "The file."}},
+    responses={
+        200: {"content": {"application/octet-stream": {}}, "description": "The file."},
+        **error_responses(404),
+    },
 )
 def download_artifact(
     run_id: RunId, artifact_id: ArtifactId, session: SessionDep, settings: SettingsDep
 ) -> FileResponse:
-    artifact = session.get(Artifact, artifact_id)
-    if artifact is None or artifact.run_id != run_id:
-        raise HTTPException(404, f"run {run_id} has no artifact {artifact_id}")
-    data_dir = settings.data_dir.resolve()
-    path = (data_dir / artifact.path).resolve()
-    if data_dir not in path.parents or not path.is_file():  # never serve outside the data dir
-        raise HTTPException(404, f"the file of artifact {artifact_id} is missing")
+    artifact = queries.artifact_file(session, run_id, artifact_id, settings.data_dir)
+    path = (settings.data_dir.resolve() / artifact.path).resolve()
     suffix = _UNSAFE_SUFFIX_CHARS.sub("", Path(artifact.path).suffix)[:MAX_SUFFIX_CHARS] or ".bin"
     name = safe_filename(f"run-{run_id}-{artifact.kind}-{Path(artifact.path).stem}", suffix)
     return FileResponse(path, media_type="application/octet-stream", filename=name)

@@ -4,16 +4,18 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, HTTPException, Query, Response
+from fastapi import APIRouter, Query, Response
 from sqlalchemy import Engine
 
 from backend.dependencies import TOKEN_REQUIRED, EngineDep, RunId, SessionDep, SettingsDep
+from backend.responses import run_out
 from backend.run_listing import RunListQuery
-from backend.schemas import CloneRequest, Page, RunOut, RunSubmission
-from backend.store import get_run, list_runs, run_out
-from backend.submission import cloned_config, default_run_name, stored_value_error
-from db import queue
+from backend.run_models import RunSubmission, submission_config
+from backend.schemas import CloneBody, CloneRequest, Page, RunOut, error_responses
+from backend.submission import cloned_config, default_run_name, queue_refusal
+from db import queries, queue
 from db.engine import read_session
+from db.errors import InvalidTransition
 from db.models import FINISHED_STATUSES, RunStatus
 
 router = APIRouter(prefix="/api/runs", tags=["runs"])
@@ -21,27 +23,31 @@ router = APIRouter(prefix="/api/runs", tags=["runs"])
 
 def _read_run(engine: Engine, run_id: int) -> RunOut:
     with read_session(engine) as session:
-        return run_out(get_run(session, run_id))
+        return run_out(queries.get_run(session, run_id))
 
 
 @router.post("", status_code=201, dependencies=TOKEN_REQUIRED, response_model=RunOut)
 def submit_run(submission: RunSubmission, engine: EngineDep) -> RunOut:
-    config = submission.run_config()
+    """Queue a run. The body is a RunConfig of one algorithm (``oneOf`` by ``algorithm``) with
+    an optional name and tags."""
+    config = submission_config(submission)
     try:
         run_id = queue.enqueue(
             engine,
             config.model_dump(mode="json"),
-            name=submission.name or default_run_name(config),
-            tags=submission.tags,
+            name=getattr(submission, "name", None) or default_run_name(config),
+            tags=getattr(submission, "tags", []),
         )
     except ValueError as error:
-        raise stored_value_error(error) from None
+        raise queue_refusal(error) from None
     return _read_run(engine, run_id)
 
 
 @router.get("", response_model=Page[RunOut])
 def runs_page(session: SessionDep, listing: Annotated[RunListQuery, Query()]) -> Page[RunOut]:
-    runs, total = list_runs(session, listing.filters(), listing.sort, listing.limit, listing.offset)
+    runs, total = queries.list_runs(
+        session, listing.filters(), sort=listing.sort, limit=listing.limit, offset=listing.offset
+    )
     return Page[RunOut](
         items=[run_out(run) for run in runs],
         total=total,
@@ -50,47 +56,56 @@ def runs_page(session: SessionDep, listing: Annotated[RunListQuery, Query()]) ->
     )
 
 
-@router.get("/{run_id}", response_model=RunOut)
+@router.get("/{run_id}", response_model=RunOut, responses=error_responses(404))
 def read_run(run_id: RunId, session: SessionDep) -> RunOut:
-    return run_out(get_run(session, run_id))
+    return run_out(queries.get_run(session, run_id))
 
 
-@router.post("/{run_id}/cancel", dependencies=TOKEN_REQUIRED, response_model=RunOut)
+@router.post(
+    "/{run_id}/cancel",
+    dependencies=TOKEN_REQUIRED,
+    response_model=RunOut,
+    responses=error_responses(404, 409),
+)
 def cancel_run(run_id: RunId, engine: EngineDep) -> RunOut:
+    """Cancel a queued run at once, or ask a running one to stop (``cancel_requested``)."""
     before = _read_run(engine, run_id)
-    if before.status in FINISHED_STATUSES:
-        raise HTTPException(409, f"run {run_id} is already {before.status}")
-    try:
-        after = queue.cancel(engine, run_id)
-    except queue.RunNotFound:
-        raise HTTPException(404, f"run {run_id} not found") from None
+    if RunStatus(before.status) in FINISHED_STATUSES:
+        raise InvalidTransition(run_id, before.status, "cancel (it already finished)")
+    after = queue.cancel(engine, run_id)
     if after in (RunStatus.SUCCEEDED, RunStatus.FAILED):
-        raise HTTPException(
-            409, f"run {run_id} finished ({after.value}) before it could be cancelled"
-        )
+        raise InvalidTransition(run_id, after.value, "cancel (it finished first)")
     return _read_run(engine, run_id)
 
 
-@router.post("/{run_id}/retry", dependencies=TOKEN_REQUIRED, response_model=RunOut)
+@router.post(
+    "/{run_id}/retry",
+    dependencies=TOKEN_REQUIRED,
+    response_model=RunOut,
+    responses=error_responses(404, 409),
+)
 def retry_run(run_id: RunId, engine: EngineDep) -> RunOut:
-    try:
-        queue.retry(engine, run_id)
-    except queue.RunNotFound:
-        raise HTTPException(404, f"run {run_id} not found") from None
-    except queue.InvalidTransition as error:
-        raise HTTPException(409, str(error)) from None
+    """Queue a failed or cancelled run again."""
+    queue.retry(engine, run_id)
     return _read_run(engine, run_id)
 
 
-@router.post("/{run_id}/clone", status_code=201, dependencies=TOKEN_REQUIRED, response_model=RunOut)
-def clone_run(run_id: RunId, engine: EngineDep, request: CloneRequest | None = None) -> RunOut:
+@router.post(
+    "/{run_id}/clone",
+    status_code=201,
+    dependencies=TOKEN_REQUIRED,
+    response_model=RunOut,
+    responses=error_responses(404, 409),
+)
+def clone_run(run_id: RunId, engine: EngineDep, request: CloneBody | None = None) -> RunOut:
+    """Queue a copy of a run's config with ``overrides`` applied."""
     request = request or CloneRequest()
     source = _read_run(engine, run_id)
     config = cloned_config(source.config, request.overrides)
     # A clone of a re-evaluation scores the same checkpoints: it points at the same trained run.
     trained = config.reevaluation.source_run_id if config.reevaluation is not None else None
     try:
-        run_id = queue.enqueue(
+        new_id = queue.enqueue(
             engine,
             config.model_dump(mode="json"),
             name=request.name or default_run_name(config),
@@ -98,20 +113,18 @@ def clone_run(run_id: RunId, engine: EngineDep, request: CloneRequest | None = N
             source_run_id=trained,
         )
     except queue.RunNotFound:
-        raise HTTPException(
-            409, f"run {run_id} re-evaluated run {trained}, which no longer exists"
+        raise InvalidTransition(
+            run_id, "a re-evaluation", f"clone (its trained run {trained} no longer exists)"
         ) from None
     except ValueError as error:
-        raise stored_value_error(error) from None
-    return _read_run(engine, run_id)
+        raise queue_refusal(error) from None
+    return _read_run(engine, new_id)
 
 
-@router.delete("/{run_id}", status_code=204, dependencies=TOKEN_REQUIRED)
+@router.delete(
+    "/{run_id}", status_code=204, dependencies=TOKEN_REQUIRED, responses=error_responses(404, 409)
+)
 def delete_run(run_id: RunId, engine: EngineDep, settings: SettingsDep) -> Response:
-    try:
-        queue.delete_run(engine, run_id, data_dir=settings.data_dir)
-    except queue.RunNotFound:
-        raise HTTPException(404, f"run {run_id} not found") from None
-    except queue.InvalidTransition as error:
-        raise HTTPException(409, str(error)) from None
+    """Delete a run that is not running (with its metrics, traces and artifact files)."""
+    queue.delete_run(engine, run_id, data_dir=settings.data_dir)
     return Response(status_code=204)

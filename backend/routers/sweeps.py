@@ -7,25 +7,33 @@ from typing import Annotated
 from fastapi import APIRouter, Query
 
 from backend.dependencies import TOKEN_REQUIRED, EngineDep, SessionDep, SettingsDep, SweepId
+from backend.responses import run_out, sweep_out
 from backend.run_listing import DEFAULT_PAGE_SIZE, MAX_PAGE_SIZE
-from backend.schemas import MAX_ID, NAME_MAX_CHARS, Page, SweepCreate, SweepCreated, SweepOut
-from backend.store import get_run, get_sweep, list_sweeps, run_out, sweep_out
-from backend.submission import default_run_name, stored_value_error, sweep_configs
-from db import queue
+from backend.schemas import Page, SweepBody, SweepCreated, SweepOut, error_responses
+from backend.submission import default_run_name, queue_refusal, sweep_configs
+from backend.values import MAX_ID, NAME_MAX_CHARS
+from db import queries, queue
 from db.engine import read_session
 
 router = APIRouter(prefix="/api/sweeps", tags=["sweeps"])
 
 
-@router.post("", status_code=201, dependencies=TOKEN_REQUIRED, response_model=SweepCreated)
-def create_sweep(request: SweepCreate, engine: EngineDep, settings: SettingsDep) -> SweepCreated:
+@router.post(
+    "",
+    status_code=201,
+    dependencies=TOKEN_REQUIRED,
+    response_model=SweepCreated,
+    responses=error_responses(403),
+)
+def create_sweep(request: SweepBody, engine: EngineDep, settings: SettingsDep) -> SweepCreated:
+    """Queue every (algorithm, rho_c, seed) of the grid; 403 above EMPC_MAX_SWEEP_RUNS runs."""
     configs = sweep_configs(request, settings.max_sweep_runs)
     grid = {
         "algorithms": request.algorithms,
         "rho_c": request.rho_c,
         "seeds": request.seeds,
-        "base": request.base,
-        "hyperparameters": request.hyperparameters,
+        "base": request.base.model_dump(mode="json", exclude_unset=True),
+        "hyperparameters": request.hyperparameters.model_dump(mode="json", exclude_unset=True),
     }
     try:
         sweep_id, run_ids = queue.enqueue_sweep(
@@ -39,11 +47,11 @@ def create_sweep(request: SweepCreate, engine: EngineDep, settings: SettingsDep)
             tags=request.tags,
         )
     except ValueError as error:
-        raise stored_value_error(error) from None
+        raise queue_refusal(error) from None
     with read_session(engine) as session:
         return SweepCreated(
-            sweep=sweep_out(session, get_sweep(session, sweep_id)),
-            runs=[run_out(get_run(session, run_id)) for run_id in run_ids],
+            sweep=sweep_out(session, queries.get_sweep(session, sweep_id)),
+            runs=[run_out(run) for run in queries.get_runs(session, run_ids)],
         )
 
 
@@ -53,10 +61,15 @@ def sweeps_page(
     limit: Annotated[int, Query(ge=1, le=MAX_PAGE_SIZE)] = DEFAULT_PAGE_SIZE,
     offset: Annotated[int, Query(ge=0, le=MAX_ID)] = 0,
 ) -> Page[SweepOut]:
-    items, total = list_sweeps(session, limit, offset)
-    return Page[SweepOut](items=items, total=total, limit=limit, offset=offset)
+    sweeps, total = queries.list_sweeps(session, limit=limit, offset=offset)
+    return Page[SweepOut](
+        items=[sweep_out(session, sweep) for sweep in sweeps],
+        total=total,
+        limit=limit,
+        offset=offset,
+    )
 
 
-@router.get("/{sweep_id}", response_model=SweepOut)
+@router.get("/{sweep_id}", response_model=SweepOut, responses=error_responses(404))
 def read_sweep(sweep_id: SweepId, session: SessionDep) -> SweepOut:
-    return sweep_out(session, get_sweep(session, sweep_id))
+    return sweep_out(session, queries.get_sweep(session, sweep_id))

@@ -59,28 +59,21 @@ export function isServerReachable() {
   return lastReachable;
 }
 
-/** Turn FastAPI/pydantic error bodies into {field path: message}. */
+/**
+ * Turn the server's field errors (422, and 409 for values a stored run cannot take) into
+ * {field path: message}. Each error carries pydantic's location (`loc`, after its source: body,
+ * query, path) and the same path dotted (`field`); messages are used as sent.
+ */
 export function parseFieldErrors(body) {
+  const sources = new Set(["body", "query", "path", "header"]);
   const fields = {};
-  const detail = body && body.detail;
+  const detail = body?.detail;
   if (!Array.isArray(detail)) return fields;
   for (const item of detail) {
     if (!item || typeof item !== "object") continue;
-    let message = String(item.msg || "invalid value").replace(/^Value error, /, "");
-    // The server names the dotted field path ("scenario.dt_s"); fall back to pydantic's loc.
-    let loc = typeof item.field === "string" && item.field
-      ? item.field.split(".")
-      : Array.isArray(item.loc) ? item.loc.filter((p) => p !== "body" && p !== "query") : [];
-    // Model-level validators report "hyperparameters.x: message" at the model's own location.
-    const nested = /^((?:hyperparameters|scenario|mpc|base|evaluation)(?:\.[\w]+)+):\s*(.*)$/s.exec(message);
-    if (nested) {
-      const inner = nested[1].split(".");
-      if (loc.length && loc[loc.length - 1] === inner[0]) loc = loc.slice(0, -1);
-      loc = loc.concat(inner);
-      message = nested[2];
-    }
-    const key = loc.join(".") || "_";
-    if (!(key in fields)) fields[key] = message;
+    const loc = Array.isArray(item.loc) ? item.loc.slice(sources.has(item.loc[0]) ? 1 : 0) : [];
+    const key = (typeof item.field === "string" && item.field) || loc.join(".") || "_";
+    if (!(key in fields)) fields[key] = String(item.msg || "invalid value");
   }
   return fields;
 }
@@ -89,8 +82,10 @@ function describeError(status, body) {
   if (body && typeof body.detail === "string") return body.detail;
   if (body && Array.isArray(body.detail) && body.detail.length) {
     const first = body.detail[0];
-    const where = first.field || (Array.isArray(first.loc) ? first.loc.filter((p) => p !== "body").join(".") : "");
-    return `${where ? where + ": " : ""}${String(first.msg || "invalid").replace(/^Value error, /, "")}`;
+    const where =
+      first.field
+      || (Array.isArray(first.loc) ? first.loc.filter((p) => p !== "body").join(".") : "");
+    return `${where ? `${where}: ` : ""}${String(first.msg || "invalid")}`;
   }
   if (body && typeof body.error === "string") return body.error;
   if (status === 401 || status === 403) return "Not authorised: set the API token in Settings.";
@@ -133,7 +128,12 @@ export async function request(path, { method = "GET", body, signal } = {}) {
     }
   }
   if (!response.ok) {
-    throw new ApiError(response.status, describeError(response.status, parsed), parseFieldErrors(parsed), parsed);
+    throw new ApiError(
+      response.status,
+      describeError(response.status, parsed),
+      parseFieldErrors(parsed),
+      parsed,
+    );
   }
   return parsed;
 }

@@ -19,20 +19,29 @@ function resolve(route) {
   const [first, second] = route.segments;
   if (!first || first === "runs") {
     if (second === undefined) return { view: runsView, nav: "runs", args: {} };
-    if (/^\d+$/.test(second)) return { view: runDetailView, nav: "runs", args: { id: Number(second) } };
+    if (/^\d+$/.test(second))
+      return { view: runDetailView, nav: "runs", args: { id: Number(second) } };
   }
   if (first === "new" && second === undefined) return { view: newRunView, nav: "new", args: {} };
-  if (first === "compare" && second === undefined) return { view: compareView, nav: "compare", args: {} };
+  if (first === "compare" && second === undefined)
+    return { view: compareView, nav: "compare", args: {} };
   return null;
 }
 
 function renderNotFound(path) {
   replaceChildren(
     viewRoot,
-    h("div", { class: "card" }, h("div", { class: "empty" },
-      h("h2", {}, "Page not found"),
-      h("p", {}, `Nothing lives at #${path}.`),
-      h("a", { class: "btn btn-primary", href: "#/runs" }, "Go to runs"))),
+    h(
+      "div",
+      { class: "card" },
+      h(
+        "div",
+        { class: "empty" },
+        h("h2", {}, "Page not found"),
+        h("p", {}, `Nothing lives at #${path}.`),
+        h("a", { class: "btn btn-primary", href: "#/runs" }, "Go to runs"),
+      ),
+    ),
   );
 }
 
@@ -75,7 +84,8 @@ function scheduleRetry() {
   bannerText.textContent = `Cannot reach the server. Retrying in ${remaining} s…`;
   countdownTimer = setInterval(() => {
     remaining -= 1;
-    if (remaining > 0) bannerText.textContent = `Cannot reach the server. Retrying in ${remaining} s…`;
+    if (remaining > 0)
+      bannerText.textContent = `Cannot reach the server. Retrying in ${remaining} s…`;
   }, 1000);
   retryTimer = setTimeout(retryNow, retryDelayS * 1000);
   retryDelayS = Math.min(RETRY_MAX_S, retryDelayS * 2);
@@ -126,7 +136,7 @@ async function readServerInfo() {
   try {
     const response = await fetch("/healthz", { cache: "no-store" });
     const info = await response.json();
-    authRequired = Boolean(info && info.auth_required);
+    authRequired = Boolean(info?.auth_required);
   } catch {
     authRequired = false; // unknown: the banner deals with an unreachable server
   }

@@ -12,7 +12,8 @@ export function h(tag, attrs = {}, ...children) {
     if (key === "class") element.className = value;
     else if (key === "dataset") Object.assign(element.dataset, value);
     else if (key === "style" && typeof value === "object") Object.assign(element.style, value);
-    else if (key.startsWith("on") && typeof value === "function") element.addEventListener(key.slice(2), value);
+    else if (key.startsWith("on") && typeof value === "function")
+      element.addEventListener(key.slice(2), value);
     else if (key === "value") element.value = value;
     else if (key === "checked") element.checked = Boolean(value);
     else if (value === true) element.setAttribute(key, "");
@@ -47,7 +48,11 @@ const TOAST_DURATION_MS = 4500;
 export function toast(message, { error = false } = {}) {
   const container = document.getElementById("toasts");
   if (!container) return;
-  const item = h("div", { class: error ? "toast toast-error" : "toast", role: error ? "alert" : "status" }, message);
+  const item = h(
+    "div",
+    { class: error ? "toast toast-error" : "toast", role: error ? "alert" : "status" },
+    message,
+  );
   container.appendChild(item);
   setTimeout(() => item.remove(), TOAST_DURATION_MS);
 }

@@ -5,7 +5,11 @@ import { h } from "./dom.js";
 import { parseNumberList } from "./stats.js";
 
 const UNIT_SUFFIXES = [
-  ["_s", "s"], ["_m2", "m²"], ["_m", "m"], ["_nm", "N·m"], ["_rad", "rad"],
+  ["_s", "s"],
+  ["_m2", "m²"],
+  ["_m", "m"],
+  ["_nm", "N·m"],
+  ["_rad", "rad"],
 ];
 
 function sentenceCase(text) {
@@ -26,9 +30,11 @@ export function humanLabel(name) {
 function boundsText(field) {
   const parts = [];
   if (field.minimum !== null && field.minimum !== undefined) parts.push(`≥ ${field.minimum}`);
-  if (field.exclusive_minimum !== null && field.exclusive_minimum !== undefined) parts.push(`> ${field.exclusive_minimum}`);
+  if (field.exclusive_minimum !== null && field.exclusive_minimum !== undefined)
+    parts.push(`> ${field.exclusive_minimum}`);
   if (field.maximum !== null && field.maximum !== undefined) parts.push(`≤ ${field.maximum}`);
-  if (field.exclusive_maximum !== null && field.exclusive_maximum !== undefined) parts.push(`< ${field.exclusive_maximum}`);
+  if (field.exclusive_maximum !== null && field.exclusive_maximum !== undefined)
+    parts.push(`< ${field.exclusive_maximum}`);
   return parts.join(", ");
 }
 
@@ -50,35 +56,70 @@ export function buildField(field, path, { label, value } = {}) {
   let input;
   if (field.type === "boolean") {
     input = h("input", { type: "checkbox", id, name: path, checked: Boolean(initial) });
-  } else if (field.enum && field.enum.length) {
-    input = h("select", { id, name: path }, field.enum.map((option) => h("option", { value: option, selected: option === initial }, option)));
+  } else if (field.enum?.length) {
+    input = h(
+      "select",
+      { id, name: path },
+      field.enum.map((option) =>
+        h("option", { value: option, selected: option === initial }, option),
+      ),
+    );
   } else if (field.type === "integer" || field.type === "number") {
     input = h("input", {
-      type: "number", id, name: path, value: formatDefault(initial),
+      type: "number",
+      id,
+      name: path,
+      value: formatDefault(initial),
       step: field.type === "integer" ? "1" : "any",
       placeholder: field.nullable ? "off" : "",
     });
   } else {
-    input = h("input", { type: "text", id, name: path, value: formatDefault(initial), spellcheck: "false",
-      placeholder: field.type === "array" ? "comma separated" : "" });
+    input = h("input", {
+      type: "text",
+      id,
+      name: path,
+      value: formatDefault(initial),
+      spellcheck: "false",
+      placeholder: field.type === "array" ? "comma separated" : "",
+    });
   }
   const helpParts = [field.description, boundsText(field)].filter(Boolean);
-  const error = h("span", { class: "field-error", id: `${id}-error`, hidden: true, "aria-live": "polite" });
+  const error = h("span", {
+    class: "field-error",
+    id: `${id}-error`,
+    hidden: true,
+    "aria-live": "polite",
+  });
   input.setAttribute("aria-describedby", `${id}-error`);
-  const labelNode = h("span", { class: "field-label" }, text, unit ? h("span", { class: "unit" }, ` (${unit})`) : null);
-  const element = field.type === "boolean"
-    ? h("div", { class: "field", "data-field": path },
-        h("label", { class: "field-check", for: id }, input, labelNode),
-        helpParts.length ? h("span", { class: "field-help" }, helpParts.join(" · ")) : null, error)
-    : h("div", { class: "field", "data-field": path },
-        h("label", { for: id }, labelNode), input,
-        helpParts.length ? h("span", { class: "field-help" }, helpParts.join(" · ")) : null, error);
+  const labelNode = h(
+    "span",
+    { class: "field-label" },
+    text,
+    unit ? h("span", { class: "unit" }, ` (${unit})`) : null,
+  );
+  const element =
+    field.type === "boolean"
+      ? h(
+          "div",
+          { class: "field", "data-field": path },
+          h("label", { class: "field-check", for: id }, input, labelNode),
+          helpParts.length ? h("span", { class: "field-help" }, helpParts.join(" · ")) : null,
+          error,
+        )
+      : h(
+          "div",
+          { class: "field", "data-field": path },
+          h("label", { for: id }, labelNode),
+          input,
+          helpParts.length ? h("span", { class: "field-help" }, helpParts.join(" · ")) : null,
+          error,
+        );
 
   function read() {
     if (field.type === "boolean") return { value: input.checked };
     const raw = input.value.trim();
     if (raw === "") return { value: field.nullable ? null : undefined };
-    if (field.enum && field.enum.length) return { value: raw };
+    if (field.enum?.length) return { value: raw };
     if (field.type === "integer" || field.type === "number") {
       const number = Number(raw);
       // Sent as typed so the API's own validation (and its message) applies to bad values.
@@ -131,5 +172,7 @@ export function setPath(target, path, value) {
 }
 
 export function getPath(source, path) {
-  return path.split(".").reduce((node, part) => (node === null || node === undefined ? undefined : node[part]), source);
+  return path
+    .split(".")
+    .reduce((node, part) => (node === null || node === undefined ? undefined : node[part]), source);
 }

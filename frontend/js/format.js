@@ -49,7 +49,8 @@ export function formatBytes(bytes) {
 export function parseTime(value) {
   if (!value) return null;
   // Naive ISO strings from the server are UTC.
-  const text = typeof value === "string" && !/[zZ]|[+-]\d\d:?\d\d$/.test(value) ? `${value}Z` : value;
+  const text =
+    typeof value === "string" && !/[zZ]|[+-]\d\d:?\d\d$/.test(value) ? `${value}Z` : value;
   const date = new Date(text);
   return Number.isNaN(date.getTime()) ? null : date;
 }
@@ -79,7 +80,14 @@ export function progressBar(fraction, large = false) {
   const clamped = isFiniteNumber(fraction) ? Math.min(1, Math.max(0, fraction)) : 0;
   return h(
     "span",
-    { class: large ? "progress progress-large" : "progress", role: "progressbar", "aria-valuemin": 0, "aria-valuemax": 100, "aria-valuenow": Math.round(clamped * 100), title: formatPercent(clamped) },
+    {
+      class: large ? "progress progress-large" : "progress",
+      role: "progressbar",
+      "aria-valuemin": 0,
+      "aria-valuemax": 100,
+      "aria-valuenow": Math.round(clamped * 100),
+      title: formatPercent(clamped),
+    },
     h("span", { style: { width: `${clamped * 100}%` } }),
   );
 }
@@ -107,7 +115,9 @@ export function runError(run) {
 }
 
 export function runLabel(run) {
-  return run.name ? `#${run.id} ${run.name}` : `#${run.id} ${runAlgorithm(run)} ρ=${formatNumber(runRhoC(run))} s${runSeed(run) ?? ""}`;
+  return run.name
+    ? `#${run.id} ${run.name}`
+    : `#${run.id} ${runAlgorithm(run)} ρ=${formatNumber(runRhoC(run))} s${runSeed(run) ?? ""}`;
 }
 
 export function runSweepId(run) {

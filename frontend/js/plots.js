@@ -2,7 +2,18 @@
 import { h, replaceChildren } from "./dom.js";
 
 // A restrained categorical palette (colour-blind friendly order, muted).
-export const PALETTE = ["#2f5d8a", "#d1782c", "#3b8f5a", "#b03a48", "#7a5ba6", "#8c6d3f", "#c2619b", "#5f7280", "#a9a13a", "#3aa0a9"];
+export const PALETTE = [
+  "#2f5d8a",
+  "#d1782c",
+  "#3b8f5a",
+  "#b03a48",
+  "#7a5ba6",
+  "#8c6d3f",
+  "#c2619b",
+  "#5f7280",
+  "#a9a13a",
+  "#3aa0a9",
+];
 
 export function colorAt(index) {
   return PALETTE[index % PALETTE.length];
@@ -27,7 +38,11 @@ const AXIS = {
 export function baseLayout(overrides = {}) {
   const { xaxis, yaxis, ...rest } = overrides;
   return {
-    font: { family: '-apple-system, "Segoe UI", Roboto, Arial, sans-serif', size: 12, color: "#1d2430" },
+    font: {
+      family: '-apple-system, "Segoe UI", Roboto, Arial, sans-serif',
+      size: 12,
+      color: "#1d2430",
+    },
     paper_bgcolor: "#ffffff",
     plot_bgcolor: "#ffffff",
     margin: { l: 56, r: 16, t: 12, b: 44 },
@@ -44,7 +59,11 @@ export function axisTitle(text) {
   return { text, font: { size: 12, color: "#5b6575" } };
 }
 
-const CONFIG = { displaylogo: false, responsive: true, modeBarButtonsToRemove: ["select2d", "lasso2d", "autoScale2d"] };
+const CONFIG = {
+  displaylogo: false,
+  responsive: true,
+  modeBarButtonsToRemove: ["select2d", "lasso2d", "autoScale2d"],
+};
 
 export function plotlyAvailable() {
   return typeof window.Plotly !== "undefined";
@@ -54,10 +73,13 @@ export function plotlyAvailable() {
 export function drawPlot(element, traces, layout, { emptyText = "No data yet" } = {}) {
   if (!element) return;
   if (!plotlyAvailable()) {
-    replaceChildren(element, h("div", { class: "plot-empty" }, "Charts unavailable: /vendor/plotly.min.js did not load."));
+    replaceChildren(
+      element,
+      h("div", { class: "plot-empty" }, "Charts unavailable: /vendor/plotly.min.js did not load."),
+    );
     return;
   }
-  const hasPoints = traces.some((t) => (t.y && t.y.length) || (t.x && t.x.length));
+  const hasPoints = traces.some((t) => t.y?.length || t.x?.length);
   if (!hasPoints) {
     if (element.data) window.Plotly.purge(element);
     replaceChildren(element, h("div", { class: "plot-empty" }, emptyText));
@@ -79,5 +101,6 @@ export function purgePlots(root) {
 /** Plotly must re-measure after the container changed size (e.g. a <details> opened). */
 export function resizePlots(root) {
   if (!plotlyAvailable() || !root) return;
-  for (const element of root.querySelectorAll(".js-plotly-plot")) window.Plotly.Plots.resize(element);
+  for (const element of root.querySelectorAll(".js-plotly-plot"))
+    window.Plotly.Plots.resize(element);
 }

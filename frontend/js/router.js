@@ -23,7 +23,13 @@ export function replaceQuery(params) {
   const { path } = currentRoute();
   const search = new URLSearchParams();
   for (const [key, value] of Object.entries(params)) {
-    if (value === undefined || value === null || value === "" || (Array.isArray(value) && !value.length)) continue;
+    if (
+      value === undefined
+      || value === null
+      || value === ""
+      || (Array.isArray(value) && !value.length)
+    )
+      continue;
     search.set(key, Array.isArray(value) ? value.join(",") : String(value));
   }
   const text = search.toString().replace(/%2C/g, ",");

@@ -30,10 +30,13 @@ export function meanStd(seriesList, minCount = 1) {
   const mean = [];
   const std = [];
   for (let i = 0; i < length; i += 1) {
-    const values = seriesList.map((s) => s[i]).filter((v) => v !== null && v !== undefined && Number.isFinite(v));
+    const values = seriesList
+      .map((s) => s[i])
+      .filter((v) => v !== null && v !== undefined && Number.isFinite(v));
     if (values.length < minCount || values.length === 0) continue;
     const m = values.reduce((a, b) => a + b, 0) / values.length;
-    const variance = values.length > 1 ? values.reduce((a, b) => a + (b - m) ** 2, 0) / (values.length - 1) : 0;
+    const variance =
+      values.length > 1 ? values.reduce((a, b) => a + (b - m) ** 2, 0) / (values.length - 1) : 0;
     index.push(i);
     mean.push(m);
     std.push(Math.sqrt(variance));
@@ -69,13 +72,15 @@ export function csvCell(value) {
 }
 
 export function toCsv(header, rows) {
-  return [header, ...rows].map((row) => row.map(csvCell).join(",")).join("\r\n") + "\r\n";
+  return `${[header, ...rows].map((row) => row.map(csvCell).join(",")).join("\r\n")}\r\n`;
 }
 
 /** "0, 0.001, 0.01" -> [0, 0.001, 0.01]; "0-4" (integers) -> [0..4]. Throws on bad tokens. */
 export function parseNumberList(text, { integers = false } = {}) {
   const values = [];
-  for (const token of String(text).split(/[\s,;]+/).filter(Boolean)) {
+  for (const token of String(text)
+    .split(/[\s,;]+/)
+    .filter(Boolean)) {
     const range = integers ? /^(\d+)\s*(?:-|\.\.)\s*(\d+)$/.exec(token) : null;
     if (range) {
       const start = Number(range[1]);

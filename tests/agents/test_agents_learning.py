@@ -112,7 +112,7 @@ def test_best_checkpoint_is_the_lowest_validation_cost_seen(algorithm: str, tmp_
         SET_VALIDATION,
         EventTriggeredMPCEnv(config),
     )
-    seen = [e.validation_cost for e in sink.evaluations[:-1]]
+    seen = [e.validation_cost for e in sink.evaluations[:-1] if e.validation_cost is not None]
     seen.append(float(np.mean([e.cost for e in final_validation])))
     best_validation = evaluate_set(
         load_trained_policy(config, Path(result.artifacts["best"])),

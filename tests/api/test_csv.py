@@ -10,8 +10,9 @@ from fastapi.testclient import TestClient
 from pandas.api.types import is_integer_dtype, is_numeric_dtype
 from sqlalchemy import Engine
 
+from backend.responses import SUMMARY_KEYS  # the stored summary columns
 from tests.api.conftest import store_finished_run
-from worker.sink import SUMMARY_KEYS, TRACE_FIELDS
+from worker.sink import TRACE_FIELDS
 
 INJECTIONS = ["=1+2", "+SUM(A1)", "-2+3", "@cmd", "\tx", "\rx", '=HYPERLINK("http://x")']
 

@@ -36,6 +36,7 @@ SUMMARY = {
     "mpc_time_s": 0.3, "wall_time_s": 4.0, "cost_std": 0.01, "A_f_std": 0.0, "E_mpc_std": 0.0,
     "outcome_ok": 2.0, "outcome_off_path": 1.0, "outcome_left_band": 0.0,
     "validation_cost": 0.25, "best_cost": 0.3, "best_A_f": 0.4, "best_E_mpc": 0.07,
+    "guard_solves": 0.0,
 }  # fmt: skip
 EPISODE_COLUMNS = [
     "run_id", "attempt", "model", "set", "index", "return", "cost", "A_f", "E_mpc",
@@ -242,9 +243,9 @@ def test_reevaluation_is_queued_with_the_checkpoints(
     run = response.json()
     assert run["status"] == "queued" and run["source_run_id"] == source
     assert run["tags"] == ["re-evaluation"]
-    assert run["name"] == (
+    assert run["name"] == (  # the settings in the order of EvaluationConfig's fields
         f'evaluation of run {source}: evaluation.action_selection="greedy", '
-        "evaluation.test_starts=50, evaluation.validation_starts=10"
+        "evaluation.validation_starts=10, evaluation.test_starts=50"
     )
     config = run["config"]
     assert config["reevaluation"] == {
@@ -265,25 +266,32 @@ def test_reevaluation_is_queued_with_the_checkpoints(
 
 
 @pytest.mark.parametrize(
-    ("overrides", "field"),
+    ("overrides", "status", "field"),
     [
-        ({"scenario.path_period_m": 60}, "overrides.scenario.path_period_m"),
-        ({"rho_c": 0.1}, "overrides.rho_c"),
-        ({"hyperparameters.gamma": 0.5}, "overrides.hyperparameters.gamma"),
-        ({"evaluation.test_starts": -1}, "overrides.evaluation.test_starts"),
-        ({"evaluation.test_starts": "many"}, "overrides.evaluation.test_starts"),
-        ({"evaluation.action_selection": "sample"}, "overrides.evaluation.action_selection"),
-        ({"evaluation.colour": 1}, "overrides.evaluation.colour"),
-        ({"evaluation.test_starts.x": 1}, "overrides.evaluation.test_starts"),
-        ({"eval_episodes": 0}, "overrides.eval_episodes"),
+        ({"scenario.path_period_m": 60}, 422, "overrides.scenario.path_period_m"),
+        ({"rho_c": 0.1}, 422, "overrides.rho_c"),
+        ({"hyperparameters.gamma": 0.5}, 422, "overrides.hyperparameters.gamma"),
+        ({"evaluation.test_starts": -1}, 422, "overrides.evaluation.test_starts"),
+        ({"evaluation.test_starts": "many"}, 422, "overrides.evaluation.test_starts"),
+        ({"evaluation": {"test_starts": -1}}, 422, "overrides.evaluation.test_starts"),
+        ({"evaluation.colour": 1}, 422, "overrides.evaluation.colour"),
+        ({"evaluation.test_starts.x": 1}, 422, "overrides.evaluation.test_starts.x"),
+        ({"eval_episodes": 0}, 422, "overrides.eval_episodes"),
+        # valid settings that this run's policy cannot take: the stored state refuses them
+        ({"evaluation.action_selection": "sample"}, 409, "overrides.evaluation.action_selection"),
+        (
+            {"evaluation": {"action_selection": "sample"}},
+            409,
+            "overrides.evaluation.action_selection",
+        ),
     ],
 )
 def test_a_refused_override_names_its_field(
-    client: TestClient, engine: Engine, data_dir: Path, overrides: dict, field: str
+    client: TestClient, engine: Engine, data_dir: Path, overrides: dict, status: int, field: str
 ) -> None:
     source = trained_run(engine, data_dir)  # ddqn: greedy only
     response = client.post(f"/api/runs/{source}/evaluations", json={"overrides": overrides})
-    assert response.status_code == 422, response.text
+    assert response.status_code == status, response.text
     assert fields_of(response) == [field]
     error = response.json()["detail"][0]
     assert error["loc"][:2] == ["body", "overrides"] and error["msg"]
@@ -390,8 +398,9 @@ def test_clones_of_reevaluations_keep_to_evaluation_settings(
     )
     assert clone.status_code == 201, clone.text
     assert clone.json()["config"]["reevaluation"]["source_run_id"] == source
+    # rho_c is a valid override, but not for a re-evaluation: its stored state refuses it
     refused = client.post(f"/api/runs/{reevaluation}/clone", json={"overrides": {"rho_c": 0.5}})
-    assert refused.status_code == 422 and fields_of(refused) == ["overrides.rho_c"]
+    assert refused.status_code == 409 and fields_of(refused) == ["overrides.rho_c"]
     forged = client.post(
         f"/api/runs/{source}/clone",
         json={"overrides": {"reevaluation": {"source_run_id": source,

@@ -1,64 +1,128 @@
-"""Property test of the OpenAPI document: generated requests (valid and not) never get a 5xx.
+"""The OpenAPI document is the exact contract: schemathesis, with every check, finds nothing.
 
-Bounded: ``EXAMPLES_PER_OPERATION`` valid and as many invalid examples for each of the ~16
-operations. The event stream is left out: for a run that never finishes it would (correctly)
-stream forever.
+What ``schemathesis run --checks all`` runs, against the app in process: the examples, coverage
+(boundaries, missing and undeclared parts, undeclared methods), fuzzing (valid and invalid
+requests) and stateful (chained through the responses) phases, and every check on every
+response: no 5xx; only documented status codes, content types, headers and bodies; valid
+requests accepted (2xx, or 404/409 for rows that do not exist or do not allow it); invalid ones
+refused; 405 with ``Allow`` for undeclared methods; auth enforced exactly as declared; a deleted
+run is gone. Twice: without a token (the security scheme is optional), and with one (required,
+mutating operations only, examples and fuzzing: every request is probed without and with a
+wrong token). The event stream is left out: for a run that never
+finishes it would (correctly) stream forever.
 """
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 import schemathesis
-from hypothesis import HealthCheck, given, settings
-from hypothesis.errors import Unsatisfiable
-from schemathesis.core.result import Ok
+from schemathesis.config import SchemathesisConfig
+from schemathesis.engine import Status, events
 from sqlalchemy import Engine
 
 from backend.app import create_app
 from tests.api.conftest import make_settings, store_finished_run
+from tests.api.test_evaluations import trained_run
 
-EXAMPLES_PER_OPERATION = 10
+TOKEN = "property-token"
 SKIPPED_PATHS = ("/api/runs/{run_id}/events",)
+TIME_BUDGET_S = 150
 
 
-@pytest.mark.timeout(170)
-@pytest.mark.parametrize("mode", list(schemathesis.GenerationMode), ids=lambda m: m.value)
-def test_no_server_errors(
-    data_dir: Path, engine: Engine, mode: schemathesis.GenerationMode
-) -> None:
-    # Stored runs with ids 1-3 give generated ids a chance to hit real rows.
+def _run(
+    app: Any, *, examples: int, headers: dict[str, str] | None = None, every_phase: bool = True
+) -> Any:
+    phases = {} if every_phase else {name: {"enabled": False} for name in ("coverage", "stateful")}
+    config = SchemathesisConfig.from_dict(
+        {
+            "seed": 1,
+            "cache": {"enabled": False},  # every run from scratch, and no .schemathesis/ dir
+            "generation": {"max-examples": examples, "deterministic": True},
+            "phases": phases,
+            **({"headers": headers} if headers else {}),
+        }
+    )
+    return schemathesis.openapi.from_asgi("/openapi.json", app, config=config)
+
+
+def _findings(schema: Any) -> tuple[list[str], int]:
+    """(failures and errors, operations tested)."""
+    found: dict[tuple[str, str, str], str] = {}
+    labels: set[str] = set()
+    for event in schemathesis.engine.from_schema(schema).execute():
+        if isinstance(event, events.ScenarioFinished):
+            labels.add(event.recorder.label)
+            for case_id, nodes in event.recorder.checks.items():
+                for node in nodes:
+                    if node.status != Status.FAILURE or node.failure_info is None:
+                        continue
+                    failure = node.failure_info.failure
+                    key = (event.recorder.label, node.name, str(failure.title))
+                    response = event.recorder.interactions.get(case_id)
+                    answer = response.response if response is not None else None
+                    found.setdefault(
+                        key,
+                        f"{' | '.join(key)}\n{failure.message}\n{node.failure_info.code_sample}"
+                        + (f"\n-> {answer.status_code} {answer.content[:300]!r}" if answer else ""),
+                    )
+        elif isinstance(event, events.NonFatalError):
+            found.setdefault((event.label, "error", ""), f"{event.label}: {event.value!r}")
+        elif isinstance(event, events.FatalError):
+            found.setdefault(("engine", "fatal", ""), repr(event.exception))
+    return list(found.values()), len(labels)
+
+
+@pytest.fixture
+def stored_runs(engine: Engine, data_dir: Path) -> None:
+    """Ids 1-3: finished baselines; 4: a trained run that can be re-evaluated and cloned."""
     for seed in range(3):
         store_finished_run(engine, seed=seed, trace_steps=300)
+    trained_run(engine, data_dir, seed=7)
+
+
+@pytest.mark.timeout(300)
+@pytest.mark.usefixtures("stored_runs")
+def test_schemathesis_finds_nothing(data_dir: Path, engine: Engine) -> None:
     app = create_app(make_settings(data_dir), engine)
-    schema = schemathesis.openapi.from_asgi("/openapi.json", app)
-    failures: list[str] = []
-    operations = 0
-    for result in schema.get_all_operations():
-        assert isinstance(result, Ok), f"invalid operation in the OpenAPI document: {result}"
-        operation = result.ok()
-        if operation.path in SKIPPED_PATHS:
-            continue
-        operations += 1
+    schema = _run(app, examples=10).exclude(path=list(SKIPPED_PATHS))
+    started = time.monotonic()
+    failures, scenarios = _findings(schema)
+    assert failures == [], "\n\n".join(failures)
+    assert scenarios >= 25  # every operation, and the stateful scenarios
+    assert time.monotonic() - started < TIME_BUDGET_S
 
-        @settings(
-            max_examples=EXAMPLES_PER_OPERATION,
-            deadline=None,
-            suppress_health_check=list(HealthCheck),
-            derandomize=True,
-            database=None,
-        )
-        @given(case=operation.as_strategy(generation_mode=mode))
-        def check(case: schemathesis.Case) -> None:
-            response = case.call()
-            if response.status_code >= 500:
-                failures.append(f"{case.method} {case.formatted_path} {case.query} {case.body!r}"
-                                f" -> {response.status_code} {response.text[:300]}")  # fmt: skip
 
-        try:
-            check()
-        except Unsatisfiable:  # nothing to get wrong (e.g. no parameters in negative mode)
-            continue
-    assert operations >= 15
-    assert failures == []
+@pytest.mark.timeout(300)
+@pytest.mark.usefixtures("stored_runs")
+def test_with_a_token_mutations_require_it(data_dir: Path, engine: Engine) -> None:
+    settings = make_settings(data_dir).model_copy(update={"api_token": TOKEN})
+    app = create_app(settings, engine)
+    document = app.openapi()
+    mutating = [
+        op for path in document["paths"].values() for method, op in path.items()
+        if method in ("post", "delete")
+    ]  # fmt: skip
+    assert mutating and all(op["security"] == [{"bearer": []}] for op in mutating)
+    assert all("401" in op["responses"] for op in mutating)
+    schema = _run(app, examples=5, headers={"Authorization": f"Bearer {TOKEN}"}, every_phase=False)
+    schema = schema.include(method=["POST", "DELETE"])
+    failures, _ = _findings(schema)
+    assert failures == [], "\n\n".join(failures)
+
+
+def test_without_a_token_auth_is_optional(data_dir: Path, engine: Engine) -> None:
+    document = create_app(make_settings(data_dir), engine).openapi()
+    assert document["components"]["securitySchemes"]["bearer"]["scheme"] == "bearer"
+    for path in document["paths"].values():
+        for method, operation in path.items():
+            assert all(p["in"] != "header" or p["name"].lower() != "authorization"
+                       for p in operation.get("parameters", []))  # fmt: skip
+            if method in ("post", "delete"):
+                assert operation["security"] == [{}, {"bearer": []}]
+                assert "401" not in operation["responses"]
+            else:
+                assert "security" not in operation

@@ -103,12 +103,19 @@ def test_trace_errors(client: TestClient, engine: Engine) -> None:
         ("episode=first", "episode"),
         ("max_points=5", "max_points"),
         ("max_points=100001", "max_points"),
-        ("fields=l_y,altitude", "fields"),
-        ("max_points=10", "max_points"),  # 11 fields need at least 24 points
+        ("fields=l_y,,t", "fields"),
+        ("fields=l y", "fields"),
     ]:
         response = client.get(f"/api/runs/{run_id}/trace?{query}")
         assert response.status_code == 422, query
         assert [e["field"] for e in response.json()["detail"]] == [field], query
+    # a field this trace does not have is not found, and the 404 says which it has
+    missing = client.get(f"/api/runs/{run_id}/trace?fields=l_y,altitude")
+    assert missing.status_code == 404 and "altitude" in missing.json()["detail"]
+    assert "l_y" in missing.json()["detail"].split("it has")[1]
+    # a budget too small to keep every field's extremes: evenly spaced steps, within budget
+    few = client.get(f"/api/runs/{run_id}/trace?max_points=10").json()
+    assert few["returned_points"] <= 10 and few["downsampled"] is True
 
 
 def _events(text: str) -> list[tuple[str, dict[str, Any]]]:
@@ -261,23 +268,35 @@ def test_sweep_with_the_longest_name(client: TestClient) -> None:
 def test_sweep_errors_name_the_field(client: TestClient) -> None:
     base = {"name": "g", "algorithms": ["always"], "rho_c": [0.0], "seeds": [0]}
     cases = [
-        ({**base, "algorithms": ["always", "teleport"]}, "algorithms"),
+        ({**base, "algorithms": ["always", "teleport"]}, "algorithms.1"),
+        ({**base, "algorithms": ["always", "always"]}, "algorithms"),
         ({**base, "algorithms": []}, "algorithms"),
         ({**base, "rho_c": [0.1, 0.1]}, "rho_c"),
         ({**base, "seeds": [-1]}, "seeds.0"),
-        ({**base, "seeds": list(range(500)), "rho_c": [0, 1]}, "grid"),
         ({**base, "base": {"seed": 3}}, "base.seed"),
         ({**base, "base": {"mpc": {"horizon": 0}}}, "base.mpc.horizon"),
         ({**base, "base": {"wings": 2}}, "base.wings"),
         ({**base, "hyperparameters": {"always": {"x": 1}}}, "hyperparameters.always.x"),
-        ({**base, "hyperparameters": {"teleport": {}}}, "hyperparameters"),
+        ({**base, "hyperparameters": {"teleport": {}}}, "hyperparameters.teleport"),
         ({**base, "name": ""}, "name"),
         ({**base, "extra": 1}, "extra"),
+        (
+            {
+                **base,
+                "algorithms": ["ddqn"],
+                "base": {"evaluation": {"action_selection": "sample"}},
+            },
+            "base.evaluation.action_selection",
+        ),
     ]
     for body, field in cases:
         response = client.post("/api/sweeps", json=body)
         assert response.status_code == 422, (body, response.text)
         assert field in [e["field"] for e in response.json()["detail"]], (body, response.json())
+    assert client.get("/api/runs").json()["total"] == 0
+    # A grid above EMPC_MAX_SWEEP_RUNS (500) is valid, but this server refuses it: 403.
+    too_big = client.post("/api/sweeps", json={**base, "seeds": list(range(500)), "rho_c": [0, 1]})
+    assert too_big.status_code == 403 and "EMPC_MAX_SWEEP_RUNS" in too_big.json()["detail"]
     assert client.get("/api/runs").json()["total"] == 0
 
 

@@ -17,12 +17,14 @@ from tests.api.conftest import claim_run, config_dict, store_finished_run
 SUMMARY_KEYS = {
     "return", "cost", "A_f", "E_mpc", "mpc_solves", "mpc_time_s", "wall_time_s",
     "cost_std", "A_f_std", "E_mpc_std", "outcome_ok", "outcome_off_path", "outcome_left_band",
-    "validation_cost", "best_cost", "best_A_f", "best_E_mpc",
+    "validation_cost", "best_cost", "best_A_f", "best_E_mpc", "guard_solves",
 }  # fmt: skip
 RUN_KEYS = {
     "id", "name", "algorithm", "status", "progress", "cancel_requested", "rho_c", "seed", "config",
     "summary", "action_selection", "evaluation", "error", "tags", "sweep_id", "source_run_id",
     "created_at", "started_at", "finished_at", "attempt", "environment",
+    # worker.config.method_parts
+    "method", "baseline_setting", "method_family", "observation", "evaluation_protocol",
 }  # fmt: skip
 
 
@@ -59,6 +61,12 @@ def test_submit_returns_the_queued_run_with_resolved_config(client: TestClient) 
     assert set(run["summary"]) == SUMMARY_KEYS and all(v is None for v in run["summary"].values())
     assert run["action_selection"] is None and run["evaluation"] is None
     assert run["source_run_id"] is None
+    assert (run["method"], run["baseline_setting"], run["method_family"]) == (
+        "periodic[k2]",
+        "k2",
+        "periodic",
+    )
+    assert (run["observation"], run["evaluation_protocol"]) == ("paper", "x0")
     assert run["created_at"].endswith("Z") and run["started_at"] is None
     assert client.get(f"/api/runs/{run['id']}").json() == run
 
@@ -86,7 +94,19 @@ def test_submit_errors_name_the_field(client: TestClient) -> None:
         ({"algorithm": "always", "mpc": {"horizon": 0}}, "mpc.horizon"),
         ({"algorithm": "ddqn", "hyperparameters": {"batch_size": 0}}, "hyperparameters.batch_size"),
         ({"algorithm": "ddqn", "hyperparameters": {"warp": 1}}, "hyperparameters.warp"),
-        ({"algorithm": "always", "hyperparameters": {"x": [1, 1e308]}}, "hyperparameters.x.1"),
+        ({"algorithm": "always", "hyperparameters": {"x": 1}}, "hyperparameters.x"),
+        (
+            {"algorithm": "ddqn", "hyperparameters": {"hidden_sizes": [1, 1e308]}},
+            "hyperparameters.hidden_sizes.1",
+        ),
+        (
+            {"algorithm": "threshold", "hyperparameters": {"variant": "tracking_error_or_steps"}},
+            "hyperparameters.max_steps",
+        ),
+        (
+            {"algorithm": "ppo", "observation": {"kind": "features", "steps_since_event": True}},
+            "observation.steps_since_event",
+        ),
         ({"algorithm": "always", "tags": ["a,b"]}, "tags.0"),
         ({"algorithm": "always", "tags": ["ok", "   "]}, "tags.1"),
         ({"algorithm": "always", "name": "x" * 201}, "name"),

@@ -10,17 +10,19 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from pydantic import TypeAdapter, ValidationError
 
 from backend.csv_export import csv_cell, csv_lines, neutralise_text, safe_filename
 from backend.downsampling import downsample_columns, min_max_indices
-from backend.errors import field_name
+from backend.errors import field_name, validation_error_items
 from backend.form_schema import form_fields
+from backend.run_models import RunSubmission
 from backend.security import token_matches
 from backend.sse import format_event
-from backend.submission import stored_value_error
+from backend.submission import queue_refusal
 from backend.trace_cache import TraceCache
 from worker.config import RunConfig
-from worker.hyperparams import ALGORITHMS
+from worker.hyperparams import ALGORITHMS, THRESHOLD_VARIANTS
 
 
 @pytest.mark.parametrize("text", ["=1+1", "+1", "-1", "@SUM(A1)", "\tx", "\rx", '=HYPERLINK("x")'])
@@ -124,7 +126,7 @@ def test_form_fields_give_types_defaults_and_bounds() -> None:
     assert fields["hidden_sizes"]["default"] == [128, 128, 128]
     assert fields["hidden_sizes"]["items_type"] == "integer"
     threshold = {f["name"]: f for f in form_fields(ALGORITHMS["threshold"].hyperparameters)}
-    assert threshold["variant"]["enum"] == ["tracking_error", "state_deviation"]
+    assert threshold["variant"]["enum"] == list(THRESHOLD_VARIANTS)
 
 
 def test_run_config_fields_are_dotted_and_nullable_is_marked() -> None:
@@ -175,11 +177,27 @@ def test_trace_cache_evicts_least_recently_used_by_bytes() -> None:
     assert len(huge["y"]) == 10_000 and cache.size_bytes <= 3 * 800  # too big to keep
 
 
-def test_queue_value_errors_become_422_naming_the_field() -> None:
-    error = stored_value_error(ValueError("tags: at most 32 tags"))
-    assert error.status_code == 422
-    assert error.detail == [
-        {"field": "tags", "loc": ["body", "tags"], "msg": "at most 32 tags", "type": "value_error"}
+def test_validation_errors_carry_pydantic_locations_and_messages() -> None:
+    body = {
+        "algorithm": "ddqn",
+        "hyperparameters": {"batch_size": 0},
+        "evaluation": {"action_selection": "sample"},
+        "observation": {"kind": "features", "steps_since_event": True},
+    }
+    with pytest.raises(ValidationError) as raised:
+        TypeAdapter(RunSubmission).validate_python(body)
+    errors = validation_error_items(raised.value, ("body",))
+    assert [(e["field"], e["loc"]) for e in errors] == [
+        ("observation.steps_since_event", ["body", "observation", "steps_since_event"]),
+        ("evaluation.action_selection", ["body", "evaluation", "action_selection"]),
+        ("hyperparameters.batch_size", ["body", "hyperparameters", "batch_size"]),
     ]
-    vague = stored_value_error(ValueError("something odd happened: x"))
-    assert vague.detail[0]["field"] == "body"  # type: ignore[index]
+    # a validator's own message, never pydantic's "Value error, " prefix
+    assert errors[0]["msg"].startswith("the features observation always holds")
+
+
+def test_queue_refusals_are_422_on_the_body() -> None:
+    error = queue_refusal(ValueError("tags: at most 32 tags"))
+    assert error.errors == [
+        {"field": "body", "loc": ["body"], "msg": "tags: at most 32 tags", "type": "value_error"}
+    ]

@@ -597,14 +597,29 @@ def test_frontend_helpers_in_the_browser(page, server) -> None:
             seeds: stats.parseNumberList('0-2, 5', {integers: true}),
             badList: (() => { try { stats.parseNumberList('1, x'); return 'accepted'; }
                               catch (e) { return e.message; } })(),
-            columns: ['periodic[k5,rand20]', 'threshold[tracking_error=0.01]', 'ddqn[k-obs]',
-                      'always'].map((m) => methods.columnOf(m, true)),
-            uncollapsed: methods.columnOf('periodic[k5]', false),
-            parsed: methods.parseMethod('ppo[k-obs,rand20]'),
+            columns: [
+              {method: 'periodic[k5,rand20]', algorithm: 'periodic', baseline_setting: 'k5',
+               method_family: 'periodic[rand20]', evaluation_protocol: 'x0+rand20'},
+              {method: 'threshold[tracking_error=0.01]', algorithm: 'threshold',
+               baseline_setting: 'tracking_error=0.01', method_family: 'threshold'},
+              {method: 'ddqn[k-obs]', algorithm: 'ddqn', observation: 'k-obs'},
+              {method: 'always', algorithm: 'always'},
+            ].map((m) => methods.columnOf(m, true)),
+            uncollapsed: methods.columnOf({method: 'periodic[k5]', algorithm: 'periodic',
+                                           baseline_setting: 'k5', method_family: 'periodic'},
+                                          false),
+            parsed: (() => {
+              methods.columnOf({method: 'ppo[k-obs,rand20]', algorithm: 'ppo',
+                                observation: 'k-obs', evaluation_protocol: 'x0+rand20'}, false);
+              const {algorithm, setting, arm} = methods.parseMethod('ppo[k-obs,rand20]');
+              return {algorithm, setting, arm};  // a label seen in a record resolves
+            })(),
+            unseen: (() => { try { methods.parseMethod('never[seen]'); return 'parsed'; }
+                             catch (e) { return e.message; } })(),
             fields: api.parseFieldErrors({detail: [
               {field: 'scenario.dt_s', loc: ['body', 'scenario', 'dt_s'], msg: 'too big'},
-              {loc: ['body', 'hyperparameters'],
-               msg: 'Value error, hyperparameters.batch_size: must be >= 1'}]}),
+              {field: 'hyperparameters.batch_size',
+               loc: ['body', 'hyperparameters', 'batch_size'], msg: 'must be >= 1'}]}),
           };
         }"""
     )
@@ -619,6 +634,7 @@ def test_frontend_helpers_in_the_browser(page, server) -> None:
     assert result["columns"] == ["periodic[rand20]", "threshold", "ddqn[k-obs]", "always"]
     assert result["uncollapsed"] == "periodic[k5]"
     assert result["parsed"] == {"algorithm": "ppo", "setting": [], "arm": ["k-obs", "rand20"]}
+    assert "never[seen]" in result["unseen"]  # labels are looked up, never taken apart
     assert "x" in result["badList"]
     assert result["fields"] == {
         "scenario.dt_s": "too big",

@@ -61,7 +61,7 @@ def test_ablation_pairs_each_non_recurrent_learner_with_its_control() -> None:
             p.config.algorithm,
             p.config.rho_c,
             p.config.seed,
-            p.config.scenario.observe_steps_since_event,
+            p.config.observation.steps_since_event,
         )
         for p in planned
     )
@@ -74,7 +74,7 @@ def test_ablation_pairs_each_non_recurrent_learner_with_its_control() -> None:
     }
     assert set(pairs.values()) == {1}
     for p in planned:  # the report reads the flag back from the name
-        assert ("[k-obs," in p.name) == p.config.scenario.observe_steps_since_event
+        assert ("[k-obs," in p.name) == p.config.observation.steps_since_event
 
 
 def test_every_extended_run_is_robustly_evaluated_and_round_trips() -> None:

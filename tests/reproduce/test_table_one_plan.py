@@ -36,7 +36,7 @@ def test_threshold_is_calibrated_over_several_values_per_rho() -> None:
     per_rho = Counter(p.config.rho_c for p in planned)
     assert all(count >= 5 for count in per_rho.values())
     variants = {p.config.hyperparameters["variant"] for p in planned}
-    assert variants == {"tracking_error", "state_deviation"}
+    assert variants == {"tracking_error", "state_deviation", "tracking_error_or_steps"}
 
 
 def test_every_planned_config_round_trips_through_json() -> None:

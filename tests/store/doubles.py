@@ -128,9 +128,9 @@ def scripted(config: RunConfig, sink: TrainingSink, *, output_dir: Path | None =
         completed += 1
     artifacts = {}
     if behaviour == WRITE_ARTIFACT and output_dir is not None:
-        path = output_dir / "final.bin"
-        path.write_bytes(b"checkpoint-bytes")
-        artifacts["final"] = str(path)
+        checkpoint = output_dir / "final.bin"
+        checkpoint.write_bytes(b"checkpoint-bytes")
+        artifacts["final"] = str(checkpoint)
     summary = {
         "return": -1.0,
         "cost": 1.0,

@@ -204,9 +204,7 @@ def test_a_duplicate_evaluated_episode_is_refused_by_the_schema(engine: Engine) 
 
 def queries_status(engine: Engine, run_id: int) -> str:
     with read_session(engine) as session:
-        run = queries.get_run(session, run_id)
-        assert run is not None
-        return run.status
+        return queries.get_run(session, run_id).status
 
 
 def test_claim_by_id_takes_only_that_queued_run(engine: Engine) -> None:

@@ -149,9 +149,11 @@ def test_tag_filter_applies_before_the_page_limit(engine: Engine) -> None:
     for s in range(3, 8):  # newer, untagged runs that would fill a page filtered afterwards
         queue.enqueue(engine, config(seed=s), tags=["gridx"])
     with read_session(engine) as session:
-        page = queries.list_runs(session, tag="grid", limit=2)
+        page, total = queries.list_runs(session, queries.RunFilters(tag="grid"), limit=2)
         assert [run.id for run in page] == tagged[:0:-1]  # newest first, two of three
-        assert queries.list_runs(session, tag="gri") == [], "a tag matches whole, not a prefix"
+        assert total == 3
+        unmatched = queries.list_runs(session, queries.RunFilters(tag="gri"))
+        assert unmatched == ([], 0), "a tag matches whole, not a prefix"
 
 
 def test_sweep_enqueues_all_runs_in_one_transaction(engine: Engine) -> None:
@@ -160,7 +162,7 @@ def test_sweep_enqueues_all_runs_in_one_transaction(engine: Engine) -> None:
         engine, "grid", {"seed": [0, 1, 2]}, configs, tags=["t"]
     )
     with read_session(engine) as session:
-        runs = queries.list_runs(session, sweep_id=sweep_id, sort="id", descending=False)
+        runs, _ = queries.list_runs(session, queries.RunFilters(sweep_id=sweep_id), sort="id")
         assert [r.id for r in runs] == run_ids
         assert [r.seed for r in runs] == [0, 1, 2]
     with pytest.raises(ValueError, match=r"config\.algorithm"):
@@ -190,9 +192,7 @@ def test_claim_takes_oldest_and_increments_attempt(engine: Engine) -> None:
 
 def queries_get(engine: Engine, run_id: int) -> Run:
     with read_session(engine) as session:
-        run = queries.get_run(session, run_id)
-        assert run is not None
-        return run
+        return queries.get_run(session, run_id)
 
 
 def test_concurrent_claims_never_share_a_run(engine: Engine) -> None:
@@ -276,6 +276,7 @@ def test_batches_metrics_traces_and_completion(engine: Engine) -> None:
             "best_cost": None,
             "best_A_f": None,
             "best_E_mpc": None,
+            "guard_solves": None,
         }
         assert run.evaluation is None
         assert "hello" in run.log
@@ -296,7 +297,7 @@ def test_batches_metrics_traces_and_completion(engine: Engine) -> None:
         assert stored is not None and list(stored) == ["t", "a"]
         np.testing.assert_array_equal(stored["a"], trace["a"])
         assert stored["a"].dtype == np.int8
-        sorted_runs = queries.list_runs(session, sort="return")
+        sorted_runs, _ = queries.list_runs(session, sort="return")
         assert sorted_runs[0].id == run_id
 
 
@@ -471,9 +472,12 @@ def test_retry_and_delete(engine: Engine, tmp_path) -> None:
 def test_status_counts(engine: Engine) -> None:
     queue.enqueue(engine, config(0))
     queue.cancel(engine, queue.enqueue(engine, config(1)))
+    sweep_id, _ = queue.enqueue_sweep(engine, "grid", {}, [config(2), config(3)])
     with read_session(engine) as session:
         counts = queries.status_counts(session)
-    assert counts == {"queued": 1, "running": 0, "succeeded": 0, "failed": 0, "cancelled": 1}
+        in_sweep = queries.status_counts(session, sweep_id=sweep_id)
+    assert counts == {"queued": 3, "running": 0, "succeeded": 0, "failed": 0, "cancelled": 1}
+    assert in_sweep == {"queued": 2, "running": 0, "succeeded": 0, "failed": 0, "cancelled": 0}
 
 
 def test_trace_codec_round_trip_and_validation() -> None:

@@ -3,6 +3,12 @@
 An ``Agent`` trains itself for a number of env steps, calling a ``StepHook`` after every env step
 (the hook reports episodes, runs evaluations and says when to stop), acts greedily for evaluation
 through ``predict`` with an explicit recurrent state, and saves/loads one checkpoint file.
+
+What a learner stores and learns from is what the env executed: on a step the guard forced
+(``info["guard_forced"]``) the action is the env's ``info["a"]`` (1), not the one the agent
+chose. The env's first-step forced solve keeps the agent's choice (as before the guard existed;
+the action has no effect there). The reward learners see is the env's, scaled by
+``config.reward_scale`` on the training env; ``StepReport.reward`` is always the unscaled one.
 """
 
 from __future__ import annotations
@@ -16,13 +22,15 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from worker.agents.normalization import ObservationNormalizer
+
 
 @dataclass(frozen=True)
 class StepReport:
     """One env step as the training driver sees it."""
 
-    action: int
-    reward: float
+    action: int  # the action the agent chose (the env's executed one is info["a"])
+    reward: float  # the env's reward, unscaled (config.reward_scale never reaches the reports)
     done: bool  # terminated or truncated: the episode ended with this step
     info: dict[str, Any]
 
@@ -39,6 +47,11 @@ class AgentContext:
     hyperparameters: Any  # the algorithm's model from worker.hyperparams
     seed: int
     episode_steps: int  # the env's step limit per episode
+    normalize_observations: bool = False  # observation.normalize: running mean/std
+
+    def observation_normalizer(self) -> ObservationNormalizer | None:
+        """A fresh running normaliser when observations are normalised, else None."""
+        return ObservationNormalizer(self.observation_size) if self.normalize_observations else None
 
     @property
     def observation_size(self) -> int:
@@ -57,6 +70,14 @@ class Agent(ABC):
 
     algorithm: str = ""
     checkpoint_suffix: str = ".pt"
+    # Running observation statistics (observation.normalize), saved in the checkpoint.
+    normalizer: ObservationNormalizer | None = None
+
+    def prepare_observation(self, observation: np.ndarray) -> np.ndarray:
+        """An env observation as ``predict`` takes it: normalised by the frozen statistics."""
+        if self.normalizer is None:
+            return observation
+        return self.normalizer.normalize(observation)
 
     @abstractmethod
     def learn(self, total_steps: int, on_step: StepHook) -> None:
@@ -64,7 +85,8 @@ class Agent(ABC):
 
     @abstractmethod
     def predict(self, observation: np.ndarray, state: Any) -> tuple[int, Any]:
-        """Greedy action for ``observation`` and the recurrent state to pass next time."""
+        """Greedy action for ``observation`` (prepared: ``prepare_observation``) and the
+        recurrent state to pass next time."""
 
     def initial_state(self) -> Any:
         """Recurrent state at an episode start (None for feed-forward agents)."""
@@ -98,13 +120,32 @@ class Transition:
     truncated: bool
 
 
-class EpisodeDriver:
-    """Runs an env for a step budget on behalf of agents that own their training loop."""
+def executed_action(action: int, info: dict[str, Any]) -> int:
+    """The action to learn from: the env's executed one when the guard forced the step."""
+    return int(info["a"]) if info.get("guard_forced") else action
 
-    def __init__(self, env: gym.Env, seed: int) -> None:
+
+class EpisodeDriver:
+    """Runs an env for a step budget on behalf of agents that own their training loop.
+
+    With a ``normalizer`` every observation updates it and the agent sees (and stores) the
+    normalised observation. Transitions carry the executed action (``executed_action``) and the
+    env's reward (scaled on the training env); the hook gets the unscaled reward.
+    """
+
+    def __init__(
+        self, env: gym.Env, seed: int, normalizer: ObservationNormalizer | None = None
+    ) -> None:
         self.env = env
         self.seed = seed
         self.steps = 0
+        self.normalizer = normalizer
+
+    def _observe(self, observation: np.ndarray) -> np.ndarray:
+        if self.normalizer is None:
+            return observation
+        self.normalizer.update(observation)
+        return self.normalizer.normalize(observation)
 
     def run(
         self,
@@ -115,16 +156,18 @@ class EpisodeDriver:
         on_episode_start: Callable[[np.ndarray], None] | None = None,
     ) -> None:
         observation, _ = self.env.reset(seed=self.seed if self.steps == 0 else None)
+        observation = self._observe(observation)
         if on_episode_start is not None:
             on_episode_start(observation)
         while self.steps < total_steps:
             action = choose_action(observation)
             next_observation, reward, terminated, truncated, info = self.env.step(action)
+            next_observation = self._observe(next_observation)
             self.steps += 1
             record(
                 Transition(
                     observation=np.asarray(observation, dtype=np.float32),
-                    action=action,
+                    action=executed_action(action, info),
                     reward=float(reward),
                     next_observation=np.asarray(next_observation, dtype=np.float32),
                     terminated=bool(terminated),
@@ -132,13 +175,13 @@ class EpisodeDriver:
                 )
             )
             done = bool(terminated or truncated)
-            keep_going = on_step(
-                StepReport(action=action, reward=float(reward), done=done, info=info)
-            )
+            unscaled = float(info.get("unscaled_reward", reward))
+            keep_going = on_step(StepReport(action=action, reward=unscaled, done=done, info=info))
             if not keep_going:
                 return
             if done:
                 observation, _ = self.env.reset()
+                observation = self._observe(observation)
                 if on_episode_start is not None:
                     on_episode_start(observation)
             else:

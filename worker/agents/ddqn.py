@@ -8,10 +8,13 @@ the buffer receives the new |TD errors|.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import torch as th
 import torch.nn.functional as F
 from stable_baselines3 import DQN
+from stable_baselines3.common.buffers import ReplayBuffer
 
 from worker.agents.prioritized_replay import PrioritizedReplayBuffer
 
@@ -38,7 +41,27 @@ def vanilla_q_targets(
 
 
 class DoubleDQN(DQN):
-    """SB3 DQN whose ``train`` uses the double-Q target (and PER when the buffer is prioritised)."""
+    """SB3 DQN whose ``train`` uses the double-Q target (and PER when the buffer is prioritised).
+
+    The replay stores the executed action where the guard forced a solve (``info["a"]`` when
+    ``info["guard_forced"]``), not the action the policy chose.
+    """
+
+    def _store_transition(
+        self,
+        replay_buffer: ReplayBuffer,
+        buffer_action: np.ndarray,
+        new_obs: np.ndarray | dict[str, np.ndarray],
+        reward: np.ndarray,
+        dones: np.ndarray,
+        infos: list[dict[str, Any]],
+    ) -> None:
+        if any(info.get("guard_forced") for info in infos):
+            buffer_action = np.array(buffer_action, copy=True)
+            for index, info in enumerate(infos):
+                if info.get("guard_forced"):
+                    buffer_action[index] = info["a"]
+        super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
 
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
         self.policy.set_training_mode(True)

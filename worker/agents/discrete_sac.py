@@ -27,6 +27,7 @@ from stable_baselines3.common.buffers import ReplayBuffer
 
 from worker.agents.base import Agent, AgentContext, EpisodeDriver, StepHook, Transition
 from worker.agents.networks import adam, mlp
+from worker.agents.normalization import load_normalizer
 
 
 class DiscreteSAC(Agent):
@@ -60,6 +61,7 @@ class DiscreteSAC(Agent):
         )
         self.steps = 0
         self.updates = 0
+        self.normalizer = context.observation_normalizer()
 
     @property
     def alpha(self) -> float:
@@ -166,15 +168,19 @@ class DiscreteSAC(Agent):
         }
 
     def learn(self, total_steps: int, on_step: StepHook) -> None:
-        EpisodeDriver(self.env, self.seed).run(
+        EpisodeDriver(self.env, self.seed, self.normalizer).run(
             total_steps, choose_action=self._sample_action, record=self._record, on_step=on_step
         )
 
     def save(self, path: Path) -> None:
-        th.save(
-            {"algorithm": self.algorithm, "actor": self.actor.state_dict(), "steps": self.steps},
-            path,
-        )
+        saved: dict[str, Any] = {
+            "algorithm": self.algorithm,
+            "actor": self.actor.state_dict(),
+            "steps": self.steps,
+        }
+        if self.normalizer is not None:
+            saved["observation_normalizer"] = self.normalizer.state()
+        th.save(saved, path)
 
     @classmethod
     def load(cls, path: Path, context: AgentContext) -> DiscreteSAC:
@@ -182,4 +188,5 @@ class DiscreteSAC(Agent):
         agent = cls(context)
         agent.actor.load_state_dict(saved["actor"])
         agent.steps = int(saved["steps"])
+        agent.normalizer = load_normalizer(saved.get("observation_normalizer"))
         return agent

@@ -170,6 +170,7 @@ def agent_context(config: RunConfig, env: Any) -> AgentContext:
         hyperparameters=config.typed_hyperparameters(),
         seed=config.seed,
         episode_steps=config.scenario.steps_per_episode,
+        normalize_observations=config.observation.normalize,
     )
 
 
@@ -241,14 +242,23 @@ def _train_learned(
     started = time.perf_counter()
     th.set_num_threads(TORCH_THREADS_PER_PROCESS)
     set_random_seed(config.seed)
-    env = EventTriggeredMPCEnv(config)
+    # The training env applies reward_scale and train_initial_state_noise; evaluation never.
+    env = EventTriggeredMPCEnv(config, training=True)
     eval_env = EventTriggeredMPCEnv(config)
     agent = build_agent(config.algorithm, agent_context(config, env))
     checkpoint_dir = output_dir if output_dir is not None else scratch
     monitor = _TrainingMonitor(config, sink, agent, eval_env, checkpoint_dir)
+    guard = config.guard
     sink.log(
         f"training {config.algorithm} for {config.total_steps} env steps (rho_c={config.rho_c}, "
-        f"seed={config.seed}, evaluation actions: {config.action_selection})"
+        f"seed={config.seed}, evaluation actions: {config.action_selection}, observation: "
+        f"{config.observation.kind}{' normalised' if config.observation.normalize else ''}"
+        + (
+            f", guard: k>={guard.max_steps_since_event}, |e|>={guard.max_tracking_error_m}"
+            if guard.enabled
+            else ""
+        )
+        + ")"
     )
     agent.learn(config.total_steps, monitor.on_step)
 

@@ -9,6 +9,7 @@ batches a policy-iteration sequence.
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +24,7 @@ from worker.agents.base import (
     Transition,
     linear_schedule,
 )
+from worker.agents.normalization import load_normalizer
 
 
 def lstdq_features(observations: np.ndarray, actions: np.ndarray) -> np.ndarray:
@@ -82,6 +84,7 @@ class LSTDQ(Agent):
             k: [] for k in ("obs", "action", "reward", "next_obs", "terminated")
         }
         self._episodes_since_solve = 0
+        self.normalizer = context.observation_normalizer()
 
     def predict(self, observation: np.ndarray, state: Any) -> tuple[int, Any]:
         return int(greedy_actions(self.weights, np.asarray(observation)[None])[0]), None
@@ -129,13 +132,18 @@ class LSTDQ(Agent):
                     self._episodes_since_solve = 0
             return on_step(report)
 
-        EpisodeDriver(self.env, self.seed).run(total_steps, self._choose, self._record, after_step)
+        EpisodeDriver(self.env, self.seed, self.normalizer).run(
+            total_steps, self._choose, self._record, after_step
+        )
         if self._episodes_since_solve and self._samples["obs"]:
             self.solve()
 
     def save(self, path: Path) -> None:
+        arrays: dict[str, np.ndarray] = {"weights": self.weights, "steps": np.array(self.steps)}
+        if self.normalizer is not None:
+            arrays["observation_normalizer"] = np.array(json.dumps(self.normalizer.state()))
         with open(path, "wb") as handle:
-            np.savez(handle, weights=self.weights, steps=np.array(self.steps))
+            np.savez(handle, **arrays)  # type: ignore[arg-type]
 
     @classmethod
     def load(cls, path: Path, context: AgentContext) -> LSTDQ:
@@ -143,4 +151,9 @@ class LSTDQ(Agent):
         with np.load(path) as saved:
             agent.weights = saved["weights"].astype(np.float64)
             agent.steps = int(saved["steps"])
+            if "observation_normalizer" in saved.files:
+                state = json.loads(str(saved["observation_normalizer"]))
+                agent.normalizer = load_normalizer(state)
+            else:
+                agent.normalizer = None
         return agent

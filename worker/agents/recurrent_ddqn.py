@@ -25,6 +25,7 @@ from worker.agents.base import (
     linear_schedule,
 )
 from worker.agents.networks import LSTMState, RecurrentQNetwork, adam
+from worker.agents.normalization import load_normalizer
 from worker.agents.sequence_replay import SequenceBatch, SequenceReplay
 
 MAX_GRAD_NORM = 10.0  # as SB3's DQN
@@ -75,6 +76,7 @@ class RecurrentDDQN(Agent):
         )
         self.steps = 0
         self.updates = 0
+        self.normalizer = context.observation_normalizer()
         self._acting_state: LSTMState | None = None
         self._pending_state: LSTMState | None = None
 
@@ -170,7 +172,7 @@ class RecurrentDDQN(Agent):
         return float(loss.item())
 
     def learn(self, total_steps: int, on_step: StepHook) -> None:
-        driver = EpisodeDriver(self.env, self.seed)
+        driver = EpisodeDriver(self.env, self.seed, self.normalizer)
         driver.run(
             total_steps,
             choose_action=self._choose_training_action,
@@ -182,10 +184,14 @@ class RecurrentDDQN(Agent):
     # --- checkpoints --------------------------------------------------------------------
 
     def save(self, path: Path) -> None:
-        th.save(
-            {"algorithm": self.algorithm, "q_net": self.q_net.state_dict(), "steps": self.steps},
-            path,
-        )
+        saved: dict[str, Any] = {
+            "algorithm": self.algorithm,
+            "q_net": self.q_net.state_dict(),
+            "steps": self.steps,
+        }
+        if self.normalizer is not None:
+            saved["observation_normalizer"] = self.normalizer.state()
+        th.save(saved, path)
 
     @classmethod
     def load(cls, path: Path, context: AgentContext) -> RecurrentDDQN:
@@ -194,4 +200,5 @@ class RecurrentDDQN(Agent):
         agent.q_net.load_state_dict(saved["q_net"])
         agent.q_target.load_state_dict(saved["q_net"])
         agent.steps = int(saved["steps"])
+        agent.normalizer = load_normalizer(saved.get("observation_normalizer"))
         return agent

@@ -70,6 +70,9 @@ def checkpoint_suffix(algorithm: str) -> str:
 class LearnedTriggerPolicy:
     """A trained agent as a trigger policy; recurrent state reset per episode.
 
+    Observations go through ``Agent.prepare_observation`` (the frozen normalisation statistics
+    of ``observation.normalize``) before the agent sees them.
+
     ``action_selection``: "greedy" takes the agent's best action; "sample" draws from the
     policy's distribution with this object's own generator, restarted by ``reseed`` at every
     evaluation episode, so the same episode seed gives the same actions (and nothing else in the
@@ -91,7 +94,7 @@ class LearnedTriggerPolicy:
         self._state = self.agent.initial_state()
 
     def act(self, observation: np.ndarray, info: dict[str, Any] | None = None) -> int:
-        observation = np.asarray(observation, dtype=np.float32)
+        observation = self.agent.prepare_observation(np.asarray(observation, dtype=np.float32))
         if self.action_selection == "greedy":
             action, self._state = self.agent.predict(observation, self._state)
             return action

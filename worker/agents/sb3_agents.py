@@ -1,7 +1,14 @@
 """Agents backed by stable-baselines3 models: ``ddqn``, ``ddqn_per``, ``ppo``, ``ppo_lstm``.
 
 SB3 owns the training loop; a callback forwards every env step to the driver's ``StepHook`` and
-stops ``learn`` when the hook says so. Checkpoints are SB3's own zip files.
+stops ``learn`` when the hook says so. Checkpoints are SB3's own zip files (plus the observation
+statistics of ``observation.normalize`` as one more member, which SB3's loader ignores).
+
+SB3 stores the action its policy chose. On a step the guard forced (``info["guard_forced"]``)
+the stored action is replaced by the executed one (``info["a"]``): the DQN family overrides
+``_store_transition``; the PPO family's callback rewrites those rollout-buffer entries at the
+end of each rollout, with the behaviour log-probability of the executed action recomputed under
+the rollout's policy (values and advantages do not depend on the action).
 """
 
 from __future__ import annotations
@@ -17,12 +24,22 @@ from sb3_contrib.common.recurrent.policies import RecurrentActorCriticPolicy
 from stable_baselines3 import PPO
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 from torch import nn
 
 from worker.agents.base import Agent, AgentContext, StepHook, StepReport
 from worker.agents.ddqn import DoubleDQN
 from worker.agents.networks import ADAM_OPTIONS, mlp, mlp_output_size
+from worker.agents.normalization import (
+    CLIP_OBSERVATION,
+    EPSILON,
+    ObservationNormalizer,
+    read_from_zip,
+    write_into_zip,
+)
 from worker.agents.prioritized_replay import PrioritizedReplayBuffer
 
 DEVICE = "cpu"
@@ -39,14 +56,74 @@ class _StepHookCallback(BaseCallback):
 
     def _on_step(self) -> bool:
         action = int(np.asarray(self.locals["actions"]).reshape(-1)[0])
+        info = self.locals["infos"][0]
+        reward = np.asarray(self.locals["rewards"]).reshape(-1)[0]
+        if "unscaled_reward" in info:  # at the vec env's float32, as the reward itself
+            reward = np.asarray(info["unscaled_reward"], dtype=reward.dtype)
         return self._hook(
             StepReport(
                 action=action,
-                reward=float(np.asarray(self.locals["rewards"]).reshape(-1)[0]),
+                reward=float(reward),
                 done=bool(np.asarray(self.locals["dones"]).reshape(-1)[0]),
-                info=self.locals["infos"][0],
+                info=info,
             )
         )
+
+
+class _OnPolicyStepHookCallback(_StepHookCallback):
+    """The hook callback of the PPO family; also stores executed actions on guard-forced steps.
+
+    ``_on_step`` runs before SB3 adds the step to the rollout buffer, at position
+    ``rollout_buffer.pos``; the positions of guard-forced steps are rewritten once the rollout
+    is complete (``correct_guard_forced_steps``).
+    """
+
+    def __init__(self, hook: StepHook) -> None:
+        super().__init__(hook)
+        self.forced: dict[int, int] = {}  # rollout position -> executed action
+
+    def _on_rollout_start(self) -> None:
+        self.forced = {}
+
+    def _on_step(self) -> bool:
+        info = self.locals["infos"][0]
+        if info.get("guard_forced"):
+            model = self.model
+            assert isinstance(model, OnPolicyAlgorithm)
+            self.forced[int(model.rollout_buffer.pos)] = int(info["a"])
+        return super()._on_step()
+
+    def _on_rollout_end(self) -> None:
+        model = self.model
+        assert isinstance(model, OnPolicyAlgorithm)
+        correct_guard_forced_steps(model, self.forced)
+
+
+def correct_guard_forced_steps(model: OnPolicyAlgorithm, executed: dict[int, int]) -> None:
+    """Store the ``executed`` actions (rollout position -> action) with their log-probability
+    under the policy that collected the rollout (for RecurrentPPO with the LSTM state stored
+    with each step), so PPO treats them as if its policy had sampled them."""
+    if not executed:
+        return
+    buffer: Any = model.rollout_buffer
+    index = np.asarray(list(executed), dtype=np.int64)
+    buffer.actions[index, 0, 0] = np.asarray(list(executed.values()), dtype=np.float32)
+    policy: Any = model.policy
+    observations = th.as_tensor(buffer.observations[index, 0], device=DEVICE)
+    actions = th.as_tensor(buffer.actions[index, 0, 0], device=DEVICE)
+    with th.no_grad():
+        if isinstance(model, RecurrentPPO):
+            # Stored per step: (layers, envs, hidden); each step becomes its own sequence.
+            states = tuple(
+                th.as_tensor(stored[index, :, 0, :]).swapaxes(0, 1).contiguous()
+                for stored in (buffer.hidden_states_pi, buffer.cell_states_pi)
+            )
+            starts = th.as_tensor(buffer.episode_starts[index, 0], dtype=th.float32)
+            distribution, _ = policy.get_distribution(observations, states, starts)
+        else:
+            distribution = policy.get_distribution(observations)
+        log_probs = distribution.log_prob(actions)
+    buffer.log_probs[index, 0] = log_probs.cpu().numpy()
 
 
 class FullyConnectedExtractor(BaseFeaturesExtractor):
@@ -89,20 +166,59 @@ class SequenceStartLstmPolicy(RecurrentActorCriticPolicy):
         return th.flatten(output.transpose(0, 1), start_dim=0, end_dim=1), new_states
 
 
+def normalized_vec_env(env: gym.Env, gamma: float) -> VecNormalize:
+    """``env`` as SB3 would wrap it (Monitor, DummyVecEnv), inside VecNormalize(norm_obs)."""
+    monitored = Monitor(env)
+    return VecNormalize(
+        DummyVecEnv([lambda: monitored]),
+        norm_obs=True,
+        norm_reward=False,
+        clip_obs=CLIP_OBSERVATION,
+        epsilon=EPSILON,
+        gamma=gamma,
+    )
+
+
 class SB3Agent(Agent):
     checkpoint_suffix = ".zip"
     model_class: type[BaseAlgorithm]
     recurrent = False
+    on_policy = False
 
-    def __init__(self, context: AgentContext, model: BaseAlgorithm | None = None) -> None:
+    def __init__(
+        self,
+        context: AgentContext,
+        model: BaseAlgorithm | None = None,
+        normalizer: ObservationNormalizer | None = None,
+    ) -> None:
         self.context = context
-        self.model = model if model is not None else self.build_model(context)
+        self.vec_normalize: VecNormalize | None = None
+        if model is not None:
+            self.model = model
+            self.normalizer = normalizer
+            return
+        env: gym.Env | VecNormalize = context.env
+        if context.normalize_observations:
+            self.vec_normalize = env = normalized_vec_env(
+                context.env, context.hyperparameters.gamma
+            )
+            # The live statistics: VecNormalize updates its obs_rms in place while training.
+            self.normalizer = ObservationNormalizer(
+                context.observation_size,
+                clip=self.vec_normalize.clip_obs,
+                epsilon=self.vec_normalize.epsilon,
+                rms=self.vec_normalize.obs_rms,  # type: ignore[arg-type]
+            )
+        self.model = self.build_model(context, env)
 
-    def build_model(self, context: AgentContext) -> BaseAlgorithm:
+    def build_model(self, context: AgentContext, env: gym.Env | VecNormalize) -> BaseAlgorithm:
         raise NotImplementedError
 
     def learn(self, total_steps: int, on_step: StepHook) -> None:
-        self.model.learn(total_timesteps=total_steps, callback=_StepHookCallback(on_step))
+        callback = (
+            _OnPolicyStepHookCallback(on_step) if self.on_policy else _StepHookCallback(on_step)
+        )
+        self.model.learn(total_timesteps=total_steps, callback=callback)
 
     def predict(self, observation: np.ndarray, state: Any) -> tuple[int, Any]:
         if not self.recurrent:
@@ -141,11 +257,13 @@ class SB3Agent(Agent):
     def save(self, path: Path) -> None:
         # The replay buffer is not saved: it is not needed to act, and it is large.
         self.model.save(path)
+        if self.normalizer is not None:
+            write_into_zip(path, self.normalizer)
 
     @classmethod
     def load(cls, path: Path, context: AgentContext) -> Agent:
         model = cls.model_class.load(path, env=None, device=DEVICE)
-        return cls(context, model)
+        return cls(context, model, read_from_zip(path))
 
 
 class DDQNAgent(SB3Agent):
@@ -155,11 +273,11 @@ class DDQNAgent(SB3Agent):
     def replay_options(self, context: AgentContext) -> dict[str, Any]:
         return {}
 
-    def build_model(self, context: AgentContext) -> BaseAlgorithm:
+    def build_model(self, context: AgentContext, env: gym.Env | VecNormalize) -> BaseAlgorithm:
         hp = context.hyperparameters
         return DoubleDQN(
             "MlpPolicy",
-            context.env,
+            env,
             learning_rate=hp.learning_rate,
             buffer_size=hp.buffer_size,
             learning_starts=hp.learning_starts,
@@ -225,20 +343,30 @@ def _ppo_options(hp: Any) -> dict[str, Any]:
     }
 
 
+def _separate_networks_options(hp: Any) -> dict[str, Any]:
+    """Policy options of ``separate_networks``: no features extractor shared by actor and critic
+    (RecurrentPPO's FC layers; PPO's extractor only flattens). Absent by default, so the
+    default policies are built exactly as before the option existed."""
+    return {"share_features_extractor": False} if hp.separate_networks else {}
+
+
 class PPOAgent(SB3Agent):
     algorithm = "ppo"
     model_class = PPO
+    on_policy = True
 
-    def build_model(self, context: AgentContext) -> BaseAlgorithm:
+    def build_model(self, context: AgentContext, env: gym.Env | VecNormalize) -> BaseAlgorithm:
         hp = context.hyperparameters
         sizes = list(hp.hidden_sizes)
         return PPO(
             "MlpPolicy",
-            context.env,
+            env,
             policy_kwargs={
+                # Separate actor and critic MLPs (SB3's dict net_arch), whatever separate_networks.
                 "net_arch": {"pi": sizes, "vf": sizes},
                 "activation_fn": nn.ReLU,
                 "optimizer_kwargs": PPO_ADAM_OPTIONS,
+                **_separate_networks_options(hp),
             },
             seed=context.seed,
             device=DEVICE,
@@ -250,12 +378,22 @@ class RecurrentPPOAgent(SB3Agent):
     algorithm = "ppo_lstm"
     model_class = RecurrentPPO
     recurrent = True
+    on_policy = True
 
-    def build_model(self, context: AgentContext) -> BaseAlgorithm:
+    def build_model(self, context: AgentContext, env: gym.Env | VecNormalize) -> BaseAlgorithm:
         hp = context.hyperparameters
+        separate: dict[str, Any] = {}
+        if hp.separate_networks:
+            # Own FC layers and own LSTM for the critic (sb3-contrib's defaults already give
+            # the critic its own LSTM: enable_critic_lstm=True, shared_lstm=False).
+            separate = {
+                **_separate_networks_options(hp),
+                "shared_lstm": False,
+                "enable_critic_lstm": True,
+            }
         return RecurrentPPO(
             SequenceStartLstmPolicy,
-            context.env,
+            env,
             policy_kwargs={
                 "features_extractor_class": FullyConnectedExtractor,
                 "features_extractor_kwargs": {"hidden_sizes": list(hp.hidden_sizes)},
@@ -265,6 +403,7 @@ class RecurrentPPOAgent(SB3Agent):
                 "net_arch": {"pi": [], "vf": []},
                 "activation_fn": nn.ReLU,
                 "optimizer_kwargs": PPO_ADAM_OPTIONS,
+                **separate,
             },
             seed=context.seed,
             device=DEVICE,

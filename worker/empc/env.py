@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 import casadi as ca
@@ -21,9 +22,13 @@ from worker.empc.vehicle import (
     L_Y,
     MPC_MODEL_PARAMETERS,
     PLANT_PARAMETERS,
+    PSI,
     STATE_SIZE,
     STEERING,
     TORQUE,
+    V_X,
+    V_Y,
+    YAW_RATE,
     rk4_step,
     vehicle_rhs_function,
 )
@@ -34,6 +39,33 @@ SOLVER_STATUS_FAILED = 2
 # Finite observation bounds (SI units); far beyond anything a non-diverged episode reaches.
 OBSERVATION_LIMIT = 1e6
 
+# The features observation (``observation.kind = "features"``): names and fixed scales, chosen
+# so that every entry of an always-triggering episode, and of a periodic-5 one, from x0 and from
+# the randomised starts stays within [-10, 10] (tested; measured maxima 1.75 for always and 6.4
+# for periodic 5 over 100 starts; steps_since_event grows without bound while no solve succeeds).
+FEATURE_NAMES: tuple[str, ...] = (
+    "sin_phase",  # sin(2 pi l_x / P)
+    "cos_phase",  # cos(2 pi l_x / P)
+    "lateral_error",  # (l_y - A sin(2 pi l_x / P)) / FEATURE_LATERAL_ERROR_M
+    "heading_error",  # wrap(psi - atan(path slope at l_x)) / FEATURE_HEADING_ERROR_RAD
+    "v_x",  # v_x / FEATURE_V_X_MPS
+    "v_y",  # v_y / FEATURE_V_Y_MPS
+    "yaw_rate",  # r / FEATURE_YAW_RATE_RADPS
+    "plan_lateral_deviation",  # (e(x_hat) - e(x_bar)) / FEATURE_PLAN_LATERAL_M
+    "plan_heading_deviation",  # wrap(psi_hat - psi_bar) / FEATURE_PLAN_HEADING_RAD
+    "steps_since_event",  # k / p
+    "plan_steps_left",  # max(0, p - k) / p
+)
+FEATURE_SIZE = len(FEATURE_NAMES)
+FEATURE_LATERAL_ERROR_M = 1.0
+FEATURE_HEADING_ERROR_RAD = 0.5
+FEATURE_V_X_MPS = 10.0
+FEATURE_V_Y_MPS = 1.0
+FEATURE_YAW_RATE_RADPS = 1.0
+FEATURE_PLAN_LATERAL_M = 0.25
+FEATURE_PLAN_HEADING_RAD = 0.05
+_TWO_PI = 2.0 * math.pi
+
 
 def resolve_config(config: RunConfig | None, overrides: dict[str, Any]) -> RunConfig:
     """``config`` (default: the ``always`` baseline) with ``overrides`` applied and re-validated."""
@@ -42,7 +74,7 @@ def resolve_config(config: RunConfig | None, overrides: dict[str, Any]) -> RunCo
         return base
     merged = base.model_dump(mode="json")
     for key, value in overrides.items():
-        if key in ("scenario", "mpc") and isinstance(value, dict):
+        if key in ("scenario", "mpc", "observation", "guard") and isinstance(value, dict):
             merged[key] = {**merged[key], **value}
         else:
             merged[key] = value.model_dump(mode="json") if hasattr(value, "model_dump") else value
@@ -88,7 +120,9 @@ class EventTriggeredMPCEnv(gym.Env[np.ndarray, np.int64]):
     decides: ``freeze`` (default, the authors' code) keeps ``X[p]``, the plan's last predicted
     state, so ``x_hat - x_bar`` grows with staleness; ``model`` propagates the MPC model further
     under the held input. State order ``[l_x, v_x, l_y, v_y, psi, r]``. With
-    ``scenario.observe_steps_since_event`` a 13th entry holds j.
+    ``observation.steps_since_event`` a 13th entry holds j. With ``observation.kind =
+    "features"``: ``Box(-1e6, 1e6, (11,), float32)``, the path-relative scaled features of
+    ``FEATURE_NAMES`` (O(1); see ``docs/simulation.md``).
 
     ## Past the horizon
     The held input is the plan's last element U[p-1]. With ``mpc.terminal_weight = 0`` the
@@ -111,6 +145,19 @@ class EventTriggeredMPCEnv(gym.Env[np.ndarray, np.int64]):
     and what the reward charges ``rho_c`` for; ``info["forced_trigger"]`` marks it and
     ``info["requested_action"]`` keeps the agent's choice. Should that solve fail, the fallback plan
     is zero input (its predictions: the MPC model rolled out from x0).
+
+    ## Guard (safe eMPC, ``config.guard``)
+    With a bound set, a step whose policy asks for no solve is solved anyway when the plan in
+    force is ``guard.max_steps_since_event`` steps old or more, or when ``|tracking error| >=
+    guard.max_tracking_error_m`` at the state the decision is taken at. The forced solve is the
+    executed action (``info["a"] = 1``, counted in A_f, charged rho_c); ``info["guard_forced"]``
+    and the trace's ``forced`` column mark it. Step 0's forced solve is not a guard solve.
+
+    ## Training env (``training=True``)
+    The env a learner trains on: its rewards are multiplied by ``config.reward_scale`` (the
+    unscaled one is ``info["unscaled_reward"]`` when the scale is not 1), and a reset without
+    options starts from x0 plus Gaussian noise of std ``scenario.train_initial_state_noise``
+    (when set) drawn from the env's seeded generator.
 
     ## Solver failures
     A failed solve never ends the episode: the previous plan stays in force, shifted as if no
@@ -140,13 +187,19 @@ class EventTriggeredMPCEnv(gym.Env[np.ndarray, np.int64]):
     solver_failures: int
 
     def __init__(
-        self, config: RunConfig | None = None, *, record_solve_time: bool = True, **overrides: Any
+        self,
+        config: RunConfig | None = None,
+        *,
+        record_solve_time: bool = True,
+        training: bool = False,
+        **overrides: Any,
     ) -> None:
         super().__init__()
         self.config = resolve_config(config, overrides)
         # Wall times differ between identical runs; without them every info dict is reproducible
         # (Gymnasium's determinism check, trace comparisons). Counts and plans are unaffected.
         self.record_solve_time = record_solve_time
+        self.training = training
         self.scenario = self.config.scenario
         self.mpc_config = self.config.mpc
         self.rho_c = float(self.config.rho_c)
@@ -158,11 +211,30 @@ class EventTriggeredMPCEnv(gym.Env[np.ndarray, np.int64]):
         step_function = _closed_loop_step_function(self.config)
         compiled = compile_functions([step_function], "empc_env", enabled=self.mpc_config.compile)
         self._closed_loop_step = NumericFunction(compiled[step_function.name()])
-        self._observation_size = 2 * STATE_SIZE + int(self.scenario.observe_steps_since_event)
+        observation = self.config.observation
+        self._observe_steps_since_event = observation.steps_since_event
+        self._observation: Callable[[], np.ndarray]
+        if observation.kind == "features":
+            self._observation_size = FEATURE_SIZE
+            self._observation = self._feature_observation
+        else:
+            self._observation_size = 2 * STATE_SIZE + int(self._observe_steps_since_event)
+            self._observation = self._paper_observation
+        self._path_amplitude = float(self.scenario.path_amplitude_m)
+        self._path_wavenumber = _TWO_PI / float(self.scenario.path_period_m)
         self.observation_space = spaces.Box(
             -OBSERVATION_LIMIT, OBSERVATION_LIMIT, shape=(self._observation_size,), dtype=np.float32
         )
         self.action_space = spaces.Discrete(2)
+        guard = self.config.guard
+        self._guard_enabled = guard.enabled
+        self._guard_max_steps = guard.max_steps_since_event
+        self._guard_max_error = guard.max_tracking_error_m
+        self._reward_scale = float(self.config.reward_scale) if training else 1.0
+        train_noise = self.scenario.train_initial_state_noise
+        self._train_noise = (
+            np.asarray(train_noise, dtype=float) if training and train_noise is not None else None
+        )
         self._initial_state = np.asarray(self.scenario.initial_state, dtype=float)
         self._noise = np.asarray(self.scenario.initial_state_noise, dtype=float)
         self._reset_state(self._initial_state)
@@ -184,11 +256,14 @@ class EventTriggeredMPCEnv(gym.Env[np.ndarray, np.int64]):
                 raise ValueError("options.initial_state: must be 6 finite numbers")
         if options.get("randomize"):
             x0 = x0 + self.np_random.normal(0.0, 1.0, STATE_SIZE) * self._noise
+        elif self._train_noise is not None and options.get("initial_state") is None:
+            x0 = x0 + self.np_random.normal(0.0, 1.0, STATE_SIZE) * self._train_noise
         self._reset_state(x0)
         return self._observation(), self._info(
             action=0,
             requested=0,
             forced=False,
+            guard_forced=False,
             status=SOLVER_STATUS_NO_SOLVE,
             solve_time_s=0.0,
             stage_cost=0.0,
@@ -204,6 +279,10 @@ class EventTriggeredMPCEnv(gym.Env[np.ndarray, np.int64]):
             raise ValueError(f"action: must be 0 or 1, got {action!r}")
         forced = self._step_index == 0
         executed = 1 if forced else requested
+        guard_forced = False
+        if self._guard_enabled and not executed:
+            guard_forced = self._guard_fires()
+            executed = int(guard_forced)
         status, solve_time_s, iterations, status_text = SOLVER_STATUS_NO_SOLVE, 0.0, 0, ""
         if executed:
             solution = self.nmpc.solve(self._x, self._u_prev, shift=self._steps_since_event)
@@ -257,6 +336,7 @@ class EventTriggeredMPCEnv(gym.Env[np.ndarray, np.int64]):
             action=executed,
             requested=requested,
             forced=forced,
+            guard_forced=guard_forced,
             status=status,
             solve_time_s=solve_time_s,
             stage_cost=stage,
@@ -264,6 +344,9 @@ class EventTriggeredMPCEnv(gym.Env[np.ndarray, np.int64]):
             status_text=status_text,
         )
         info["terminated_by_divergence"] = terminated
+        if self._reward_scale != 1.0:
+            info["unscaled_reward"] = float(reward)
+            reward *= self._reward_scale
         return self._observation(), float(reward), terminated, truncated, info
 
     # --- internals ----------------------------------------------------------------------------
@@ -292,13 +375,53 @@ class EventTriggeredMPCEnv(gym.Env[np.ndarray, np.int64]):
     def _tracking_error(self) -> float:
         return float(self._x[L_Y] - self._reference(float(self._x[L_X])))
 
-    def _observation(self) -> np.ndarray:
+    def _guard_fires(self) -> bool:
+        """A guard bound is reached at the current (decision) state."""
+        max_steps = self._guard_max_steps
+        if max_steps is not None and self._steps_since_event >= max_steps:
+            return True
+        max_error = self._guard_max_error
+        return max_error is not None and abs(self._error) >= max_error
+
+    def _paper_observation(self) -> np.ndarray:
         observation = np.empty(self._observation_size, dtype=np.float32)
         observation[:STATE_SIZE] = self._x
         observation[STATE_SIZE : 2 * STATE_SIZE] = self._x_bar
-        if self.scenario.observe_steps_since_event:
+        if self._observe_steps_since_event:
             observation[2 * STATE_SIZE] = self._steps_since_event
         # A safety net only: no non-diverged episode comes near the limit.
+        np.minimum(observation, OBSERVATION_LIMIT, out=observation)
+        np.maximum(observation, -OBSERVATION_LIMIT, out=observation)
+        return observation
+
+    def _feature_observation(self) -> np.ndarray:
+        """The path-relative features of ``FEATURE_NAMES``, each divided by its fixed scale."""
+        x, x_bar = self._x.tolist(), self._x_bar.tolist()
+        amplitude, wavenumber = self._path_amplitude, self._path_wavenumber
+        phase = wavenumber * x[L_X]
+        cos_phase = math.cos(phase)
+        psi = x[PSI]
+        path_heading = math.atan(amplitude * wavenumber * cos_phase)
+        bar_error = x_bar[L_Y] - amplitude * math.sin(wavenumber * x_bar[L_X])
+        k = self._steps_since_event
+        p = self.horizon
+        observation = np.array(
+            (
+                math.sin(phase),
+                cos_phase,
+                self._error / FEATURE_LATERAL_ERROR_M,
+                math.remainder(psi - path_heading, _TWO_PI) / FEATURE_HEADING_ERROR_RAD,
+                x[V_X] / FEATURE_V_X_MPS,
+                x[V_Y] / FEATURE_V_Y_MPS,
+                x[YAW_RATE] / FEATURE_YAW_RATE_RADPS,
+                (self._error - bar_error) / FEATURE_PLAN_LATERAL_M,
+                math.remainder(psi - x_bar[PSI], _TWO_PI) / FEATURE_PLAN_HEADING_RAD,
+                k / p,
+                max(0, p - k) / p,
+            ),
+            dtype=np.float32,
+        )
+        # A safety net only: every feature is bounded while the episode runs.
         np.minimum(observation, OBSERVATION_LIMIT, out=observation)
         np.maximum(observation, -OBSERVATION_LIMIT, out=observation)
         return observation
@@ -309,31 +432,38 @@ class EventTriggeredMPCEnv(gym.Env[np.ndarray, np.int64]):
         action: int,
         requested: int,
         forced: bool,
+        guard_forced: bool,
         status: int,
         solve_time_s: float,
         stage_cost: float,
         iterations: int,
         status_text: str,
     ) -> dict[str, Any]:
-        l_y = float(self._x[L_Y])
+        # Python floats from one tolist() each: the values of float(x[i]), cheaper per step.
+        state = self._x.tolist()
+        l_x, l_y = state[L_X], state[L_Y]
+        applied = self._u_prev.tolist()
+        torque, steering = applied[TORQUE], applied[STEERING]
         return {
             "t": self._step_index * self.dt_s,
-            "l_x": float(self._x[L_X]),
+            "l_x": l_x,
             "l_y": l_y,
             "l_y_ref": l_y - self._error,
             "tracking_error": self._error,
             "a": action,
-            "T_f": float(self._u_prev[TORQUE]),
-            "beta_f": float(self._u_prev[STEERING]),
+            "T_f": torque,
+            "beta_f": steering,
             "stage_cost": stage_cost,
             "solver_status": status,
             "solve_time_s": solve_time_s,
             "steps_since_event": self._steps_since_event,
+            "forced": 1 if guard_forced else 0,
             "solver_failed": status == SOLVER_STATUS_FAILED,
             "solver_message": status_text,
             "solver_iterations": iterations,
             "requested_action": requested,
             "forced_trigger": forced,
+            "guard_forced": guard_forced,
             "mpc_solves": self.mpc_solves,
             "mpc_time_s": self.mpc_time_s,
             "solver_failures": self.solver_failures,

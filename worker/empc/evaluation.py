@@ -26,7 +26,7 @@ from worker.sink import (
     summarize_episodes,
 )
 
-_INTEGER_FIELDS = {"a", "solver_status", "steps_since_event"}
+_INTEGER_FIELDS = {"a", "solver_status", "steps_since_event", "forced"}
 
 
 @dataclass(frozen=True)
@@ -43,6 +43,7 @@ class EpisodeEvaluation:
     length: int
     terminated: bool
     trace: dict[str, np.ndarray]  # keys TRACE_FIELDS, one entry per step
+    guard_solves: int = 0  # solves the guard forced (config.guard; trace column "forced")
 
     @property
     def outcome(self) -> str:
@@ -98,6 +99,10 @@ class EvaluationResult:
     def mpc_time_s(self) -> float:
         return self._mean("mpc_time_s")
 
+    @property
+    def guard_solves(self) -> float:
+        return self._mean("guard_solves")
+
 
 def run_episode(
     policy: TriggerPolicy,
@@ -148,6 +153,7 @@ def run_episode(
         length=length,
         terminated=terminated,
         trace=trace,
+        guard_solves=int(trace["forced"].sum()),
     )
 
 
@@ -244,7 +250,8 @@ def iterate_set(
 
 
 def aggregate(episodes: list[EpisodeEvaluation]) -> dict[str, float]:
-    """Mean, spread, median and quartiles of the cost, mean A_f and E_mpc, outcome counts."""
+    """Mean, spread, median and quartiles of the cost, mean A_f, E_mpc, MPC and guard solves,
+    outcome counts."""
     costs = np.array([episode.cost for episode in episodes], dtype=float)
     result: dict[str, float] = {"n": float(len(episodes))}
     if len(episodes):
@@ -258,6 +265,7 @@ def aggregate(episodes: list[EpisodeEvaluation]) -> dict[str, float]:
             A_f=float(np.mean([e.A_f for e in episodes])),
             E_mpc=float(np.mean([e.E_mpc for e in episodes])),
             mpc_solves=float(np.mean([e.mpc_solves for e in episodes])),
+            guard_solves=float(np.mean([e.guard_solves for e in episodes])),
         )
     for outcome in OUTCOMES:
         result[f"outcome_{outcome}"] = float(sum(e.outcome == outcome for e in episodes))
@@ -310,6 +318,7 @@ class FinalEvaluation:
         return {
             "action_selection": self.config.action_selection,
             "stale_prediction": self.config.scenario.stale_prediction,
+            "guard": self.config.guard.model_dump(mode="json"),
             "summary_sets": list(scored_sets(self.config)),
             "starts_seed": self.config.evaluation.starts_seed,
             "models": {

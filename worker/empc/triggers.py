@@ -13,12 +13,11 @@ import numpy as np
 
 from worker.config import RunConfig
 from worker.hyperparams import (
+    THRESHOLD_VARIANTS,
     PeriodicHyperparameters,
     RandomHyperparameters,
     ThresholdHyperparameters,
 )
-
-THRESHOLD_VARIANTS: tuple[str, ...] = ("tracking_error", "state_deviation")
 
 
 @runtime_checkable
@@ -61,15 +60,26 @@ class PeriodicTrigger:
 
 
 class ThresholdTrigger:
-    """Trigger when the squared tracking error, or ||x_hat - x_bar||, exceeds ``threshold``."""
+    """Trigger when the squared tracking error, or ||x_hat - x_bar||, exceeds ``threshold``.
 
-    def __init__(self, variant: str, threshold: float) -> None:
+    ``tracking_error_or_steps`` (a guarded threshold) also triggers once ``max_steps`` steps
+    have passed since the last successful solve (``info["steps_since_event"] >= max_steps``),
+    so without an error trigger it solves every ``max_steps`` steps.
+    """
+
+    def __init__(self, variant: str, threshold: float, max_steps: int | None = None) -> None:
         if variant not in THRESHOLD_VARIANTS:
             raise ValueError(f"variant: {variant!r} is not one of {', '.join(THRESHOLD_VARIANTS)}")
         if not threshold > 0:
             raise ValueError("threshold: must be > 0")
+        if variant == "tracking_error_or_steps":
+            if max_steps is None or max_steps < 1:
+                raise ValueError("max_steps: must be >= 1 with variant tracking_error_or_steps")
+        elif max_steps is not None:
+            raise ValueError("max_steps: only used by variant tracking_error_or_steps")
         self.variant = variant
         self.threshold = threshold
+        self.max_steps = max_steps
 
     def reset(self) -> None:
         pass
@@ -77,9 +87,20 @@ class ThresholdTrigger:
     def act(self, observation: np.ndarray, info: dict[str, Any]) -> int:
         if self.variant == "tracking_error":
             return int(float(info["tracking_error"]) ** 2 > self.threshold)
-        deviation = np.asarray(observation[:6], dtype=float) - np.asarray(
-            observation[6:12], dtype=float
-        )
+        if self.variant == "tracking_error_or_steps":
+            assert self.max_steps is not None
+            return int(
+                float(info["tracking_error"]) ** 2 > self.threshold
+                or int(info["steps_since_event"]) >= self.max_steps
+            )
+        # x_hat and x_bar from the info (whatever the observation kind), at the float32
+        # precision of the paper observation, so results match the observation-based rule.
+        x_hat, x_bar = info.get("x_hat"), info.get("x_bar")
+        if x_hat is None or x_bar is None:  # a bare paper observation
+            x_hat, x_bar = observation[:6], observation[6:12]
+        deviation = np.asarray(x_hat, dtype=np.float32).astype(float) - np.asarray(
+            x_bar, dtype=np.float32
+        ).astype(float)
         return int(float(np.linalg.norm(deviation)) > self.threshold)
 
 
@@ -112,7 +133,9 @@ def make_baseline_policy(config: RunConfig) -> TriggerPolicy:
         return PeriodicTrigger(hyperparameters.period_steps)
     if config.algorithm == "threshold":
         assert isinstance(hyperparameters, ThresholdHyperparameters)
-        return ThresholdTrigger(hyperparameters.variant, hyperparameters.threshold)
+        return ThresholdTrigger(
+            hyperparameters.variant, hyperparameters.threshold, hyperparameters.max_steps
+        )
     if config.algorithm == "random":
         assert isinstance(hyperparameters, RandomHyperparameters)
         return RandomTrigger(hyperparameters.trigger_probability, seed=config.seed)

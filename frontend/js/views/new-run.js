@@ -2,7 +2,7 @@
 // (algorithms × rho_c × seeds) and shows the run count; "Reproduce Table I" swaps the form for
 // the panel of reproduce-panel.js (POST /api/reproduce, the sweep `empc reproduce` queues).
 // Validation errors from the API appear beside the field they name.
-import { ApiError, ServerUnreachable, api } from "../api.js";
+import { ApiError, api, ServerUnreachable } from "../api.js";
 import { h, replaceChildren, toast } from "../dom.js";
 import { buildField, getPath, setFieldError, setPath } from "../fields.js";
 import { navigate, replaceQuery } from "../router.js";
@@ -15,27 +15,46 @@ const MAX_SWEEP_RUNS = 500; // the API's cap (docs/api.md)
 const SECTION_OF_PREFIX = { scenario: "Scenario", mpc: "MPC", evaluation: "Budget" };
 
 function parseTags(text) {
-  return String(text || "").split(",").map((t) => t.trim()).filter(Boolean);
+  return String(text || "")
+    .split(",")
+    .map((t) => t.trim())
+    .filter(Boolean);
 }
 
 export function mount(root, { params }) {
   document.title = "New run · eMPC dashboard";
   let disposed = false;
   replaceChildren(root, h("div", { class: "loading" }, "Loading algorithms…"));
-  api.get("/api/algorithms").then(async (catalog) => {
-    if (disposed) return;
-    let source = null;
-    const fromId = params.get("from");
-    if (fromId && /^\d+$/.test(fromId)) {
-      source = await api.get(`/api/runs/${fromId}`).catch(() => null);
-    }
-    if (disposed) return;
-    renderForm(root, catalog, params, source);
-  }).catch((error) => {
-    if (disposed) return;
-    const message = error instanceof ServerUnreachable ? "The server is not reachable." : error.message;
-    replaceChildren(root, h("div", { class: "card" }, h("div", { class: "empty" }, h("h2", {}, "Cannot load the algorithm list"), h("p", {}, message))));
-  });
+  api
+    .get("/api/algorithms")
+    .then(async (catalog) => {
+      if (disposed) return;
+      let source = null;
+      const fromId = params.get("from");
+      if (fromId && /^\d+$/.test(fromId)) {
+        source = await api.get(`/api/runs/${fromId}`).catch(() => null);
+      }
+      if (disposed) return;
+      renderForm(root, catalog, params, source);
+    })
+    .catch((error) => {
+      if (disposed) return;
+      const message =
+        error instanceof ServerUnreachable ? "The server is not reachable." : error.message;
+      replaceChildren(
+        root,
+        h(
+          "div",
+          { class: "card" },
+          h(
+            "div",
+            { class: "empty" },
+            h("h2", {}, "Cannot load the algorithm list"),
+            h("p", {}, message),
+          ),
+        ),
+      );
+    });
   return () => {
     disposed = true;
   };
@@ -44,58 +63,200 @@ export function mount(root, { params }) {
 function renderForm(root, catalog, params, source) {
   const algorithms = catalog.items || [];
   const byName = Object.fromEntries(algorithms.map((a) => [a.name, a]));
-  const configFields = (catalog.run_config && catalog.run_config.fields) || [];
+  const configFields = catalog.run_config?.fields || [];
   const fieldsByPath = Object.fromEntries(configFields.map((f) => [f.name, f]));
-  const state = { mode: params.get("preset") === "table1" ? "table1" : params.get("mode") === "sweep" ? "sweep" : "single" };
+  const state = {
+    mode:
+      params.get("preset") === "table1"
+        ? "table1"
+        : params.get("mode") === "sweep"
+          ? "sweep"
+          : "single",
+  };
   const controls = new Map(); // field path -> control from buildField
   const hyperControls = new Map(); // algorithm -> Map(name -> control)
 
   // --- mode switch and preset ---------------------------------------------------------
-  const singleButton = h("button", { class: "btn", type: "button", "aria-pressed": "true", onclick: () => setMode("single") }, "Single run");
-  const sweepButton = h("button", { class: "btn", type: "button", "aria-pressed": "false", onclick: () => setMode("sweep") }, "Sweep");
-  const presetButton = h("button", { class: "btn", type: "button", "aria-pressed": "false", id: "preset-table1", title: "The paper's Table I grid, as `empc reproduce` queues it", onclick: () => setMode("table1") }, "Reproduce Table I");
-  const head = h("div", { class: "page-head" },
-    h("div", {}, h("h1", {}, source ? `New run from #${source.id}` : "New run"), h("div", { class: "subtitle" }, "Queue one run, a sweep over algorithms × ρ_c × seeds, or the paper's Table I grid.")),
-    h("div", { class: "actions" }, h("div", { class: "btn-group", role: "group", "aria-label": "Mode" }, singleButton, sweepButton, presetButton)));
+  const singleButton = h(
+    "button",
+    { class: "btn", type: "button", "aria-pressed": "true", onclick: () => setMode("single") },
+    "Single run",
+  );
+  const sweepButton = h(
+    "button",
+    { class: "btn", type: "button", "aria-pressed": "false", onclick: () => setMode("sweep") },
+    "Sweep",
+  );
+  const presetButton = h(
+    "button",
+    {
+      class: "btn",
+      type: "button",
+      "aria-pressed": "false",
+      id: "preset-table1",
+      title: "The paper's Table I grid, as `empc reproduce` queues it",
+      onclick: () => setMode("table1"),
+    },
+    "Reproduce Table I",
+  );
+  const head = h(
+    "div",
+    { class: "page-head" },
+    h(
+      "div",
+      {},
+      h("h1", {}, source ? `New run from #${source.id}` : "New run"),
+      h(
+        "div",
+        { class: "subtitle" },
+        "Queue one run, a sweep over algorithms × ρ_c × seeds, or the paper's Table I grid.",
+      ),
+    ),
+    h(
+      "div",
+      { class: "actions" },
+      h(
+        "div",
+        { class: "btn-group", role: "group", "aria-label": "Mode" },
+        singleButton,
+        sweepButton,
+        presetButton,
+      ),
+    ),
+  );
 
   // --- single-run identity ------------------------------------------------------------
-  const algorithmSelect = h("select", { id: "f-algorithm", name: "algorithm" },
-    algorithms.map((a) => h("option", { value: a.name }, a.name)));
+  const algorithmSelect = h(
+    "select",
+    { id: "f-algorithm", name: "algorithm" },
+    algorithms.map((a) => h("option", { value: a.name }, a.name)),
+  );
   const algorithmDescription = h("div", { class: "algo-description" });
-  const algorithmField = h("div", { class: "field", "data-field": "algorithm" },
-    h("label", { for: "f-algorithm" }, h("span", { class: "field-label" }, "Algorithm")), algorithmSelect, algorithmDescription,
-    h("span", { class: "field-error", hidden: true }));
-  const rhoField = buildField(fieldsByPath.rho_c || { name: "rho_c", type: "number", default: 0.01, minimum: 0 }, "rho_c", { label: "rho_c" });
+  const algorithmField = h(
+    "div",
+    { class: "field", "data-field": "algorithm" },
+    h("label", { for: "f-algorithm" }, h("span", { class: "field-label" }, "Algorithm")),
+    algorithmSelect,
+    algorithmDescription,
+    h("span", { class: "field-error", hidden: true }),
+  );
+  const rhoField = buildField(
+    fieldsByPath.rho_c || { name: "rho_c", type: "number", default: 0.01, minimum: 0 },
+    "rho_c",
+    { label: "rho_c" },
+  );
   rhoField.element.querySelector(".field-label").firstChild.textContent = "ρ_c (trigger cost)";
-  const seedField = buildField(fieldsByPath.seed || { name: "seed", type: "integer", default: 0, minimum: 0 }, "seed");
+  const seedField = buildField(
+    fieldsByPath.seed || { name: "seed", type: "integer", default: 0, minimum: 0 },
+    "seed",
+  );
   controls.set("rho_c", rhoField);
   controls.set("seed", seedField);
 
   // --- sweep lists --------------------------------------------------------------------
-  const algorithmChecks = h("div", { class: "check-list", id: "sweep-algorithms" },
-    algorithms.map((a) => h("label", { title: a.description }, h("input", { type: "checkbox", value: a.name, name: "algorithms", onchange: onSweepChange }), a.name)));
-  const sweepAlgorithmsField = h("div", { class: "field", "data-field": "algorithms", style: { gridColumn: "1 / -1" } },
-    h("span", { class: "field-label" }, "Algorithms"), algorithmChecks, h("span", { class: "field-error", hidden: true }));
+  const algorithmChecks = h(
+    "div",
+    { class: "check-list", id: "sweep-algorithms" },
+    algorithms.map((a) =>
+      h(
+        "label",
+        { title: a.description },
+        h("input", {
+          type: "checkbox",
+          value: a.name,
+          name: "algorithms",
+          onchange: onSweepChange,
+        }),
+        a.name,
+      ),
+    ),
+  );
+  const sweepAlgorithmsField = h(
+    "div",
+    { class: "field", "data-field": "algorithms", style: { gridColumn: "1 / -1" } },
+    h("span", { class: "field-label" }, "Algorithms"),
+    algorithmChecks,
+    h("span", { class: "field-error", hidden: true }),
+  );
   const listField = (path, label, placeholder, help) => {
-    const input = h("input", { type: "text", id: `f-${path}`, name: path, placeholder, spellcheck: "false", oninput: onSweepChange });
-    return { input, element: h("div", { class: "field", "data-field": path },
-      h("label", { for: `f-${path}` }, h("span", { class: "field-label" }, label)), input,
-      h("span", { class: "field-help" }, help), h("span", { class: "field-error", hidden: true })) };
+    const input = h("input", {
+      type: "text",
+      id: `f-${path}`,
+      name: path,
+      placeholder,
+      spellcheck: "false",
+      oninput: onSweepChange,
+    });
+    return {
+      input,
+      element: h(
+        "div",
+        { class: "field", "data-field": path },
+        h("label", { for: `f-${path}` }, h("span", { class: "field-label" }, label)),
+        input,
+        h("span", { class: "field-help" }, help),
+        h("span", { class: "field-error", hidden: true }),
+      ),
+    };
   };
-  const rhoList = listField("sweep.rho_c", "ρ_c values", "0, 0.001, 0.01", "Comma separated numbers.");
-  const seedList = listField("sweep.seeds", "Seeds", "0, 1, 2", "Comma separated, or a range like 0-4.");
+  const rhoList = listField(
+    "sweep.rho_c",
+    "ρ_c values",
+    "0, 0.001, 0.01",
+    "Comma separated numbers.",
+  );
+  const seedList = listField(
+    "sweep.seeds",
+    "Seeds",
+    "0, 1, 2",
+    "Comma separated, or a range like 0-4.",
+  );
   const runCount = h("span", { class: "summary", id: "run-count" });
 
   // --- name and tags ------------------------------------------------------------------
-  const nameInput = h("input", { type: "text", id: "f-name", name: "name", placeholder: "automatic", maxlength: 200 });
-  const nameField = h("div", { class: "field", "data-field": "name" },
-    h("label", { for: "f-name" }, h("span", { class: "field-label" }, "Name")), nameInput, h("span", { class: "field-error", hidden: true }));
-  const tagsInput = h("input", { type: "text", id: "f-tags", name: "tags", placeholder: "e.g. baseline, paper" });
-  const tagsField = h("div", { class: "field", "data-field": "tags" },
-    h("label", { for: "f-tags" }, h("span", { class: "field-label" }, "Tags")), tagsInput, h("span", { class: "field-help" }, "Comma separated."), h("span", { class: "field-error", hidden: true }));
+  const nameInput = h("input", {
+    type: "text",
+    id: "f-name",
+    name: "name",
+    placeholder: "automatic",
+    maxlength: 200,
+  });
+  const nameField = h(
+    "div",
+    { class: "field", "data-field": "name" },
+    h("label", { for: "f-name" }, h("span", { class: "field-label" }, "Name")),
+    nameInput,
+    h("span", { class: "field-error", hidden: true }),
+  );
+  const tagsInput = h("input", {
+    type: "text",
+    id: "f-tags",
+    name: "tags",
+    placeholder: "e.g. baseline, paper",
+  });
+  const tagsField = h(
+    "div",
+    { class: "field", "data-field": "tags" },
+    h("label", { for: "f-tags" }, h("span", { class: "field-label" }, "Tags")),
+    tagsInput,
+    h("span", { class: "field-help" }, "Comma separated."),
+    h("span", { class: "field-error", hidden: true }),
+  );
 
-  const singleIdentity = h("div", { class: "form-grid" }, algorithmField, rhoField.element, seedField.element);
-  const sweepIdentity = h("div", { class: "form-grid" }, sweepAlgorithmsField, rhoList.element, seedList.element);
+  const singleIdentity = h(
+    "div",
+    { class: "form-grid" },
+    algorithmField,
+    rhoField.element,
+    seedField.element,
+  );
+  const sweepIdentity = h(
+    "div",
+    { class: "form-grid" },
+    sweepAlgorithmsField,
+    rhoList.element,
+    seedList.element,
+  );
 
   // --- budget, scenario, MPC sections from run_config.fields ---------------------------
   const sections = { Budget: [], Scenario: [], MPC: [] };
@@ -111,21 +272,68 @@ function renderForm(root, catalog, params, source) {
   const totalSteps = controls.get("total_steps");
 
   const hyperHost = h("div", { id: "hyperparameters" });
-  const formError = h("div", { class: "alert alert-error form-error", role: "alert", hidden: true, id: "form-error" });
-  const submitButton = h("button", { class: "btn btn-primary", type: "submit", id: "submit-run" }, "Queue run");
+  const formError = h("div", {
+    class: "alert alert-error form-error",
+    role: "alert",
+    hidden: true,
+    id: "form-error",
+  });
+  const submitButton = h(
+    "button",
+    { class: "btn btn-primary", type: "submit", id: "submit-run" },
+    "Queue run",
+  );
 
-  const form = h("form", { class: "card", id: "new-run-form", novalidate: true, onsubmit: onSubmit },
+  const form = h(
+    "form",
+    { class: "card", id: "new-run-form", novalidate: true, onsubmit: onSubmit },
     formError,
-    h("div", { class: "card-body" },
+    h(
+      "div",
+      { class: "card-body" },
       h("section", { class: "form-section" }, h("h3", {}, "Run"), singleIdentity, sweepIdentity),
-      h("section", { class: "form-section" }, h("div", { class: "form-grid" }, nameField, tagsField)),
-      h("section", { class: "form-section" }, h("h3", {}, "Budget and evaluation"), h("div", { class: "form-grid" }, sections.Budget)),
+      h(
+        "section",
+        { class: "form-section" },
+        h("div", { class: "form-grid" }, nameField, tagsField),
+      ),
+      h(
+        "section",
+        { class: "form-section" },
+        h("h3", {}, "Budget and evaluation"),
+        h("div", { class: "form-grid" }, sections.Budget),
+      ),
       h("section", { class: "form-section" }, h("h3", {}, "Hyperparameters"), hyperHost),
-      h("section", { class: "form-section" },
-        h("details", { class: "advanced", id: "advanced-scenario" }, h("summary", {}, "Scenario (episode length, path, timing)"), h("div", { class: "form-grid" }, sections.Scenario))),
-      h("section", { class: "form-section" },
-        h("details", { class: "advanced", id: "advanced-mpc" }, h("summary", {}, "MPC (horizon, weights, bounds, solver)"), h("div", { class: "form-grid" }, sections.MPC)))),
-    h("div", { class: "form-footer" }, runCount, h("span", { class: "spacer" }), h("a", { class: "btn btn-ghost", href: "#/runs" }, "Cancel"), submitButton));
+      h(
+        "section",
+        { class: "form-section" },
+        h(
+          "details",
+          { class: "advanced", id: "advanced-scenario" },
+          h("summary", {}, "Scenario (episode length, path, timing)"),
+          h("div", { class: "form-grid" }, sections.Scenario),
+        ),
+      ),
+      h(
+        "section",
+        { class: "form-section" },
+        h(
+          "details",
+          { class: "advanced", id: "advanced-mpc" },
+          h("summary", {}, "MPC (horizon, weights, bounds, solver)"),
+          h("div", { class: "form-grid" }, sections.MPC),
+        ),
+      ),
+    ),
+    h(
+      "div",
+      { class: "form-footer" },
+      runCount,
+      h("span", { class: "spacer" }),
+      h("a", { class: "btn btn-ghost", href: "#/runs" }, "Cancel"),
+      submitButton,
+    ),
+  );
 
   let reproducePanel = null; // built on first use: it asks the server for a dry run
   replaceChildren(root, head, form);
@@ -137,18 +345,28 @@ function renderForm(root, catalog, params, source) {
 
   function hyperSection(algorithmName, { collapsible }) {
     const spec = byName[algorithmName];
-    const fields = (spec && spec.hyperparameters && spec.hyperparameters.fields) || [];
+    const fields = spec?.hyperparameters?.fields || [];
     if (!hyperControls.has(algorithmName)) {
       const map = new Map();
-      for (const field of fields) map.set(field.name, buildField(field, `hyperparameters.${algorithmName}.${field.name}`));
+      for (const field of fields)
+        map.set(field.name, buildField(field, `hyperparameters.${algorithmName}.${field.name}`));
       hyperControls.set(algorithmName, map);
     }
     const map = hyperControls.get(algorithmName);
     const grid = map.size
-      ? h("div", { class: "form-grid" }, [...map.values()].map((c) => c.element))
+      ? h(
+          "div",
+          { class: "form-grid" },
+          [...map.values()].map((c) => c.element),
+        )
       : h("p", { class: "muted" }, `${algorithmName} has no hyperparameters.`);
     if (!collapsible) return grid;
-    return h("details", { class: "advanced", "data-algorithm": algorithmName }, h("summary", {}, `${algorithmName} (${map.size})`), grid);
+    return h(
+      "details",
+      { class: "advanced", "data-algorithm": algorithmName },
+      h("summary", {}, `${algorithmName} (${map.size})`),
+      grid,
+    );
   }
 
   function renderHyperparameters() {
@@ -156,15 +374,20 @@ function renderForm(root, catalog, params, source) {
       replaceChildren(hyperHost, hyperSection(algorithmSelect.value, { collapsible: false }));
     } else {
       const chosen = selectedSweepAlgorithms();
-      replaceChildren(hyperHost, chosen.length
-        ? chosen.map((name) => hyperSection(name, { collapsible: true }))
-        : h("p", { class: "muted" }, "Pick algorithms to see their hyperparameters."));
+      replaceChildren(
+        hyperHost,
+        chosen.length
+          ? chosen.map((name) => hyperSection(name, { collapsible: true }))
+          : h("p", { class: "muted" }, "Pick algorithms to see their hyperparameters."),
+      );
     }
   }
 
   function onAlgorithmChange() {
     const spec = byName[algorithmSelect.value];
-    algorithmDescription.textContent = spec ? `${spec.description}${spec.learned ? "" : " Baseline: nothing to train, the budget is ignored."}` : "";
+    algorithmDescription.textContent = spec
+      ? `${spec.description}${spec.learned ? "" : " Baseline: nothing to train, the budget is ignored."}`
+      : "";
     if (totalSteps && spec) totalSteps.write(spec.default_total_steps);
     renderHyperparameters();
   }
@@ -173,18 +396,29 @@ function renderForm(root, catalog, params, source) {
     const algorithmCount = selectedSweepAlgorithms().length;
     let rhoCount = 0;
     let seedCount = 0;
-    try { rhoCount = new Set(parseNumberList(rhoList.input.value)).size; } catch { rhoCount = 0; }
-    try { seedCount = new Set(parseNumberList(seedList.input.value, { integers: true })).size; } catch { seedCount = 0; }
+    try {
+      rhoCount = new Set(parseNumberList(rhoList.input.value)).size;
+    } catch {
+      rhoCount = 0;
+    }
+    try {
+      seedCount = new Set(parseNumberList(seedList.input.value, { integers: true })).size;
+    } catch {
+      seedCount = 0;
+    }
     return { algorithmCount, rhoCount, seedCount, total: algorithmCount * rhoCount * seedCount };
   }
 
   function onSweepChange() {
     if (state.mode !== "sweep") return;
     const size = sweepSize();
-    runCount.textContent = `${size.algorithmCount} algorithm${size.algorithmCount === 1 ? "" : "s"} × ${size.rhoCount} ρ_c × ${size.seedCount} seed${size.seedCount === 1 ? "" : "s"} = ${size.total} run${size.total === 1 ? "" : "s"}`
+    runCount.textContent =
+      `${size.algorithmCount} algorithm${size.algorithmCount === 1 ? "" : "s"} × ${size.rhoCount} ρ_c × ${size.seedCount} seed${size.seedCount === 1 ? "" : "s"} = ${size.total} run${size.total === 1 ? "" : "s"}`
       + (size.total > MAX_SWEEP_RUNS ? ` (the server accepts at most ${MAX_SWEEP_RUNS})` : "");
     runCount.classList.toggle("field-error", size.total > MAX_SWEEP_RUNS);
-    submitButton.textContent = size.total ? `Queue ${size.total} run${size.total === 1 ? "" : "s"}` : "Queue sweep";
+    submitButton.textContent = size.total
+      ? `Queue ${size.total} run${size.total === 1 ? "" : "s"}`
+      : "Queue sweep";
     renderHyperparameters();
   }
 
@@ -194,7 +428,10 @@ function renderForm(root, catalog, params, source) {
     sweepButton.setAttribute("aria-pressed", String(mode === "sweep"));
     presetButton.setAttribute("aria-pressed", String(mode === "table1"));
     form.hidden = mode === "table1";
-    if (mode === "table1" && !reproducePanel) root.appendChild(reproducePanel = buildReproducePanel());
+    if (mode === "table1" && !reproducePanel) {
+      reproducePanel = buildReproducePanel();
+      root.appendChild(reproducePanel);
+    }
     if (reproducePanel) reproducePanel.hidden = mode !== "table1";
     if (mode === "table1") {
       replaceQuery({ preset: "table1" });
@@ -204,13 +441,15 @@ function renderForm(root, catalog, params, source) {
     sweepIdentity.hidden = mode !== "sweep";
     nameInput.placeholder = mode === "single" ? "automatic" : "sweep name";
     if (totalSteps) {
-      totalSteps.element.querySelector(".field-help").textContent = mode === "sweep"
-        ? "Training budget in env steps; empty = each algorithm's paper default."
-        : "Training budget in env steps (baselines ignore it).";
+      totalSteps.element.querySelector(".field-help").textContent =
+        mode === "sweep"
+          ? "Training budget in env steps; empty = each algorithm's paper default."
+          : "Training budget in env steps (baselines ignore it).";
     }
     if (mode === "single") {
       const spec = byName[algorithmSelect.value];
-      if (totalSteps && spec && totalSteps.read().value === undefined) totalSteps.write(spec.default_total_steps);
+      if (totalSteps && spec && totalSteps.read().value === undefined)
+        totalSteps.write(spec.default_total_steps);
       runCount.textContent = "1 run";
       runCount.classList.remove("field-error");
       submitButton.textContent = "Queue run";
@@ -220,7 +459,9 @@ function renderForm(root, catalog, params, source) {
       if (!rhoList.input.value) rhoList.input.value = String(rhoField.read().value ?? "0.01");
       if (!seedList.input.value) seedList.input.value = String(seedField.read().value ?? "0");
       if (!selectedSweepAlgorithms().length) {
-        const box = algorithmChecks.querySelector(`input[value="${CSS.escape(algorithmSelect.value)}"]`);
+        const box = algorithmChecks.querySelector(
+          `input[value="${CSS.escape(algorithmSelect.value)}"]`,
+        );
         if (box) box.checked = true;
       }
       onSweepChange();
@@ -248,7 +489,11 @@ function renderForm(root, catalog, params, source) {
     }
     if (unplaced.length || !firstInvalid) {
       formError.hidden = false;
-      replaceChildren(formError, h("strong", {}, "The server rejected the request. "), unplaced.length ? unplaced.join("; ") : fallbackMessage);
+      replaceChildren(
+        formError,
+        h("strong", {}, "The server rejected the request. "),
+        unplaced.length ? unplaced.join("; ") : fallbackMessage,
+      );
     }
     if (firstInvalid) {
       const details = firstInvalid.closest("details");
@@ -312,7 +557,8 @@ function renderForm(root, catalog, params, source) {
   function buildSingleBody() {
     const body = { algorithm: algorithmSelect.value };
     const errors = collectConfig(body);
-    if (body.rho_c === undefined && rhoField.read().value !== undefined) body.rho_c = rhoField.read().value;
+    if (body.rho_c === undefined && rhoField.read().value !== undefined)
+      body.rho_c = rhoField.read().value;
     const hyper = collectHyperparameters(algorithmSelect.value);
     Object.assign(errors, hyper.errors);
     if (Object.keys(hyper.values).length) body.hyperparameters = hyper.values;
@@ -328,10 +574,20 @@ function renderForm(root, catalog, params, source) {
     if (!algorithmsChosen.length) errors.algorithms = "pick at least one algorithm";
     let rhoValues = [];
     let seedValues = [];
-    try { rhoValues = parseNumberList(rhoList.input.value); } catch (e) { errors["sweep.rho_c"] = e.message; }
-    try { seedValues = parseNumberList(seedList.input.value, { integers: true }); } catch (e) { errors["sweep.seeds"] = e.message; }
-    if (!errors["sweep.rho_c"] && !rhoValues.length) errors["sweep.rho_c"] = "give at least one value";
-    if (!errors["sweep.seeds"] && !seedValues.length) errors["sweep.seeds"] = "give at least one seed";
+    try {
+      rhoValues = parseNumberList(rhoList.input.value);
+    } catch (e) {
+      errors["sweep.rho_c"] = e.message;
+    }
+    try {
+      seedValues = parseNumberList(seedList.input.value, { integers: true });
+    } catch (e) {
+      errors["sweep.seeds"] = e.message;
+    }
+    if (!errors["sweep.rho_c"] && !rhoValues.length)
+      errors["sweep.rho_c"] = "give at least one value";
+    if (!errors["sweep.seeds"] && !seedValues.length)
+      errors["sweep.seeds"] = "give at least one seed";
     const base = {};
     Object.assign(errors, collectConfig(base, { skip: ["rho_c", "seed"] }));
     if (base.total_steps === null) delete base.total_steps;
@@ -341,8 +597,15 @@ function renderForm(root, catalog, params, source) {
       Object.assign(errors, hyper.errors);
       if (Object.keys(hyper.values).length) hyperparameters[name] = hyper.values;
     }
-    const body = { name: nameInput.value.trim() || `sweep ${new Date().toISOString().slice(0, 16).replace("T", " ")}`,
-      algorithms: algorithmsChosen, rho_c: rhoValues, seeds: seedValues, base };
+    const body = {
+      name:
+        nameInput.value.trim()
+        || `sweep ${new Date().toISOString().slice(0, 16).replace("T", " ")}`,
+      algorithms: algorithmsChosen,
+      rho_c: rhoValues,
+      seeds: seedValues,
+      base,
+    };
     if (Object.keys(hyperparameters).length) body.hyperparameters = hyperparameters;
     const tags = parseTags(tagsInput.value);
     if (tags.length) body.tags = tags;
@@ -371,7 +634,10 @@ function renderForm(root, catalog, params, source) {
     } catch (error) {
       submitButton.disabled = false;
       if (error instanceof ApiError) {
-        const message = error.status === 401 ? "Not authorised: set the API token in Settings (top right)." : error.message;
+        const message =
+          error.status === 401
+            ? "Not authorised: set the API token in Settings (top right)."
+            : error.message;
         showErrors(error.status === 422 ? error.fieldErrors : {}, message);
       } else if (error instanceof ServerUnreachable) {
         showErrors({}, "The server is not reachable; nothing was queued.");
@@ -390,7 +656,8 @@ function renderForm(root, catalog, params, source) {
       if (value !== undefined) control.write(value);
     }
     for (const [name, control] of hyperControls.get(config.algorithm) || []) {
-      if (config.hyperparameters && name in config.hyperparameters) control.write(config.hyperparameters[name]);
+      if (config.hyperparameters && name in config.hyperparameters)
+        control.write(config.hyperparameters[name]);
     }
     tagsInput.value = (run.tags || []).join(", ");
   }
@@ -398,7 +665,7 @@ function renderForm(root, catalog, params, source) {
   algorithmSelect.addEventListener("change", onAlgorithmChange);
   onAlgorithmChange();
   setMode(state.mode);
-  if (source && source.config) {
+  if (source?.config) {
     setMode("single");
     loadFromRun(source);
   }

@@ -4,7 +4,7 @@
 // failed and cancelled ones queued again). After the submit the runs table shows the sweep.
 // The grid is Table I (default) or the extended grid beyond the paper (`empc reproduce --grid
 // extended` with its default learners): each is its own named sweep.
-import { ApiError, ServerUnreachable, api } from "../api.js";
+import { ApiError, api, ServerUnreachable } from "../api.js";
 import { debounce, h, replaceChildren, toast } from "../dom.js";
 import { navigate } from "../router.js";
 
@@ -16,19 +16,22 @@ const GRIDS = {
   table1: {
     label: "Table I",
     submit: "Queue Table I",
-    text: "Queues the paper's grid as one named sweep: the always baseline, periodic triggering every 2, 3 and 5 steps, "
+    text:
+      "Queues the paper's grid as one named sweep: the always baseline, periodic triggering every 2, 3 and 5 steps, "
       + "the threshold baseline calibrated over nine thresholds, and the six learners (lstdq, sac, ddqn, ddqn_lstm_per, ppo, ppo_lstm) × seeds, "
       + "each for ρ_c ∈ {0, 0.001, 0.01}, P = 50 m.",
   },
   extended: {
     label: "Extended",
     submit: "Queue extended grid",
-    text: "Beyond the paper, as one named sweep: a ρ_c sweep (0 and seven half-decade values from 1e-4 to 1e-1, Table I’s 0.001 and 0.01 among them) of ddqn_lstm_per and ppo_lstm × seeds "
+    text:
+      "Beyond the paper, as one named sweep: a ρ_c sweep (0 and seven half-decade values from 1e-4 to 1e-1, Table I’s 0.001 and 0.01 among them) of ddqn_lstm_per and ppo_lstm × seeds "
       + "with the always and periodic baselines, and the steps-since-event ablation of lstdq, sac, ddqn and ppo (with and without the observation) "
       + "at ρ_c ∈ {0, 0.001, 0.01}; every run is evaluated on 1 deterministic + 20 randomised-start episodes.",
   },
 };
-const RESUME_TEXT = " Submitting again resumes the sweep: queued, running and finished runs are kept, failed and cancelled ones are queued again.";
+const RESUME_TEXT =
+  " Submitting again resumes the sweep: queued, running and finished runs are kept, failed and cancelled ones are queued again.";
 
 function plural(count, word) {
   return `${count} ${word}${count === 1 ? "" : "s"}`;
@@ -50,62 +53,161 @@ function parseSeeds(text) {
 export function buildReproducePanel() {
   const state = { budget: "paper", grid: "table1", preview: null, previewSerial: 0 };
 
-  const gridButtons = Object.entries(GRIDS).map(([grid, { label }]) => h("button", {
-    class: "btn", type: "button", "data-grid": grid, "aria-pressed": String(grid === state.grid),
-    onclick: () => setGrid(grid),
-  }, label));
-  const gridField = h("div", { class: "field", "data-field": "grid" },
+  const gridButtons = Object.entries(GRIDS).map(([grid, { label }]) =>
+    h(
+      "button",
+      {
+        class: "btn",
+        type: "button",
+        "data-grid": grid,
+        "aria-pressed": String(grid === state.grid),
+        onclick: () => setGrid(grid),
+      },
+      label,
+    ),
+  );
+  const gridField = h(
+    "div",
+    { class: "field", "data-field": "grid" },
     h("span", { class: "field-label" }, "Grid"),
-    h("div", { class: "btn-group", role: "group", "aria-label": "Grid", id: "reproduce-grid" }, gridButtons));
-  const gridText = h("p", { class: "muted", id: "reproduce-grid-text", style: { margin: "0 0 16px", maxWidth: "72ch" } });
+    h(
+      "div",
+      { class: "btn-group", role: "group", "aria-label": "Grid", id: "reproduce-grid" },
+      gridButtons,
+    ),
+  );
+  const gridText = h("p", {
+    class: "muted",
+    id: "reproduce-grid-text",
+    style: { margin: "0 0 16px", maxWidth: "72ch" },
+  });
 
-  const budgetButtons = ["paper", "short"].map((budget) => h("button", {
-    class: "btn", type: "button", "data-budget": budget, "aria-pressed": String(budget === state.budget),
-    onclick: () => setBudget(budget),
-  }, budget));
+  const budgetButtons = ["paper", "short"].map((budget) =>
+    h(
+      "button",
+      {
+        class: "btn",
+        type: "button",
+        "data-budget": budget,
+        "aria-pressed": String(budget === state.budget),
+        onclick: () => setBudget(budget),
+      },
+      budget,
+    ),
+  );
   const budgetHelp = h("span", { class: "field-help", id: "reproduce-budget-help" });
-  const budgetField = h("div", { class: "field", "data-field": "budget" },
+  const budgetField = h(
+    "div",
+    { class: "field", "data-field": "budget" },
     h("span", { class: "field-label" }, "Training budget"),
-    h("div", { class: "btn-group", role: "group", "aria-label": "Training budget", id: "reproduce-budget" }, budgetButtons),
-    budgetHelp, h("span", { class: "field-error", hidden: true }));
+    h(
+      "div",
+      {
+        class: "btn-group",
+        role: "group",
+        "aria-label": "Training budget",
+        id: "reproduce-budget",
+      },
+      budgetButtons,
+    ),
+    budgetHelp,
+    h("span", { class: "field-error", hidden: true }),
+  );
 
-  const seedsInput = h("input", { type: "number", id: "reproduce-seeds", name: "seeds", min: 1, max: MAX_SEEDS, step: 1, value: DEFAULT_SEEDS, oninput: onSeedsInput });
+  const seedsInput = h("input", {
+    type: "number",
+    id: "reproduce-seeds",
+    name: "seeds",
+    min: 1,
+    max: MAX_SEEDS,
+    step: 1,
+    value: DEFAULT_SEEDS,
+    oninput: onSeedsInput,
+  });
   const seedsError = h("span", { class: "field-error", hidden: true });
-  const seedsField = h("div", { class: "field", "data-field": "seeds" },
-    h("label", { for: "reproduce-seeds" }, h("span", { class: "field-label" }, "Seeds")), seedsInput,
-    h("span", { class: "field-help" }, "Per learner and ρ_c (seeds 0 … n−1); the deterministic baselines run once."),
-    seedsError);
+  const seedsField = h(
+    "div",
+    { class: "field", "data-field": "seeds" },
+    h("label", { for: "reproduce-seeds" }, h("span", { class: "field-label" }, "Seeds")),
+    seedsInput,
+    h(
+      "span",
+      { class: "field-help" },
+      "Per learner and ρ_c (seeds 0 … n−1); the deterministic baselines run once.",
+    ),
+    seedsError,
+  );
 
   const sweepNameNode = h("div", { class: "mono", id: "reproduce-sweep-name" });
   const planNode = h("span", { class: "summary", id: "reproduce-count" }, "Counting runs…");
-  const formError = h("div", { class: "alert alert-error form-error", role: "alert", hidden: true, id: "reproduce-error" });
-  const submitButton = h("button", { class: "btn btn-primary", type: "submit", id: "submit-reproduce", disabled: true }, "Queue Table I");
+  const formError = h("div", {
+    class: "alert alert-error form-error",
+    role: "alert",
+    hidden: true,
+    id: "reproduce-error",
+  });
+  const submitButton = h(
+    "button",
+    { class: "btn btn-primary", type: "submit", id: "submit-reproduce", disabled: true },
+    "Queue Table I",
+  );
 
-  const panel = h("form", { class: "card", id: "reproduce-panel", novalidate: true, onsubmit: onSubmit },
-    h("div", { class: "card-head" }, h("h2", {}, "Reproduce Table I"), h("span", { class: "muted" }, "same sweep as empc reproduce")),
+  const panel = h(
+    "form",
+    { class: "card", id: "reproduce-panel", novalidate: true, onsubmit: onSubmit },
+    h(
+      "div",
+      { class: "card-head" },
+      h("h2", {}, "Reproduce Table I"),
+      h("span", { class: "muted" }, "same sweep as empc reproduce"),
+    ),
     formError,
-    h("div", { class: "card-body" },
+    h(
+      "div",
+      { class: "card-body" },
       gridText,
-      h("div", { class: "form-grid" }, gridField, budgetField, seedsField,
-        h("div", { class: "field", style: { gridColumn: "span 2" } }, h("span", { class: "field-label" }, "Sweep"), sweepNameNode))),
-    h("div", { class: "form-footer" }, planNode, h("span", { class: "spacer" }),
-      h("a", { class: "btn btn-ghost", href: "#/runs" }, "Cancel"), submitButton));
+      h(
+        "div",
+        { class: "form-grid" },
+        gridField,
+        budgetField,
+        seedsField,
+        h(
+          "div",
+          { class: "field", style: { gridColumn: "span 2" } },
+          h("span", { class: "field-label" }, "Sweep"),
+          sweepNameNode,
+        ),
+      ),
+    ),
+    h(
+      "div",
+      { class: "form-footer" },
+      planNode,
+      h("span", { class: "spacer" }),
+      h("a", { class: "btn btn-ghost", href: "#/runs" }, "Cancel"),
+      submitButton,
+    ),
+  );
 
   const requestPreviewSoon = debounce(requestPreview, PREVIEW_DELAY_MS);
 
   function setGrid(grid) {
     state.grid = grid;
-    for (const button of gridButtons) button.setAttribute("aria-pressed", String(button.dataset.grid === grid));
+    for (const button of gridButtons)
+      button.setAttribute("aria-pressed", String(button.dataset.grid === grid));
     gridText.textContent = GRIDS[grid].text + RESUME_TEXT;
     requestPreview();
   }
 
   function setBudget(budget) {
     state.budget = budget;
-    for (const button of budgetButtons) button.setAttribute("aria-pressed", String(button.dataset.budget === budget));
-    budgetHelp.textContent = budget === "paper"
-      ? "Each learner's paper budget: 50,000 env steps off-policy, 100,000 on-policy. Hours of CPU time."
-      : "A smoke version: 300 env steps per learner, to check the grid end to end in minutes.";
+    for (const button of budgetButtons)
+      button.setAttribute("aria-pressed", String(button.dataset.budget === budget));
+    budgetHelp.textContent =
+      budget === "paper"
+        ? "Each learner's paper budget: 50,000 env steps off-policy, 100,000 on-policy. Hours of CPU time."
+        : "A smoke version: 300 env steps per learner, to check the grid end to end in minutes.";
     requestPreview();
   }
 
@@ -149,9 +251,12 @@ export function buildReproducePanel() {
       state.preview = null;
       submitButton.textContent = GRIDS[state.grid].submit;
       submitButton.disabled = false; // a submit reports the same trouble beside the form
-      planNode.textContent = error instanceof ApiError && error.status === 401
-        ? "Set the API token in Settings (top right) to count and queue the runs."
-        : error instanceof ServerUnreachable ? "The server is not reachable." : `Cannot count the runs: ${error.message}`;
+      planNode.textContent =
+        error instanceof ApiError && error.status === 401
+          ? "Set the API token in Settings (top right) to count and queue the runs."
+          : error instanceof ServerUnreachable
+            ? "The server is not reachable."
+            : `Cannot count the runs: ${error.message}`;
     }
   }
 
@@ -162,10 +267,15 @@ export function buildReproducePanel() {
       submitButton.textContent = `Queue ${plural(preview.planned, "run")}`;
     } else {
       const toQueue = preview.new + preview.requeued;
-      replaceChildren(planNode, "Sweep ",
+      replaceChildren(
+        planNode,
+        "Sweep ",
         h("a", { href: `#/runs?sweep_id=${preview.sweep_id}` }, `#${preview.sweep_id}`),
-        ` exists: ${describeResumeCounts(preview.new, preview.requeued, preview.kept)} of ${preview.planned} runs.`);
-      submitButton.textContent = toQueue ? `Resume: queue ${plural(toQueue, "run")}` : "Resume (nothing to queue)";
+        ` exists: ${describeResumeCounts(preview.new, preview.requeued, preview.kept)} of ${preview.planned} runs.`,
+      );
+      submitButton.textContent = toQueue
+        ? `Resume: queue ${plural(toQueue, "run")}`
+        : "Resume (nothing to queue)";
     }
     submitButton.disabled = false;
   }
@@ -178,17 +288,28 @@ export function buildReproducePanel() {
     submitButton.disabled = true;
     try {
       const result = await api.post("/api/reproduce", body);
-      const counts = describeResumeCounts(result.created.length, result.requeued.length, result.kept.length);
-      toast(result.created.length && !result.kept.length && !result.requeued.length
-        ? `Sweep #${result.sweep.id}: ${plural(result.created.length, "run")} queued`
-        : `Sweep #${result.sweep.id} resumed: ${counts}`);
+      const counts = describeResumeCounts(
+        result.created.length,
+        result.requeued.length,
+        result.kept.length,
+      );
+      toast(
+        result.created.length && !result.kept.length && !result.requeued.length
+          ? `Sweep #${result.sweep.id}: ${plural(result.created.length, "run")} queued`
+          : `Sweep #${result.sweep.id} resumed: ${counts}`,
+      );
       navigate(`/runs?sweep_id=${result.sweep.id}`);
     } catch (error) {
       submitButton.disabled = false;
       if (!(error instanceof ApiError || error instanceof ServerUnreachable)) throw error;
-      const message = error instanceof ServerUnreachable ? "The server is not reachable; nothing was queued."
-        : error.status === 401 ? "Not authorised: set the API token in Settings (top right)." : error.message;
-      if (error instanceof ApiError && error.fieldErrors.seeds) showSeedsError(error.fieldErrors.seeds);
+      const message =
+        error instanceof ServerUnreachable
+          ? "The server is not reachable; nothing was queued."
+          : error.status === 401
+            ? "Not authorised: set the API token in Settings (top right)."
+            : error.message;
+      if (error instanceof ApiError && error.fieldErrors.seeds)
+        showSeedsError(error.fieldErrors.seeds);
       formError.hidden = false;
       replaceChildren(formError, h("strong", {}, "The server rejected the request. "), message);
     }

@@ -3,16 +3,21 @@
 // (n, cost mean ± std, median, A_f, E_mpc, outcome counts), and a small "Re-evaluate" form
 // (POST /api/runs/{id}/evaluations) that changes evaluation settings only: the action selection
 // and the number of validation and test starts. Field errors appear beside the inputs.
-import { ApiError, ServerUnreachable, api } from "../api.js";
+import { ApiError, api, ServerUnreachable } from "../api.js";
 import { h, replaceChildren, toast } from "../dom.js";
 import { setFieldError } from "../fields.js";
-import { TERMINAL_STATUSES, formatNumber, statusBadge } from "../format.js";
+import { formatNumber, statusBadge, TERMINAL_STATUSES } from "../format.js";
 
 const POLL_MS = 3000; // while a re-evaluation is queued or running
 const MAX_STARTS = 1000; // worker.config.MAX_EVALUATION_STARTS
 const MODEL_ORDER = ["final", "best"];
 const SET_ORDER = ["x0", "random", "validation", "test"];
-const SET_LABELS = { x0: "x0 (paper)", random: "randomised", validation: "validation", test: "test" };
+const SET_LABELS = {
+  x0: "x0 (paper)",
+  random: "randomised",
+  validation: "validation",
+  test: "test",
+};
 const MODEL_LABELS = { final: "final model", best: "best model" };
 const ACTION_SELECTIONS = ["auto", "greedy", "sample"];
 // The form's inputs -> the override keys the API names in its 422s.
@@ -26,13 +31,20 @@ function byOrder(order) {
   return (a, b) => {
     const ia = order.indexOf(a);
     const ib = order.indexOf(b);
-    return (ia < 0 ? order.length : ia) - (ib < 0 ? order.length : ib) || String(a).localeCompare(String(b));
+    return (
+      (ia < 0 ? order.length : ia) - (ib < 0 ? order.length : ib)
+      || String(a).localeCompare(String(b))
+    );
   };
 }
 
 /** "2 ok · 1 off path" from an aggregate or a summary (outcome_* counts); "–" without counts. */
 export function describeOutcomes(values) {
-  const parts = [["outcome_ok", "ok"], ["outcome_off_path", "off path"], ["outcome_left_band", "left band"]]
+  const parts = [
+    ["outcome_ok", "ok"],
+    ["outcome_off_path", "off path"],
+    ["outcome_left_band", "left band"],
+  ]
     .filter(([key]) => typeof values?.[key] === "number")
     .map(([key, label]) => [values[key], label]);
   if (!parts.length) return "–";
@@ -63,34 +75,100 @@ export function buildEvaluationsCard(runId) {
   let formFilled = false;
 
   const metaNode = h("span", { class: "muted", id: "evaluations-meta" });
-  const tableNode = h("div", { id: "evaluations-table-wrap" }, h("p", { class: "field-help downloads-note" }, "Loading…"));
+  const tableNode = h(
+    "div",
+    { id: "evaluations-table-wrap" },
+    h("p", { class: "field-help downloads-note" }, "Loading…"),
+  );
 
-  const actionSelect = h("select", { id: "reeval-action-selection", name: "action_selection" },
-    ACTION_SELECTIONS.map((value) => h("option", { value }, value)));
-  const validationInput = h("input", { type: "number", id: "reeval-validation-starts", name: "validation_starts", min: 0, max: MAX_STARTS, step: 1 });
-  const testInput = h("input", { type: "number", id: "reeval-test-starts", name: "test_starts", min: 0, max: MAX_STARTS, step: 1 });
-  const field = (name, label, input, help) => h("div", { class: "field", "data-field": FORM_FIELDS[name] },
-    h("label", { for: input.id }, h("span", { class: "field-label" }, label)), input,
-    help ? h("span", { class: "field-help" }, help) : null,
-    h("span", { class: "field-error", hidden: true, "aria-live": "polite" }));
-  const submitButton = h("button", { class: "btn btn-primary", type: "submit", id: "reeval-submit" }, "Re-evaluate");
-  const formError = h("div", { class: "alert alert-error", id: "reeval-error", role: "alert", hidden: true });
-  const form = h("form", { id: "reeval-form", class: "reeval-form", novalidate: true, onsubmit: submit },
+  const actionSelect = h(
+    "select",
+    { id: "reeval-action-selection", name: "action_selection" },
+    ACTION_SELECTIONS.map((value) => h("option", { value }, value)),
+  );
+  const validationInput = h("input", {
+    type: "number",
+    id: "reeval-validation-starts",
+    name: "validation_starts",
+    min: 0,
+    max: MAX_STARTS,
+    step: 1,
+  });
+  const testInput = h("input", {
+    type: "number",
+    id: "reeval-test-starts",
+    name: "test_starts",
+    min: 0,
+    max: MAX_STARTS,
+    step: 1,
+  });
+  const field = (name, label, input, help) =>
+    h(
+      "div",
+      { class: "field", "data-field": FORM_FIELDS[name] },
+      h("label", { for: input.id }, h("span", { class: "field-label" }, label)),
+      input,
+      help ? h("span", { class: "field-help" }, help) : null,
+      h("span", { class: "field-error", hidden: true, "aria-live": "polite" }),
+    );
+  const submitButton = h(
+    "button",
+    { class: "btn btn-primary", type: "submit", id: "reeval-submit" },
+    "Re-evaluate",
+  );
+  const formError = h("div", {
+    class: "alert alert-error",
+    id: "reeval-error",
+    role: "alert",
+    hidden: true,
+  });
+  const form = h(
+    "form",
+    { id: "reeval-form", class: "reeval-form", novalidate: true, onsubmit: submit },
     h("h3", { class: "downloads-heading" }, "Re-evaluate the stored checkpoints"),
-    h("p", { class: "field-help", style: { margin: "0 0 12px", maxWidth: "80ch" } },
+    h(
+      "p",
+      { class: "field-help", style: { margin: "0 0 12px", maxWidth: "80ch" } },
       "Queues a run that scores this run's final (and best) model again, without training, with other evaluation settings. "
-      + "Validation and test starts are seeded sets shared by every run (evaluation.starts_seed), so test episodes pair up across runs."),
-    h("div", { class: "form-grid" },
-      field("action_selection", "Action selection", actionSelect, "auto: sample stochastic policies (ppo, sac), else greedy; sample: stochastic policies only"),
-      field("validation_starts", "Validation starts", validationInput, `0 … ${MAX_STARTS}; checkpoint selection looks at these`),
-      field("test_starts", "Test starts", testInput, `0 … ${MAX_STARTS}; when > 0 the summary is taken over them`)),
+        + "Validation and test starts are seeded sets shared by every run (evaluation.starts_seed), so test episodes pair up across runs.",
+    ),
+    h(
+      "div",
+      { class: "form-grid" },
+      field(
+        "action_selection",
+        "Action selection",
+        actionSelect,
+        "auto: sample stochastic policies (ppo, sac), else greedy; sample: stochastic policies only",
+      ),
+      field(
+        "validation_starts",
+        "Validation starts",
+        validationInput,
+        `0 … ${MAX_STARTS}; checkpoint selection looks at these`,
+      ),
+      field(
+        "test_starts",
+        "Test starts",
+        testInput,
+        `0 … ${MAX_STARTS}; when > 0 the summary is taken over them`,
+      ),
+    ),
     formError,
-    h("div", { class: "reeval-actions" }, submitButton));
-  const formNote = h("p", { class: "field-help downloads-note", id: "reeval-unavailable", hidden: true });
+    h("div", { class: "reeval-actions" }, submitButton),
+  );
+  const formNote = h("p", {
+    class: "field-help downloads-note",
+    id: "reeval-unavailable",
+    hidden: true,
+  });
 
-  const element = h("div", { class: "card", id: "evaluations-card" },
+  const element = h(
+    "div",
+    { class: "card", id: "evaluations-card" },
     h("div", { class: "card-head" }, h("h2", {}, "Evaluations"), metaNode),
-    h("div", { class: "card-body stack" }, tableNode, form, formNote));
+    h("div", { class: "card-body stack" }, tableNode, form, formNote),
+  );
   form.hidden = true;
 
   // --- the table --------------------------------------------------------------------------
@@ -102,12 +180,19 @@ export function buildEvaluationsCard(runId) {
   function changedText(entry, own) {
     if (own) return "as trained";
     const changed = Object.entries(entry.changed || {});
-    return changed.length ? changed.map(([key, value]) => `${key.replace(/^evaluation\./, "")} = ${JSON.stringify(value)}`).join(", ") : "same settings";
+    return changed.length
+      ? changed
+          .map(([key, value]) => `${key.replace(/^evaluation\./, "")} = ${JSON.stringify(value)}`)
+          .join(", ")
+      : "same settings";
   }
 
   function entryRows(entry, own) {
     const evaluation = entry.evaluation;
-    const models = evaluation && typeof evaluation.models === "object" && evaluation.models ? evaluation.models : {};
+    const models =
+      evaluation && typeof evaluation.models === "object" && evaluation.models
+        ? evaluation.models
+        : {};
     const scored = new Set(summarySets(evaluation));
     const head = [
       h("td", {}, entryLabel(entry, own)),
@@ -120,31 +205,55 @@ export function buildEvaluationsCard(runId) {
       const sets = models[model] || {};
       for (const set of Object.keys(sets).sort(byOrder(SET_ORDER))) {
         const aggregate = sets[set] || {};
-        rows.push(h("tr", { "data-run-id": entry.run_id, "data-model": model, "data-set": set, class: scored.has(set) ? "scored" : null },
-          ...(rows.length ? head.map(() => h("td", {})) : head),
-          h("td", {}, MODEL_LABELS[model] || model),
-          h("td", { title: scored.has(set) ? "the summary is taken over this set" : null }, SET_LABELS[set] || set, scored.has(set) ? " *" : ""),
-          h("td", { class: "num" }, formatNumber(aggregate.n)),
-          h("td", { class: "num" }, meanStd(aggregate)),
-          h("td", { class: "num" }, formatNumber(aggregate.cost_median)),
-          h("td", { class: "num" }, formatNumber(aggregate.A_f)),
-          h("td", { class: "num" }, formatNumber(aggregate.E_mpc)),
-          h("td", {}, describeOutcomes(aggregate))));
+        rows.push(
+          h(
+            "tr",
+            {
+              "data-run-id": entry.run_id,
+              "data-model": model,
+              "data-set": set,
+              class: scored.has(set) ? "scored" : null,
+            },
+            ...(rows.length ? head.map(() => h("td", {})) : head),
+            h("td", {}, MODEL_LABELS[model] || model),
+            h(
+              "td",
+              { title: scored.has(set) ? "the summary is taken over this set" : null },
+              SET_LABELS[set] || set,
+              scored.has(set) ? " *" : "",
+            ),
+            h("td", { class: "num" }, formatNumber(aggregate.n)),
+            h("td", { class: "num" }, meanStd(aggregate)),
+            h("td", { class: "num" }, formatNumber(aggregate.cost_median)),
+            h("td", { class: "num" }, formatNumber(aggregate.A_f)),
+            h("td", { class: "num" }, formatNumber(aggregate.E_mpc)),
+            h("td", {}, describeOutcomes(aggregate)),
+          ),
+        );
       }
     }
     if (!rows.length) {
-      const note = entry.status === "failed" ? (entry.error || "failed").split("\n")[0]
-        : TERMINAL_STATUSES.has(entry.status) ? "no per-set breakdown was recorded" : "waiting for a worker";
+      const note =
+        entry.status === "failed"
+          ? (entry.error || "failed").split("\n")[0]
+          : TERMINAL_STATUSES.has(entry.status)
+            ? "no per-set breakdown was recorded"
+            : "waiting for a worker";
       const summary = entry.summary || {};
-      rows.push(h("tr", { "data-run-id": entry.run_id },
-        ...head,
-        h("td", { colspan: 2, class: "muted" }, note),
-        h("td", { class: "num" }, "–"),
-        h("td", { class: "num" }, formatNumber(summary.cost)),
-        h("td", { class: "num" }, "–"),
-        h("td", { class: "num" }, formatNumber(summary.A_f)),
-        h("td", { class: "num" }, formatNumber(summary.E_mpc)),
-        h("td", {}, describeOutcomes(summary))));
+      rows.push(
+        h(
+          "tr",
+          { "data-run-id": entry.run_id },
+          ...head,
+          h("td", { colspan: 2, class: "muted" }, note),
+          h("td", { class: "num" }, "–"),
+          h("td", { class: "num" }, formatNumber(summary.cost)),
+          h("td", { class: "num" }, "–"),
+          h("td", { class: "num" }, formatNumber(summary.A_f)),
+          h("td", { class: "num" }, formatNumber(summary.E_mpc)),
+          h("td", {}, describeOutcomes(summary)),
+        ),
+      );
     }
     return rows;
   }
@@ -153,15 +262,59 @@ export function buildEvaluationsCard(runId) {
     if (!data) return;
     const entries = [[data.own, true], ...data.reevaluations.map((entry) => [entry, false])];
     const reevaluations = data.reevaluations.length;
-    metaNode.textContent = reevaluations ? `${reevaluations} re-evaluation${reevaluations === 1 ? "" : "s"}` : "";
-    replaceChildren(tableNode, h("div", { class: "table-wrap" }, h("table", { class: "data compact", id: "evaluations-table" },
-      h("thead", {}, h("tr", {},
-        h("th", {}, "Evaluation"), h("th", {}, "Status"), h("th", {}, "Settings"), h("th", { title: "How actions were chosen" }, "Selection"),
-        h("th", {}, "Model"), h("th", {}, "Starts"), h("th", { class: "num" }, "n"), h("th", { class: "num" }, "Cost −R (mean ± std)"),
-        h("th", { class: "num" }, "Median"), h("th", { class: "num" }, "A_f"), h("th", { class: "num" }, "E_mpc"), h("th", {}, "Outcomes"))),
-      h("tbody", {}, entries.flatMap(([entry, own]) => entryRows(entry, own))))),
-    h("p", { class: "field-help downloads-note" }, "* the set the summary is taken over. ",
-      h("a", { href: `/api/runs/${runId}/evaluation_episodes.csv`, download: "", id: "download-evaluation-episodes" }, "Every episode as CSV")));
+    metaNode.textContent = reevaluations
+      ? `${reevaluations} re-evaluation${reevaluations === 1 ? "" : "s"}`
+      : "";
+    replaceChildren(
+      tableNode,
+      h(
+        "div",
+        { class: "table-wrap" },
+        h(
+          "table",
+          { class: "data compact", id: "evaluations-table" },
+          h(
+            "thead",
+            {},
+            h(
+              "tr",
+              {},
+              h("th", {}, "Evaluation"),
+              h("th", {}, "Status"),
+              h("th", {}, "Settings"),
+              h("th", { title: "How actions were chosen" }, "Selection"),
+              h("th", {}, "Model"),
+              h("th", {}, "Starts"),
+              h("th", { class: "num" }, "n"),
+              h("th", { class: "num" }, "Cost −R (mean ± std)"),
+              h("th", { class: "num" }, "Median"),
+              h("th", { class: "num" }, "A_f"),
+              h("th", { class: "num" }, "E_mpc"),
+              h("th", {}, "Outcomes"),
+            ),
+          ),
+          h(
+            "tbody",
+            {},
+            entries.flatMap(([entry, own]) => entryRows(entry, own)),
+          ),
+        ),
+      ),
+      h(
+        "p",
+        { class: "field-help downloads-note" },
+        "* the set the summary is taken over. ",
+        h(
+          "a",
+          {
+            href: `/api/runs/${runId}/evaluation_episodes.csv`,
+            download: "",
+            id: "download-evaluation-episodes",
+          },
+          "Every episode as CSV",
+        ),
+      ),
+    );
     form.hidden = !data.reevaluable;
     formNote.hidden = data.reevaluable;
     formNote.textContent = data.reason ? `Cannot re-evaluate: ${data.reason}.` : "";
@@ -196,7 +349,7 @@ export function buildEvaluationsCard(runId) {
   function schedulePoll() {
     clearTimeout(pollTimer);
     pollTimer = null;
-    if (data && data.reevaluations.some((entry) => !TERMINAL_STATUSES.has(entry.status))) {
+    if (data?.reevaluations.some((entry) => !TERMINAL_STATUSES.has(entry.status))) {
       pollTimer = setTimeout(load, POLL_MS);
     }
   }
@@ -209,14 +362,18 @@ export function buildEvaluationsCard(runId) {
   }
 
   function readOverrides() {
-    const current = (data?.own?.settings || {}).evaluation || {};
+    const current = data?.own?.settings?.evaluation || {};
     const wanted = {
       "evaluation.action_selection": actionSelect.value,
       "evaluation.validation_starts": readCount(validationInput),
       "evaluation.test_starts": readCount(testInput),
     };
     // Only what differs from this run's settings (the new run's name lists them).
-    return Object.fromEntries(Object.entries(wanted).filter(([key, value]) => current[key.slice("evaluation.".length)] !== value));
+    return Object.fromEntries(
+      Object.entries(wanted).filter(
+        ([key, value]) => current[key.slice("evaluation.".length)] !== value,
+      ),
+    );
   }
 
   function readCount(input) {
@@ -228,7 +385,9 @@ export function buildEvaluationsCard(runId) {
   function showErrors(error) {
     const unplaced = [];
     for (const [key, message] of Object.entries(error.fieldErrors || {})) {
-      const container = form.querySelector(`[data-field="${CSS.escape(key.replace(/^overrides\./, ""))}"]`);
+      const container = form.querySelector(
+        `[data-field="${CSS.escape(key.replace(/^overrides\./, ""))}"]`,
+      );
       if (container) setFieldError(container, message);
       else unplaced.push(`${key.replace(/^overrides\./, "")}: ${message}`);
     }
@@ -243,11 +402,14 @@ export function buildEvaluationsCard(runId) {
     clearErrors();
     submitButton.disabled = true;
     try {
-      const created = await api.post(`/api/runs/${runId}/evaluations`, { overrides: readOverrides() });
+      const created = await api.post(`/api/runs/${runId}/evaluations`, {
+        overrides: readOverrides(),
+      });
       toast(`Re-evaluation queued as run #${created.id}`);
       await load();
     } catch (error) {
-      if (error instanceof ApiError && (error.status === 422 || error.status === 409)) showErrors(error);
+      if (error instanceof ApiError && (error.status === 422 || error.status === 409))
+        showErrors(error);
       else toast(error.message, { error: true });
     } finally {
       submitButton.disabled = false;

@@ -4,7 +4,6 @@ import { ApiError, api, query } from "../api.js";
 import { debounce, h, replaceChildren, toast } from "../dom.js";
 import {
   ACTIVE_STATUSES,
-  STATUSES,
   formatDuration,
   formatNumber,
   formatRelativeTime,
@@ -14,6 +13,7 @@ import {
   runRhoC,
   runSeed,
   runSummary,
+  STATUSES,
   statusBadge,
 } from "../format.js";
 import { navigate, replaceQuery } from "../router.js";
@@ -73,7 +73,9 @@ function select(options, value, onchange, label) {
   return h(
     "select",
     { "aria-label": label, onchange: (event) => onchange(event.target.value) },
-    options.map(([optionValue, text]) => h("option", { value: optionValue, selected: optionValue === value }, text)),
+    options.map(([optionValue, text]) =>
+      h("option", { value: optionValue, selected: optionValue === value }, text),
+    ),
   );
 }
 
@@ -89,26 +91,115 @@ export function mount(root, { params }) {
   let disposed = false;
 
   const title = h("div", {}, h("h1", {}, "Runs"), h("div", { class: "subtitle" }, ""));
-  const compareButton = h("button", { class: "btn", type: "button", disabled: true, onclick: () => navigate(`/compare?ids=${[...selected].join(",")}`) }, "Compare selected");
-  const exportLink = h("a", { class: "btn", href: "#", download: "", id: "export-runs-csv", title: "The rows shown, as CSV" }, "Export CSV");
-  const compareSweepButton = h("button", { class: "btn", type: "button", id: "compare-sweep", hidden: true, onclick: compareWholeSweep }, "Compare sweep");
-  const head = h("div", { class: "page-head" }, title, h("div", { class: "actions" }, compareSweepButton, compareButton, exportLink, h("a", { class: "btn btn-primary", href: "#/new" }, "New run")));
+  const compareButton = h(
+    "button",
+    {
+      class: "btn",
+      type: "button",
+      disabled: true,
+      onclick: () => navigate(`/compare?ids=${[...selected].join(",")}`),
+    },
+    "Compare selected",
+  );
+  const exportLink = h(
+    "a",
+    {
+      class: "btn",
+      href: "#",
+      download: "",
+      id: "export-runs-csv",
+      title: "The rows shown, as CSV",
+    },
+    "Export CSV",
+  );
+  const compareSweepButton = h(
+    "button",
+    { class: "btn", type: "button", id: "compare-sweep", hidden: true, onclick: compareWholeSweep },
+    "Compare sweep",
+  );
+  const head = h(
+    "div",
+    { class: "page-head" },
+    title,
+    h(
+      "div",
+      { class: "actions" },
+      compareSweepButton,
+      compareButton,
+      exportLink,
+      h("a", { class: "btn btn-primary", href: "#/new" }, "New run"),
+    ),
+  );
 
-  const searchInput = h("input", { type: "search", placeholder: "Search names…", value: state.q, "aria-label": "Search run names" });
-  searchInput.addEventListener("input", debounce(() => setFilter("q", searchInput.value.trim()), 250));
-  const statusSelect = select([["", "All statuses"], ...STATUSES.map((s) => [s, s])], state.status, (v) => setFilter("status", v), "Filter by status");
+  const searchInput = h("input", {
+    type: "search",
+    placeholder: "Search names…",
+    value: state.q,
+    "aria-label": "Search run names",
+  });
+  searchInput.addEventListener(
+    "input",
+    debounce(() => setFilter("q", searchInput.value.trim()), 250),
+  );
+  const statusSelect = select(
+    [["", "All statuses"], ...STATUSES.map((s) => [s, s])],
+    state.status,
+    (v) => setFilter("status", v),
+    "Filter by status",
+  );
   statusSelect.name = "status";
-  const algorithmSelect = select([["", "All algorithms"]], state.algorithm, (v) => setFilter("algorithm", v), "Filter by algorithm");
+  const algorithmSelect = select(
+    [["", "All algorithms"]],
+    state.algorithm,
+    (v) => setFilter("algorithm", v),
+    "Filter by algorithm",
+  );
   algorithmSelect.name = "algorithm";
-  const sweepSelect = select([["", "All sweeps"]], state.sweep_id, (v) => setFilter("sweep_id", v), "Filter by sweep");
+  const sweepSelect = select(
+    [["", "All sweeps"]],
+    state.sweep_id,
+    (v) => setFilter("sweep_id", v),
+    "Filter by sweep",
+  );
   sweepSelect.name = "sweep";
   const countLabel = h("span", { class: "count" });
-  const clearButton = h("button", { class: "btn btn-ghost btn-small", type: "button", onclick: clearFilters }, "Clear filters");
-  const tagChip = h("span", { class: "chip", id: "tag-filter", hidden: true }, h("span", {}, ""),
-    h("button", { type: "button", title: "Remove the tag filter", "aria-label": "Remove the tag filter", onclick: () => setFilter("tag", "") }, "×"));
-  const filters = h("div", { class: "filters" }, searchInput, statusSelect, algorithmSelect, sweepSelect, tagChip, clearButton, countLabel);
+  const clearButton = h(
+    "button",
+    { class: "btn btn-ghost btn-small", type: "button", onclick: clearFilters },
+    "Clear filters",
+  );
+  const tagChip = h(
+    "span",
+    { class: "chip", id: "tag-filter", hidden: true },
+    h("span", {}, ""),
+    h(
+      "button",
+      {
+        type: "button",
+        title: "Remove the tag filter",
+        "aria-label": "Remove the tag filter",
+        onclick: () => setFilter("tag", ""),
+      },
+      "×",
+    ),
+  );
+  const filters = h(
+    "div",
+    { class: "filters" },
+    searchInput,
+    statusSelect,
+    algorithmSelect,
+    sweepSelect,
+    tagChip,
+    clearButton,
+    countLabel,
+  );
 
-  const tableHost = h("div", { class: "table-wrap" }, h("div", { class: "loading" }, "Loading runs…"));
+  const tableHost = h(
+    "div",
+    { class: "table-wrap" },
+    h("div", { class: "loading" }, "Loading runs…"),
+  );
   const pager = h("div", { class: "pager" });
   const card = h("div", { class: "card" }, filters, tableHost, pager);
   replaceChildren(root, head, card);
@@ -133,7 +224,9 @@ export function mount(root, { params }) {
 
   async function compareWholeSweep() {
     try {
-      const page = await api.get(`/api/runs${query({ sweep_id: state.sweep_id, sort: "id", limit: 200 })}`);
+      const page = await api.get(
+        `/api/runs${query({ sweep_id: state.sweep_id, sort: "id", limit: 200 })}`,
+      );
       navigate(`/compare?ids=${page.items.map((r) => r.id).join(",")}`);
     } catch (error) {
       toast(error instanceof ApiError ? error.message : "Cannot reach the server", { error: true });
@@ -163,7 +256,9 @@ export function mount(root, { params }) {
 
   function updateSelectionUi() {
     compareButton.disabled = selected.size < 1;
-    compareButton.textContent = selected.size ? `Compare selected (${selected.size})` : "Compare selected";
+    compareButton.textContent = selected.size
+      ? `Compare selected (${selected.size})`
+      : "Compare selected";
   }
 
   async function act(label, action) {
@@ -179,43 +274,120 @@ export function mount(root, { params }) {
   function actionButtons(run) {
     const buttons = [];
     if (ACTIVE_STATUSES.has(run.status)) {
-      buttons.push(h("button", { class: "btn btn-small", type: "button", title: "Cancel this run", "data-action": "cancel",
-        onclick: () => act(`Run #${run.id} cancelled`, () => api.post(`/api/runs/${run.id}/cancel`, {})) }, "Cancel"));
+      buttons.push(
+        h(
+          "button",
+          {
+            class: "btn btn-small",
+            type: "button",
+            title: "Cancel this run",
+            "data-action": "cancel",
+            onclick: () =>
+              act(`Run #${run.id} cancelled`, () => api.post(`/api/runs/${run.id}/cancel`, {})),
+          },
+          "Cancel",
+        ),
+      );
     }
     if (run.status === "failed" || run.status === "cancelled") {
-      buttons.push(h("button", { class: "btn btn-small", type: "button", title: "Queue this run again as a new attempt", "data-action": "retry",
-        onclick: () => act(`Run #${run.id} queued again`, () => api.post(`/api/runs/${run.id}/retry`, {})) }, "Retry"));
+      buttons.push(
+        h(
+          "button",
+          {
+            class: "btn btn-small",
+            type: "button",
+            title: "Queue this run again as a new attempt",
+            "data-action": "retry",
+            onclick: () =>
+              act(`Run #${run.id} queued again`, () => api.post(`/api/runs/${run.id}/retry`, {})),
+          },
+          "Retry",
+        ),
+      );
     }
-    buttons.push(h("button", { class: "btn btn-small", type: "button", title: "Queue a copy with the same config", "data-action": "clone",
-      onclick: () => act(`Run #${run.id} cloned`, () => api.post(`/api/runs/${run.id}/clone`, {})) }, "Clone"));
+    buttons.push(
+      h(
+        "button",
+        {
+          class: "btn btn-small",
+          type: "button",
+          title: "Queue a copy with the same config",
+          "data-action": "clone",
+          onclick: () =>
+            act(`Run #${run.id} cloned`, () => api.post(`/api/runs/${run.id}/clone`, {})),
+        },
+        "Clone",
+      ),
+    );
     if (run.status !== "running") {
-      buttons.push(h("button", { class: "btn btn-small btn-danger", type: "button", title: "Delete this run and its data", "data-action": "delete",
-        onclick: () => {
-          if (!window.confirm(`Delete run #${run.id} and all its data?`)) return;
-          selected.delete(run.id);
-          act(`Run #${run.id} deleted`, () => api.delete(`/api/runs/${run.id}`));
-        } }, "Delete"));
+      buttons.push(
+        h(
+          "button",
+          {
+            class: "btn btn-small btn-danger",
+            type: "button",
+            title: "Delete this run and its data",
+            "data-action": "delete",
+            onclick: () => {
+              if (!window.confirm(`Delete run #${run.id} and all its data?`)) return;
+              selected.delete(run.id);
+              act(`Run #${run.id} deleted`, () => api.delete(`/api/runs/${run.id}`));
+            },
+          },
+          "Delete",
+        ),
+      );
     }
     return buttons;
   }
 
   function renderRow(run) {
     const summary = runSummary(run);
-    const checkbox = h("input", { type: "checkbox", "aria-label": `Select run ${run.id}`, checked: selected.has(run.id),
+    const checkbox = h("input", {
+      type: "checkbox",
+      "aria-label": `Select run ${run.id}`,
+      checked: selected.has(run.id),
       onchange: (event) => {
         if (event.target.checked) selected.add(run.id);
         else selected.delete(run.id);
         event.target.closest("tr").classList.toggle("selected", event.target.checked);
         updateSelectionUi();
-      } });
-    const status = h("div", { class: "status-cell" }, statusBadge(run.status), run.status === "running" ? progressBar(run.progress) : null);
-    const tags = (run.tags || []).map((tag) => h("button", { class: "tag", type: "button", title: `Show runs tagged ${tag}`, onclick: () => setFilter("tag", tag) }, tag));
+      },
+    });
+    const status = h(
+      "div",
+      { class: "status-cell" },
+      statusBadge(run.status),
+      run.status === "running" ? progressBar(run.progress) : null,
+    );
+    const tags = (run.tags || []).map((tag) =>
+      h(
+        "button",
+        {
+          class: "tag",
+          type: "button",
+          title: `Show runs tagged ${tag}`,
+          onclick: () => setFilter("tag", tag),
+        },
+        tag,
+      ),
+    );
     return h(
       "tr",
-      { class: selected.has(run.id) ? "selected" : "", "data-run-id": run.id, "data-status": run.status },
+      {
+        class: selected.has(run.id) ? "selected" : "",
+        "data-run-id": run.id,
+        "data-status": run.status,
+      },
       h("td", {}, checkbox),
       h("td", { class: "num" }, h("a", { href: `#/runs/${run.id}` }, String(run.id))),
-      h("td", { class: "name", title: run.name || "" }, h("a", { href: `#/runs/${run.id}` }, run.name || `run ${run.id}`), " ", tags),
+      h(
+        "td",
+        { class: "name", title: run.name || "" },
+        h("a", { href: `#/runs/${run.id}` }, run.name || `run ${run.id}`),
+        " ",
+        tags,
+      ),
       h("td", {}, status),
       h("td", {}, runAlgorithm(run)),
       h("td", { class: "num" }, formatNumber(runRhoC(run))),
@@ -231,7 +403,10 @@ export function mount(root, { params }) {
 
   function renderHeader() {
     const allShownSelected = runs.length > 0 && runs.every((r) => selected.has(r.id));
-    const selectAll = h("input", { type: "checkbox", "aria-label": "Select all shown runs", checked: allShownSelected,
+    const selectAll = h("input", {
+      type: "checkbox",
+      "aria-label": "Select all shown runs",
+      checked: allShownSelected,
       onchange: (event) => {
         for (const run of runs) {
           if (event.target.checked) selected.add(run.id);
@@ -239,40 +414,65 @@ export function mount(root, { params }) {
         }
         renderTable();
         updateSelectionUi();
-      } });
+      },
+    });
     const cells = COLUMNS.map((column) => {
       const ascending = state.sort === column.key;
       const descending = state.sort === `-${column.key}`;
       const mark = ascending ? "▲" : descending ? "▼" : "";
-      return h("th", {
-        class: `sortable${column.numeric ? " num" : ""}`,
-        "data-sort": column.key,
-        "aria-sort": ascending ? "ascending" : descending ? "descending" : "none",
-        title: `Sort by ${column.label}`,
-        tabindex: "0",
-        onclick: () => toggleSort(column.key),
-        onkeydown: (event) => {
-          if (event.key === "Enter" || event.key === " ") {
-            event.preventDefault();
-            toggleSort(column.key);
-          }
+      return h(
+        "th",
+        {
+          class: `sortable${column.numeric ? " num" : ""}`,
+          "data-sort": column.key,
+          "aria-sort": ascending ? "ascending" : descending ? "descending" : "none",
+          title: `Sort by ${column.label}`,
+          tabindex: "0",
+          onclick: () => toggleSort(column.key),
+          onkeydown: (event) => {
+            if (event.key === "Enter" || event.key === " ") {
+              event.preventDefault();
+              toggleSort(column.key);
+            }
+          },
         },
-      }, column.label, h("span", { class: "sort-mark" }, mark));
+        column.label,
+        h("span", { class: "sort-mark" }, mark),
+      );
     });
     return h("thead", {}, h("tr", {}, h("th", {}, selectAll), cells, h("th", {}, "")));
   }
 
   function renderEmpty() {
     if (hasFilters(state)) {
-      return h("div", { class: "empty" }, h("h2", {}, "No runs match these filters"), h("p", {}, "Try another status, algorithm or search text."),
-        h("div", { class: "actions" }, h("button", { class: "btn", type: "button", onclick: clearFilters }, "Clear filters")));
+      return h(
+        "div",
+        { class: "empty" },
+        h("h2", {}, "No runs match these filters"),
+        h("p", {}, "Try another status, algorithm or search text."),
+        h(
+          "div",
+          { class: "actions" },
+          h("button", { class: "btn", type: "button", onclick: clearFilters }, "Clear filters"),
+        ),
+      );
     }
-    return h("div", { class: "empty", id: "runs-empty" },
+    return h(
+      "div",
+      { class: "empty", id: "runs-empty" },
       h("h2", {}, "No runs yet"),
-      h("p", {}, "Queue a single run, a sweep over algorithms × ρ_c × seeds, or the paper's Table I grid."),
-      h("div", { class: "actions" },
+      h(
+        "p",
+        {},
+        "Queue a single run, a sweep over algorithms × ρ_c × seeds, or the paper's Table I grid.",
+      ),
+      h(
+        "div",
+        { class: "actions" },
         h("a", { class: "btn btn-primary", href: "#/new" }, "New run"),
-        h("a", { class: "btn", href: "#/new?preset=table1" }, "Reproduce Table I")));
+        h("a", { class: "btn", href: "#/new?preset=table1" }, "Reproduce Table I"),
+      ),
+    );
   }
 
   function renderTable() {
@@ -281,7 +481,15 @@ export function mount(root, { params }) {
       pager.hidden = true;
       return;
     }
-    replaceChildren(tableHost, h("table", { class: "data", id: "runs-table" }, renderHeader(), h("tbody", {}, runs.map(renderRow))));
+    replaceChildren(
+      tableHost,
+      h(
+        "table",
+        { class: "data", id: "runs-table" },
+        renderHeader(),
+        h("tbody", {}, runs.map(renderRow)),
+      ),
+    );
     renderPager();
   }
 
@@ -289,17 +497,48 @@ export function mount(root, { params }) {
     pager.hidden = false;
     const first = state.offset + 1;
     const last = state.offset + runs.length;
-    const sizeSelect = select(PAGE_SIZES.map((n) => [String(n), `${n} per page`]), String(state.limit), (v) => {
-      state.limit = Number(v);
-      state.offset = 0;
-      refresh();
-    }, "Runs per page");
-    replaceChildren(pager,
+    const sizeSelect = select(
+      PAGE_SIZES.map((n) => [String(n), `${n} per page`]),
+      String(state.limit),
+      (v) => {
+        state.limit = Number(v);
+        state.offset = 0;
+        refresh();
+      },
+      "Runs per page",
+    );
+    replaceChildren(
+      pager,
       h("span", {}, `${first}–${last} of ${total}`),
       h("span", { class: "spacer" }),
       sizeSelect,
-      h("button", { class: "btn btn-small", type: "button", disabled: state.offset === 0, onclick: () => { state.offset = Math.max(0, state.offset - state.limit); refresh(); } }, "‹ Previous"),
-      h("button", { class: "btn btn-small", type: "button", disabled: last >= total, onclick: () => { state.offset += state.limit; refresh(); } }, "Next ›"));
+      h(
+        "button",
+        {
+          class: "btn btn-small",
+          type: "button",
+          disabled: state.offset === 0,
+          onclick: () => {
+            state.offset = Math.max(0, state.offset - state.limit);
+            refresh();
+          },
+        },
+        "‹ Previous",
+      ),
+      h(
+        "button",
+        {
+          class: "btn btn-small",
+          type: "button",
+          disabled: last >= total,
+          onclick: () => {
+            state.offset += state.limit;
+            refresh();
+          },
+        },
+        "Next ›",
+      ),
+    );
   }
 
   function schedulePoll() {
@@ -322,7 +561,8 @@ export function mount(root, { params }) {
         refresh();
         return;
       }
-      title.querySelector(".subtitle").textContent = `${total} run${total === 1 ? "" : "s"}${hasFilters(state) ? " match" : ""}`;
+      title.querySelector(".subtitle").textContent =
+        `${total} run${total === 1 ? "" : "s"}${hasFilters(state) ? " match" : ""}`;
       countLabel.textContent = "";
       // Polls that bring nothing new leave the table alone (no flicker, hover and focus kept).
       const snapshot = JSON.stringify([total, state, runs]);
@@ -334,8 +574,14 @@ export function mount(root, { params }) {
     } catch (error) {
       if (disposed || serial !== requestSerial) return;
       if (!quiet || !runs.length) {
-        const message = error instanceof ApiError ? error.message : "The server is not reachable; the list reloads when it is back.";
-        replaceChildren(tableHost, h("div", { class: "empty" }, h("h2", {}, "Cannot load runs"), h("p", {}, message)));
+        const message =
+          error instanceof ApiError
+            ? error.message
+            : "The server is not reachable; the list reloads when it is back.";
+        replaceChildren(
+          tableHost,
+          h("div", { class: "empty" }, h("h2", {}, "Cannot load runs"), h("p", {}, message)),
+        );
         renderedSnapshot = "";
         pager.hidden = true;
       }
@@ -345,17 +591,34 @@ export function mount(root, { params }) {
 
   async function loadFilterOptions() {
     try {
-      const [algorithms, sweeps] = await Promise.all([api.get("/api/algorithms"), api.get("/api/sweeps?limit=500").catch(() => ({ items: [] }))]);
+      const [algorithms, sweeps] = await Promise.all([
+        api.get("/api/algorithms"),
+        api.get("/api/sweeps?limit=500").catch(() => ({ items: [] })),
+      ]);
       if (disposed) return;
       for (const algorithm of algorithms.items || []) {
-        algorithmSelect.appendChild(h("option", { value: algorithm.name, selected: algorithm.name === state.algorithm }, algorithm.name));
+        algorithmSelect.appendChild(
+          h(
+            "option",
+            { value: algorithm.name, selected: algorithm.name === state.algorithm },
+            algorithm.name,
+          ),
+        );
       }
       for (const sweep of sweeps.items || []) {
         const value = String(sweep.id);
-        sweepSelect.appendChild(h("option", { value, selected: value === state.sweep_id }, `#${sweep.id} ${sweep.name || ""}`.trim()));
+        sweepSelect.appendChild(
+          h(
+            "option",
+            { value, selected: value === state.sweep_id },
+            `#${sweep.id} ${sweep.name || ""}`.trim(),
+          ),
+        );
       }
       if (state.sweep_id && ![...sweepSelect.options].some((o) => o.value === state.sweep_id)) {
-        sweepSelect.appendChild(h("option", { value: state.sweep_id, selected: true }, `#${state.sweep_id}`));
+        sweepSelect.appendChild(
+          h("option", { value: state.sweep_id, selected: true }, `#${state.sweep_id}`),
+        );
       }
     } catch {
       /* the filters still work with what the URL says */

@@ -1,0 +1,94 @@
+"""``GET /api/compare``: runs side by side and a Table-I-style matrix (method x rho_c)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+from backend.responses import OUTCOME_KEYS, SUMMARY_KEYS, method_of, summary_of
+from backend.schemas import (
+    CompareCell,
+    CompareMatrix,
+    CompareOut,
+    CompareRun,
+    OutcomeSums,
+    Summary,
+    finite_float,
+)
+from db.models import Run, RunStatus
+from worker.hyperparams import ALGORITHM_NAMES
+
+
+def _mean_std(values: list[float]) -> tuple[float | None, float | None]:
+    if not values:
+        return None, None
+    mean = math.fsum(values) / len(values)
+    variance = math.fsum((v - mean) ** 2 for v in values) / len(values)
+    return mean, math.sqrt(variance)
+
+
+def _cell(members: list[CompareRun]) -> CompareCell:
+    means: dict[str, float | None] = {}
+    stds: dict[str, float | None] = {}
+    for key in SUMMARY_KEYS:
+        values = [
+            v
+            for v in (getattr(m.summary, "return_" if key == "return" else key) for m in members)
+            if v is not None
+        ]
+        means[key], stds[key] = _mean_std(values)
+    sums: dict[str, float | None] = {}
+    for key in OUTCOME_KEYS:
+        counts = [v for v in (getattr(m.summary, key) for m in members) if v is not None]
+        sums[key] = math.fsum(counts) if counts else None
+    first = members[0]
+    return CompareCell(
+        algorithm=first.algorithm,
+        method=first.method,
+        baseline_setting=first.baseline_setting,
+        method_family=first.method_family,
+        observation=first.observation,
+        evaluation_protocol=first.evaluation_protocol,
+        rho_c=first.rho_c,
+        n=len(members),
+        run_ids=[m.id for m in members],
+        mean=Summary.model_validate(means),
+        std=Summary.model_validate(stds),
+        sum=OutcomeSums.model_validate(sums),
+    )
+
+
+def compare_runs(runs: Sequence[Run]) -> CompareOut:
+    """``runs`` (in the order asked for) and one matrix cell per method and rho_c."""
+    rows = [
+        CompareRun(
+            id=run.id,
+            name=run.name or "",
+            algorithm=run.algorithm,
+            **method_of(run),
+            rho_c=finite_float(run.rho_c) or 0.0,
+            seed=run.seed,
+            status=run.status,
+            summary=summary_of(run),
+        )
+        for run in runs
+    ]
+    # One cell per method (not algorithm): periodic k2 and k5, or ddqn with and without the
+    # steps-since-event observation, are different arms and are never averaged together.
+    groups: dict[tuple[str, str, float], list[CompareRun]] = {}
+    for row in rows:
+        if row.status == RunStatus.SUCCEEDED.value and row.summary.cost is not None:
+            groups.setdefault((row.algorithm, row.method, row.rho_c), []).append(row)
+    cells = [_cell(members) for members in groups.values()]
+    order = {name: index for index, name in enumerate(ALGORITHM_NAMES)}
+    cells.sort(key=lambda c: (order.get(c.algorithm, len(order)), c.algorithm, c.method, c.rho_c))
+    algorithms = sorted({c.algorithm for c in cells}, key=lambda a: (order.get(a, len(order)), a))
+    return CompareOut(
+        runs=rows,
+        matrix=CompareMatrix(
+            algorithms=algorithms,
+            methods=list(dict.fromkeys(c.method for c in cells)),  # in the cells' order
+            rho_c=sorted({c.rho_c for c in cells}),
+            cells=cells,
+        ),
+    )

@@ -1,0 +1,242 @@
+// The run page's data: the run, its episodes and evaluations (GET /api/runs/{id} and
+// /episodes), the last evaluation trace, the checkpoint files (/artifacts), and live updates
+// from server-sent events (/events), with polling as the fallback. No DOM: the page is told
+// through the callbacks of watchRun and reads the state from its getters.
+import { ApiError, api, ServerUnreachable } from "../api.js";
+import { ACTIVE_STATUSES, TERMINAL_STATUSES } from "../format.js";
+
+const TRACE_REFRESH_THROTTLE_MS = 2000;
+const POLL_FALLBACK_MS = 2000; // when server-sent events are not available
+const TRACE_MAX_POINTS = 2000;
+
+/**
+ * The state of run `id` and the requests that fill it. `view` has the callbacks:
+ * - onRun(run, statusChanged): a new version of the run (header, status, progress);
+ * - onRows(): live episodes or evaluations arrived (redraw, throttled by the page);
+ * - onTrace(): the last evaluation trace was (re)loaded;
+ * - onArtifacts(): the checkpoint list was loaded;
+ * - onFinished(): the run ended and its rows were fetched once more;
+ * - onLive(live): whether live updates (stream or polling) are on.
+ * load() fetches the run and its rows (rejects like api.get); openLive() follows the run.
+ */
+export function watchRun(id, view) {
+  let disposed = false;
+  let run = null;
+  const episodes = [];
+  const evaluations = [];
+  let lastEpisode = -1;
+  let trace = null;
+  let eventSource = null;
+  let pollTimer = null;
+  let traceTimer = null;
+  let traceLoading = false;
+  let artifacts = null; // GET /api/runs/{id}/artifacts: the current attempt's checkpoint files
+  let artifactsLoading = false;
+
+  async function load() {
+    run = await api.get(`/api/runs/${id}`);
+    await fetchEpisodes();
+  }
+
+  function applyRun(updated) {
+    const statusChanged = !run || run.status !== updated.status;
+    run = updated;
+    view.onRun(run, statusChanged);
+    if (statusChanged) loadArtifacts();
+  }
+
+  // --- trace and checkpoints -----------------------------------------------------------
+  async function loadTrace() {
+    if (traceLoading) return;
+    traceLoading = true;
+    try {
+      trace = await api.get(`/api/runs/${id}/trace?episode=last&max_points=${TRACE_MAX_POINTS}`);
+    } catch (error) {
+      if (!(error instanceof ApiError && error.status === 404)) console.warn("trace", error);
+      if (error instanceof ApiError && error.status === 404) trace = null;
+    } finally {
+      traceLoading = false;
+    }
+    if (disposed) return;
+    view.onTrace();
+    if (ACTIVE_STATUSES.has(run.status)) loadArtifacts(); // a "best" checkpoint follows evaluations
+  }
+
+  function scheduleTraceRefresh() {
+    if (traceTimer) return;
+    traceTimer = setTimeout(() => {
+      traceTimer = null;
+      if (!disposed) loadTrace();
+    }, TRACE_REFRESH_THROTTLE_MS);
+  }
+
+  async function loadArtifacts() {
+    if (artifactsLoading) return;
+    artifactsLoading = true;
+    try {
+      artifacts = await api.get(`/api/runs/${id}/artifacts`);
+    } catch (error) {
+      if (!(error instanceof ServerUnreachable)) console.warn("artifacts", error);
+      return; // keep what was shown; the banner reports an outage
+    } finally {
+      artifactsLoading = false;
+    }
+    if (!disposed) view.onArtifacts();
+  }
+
+  // --- episodes and evaluations ----------------------------------------------------------
+  function addEpisodes(rows) {
+    let added = false;
+    for (const row of rows) {
+      if (typeof row.episode !== "number" || row.episode <= lastEpisode) continue;
+      episodes.push(row);
+      lastEpisode = row.episode;
+      added = true;
+    }
+    return added;
+  }
+
+  function addEvaluations(rows) {
+    let withTrace = false;
+    for (const row of rows) {
+      if (evaluations.some((e) => e.episode === row.episode)) continue;
+      evaluations.push(row);
+      if (row.has_trace !== false) withTrace = true;
+    }
+    evaluations.sort((x, y) => x.episode - y.episode);
+    return withTrace;
+  }
+
+  async function fetchEpisodes() {
+    const page = await api.get(`/api/runs/${id}/episodes?after=${lastEpisode}`);
+    const newEvaluations = addEvaluations(page.evaluations || []);
+    addEpisodes(page.items || []);
+    if (newEvaluations) scheduleTraceRefresh();
+    return page;
+  }
+
+  // --- live data: server-sent events, polling as fallback ---------------------------------
+  function onFinished(finalRun) {
+    if (finalRun) applyRun(finalRun);
+    stopLive();
+    // Fetch everything once more: the stream may have been cut before the last rows.
+    fetchEpisodes()
+      .then(() => {
+        if (disposed) return;
+        loadTrace();
+        loadArtifacts();
+        view.onFinished();
+      })
+      .catch(() => {
+        /* the server went away: the banner shows it and the view re-renders when it is back */
+      });
+  }
+
+  function openLive() {
+    if (typeof EventSource === "undefined") {
+      startPolling();
+      return;
+    }
+    eventSource = new EventSource(`/api/runs/${id}/events?after=${lastEpisode}`);
+    view.onLive(true);
+    eventSource.addEventListener("run", (event) => {
+      const updated = parse(event.data);
+      if (updated) applyRun(updated);
+    });
+    eventSource.addEventListener("episode", (event) => {
+      const row = parse(event.data);
+      if (row && addEpisodes([row])) view.onRows();
+    });
+    eventSource.addEventListener("evaluation", (event) => {
+      const row = parse(event.data);
+      if (row && addEvaluations([row])) scheduleTraceRefresh();
+      view.onRows();
+    });
+    eventSource.addEventListener("end", (event) => onFinished(parse(event.data)));
+    eventSource.onerror = () => {
+      // The stream broke (server restarted or went away): poll, which also drives the banner.
+      if (disposed) return;
+      stopEvents();
+      startPolling();
+    };
+  }
+
+  function parse(text) {
+    try {
+      return JSON.parse(text);
+    } catch {
+      return null;
+    }
+  }
+
+  function stopEvents() {
+    if (eventSource) {
+      eventSource.close();
+      eventSource = null;
+    }
+  }
+
+  function stopLive() {
+    stopEvents();
+    clearTimeout(pollTimer);
+    pollTimer = null;
+    view.onLive(false);
+  }
+
+  function startPolling() {
+    clearTimeout(pollTimer);
+    view.onLive(true);
+    pollTimer = setTimeout(async () => {
+      if (disposed) return;
+      try {
+        const [updated] = await Promise.all([api.get(`/api/runs/${id}`), fetchEpisodes()]);
+        if (disposed) return;
+        applyRun(updated);
+        view.onRows();
+        if (TERMINAL_STATUSES.has(updated.status)) {
+          onFinished(null);
+          return;
+        }
+        // Back to the stream once the server answers again.
+        if (!eventSource) {
+          clearTimeout(pollTimer);
+          openLive();
+          return;
+        }
+      } catch {
+        /* the banner shows the outage; keep trying */
+      }
+      if (!disposed) startPolling();
+    }, POLL_FALLBACK_MS);
+  }
+
+  function dispose() {
+    disposed = true;
+    stopLive();
+    clearTimeout(traceTimer);
+  }
+
+  return {
+    get run() {
+      return run;
+    },
+    get episodes() {
+      return episodes;
+    },
+    get evaluations() {
+      return evaluations;
+    },
+    get trace() {
+      return trace;
+    },
+    get artifacts() {
+      return artifacts;
+    },
+    load,
+    applyRun,
+    loadTrace,
+    loadArtifacts,
+    openLive,
+    dispose,
+  };
+}
