@@ -27,7 +27,8 @@ from backend.schemas import (
 from db import evaluations, queries
 from db.errors import ReevaluationRefused
 from db.models import SUMMARY_COLUMNS, EpisodeMetric, EvaluationEpisode, Run, Sweep
-from worker.config import EVALUATION_SETTING_KEYS, RunConfig, method_parts
+from worker.config import EVALUATION_SETTING_KEYS, RunConfig
+from worker.config.methods import method_parts
 from worker.hyperparams import ALGORITHMS
 
 SUMMARY_KEYS: tuple[str, ...] = tuple(SUMMARY_COLUMNS)
@@ -64,7 +65,7 @@ def action_selection_of(evaluation: dict[str, Any] | None) -> str | None:
 
 
 def method_of(run: Run) -> dict[str, Any]:
-    """``worker.config.method_parts`` of the run: its method and the parts of the label."""
+    """``worker.config.methods.method_parts`` of the run: its method and the parts of the label."""
     return method_parts(run.algorithm, json_object(run.config))
 
 

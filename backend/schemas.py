@@ -88,7 +88,7 @@ class Summary(BaseModel):
 
 
 class MethodParts(BaseModel):
-    """What a run is an instance of (``worker.config.method_parts``): runs of one method differ
+    """What a run is an instance of (``worker.config.methods.method_parts``): runs of one method differ
     only in seed and rho_c."""
 
     method: str = Field(

@@ -40,7 +40,7 @@ class _JsonModel(Protocol):
 
 
 class PlannedRunLike(Protocol):
-    """What ``worker.config.grid_runs`` plans: a name, a config model and tags."""
+    """What ``worker.config.grids.grid_runs`` plans: a name, a config model and tags."""
 
     @property
     def name(self) -> str: ...
@@ -51,7 +51,7 @@ class PlannedRunLike(Protocol):
 
 
 def cells_of(planned: Iterable[PlannedRunLike]) -> list[PlannedCell]:
-    """Planned runs (``worker.config.PlannedRun``) as cells, their configs as stored JSON."""
+    """Planned runs (``worker.config.grids.PlannedRun``) as cells, their configs as stored JSON."""
     return [PlannedCell(p.name, p.config.model_dump(mode="json"), tuple(p.tags)) for p in planned]
 
 

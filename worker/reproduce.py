@@ -1,8 +1,7 @@
-"""``empc reproduce``: queue the paper's Table I grid (or the extended grid) as one sweep, run it.
+"""``empc reproduce``: queue a named grid as one sweep and run it.
 
-``--grid table1`` (default) is Table I; ``--grid extended`` the grid beyond the paper (rho_c
-sweep of ``--learners`` with baselines, steps-since-event ablation, randomised-start evaluation;
-see ``worker.config.extended_runs``). Each grid and budget (and learner choice) is its own named
+``--grid table1`` (default) is the paper's Table I; ``extended`` and ``robust`` go beyond the paper
+(``worker.config.grids.GRIDS`` lists them with their planners). Each grid and budget (and learner choice) is its own named
 sweep; a larger ``--seeds`` grows it by the missing seeds' runs.
 
 Re-running the same command resumes: finished runs are kept, failed or cancelled ones are
@@ -32,10 +31,12 @@ from db.engine import make_engine, read_session, upgrade_to_head
 from db.errors import RunNotFound
 from db.settings import get_settings
 from db.sweeps import PlannedCell, SweepPlan, SweepPreview, cells_of, ensure_sweep, sweep_status
-from worker.config import (
+from worker.config.grids import (
+    BUDGETS,
     DEFAULT_GRID_SEEDS,
     EXTENDED_DEFAULT_LEARNERS,
     GRID_NAMES,
+    GRIDS,
     grid_runs,
     reproduce_grid_description,
     reproduce_sweep_name,
@@ -59,15 +60,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--grid",
         choices=GRID_NAMES,
         default="table1",
-        help="table1: the paper's Table I; extended: rho_c sweep, steps-since-event ablation and "
-        "randomised-start evaluation (beyond the paper).",
+        help="; ".join(f"{grid.name}: {grid.summary}" for grid in GRIDS.values()),
     )
     parser.add_argument(
         "--learners",
         type=_learner_list,
         default=EXTENDED_DEFAULT_LEARNERS,
         help="Comma-separated learners of the extended grid's rho_c sweep "
-        f"(default {','.join(EXTENDED_DEFAULT_LEARNERS)}; ignored by --grid table1).",
+        f"(default {','.join(EXTENDED_DEFAULT_LEARNERS)}; the other grids plan every learner).",
     )
     parser.add_argument(
         "--seeds",
@@ -77,7 +77,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--budget",
-        choices=("paper", "short"),
+        choices=BUDGETS,
         default="paper",
         help="paper: the paper's training budgets; short: a smoke version (minutes).",
     )

@@ -28,16 +28,16 @@ import httpx
 import numpy as np
 import pandas as pd
 
-from worker.config import (
+from worker.config.grids import (
     DEFAULT_GRID_SEEDS,
     GRID_TEST_STARTS,
     GRID_VALIDATION_STARTS,
     TABLE_ONE_LEARNERS,
     TABLE_ONE_PERIODS,
     TABLE_ONE_RHO_C,
-    method_parts,
     table_one_runs,
 )
+from worker.config.methods import method_parts
 from worker.machine import machine_info
 from worker.paper import table_one_cell
 from worker.sink import (
@@ -133,7 +133,7 @@ class GridMethod:
 
 
 def grid_methods() -> dict[str, GridMethod]:
-    """label -> method, for every method ``worker.config.table_one_runs`` plans."""
+    """label -> method, for every method ``worker.config.grids.table_one_runs`` plans."""
     methods: dict[str, GridMethod] = {}
     for planned in table_one_runs("paper", 1):
         config = planned.config

@@ -1,8 +1,8 @@
-"""``/api/reproduce``: queue (or resume) the paper's Table I grid, or the extended grid, as a sweep.
+"""``/api/reproduce``: queue (or resume) a named grid (``worker.config.grids.GRIDS``) as a sweep.
 
-The same sweep as ``empc reproduce [--grid ...]``: planned by ``worker.config.grid_runs`` and
+The same sweep as ``empc reproduce [--grid ...]``: planned by ``worker.config.grids.grid_runs`` and
 ``db.sweeps.ensure_sweep`` (the dry run too) under the same name
-(``worker.config.reproduce_sweep_name``), so the CLI and the dashboard resume each other's grid
+(``worker.config.grids.reproduce_sweep_name``), so the CLI and the dashboard resume each other's grid
 instead of starting a second one.
 """
 
@@ -21,10 +21,13 @@ from backend.values import LEARNED_ALGORITHMS, LearnedAlgorithmName, unique_list
 from db import queries
 from db.engine import read_session
 from db.sweeps import cells_of, ensure_sweep
-from worker.config import (
+from worker.config.grids import (
+    BUDGETS,
     DEFAULT_GRID_SEEDS,
     EXTENDED_DEFAULT_LEARNERS,
     GRID_NAMES,
+    GRIDS,
+    MAX_GRID_SEEDS,
     grid_runs,
     reproduce_grid_description,
     reproduce_sweep_name,
@@ -33,23 +36,28 @@ from worker.config import (
 router = APIRouter(tags=["sweeps"])
 
 GridName = Literal.__getitem__(GRID_NAMES)
+BudgetName = Literal.__getitem__(BUDGETS)
+GRID_HELP = "; ".join(f"{grid.name}: {grid.summary}" for grid in GRIDS.values())
+LEARNER_GRIDS = ", ".join(grid.name for grid in GRIDS.values() if grid.uses_learners)
 
 
 class ReproduceRequest(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    budget: Literal["paper", "short"] = Field(
+    budget: BudgetName = Field(  # type: ignore[valid-type]
         "paper", description="paper: the paper's training budgets; short: a smoke version."
     )
-    seeds: int = Field(DEFAULT_GRID_SEEDS, ge=1, le=100, description="Seeds per learner and rho_c.")
+    seeds: int = Field(
+        DEFAULT_GRID_SEEDS, ge=1, le=MAX_GRID_SEEDS, description="Seeds per learner and rho_c."
+    )
     grid: GridName = Field(  # type: ignore[valid-type]
         "table1",
-        description="table1: the paper's Table I; extended: the rho_c sweep with baselines, the "
-        "steps-since-event ablation and randomised-start evaluation (beyond the paper).",
+        description=GRID_HELP,
     )
     learners: unique_list(LearnedAlgorithmName, min_length=1) = Field(  # type: ignore[valid-type]
         default_factory=lambda: list(EXTENDED_DEFAULT_LEARNERS),
-        description="Learners of the extended grid's rho_c sweep (ignored by table1).",
+        description=f"Learners of the grid (used by {LEARNER_GRIDS}; the other grids plan every "
+        "learner).",
     )
 
     @field_validator("learners", mode="before")

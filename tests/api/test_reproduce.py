@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from fastapi.testclient import TestClient
 
-from worker.config import extended_runs, table_one_runs
+from worker.config.grids import extended_runs, table_one_runs
 
 SHORT_ONE_SEED = {"budget": "short", "seeds": 1}
 

@@ -342,7 +342,7 @@ def test_static_frontend_and_plotly(client: TestClient, tmp_path: Path, data_dir
 
 
 def test_reproduce_queues_table_one_once(client: TestClient) -> None:
-    from worker.config import table_one_runs
+    from worker.config.grids import table_one_runs
     from worker.reproduce import sweep_name
 
     first = client.post("/api/reproduce", json={"budget": "short", "seeds": 1})

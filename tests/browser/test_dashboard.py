@@ -28,7 +28,7 @@ from tests.browser.browser_helpers import (
     wait_for_run,
 )
 from tests.browser.server_process import ServerProcess
-from worker.config import grid_runs, reproduce_sweep_name
+from worker.config.grids import grid_runs, reproduce_sweep_name
 
 
 def trace_length(server: ServerProcess, run_id: int) -> int:

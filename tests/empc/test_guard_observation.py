@@ -12,16 +12,14 @@ from gymnasium.utils.env_checker import check_env as gymnasium_check_env
 from pydantic import ValidationError
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
-from worker.config import (
-    PAPER_INITIAL_STATE,
+from worker.config import PAPER_INITIAL_STATE, RunConfig, validation_error_location
+from worker.config.grids import (
     TABLE_ONE_GUARDED_MAX_STEPS,
     TABLE_ONE_GUARDED_THRESHOLDS,
-    RunConfig,
     extended_runs,
-    method_label,
     table_one_runs,
-    validation_error_location,
 )
+from worker.config.methods import method_label
 from worker.empc.env import (
     FEATURE_HEADING_ERROR_RAD,
     FEATURE_NAMES,

@@ -12,13 +12,13 @@ import pytest
 
 from db.engine import make_engine, read_session, upgrade_to_head
 from db.models import Sweep
-from worker.config import (
+from worker.config import RunConfig
+from worker.config.grids import (
     ABLATION_LEARNERS,
     EXTENDED_DEFAULT_LEARNERS,
     EXTENDED_PERIODS,
     EXTENDED_RHO_C,
     TABLE_ONE_RHO_C,
-    RunConfig,
     extended_runs,
     grid_runs,
     reproduce_sweep_name,

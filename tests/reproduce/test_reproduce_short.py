@@ -22,7 +22,7 @@ from typing import Any
 import httpx
 import pytest
 
-from worker.config import TABLE_ONE_LEARNERS, TABLE_ONE_RHO_C, table_one_runs
+from worker.config.grids import TABLE_ONE_LEARNERS, TABLE_ONE_RHO_C, table_one_runs
 
 ROOT = Path(__file__).resolve().parents[2]
 

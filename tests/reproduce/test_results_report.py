@@ -31,7 +31,7 @@ import pytest
 from worker import results_report as report
 from worker.cli import SUBCOMMANDS, build_parser
 from worker.cli import main as cli_main
-from worker.config import GRID_TEST_STARTS, GRID_VALIDATION_STARTS
+from worker.config.grids import GRID_TEST_STARTS, GRID_VALIDATION_STARTS
 
 ROOT = Path(__file__).resolve().parents[2]
 MACHINE = "Test CPU, 2 cores, 4 GiB, Linux, Python 3.11; numpy 2"

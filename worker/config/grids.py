@@ -1,0 +1,479 @@
+"""Grid planners: the named grids ``empc reproduce --grid`` and ``POST /api/reproduce`` queue.
+
+A grid is a list of ``PlannedRun`` (a name unique within the grid, a ``RunConfig``, tags). Names
+are stable (``worker.config.methods.run_name``), so planning the same grid again finds the runs
+that exist and the sweep resumes (``db.sweeps.ensure_sweep``). ``GRIDS`` is the registry: each
+``Grid`` has its planner, its sweep name and the description stored with the sweep. To add a
+grid, write its planner and register it (``docs/contributing.md``).
+
+- ``table1``: the paper's Table I (learners x rho_c x seeds, calibrated baselines), every run
+  also evaluated on validation and test starts;
+- ``extended``: a rho_c sweep with the fixed schedules and a steps-since-event ablation;
+- ``robust``: the safe learned-trigger arm (features observation, normalisation, guard,
+  randomised training starts) against calibrated baselines under the robust protocol.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from worker.config import (
+    EvaluationConfig,
+    GuardConfig,
+    ObservationConfig,
+    RunConfig,
+    ScenarioConfig,
+    StrictModel,
+)
+from worker.config.methods import run_name
+from worker.hyperparams import ALGORITHMS
+
+# --- the paper's Table I grid ----------------------------------------------------------------
+
+TABLE_ONE_RHO_C: tuple[float, ...] = (0.0, 0.001, 0.01)
+TABLE_ONE_LEARNERS: tuple[str, ...] = ("lstdq", "sac", "ddqn", "ddqn_lstm_per", "ppo", "ppo_lstm")
+# The same learners by their measured wall time per paper-budget run on 2 cores, longest first.
+TABLE_ONE_LEARNERS_LONGEST_FIRST: tuple[str, ...] = (
+    "ppo_lstm",
+    "sac",
+    "ddqn_lstm_per",
+    "ppo",
+    "ddqn",
+    "lstdq",
+)
+# The threshold baseline is calibrated, not hand-picked: every value is run and the report
+# takes the best per rho_c (tag "threshold-calibration").
+TABLE_ONE_THRESHOLDS: dict[str, tuple[float, ...]] = {
+    "tracking_error": (0.0025, 0.01, 0.04, 0.16, 0.64),
+    "state_deviation": (0.05, 0.1, 0.2, 0.4),
+}
+# The guarded threshold (variant tracking_error_or_steps): squared tracking error thresholds x
+# the most steps between solves, calibrated on validation starts like the other baselines.
+TABLE_ONE_GUARDED_THRESHOLDS: tuple[float, ...] = (0.0025, 0.01, 0.04)
+TABLE_ONE_GUARDED_MAX_STEPS: tuple[int, ...] = (3, 4, 5, 6)
+# Every period from 1 (= always) to 8: the best fixed schedule is chosen on validation starts.
+TABLE_ONE_PERIODS: tuple[int, ...] = tuple(range(1, 9))
+# The robust protocol of every Table I grid run: x0 (Table I as the paper evaluates it) plus
+# validation starts (checkpoint selection, baseline calibration) and test starts (scored).
+GRID_VALIDATION_STARTS = 20
+GRID_TEST_STARTS = 50
+GRID_EVALUATION = EvaluationConfig(
+    validation_starts=GRID_VALIDATION_STARTS, test_starts=GRID_TEST_STARTS
+)
+DEFAULT_GRID_SEEDS = 5
+TABLE_ONE_TAG = "table-i"  # tag of every run of the Table I grid
+# "short" is a smoke version of the grid (CI runs it): a few training episodes per learner.
+SHORT_BUDGET_STEPS = 300
+SHORT_BUDGET_HYPERPARAMETERS: dict[str, dict[str, Any]] = {
+    "ppo": {"n_steps": 100, "batch_size": 50},
+    "ppo_lstm": {"n_steps": 100, "batch_size": 50},
+    "lstdq": {"batch_episodes": 1},
+}
+
+
+class PlannedRun(StrictModel):
+    """One cell of a planned sweep: a unique name within the sweep, its config and tags."""
+
+    name: str
+    config: RunConfig
+    tags: tuple[str, ...] = ()
+
+
+def table_one_runs(budget: str = "paper", seeds: int = DEFAULT_GRID_SEEDS) -> list[PlannedRun]:
+    """The runs that reproduce Table I: learners x rho_c x seeds, calibrated baselines.
+
+    ``budget="paper"`` uses each algorithm's paper budget (50,000 steps off-policy, 100,000 on
+    PPO); ``"short"`` a smoke budget. Deterministic baselines get one seed. Every run is
+    evaluated on x0 (the paper's protocol), 20 validation and 50 test starts (the robust
+    protocol), so one grid feeds both sections of the report. Names are stable, so re-planning
+    the same grid finds the runs that already exist.
+    """
+    _check_budget_and_seeds(budget, seeds)
+    planned: list[PlannedRun] = []
+    for rho_c in TABLE_ONE_RHO_C:
+        planned.extend(_calibrated_baselines(rho_c, TABLE_ONE_TAG))
+    # Seed-major, longest learners first within a seed: workers claim in this order, so a grid
+    # stopped part-way has every cell at the same number of seeds, and a round ends with the
+    # short runs instead of one long run keeping a worker busy alone.
+    for seed in range(seeds):
+        for algorithm in TABLE_ONE_LEARNERS_LONGEST_FIRST:
+            for rho_c in TABLE_ONE_RHO_C:
+                hyper, steps = _learner_budget(algorithm, budget)
+                planned.append(
+                    _planned(algorithm, rho_c, seed, hyper, ("learner",), total_steps=steps)
+                )
+    return planned
+
+
+BUDGETS: tuple[str, ...] = ("paper", "short")
+MAX_GRID_SEEDS = 100
+
+
+def _check_budget_and_seeds(budget: str, seeds: int) -> None:
+    if budget not in BUDGETS:
+        raise ValueError(f"budget: must be one of {', '.join(BUDGETS)}")
+    if not 1 <= seeds <= MAX_GRID_SEEDS:
+        raise ValueError(f"seeds: must be between 1 and {MAX_GRID_SEEDS}")
+
+
+GRID_EVAL_EVERY_EPISODES = 25  # periodic evaluations of grid runs (every 2,500 steps)
+
+
+def _learner_budget(algorithm: str, budget: str) -> tuple[dict[str, Any], int]:
+    """(hyperparameter overrides, total steps) of a learner under a grid budget."""
+    if budget == "short":
+        return SHORT_BUDGET_HYPERPARAMETERS.get(algorithm, {}), SHORT_BUDGET_STEPS
+    return {}, ALGORITHMS[algorithm].default_total_steps
+
+
+def _grid_config(
+    algorithm: str,
+    rho_c: float,
+    seed: int,
+    hyperparameters: dict[str, Any],
+    total_steps: int,
+    **settings: Any,
+) -> RunConfig:
+    return RunConfig(
+        algorithm=algorithm,
+        rho_c=rho_c,
+        seed=seed,
+        total_steps=total_steps,
+        hyperparameters=hyperparameters,
+        eval_every_episodes=GRID_EVAL_EVERY_EPISODES,
+        **settings,
+    )
+
+
+def _planned(
+    algorithm: str,
+    rho_c: float,
+    seed: int,
+    hyperparameters: dict[str, Any],
+    tags: tuple[str, ...],
+    total_steps: int = 100,
+    grid_tag: str = TABLE_ONE_TAG,
+    **settings: Any,
+) -> PlannedRun:
+    """A run under the robust protocol (x0 + validation + test starts), tagged with its grid."""
+    config = _grid_config(
+        algorithm, rho_c, seed, hyperparameters, total_steps, evaluation=GRID_EVALUATION, **settings
+    )
+    return PlannedRun(name=run_name(config), config=config, tags=(grid_tag, *tags))
+
+
+def _calibrated_baselines(rho_c: float, grid_tag: str) -> list[PlannedRun]:
+    """always, every period, every threshold setting and every guarded threshold at ``rho_c``.
+
+    Deterministic, so one seed each; the report picks each baseline's setting on validation
+    starts (tag ``threshold-calibration`` for the thresholds).
+    """
+    calibration = ("baseline", "threshold-calibration")
+    planned = [_planned("always", rho_c, 0, {}, ("baseline",), grid_tag=grid_tag)]
+    for period in TABLE_ONE_PERIODS:
+        planned.append(
+            _planned(
+                "periodic", rho_c, 0, {"period_steps": period}, ("baseline",), grid_tag=grid_tag
+            )
+        )
+    settings: list[dict[str, Any]] = [
+        {"variant": variant, "threshold": threshold}
+        for variant, thresholds in TABLE_ONE_THRESHOLDS.items()
+        for threshold in thresholds
+    ]
+    settings += [
+        {"variant": "tracking_error_or_steps", "threshold": threshold, "max_steps": max_steps}
+        for threshold in TABLE_ONE_GUARDED_THRESHOLDS
+        for max_steps in TABLE_ONE_GUARDED_MAX_STEPS
+    ]
+    for hyper in settings:
+        planned.append(_planned("threshold", rho_c, 0, hyper, calibration, grid_tag=grid_tag))
+    return planned
+
+
+# --- beyond the paper: the extended grid -----------------------------------------------------
+
+# Half-decade steps from 1e-4 to 1e-1: the grid contains Table I's non-zero rho_c values (0.001,
+# 0.01), so the sweep's cells line up with Table I's cell for cell.
+EXTENDED_LOG_RHO_C_COUNT = 7
+EXTENDED_LOG_RHO_C_RANGE: tuple[float, float] = (1e-4, 1e-1)
+# 0 plus log-spaced values, rounded to 3 significant digits so the run names stay short and stable.
+EXTENDED_RHO_C: tuple[float, ...] = (
+    0.0,
+    *(
+        float(f"{1e-4 * 1e3 ** (i / (EXTENDED_LOG_RHO_C_COUNT - 1)):.3g}")
+        for i in range(EXTENDED_LOG_RHO_C_COUNT)
+    ),
+)
+# The two best learners of the paper's Table I: the default learners of the rho_c sweep.
+EXTENDED_DEFAULT_LEARNERS: tuple[str, ...] = ("ddqn_lstm_per", "ppo_lstm")
+EXTENDED_PERIODS: tuple[int, ...] = (2, 3, 5)  # the fixed schedules beside the rho_c sweep
+# Learners without memory: the ones for which observing steps-since-last-event can matter.
+ABLATION_LEARNERS: tuple[str, ...] = ("lstdq", "sac", "ddqn", "ppo")
+EXTENDED_EVAL_RANDOM_EPISODES = 20
+
+
+def extended_runs(
+    budget: str = "paper", seeds: int = 3, learners: tuple[str, ...] = EXTENDED_DEFAULT_LEARNERS
+) -> list[PlannedRun]:
+    """The grid beyond Table I, every run evaluated on 1 deterministic + 20 randomised episodes.
+
+    (a) rho_c sweep: ``EXTENDED_RHO_C`` for ``learners`` x seeds, with the always and periodic
+    baselines at the same values (the A_f vs E_mpc Pareto front); (b) the steps-since-event
+    ablation: the non-recurrent learners at the Table I rho_c values, with and without the
+    observation (the "without" control is evaluated like the ablation, so the pair compares
+    like with like), and always-triggering at those values (the MPC time reference). A cell in
+    both parts is planned once.
+    """
+    _check_budget_and_seeds(budget, seeds)
+    if not learners:
+        raise ValueError("learners: give at least one learned algorithm")
+    for algorithm in learners:
+        if algorithm not in ALGORITHMS or not ALGORITHMS[algorithm].learned:
+            raise ValueError(f"learners: {algorithm!r} is not a learned algorithm")
+    if len(set(learners)) != len(learners):
+        raise ValueError("learners: each algorithm once")
+    planned: dict[str, PlannedRun] = {}
+
+    def add(run: PlannedRun) -> None:
+        previous = planned.setdefault(run.name, run)
+        if previous is run:
+            return
+        if previous.config != run.config:  # a name is the identity of a cell; never reuse it
+            raise ValueError(f"two different runs planned under the name {run.name!r}")
+        # A cell serving both parts carries both parts' tags.
+        merged = (*previous.tags, *(tag for tag in run.tags if tag not in previous.tags))
+        planned[run.name] = previous.model_copy(update={"tags": merged})
+
+    for rho_c in EXTENDED_RHO_C:
+        add(_extended("always", rho_c, 0, {}, ("baseline", "rho-sweep")))
+        for period in EXTENDED_PERIODS:
+            add(
+                _extended("periodic", rho_c, 0, {"period_steps": period}, ("baseline", "rho-sweep"))
+            )
+        for algorithm in learners:
+            for seed in range(seeds):
+                add(_extended_learner(algorithm, rho_c, seed, budget, False, ("rho-sweep",)))
+    for rho_c in TABLE_ONE_RHO_C:
+        # always at the ablation's rho_c values too: the reference of the MPC time saved.
+        add(_extended("always", rho_c, 0, {}, ("baseline", "ablation")))
+        for algorithm in ABLATION_LEARNERS:
+            for seed in range(seeds):
+                for observe in (False, True):
+                    add(_extended_learner(algorithm, rho_c, seed, budget, observe, ("ablation",)))
+    return list(planned.values())
+
+
+def _extended_learner(
+    algorithm: str, rho_c: float, seed: int, budget: str, observe: bool, tags: tuple[str, ...]
+) -> PlannedRun:
+    hyper, steps = _learner_budget(algorithm, budget)
+    return _extended(algorithm, rho_c, seed, hyper, ("learner", *tags), steps, observe=observe)
+
+
+def _extended(
+    algorithm: str,
+    rho_c: float,
+    seed: int,
+    hyperparameters: dict[str, Any],
+    tags: tuple[str, ...],
+    total_steps: int = 100,
+    observe: bool = False,
+) -> PlannedRun:
+    config = _grid_config(
+        algorithm,
+        rho_c,
+        seed,
+        hyperparameters,
+        total_steps,
+        eval_random_episodes=EXTENDED_EVAL_RANDOM_EPISODES,
+        observation=ObservationConfig(steps_since_event=observe),
+    )
+    return PlannedRun(name=run_name(config), config=config, tags=("extended", *tags))
+
+
+# --- beyond the paper: the robust grid (safe learned triggering) -----------------------------
+
+ROBUST_TAG = "robust"  # tag of every run of the robust grid
+SAFE_ARM_TAG = "safe-arm"  # its learners: features + normalisation + guard + randomised starts
+ROBUST_RHO_C: tuple[float, ...] = (0.001, 0.01)
+# The guard of the safe arm, fixed before any run was scored: never keep a plan past the MPC
+# horizon (5 steps: past it the car coasts on a frozen prediction), and solve once the car is
+# 0.1 m off the path (e^2 = 0.01, the middle of the calibrated thresholds). With it, a policy
+# that never asks for a solve is itself a guarded threshold rule; a learner can only add solves.
+ROBUST_GUARD = GuardConfig(max_steps_since_event=5, max_tracking_error_m=0.1)
+ROBUST_OBSERVATION = ObservationConfig(kind="features", normalize=True)
+
+
+def safe_arm_settings() -> dict[str, Any]:
+    """The RunConfig fields of the safe arm: the features observation, normalised; the guard;
+    training from randomised starts drawn like the evaluation starts (x0 + the same noise)."""
+    noise = ScenarioConfig().initial_state_noise
+    return {
+        "observation": ROBUST_OBSERVATION,
+        "guard": ROBUST_GUARD,
+        "scenario": ScenarioConfig(train_initial_state_noise=noise),
+    }
+
+
+def robust_runs(budget: str = "paper", seeds: int = DEFAULT_GRID_SEEDS) -> list[PlannedRun]:
+    """The robust grid: the safe arm of every learner x ``ROBUST_RHO_C`` x seeds, and the
+    calibrated baselines (always, periods 1..8, thresholds, guarded thresholds) at those rho_c.
+
+    Every run follows the robust protocol (x0, 20 validation, 50 test starts). The comparison's
+    other arm, the learners with the paper's observation and no guard, is the Table I grid's
+    learner runs at the same rho_c (identical configs, so they are never trained twice); the
+    report reads both sweeps. Learners are planned seed-major, longest first, as in Table I.
+    """
+    _check_budget_and_seeds(budget, seeds)
+    planned: list[PlannedRun] = []
+    for rho_c in ROBUST_RHO_C:
+        planned.extend(_calibrated_baselines(rho_c, ROBUST_TAG))
+    for seed in range(seeds):
+        for algorithm in TABLE_ONE_LEARNERS_LONGEST_FIRST:
+            for rho_c in ROBUST_RHO_C:
+                hyper, steps = _learner_budget(algorithm, budget)
+                planned.append(
+                    _planned(
+                        algorithm,
+                        rho_c,
+                        seed,
+                        hyper,
+                        ("learner", SAFE_ARM_TAG),
+                        total_steps=steps,
+                        grid_tag=ROBUST_TAG,
+                        **safe_arm_settings(),
+                    )
+                )
+    return planned
+
+
+# --- the registry ------------------------------------------------------------------------------
+
+GridPlanner = Callable[[str, int, tuple[str, ...]], list[PlannedRun]]
+
+
+@dataclass(frozen=True)
+class Grid:
+    """A named grid: its planner, the name of its sweep and the description stored with it.
+
+    ``uses_learners``: the planner takes a learner choice (``--learners``), which is then part
+    of the sweep's name. The seed count never is: more seeds grow the same sweep.
+    """
+
+    name: str
+    title: str
+    summary: str
+    plan: GridPlanner
+    describe: Callable[[str, int, tuple[str, ...]], dict[str, Any]]
+    uses_learners: bool = False
+
+    def sweep_name(self, budget: str, learners: tuple[str, ...] = EXTENDED_DEFAULT_LEARNERS) -> str:
+        """The sweep's name, shared by ``empc reproduce`` and ``POST /api/reproduce`` (the key a
+        grid resumes by); learners given in another order do not make another sweep."""
+        chosen = ""
+        if self.uses_learners and set(learners) != set(EXTENDED_DEFAULT_LEARNERS):
+            chosen = f", learners {','.join(sorted(learners))}"
+        return f"Reproduce {self.title} ({budget} budget{chosen})"
+
+
+def _describe_table_one(budget: str, seeds: int, learners: tuple[str, ...]) -> dict[str, Any]:
+    return {
+        "kind": "table-i",
+        "budget": budget,
+        "seeds": seeds,
+        "algorithms": ["always", "periodic", "threshold", *TABLE_ONE_LEARNERS],
+        "rho_c": list(TABLE_ONE_RHO_C),
+    }
+
+
+def _describe_extended(budget: str, seeds: int, learners: tuple[str, ...]) -> dict[str, Any]:
+    return {
+        "kind": "extended",
+        "budget": budget,
+        "seeds": seeds,
+        "algorithms": ["always", "periodic", *learners],
+        "rho_c": list(EXTENDED_RHO_C),
+        "ablation_algorithms": list(ABLATION_LEARNERS),
+        "ablation_rho_c": list(TABLE_ONE_RHO_C),
+        "eval_random_episodes": EXTENDED_EVAL_RANDOM_EPISODES,
+    }
+
+
+def _describe_robust(budget: str, seeds: int, learners: tuple[str, ...]) -> dict[str, Any]:
+    return {
+        "kind": "robust",
+        "budget": budget,
+        "seeds": seeds,
+        "algorithms": ["always", "periodic", "threshold", *TABLE_ONE_LEARNERS],
+        "rho_c": list(ROBUST_RHO_C),
+        "safe_arm": {
+            key: value.model_dump(mode="json") for key, value in safe_arm_settings().items()
+        },
+        "paper_arm": "the table1 grid's learner runs at the same rho_c",
+    }
+
+
+GRIDS: dict[str, Grid] = {
+    grid.name: grid
+    for grid in (
+        Grid(
+            "table1",
+            "Table I",
+            "the paper's Table I: learners x rho_c {0, 0.001, 0.01}, calibrated baselines",
+            lambda budget, seeds, learners: table_one_runs(budget, seeds),
+            _describe_table_one,
+        ),
+        Grid(
+            "extended",
+            "extended grid",
+            "rho_c sweep of --learners with fixed schedules, steps-since-event ablation, "
+            "randomised-start evaluation (beyond the paper)",
+            extended_runs,
+            _describe_extended,
+            uses_learners=True,
+        ),
+        Grid(
+            "robust",
+            "robust grid",
+            "safe learned triggering: every learner with features, normalisation, guard and "
+            "randomised training starts at rho_c {0.001, 0.01}, calibrated baselines (beyond "
+            "the paper; its paper-observation arm is the table1 grid)",
+            lambda budget, seeds, learners: robust_runs(budget, seeds),
+            _describe_robust,
+        ),
+    )
+}
+GRID_NAMES: tuple[str, ...] = tuple(GRIDS)
+
+
+def get_grid(name: str) -> Grid:
+    if name not in GRIDS:
+        raise ValueError(f"grid: must be one of {', '.join(GRID_NAMES)}")
+    return GRIDS[name]
+
+
+def grid_runs(
+    grid: str,
+    budget: str = "paper",
+    seeds: int = 3,
+    learners: tuple[str, ...] = EXTENDED_DEFAULT_LEARNERS,
+) -> list[PlannedRun]:
+    """The planned runs of the named grid (``GRIDS``)."""
+    return get_grid(grid).plan(budget, seeds, learners)
+
+
+def reproduce_sweep_name(
+    grid: str, budget: str, learners: tuple[str, ...] = EXTENDED_DEFAULT_LEARNERS
+) -> str:
+    """The sweep name of the named grid (``Grid.sweep_name``)."""
+    return get_grid(grid).sweep_name(budget, learners)
+
+
+def reproduce_grid_description(
+    grid: str, budget: str, seeds: int, learners: tuple[str, ...] = EXTENDED_DEFAULT_LEARNERS
+) -> dict[str, Any]:
+    """The sweep's stored ``grid`` JSON: what was planned, for people reading the sweep."""
+    return get_grid(grid).describe(budget, seeds, learners)
