@@ -42,5 +42,9 @@ screenshots: install system-deps
 lint: install
 	$(BIN)/ruff check . && $(BIN)/mypy && npx --no-install biome ci --error-on-warnings frontend
 
+# The quick benchmarks, one after another (each writes its table under docs/bench/); the
+# training benchmark and the soak test take long: run them on their own (docs/contributing.md).
 bench: install
-	$(BIN)/python bench/run_all.py
+	$(BIN)/python bench/nmpc_bench.py
+	$(BIN)/python bench/queue_bench.py
+	$(BIN)/python bench/api_bench.py

@@ -1,8 +1,9 @@
 """The FastAPI application factory.
 
-``create_app()`` wires settings, the database engine, middleware (body limit, optional CORS), error
-handlers, the routers, the OpenAPI document (``backend.openapi``) and the static files. It never migrates the schema: ``empc serve`` does that
-once before the server starts.
+``create_app()`` wires settings, the database engine, middleware (body limit, gzip compression,
+optional CORS), error handlers, the routers, the OpenAPI document (``backend.openapi``) and the
+static files. It never migrates the schema: ``empc serve`` does that once before the server
+starts.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from fastapi.middleware.cors import CORSMiddleware
 from sqlalchemy import Engine, event
 
 from backend.body_limit import BodySizeLimit
+from backend.compression import Compression
 from backend.errors import install_error_handlers
 from backend.openapi import install_openapi
 from backend.routers import (
@@ -68,6 +70,8 @@ def create_app(settings: ServerSettings | None = None, engine: Engine | None = N
             allow_methods=["GET", "POST", "DELETE"],
             allow_headers=["Authorization", "Content-Type"],
         )
+    # Compresses what the app and CORS send (never server-sent events: backend.compression).
+    app.add_middleware(Compression)
     # Added last, so it runs first: an oversized body is refused before anything reads it.
     app.add_middleware(BodySizeLimit, max_body_bytes=settings.max_body_bytes)
 

@@ -78,6 +78,7 @@ def run_out(run: Run) -> RunOut:
         algorithm=run.algorithm,
         **method_of(run),
         status=run.status,
+        priority=finite_int(run.priority) or 0,
         progress=finite_float(run.progress) or 0.0,
         cancel_requested=bool(run.cancel_requested),
         rho_c=finite_float(run.rho_c) or 0.0,

@@ -1,16 +1,16 @@
 """Run configs as the API takes them: one model per algorithm, so that the OpenAPI document states
 every rule ``RunConfig`` enforces and every refusal names its field.
 
-``RunConfig`` (worker/config.py) checks some rules in model validators that see the whole config
-(an algorithm's hyperparameters, ``sample`` only for stochastic learners, the steps-since-event
-flag only with the paper observation, ...). A JSON schema of ``RunConfig`` cannot say them, and
-their errors point at the whole config. Here each algorithm gets a model whose fields carry those
-rules as types (its hyperparameter model, its allowed action selections), and the two rules
-types cannot carry are restated with a schema and a located error (``RESTATED RULES`` below).
-``validate_run_config`` validates with the algorithm's model first (errors with pydantic's
-locations), then with ``RunConfig`` itself, which stays the authority: a rule it gains that is
-not restated here still refuses the config (with its own, unlocated, message), and
-tests/api/test_openapi_property.py finds the schema-valid request it refuses.
+``RunConfig`` (``worker/config/__init__.py``) checks some rules in model validators that see the
+whole config (an algorithm's hyperparameters, ``sample`` only for stochastic learners). A JSON
+schema of ``RunConfig`` cannot say them. Here each algorithm gets a model whose fields carry those
+rules as types (its hyperparameter model, its allowed action selections). The rules inside one
+part (the steps-since-event flag only with the paper observation, the threshold's ``max_steps``
+with its variant, non-negative noise) live in that part's model, with their JSON schema and a
+located error, so they are stated once. ``validate_run_config`` validates with the algorithm's
+model first, then with ``RunConfig`` itself, which stays the authority: every RunConfig error
+carries its field's location, and a schema-valid request it refuses is what
+tests/api/test_openapi_property.py would find.
 """
 
 from __future__ import annotations
@@ -30,31 +30,30 @@ from pydantic import (
     WrapValidator,
     create_model,
     field_validator,
-    model_validator,
 )
 from pydantic.fields import FieldInfo
 from pydantic_core import InitErrorDetails, PydanticCustomError
 
 from backend.values import RunName, TagList, literal
+from db.models import DEFAULT_PRIORITY, PRIORITY_LIMIT
 from worker.config import (
     EVALUATION_SETTING_KEYS,
     EvaluationConfig,
-    ObservationConfig,
     ReevaluationSource,
     RunConfig,
-    ScenarioConfig,
     StrictModel,
 )
+from worker.config.grids import BASELINE_SECONDS, PAPER_BUDGET_SECONDS
 from worker.hyperparams import (
     ALGORITHM_NAMES,
     ALGORITHMS,
     STOCHASTIC_POLICY_ALGORITHMS,
     Hyperparameters,
-    ThresholdHyperparameters,
+    Location,
+    located_error,
 )
 
 Model = TypeVar("Model", bound=BaseModel)
-Location = tuple[str | int, ...]
 
 # Learned policies that act greedily on Q values: "sample" is refused for them.
 GREEDY_LEARNERS: tuple[str, ...] = tuple(
@@ -66,20 +65,19 @@ GREEDY_ACTION_SELECTIONS: tuple[str, ...] = ("auto", "greedy")
 REEVALUATION_ONLY_MESSAGE = (
     "set by POST /api/runs/{id}/evaluations only (re-evaluate a run's stored checkpoints there)"
 )
+PRIORITY_DESCRIPTION = (
+    "Queue priority: workers claim the queued run of highest priority first, the oldest among "
+    "equal ones. Grid runs (POST /api/reproduce) get their expected seconds "
+    f"({BASELINE_SECONDS:g} for a baseline, up to {max(PAPER_BUDGET_SECONDS.values()):g} for a "
+    f"learner at its paper budget); default {DEFAULT_PRIORITY}."
+)
+Priority = Annotated[
+    int, Field(ge=-PRIORITY_LIMIT, le=PRIORITY_LIMIT, description=PRIORITY_DESCRIPTION)
+]
+# The fields a submission adds to its RunConfig.
+SUBMISSION_FIELDS: tuple[str, ...] = ("name", "tags", "priority")
 # Fields a sweep sets per grid cell; its ``base`` may not set them.
 SWEEP_GRID_FIELDS: tuple[str, ...] = ("algorithm", "rho_c", "seed", "hyperparameters")
-
-
-def located_error(title: str, errors: list[tuple[Location, str, Any]]) -> ValidationError:
-    """A ValidationError of (location, message, input) entries: raised inside a validator, pydantic
-    keeps the locations (relative to what the validator validates)."""
-    return ValidationError.from_exception_data(
-        title,
-        [
-            InitErrorDetails(type=PydanticCustomError("value_error", message), loc=loc, input=value)
-            for loc, message, value in errors
-        ],
-    )
 
 
 def rebuilt(
@@ -121,78 +119,6 @@ def _drop_defaults(schema: dict[str, Any]) -> None:
         prop.pop("default", None)
 
 
-# --- RESTATED RULES: RunConfig model validators a type cannot carry --------------------------
-
-
-def _features_without_flag_schema(schema: dict[str, Any]) -> None:
-    schema["not"] = {
-        "required": ["kind", "steps_since_event"],
-        "properties": {"kind": {"const": "features"}, "steps_since_event": {"const": True}},
-    }
-
-
-class ApiObservationConfig(ObservationConfig):
-    """``ObservationConfig`` with RunConfig's rule: the steps-since-event flag needs ``paper``."""
-
-    model_config = ConfigDict(json_schema_extra=_features_without_flag_schema)
-
-    @model_validator(mode="after")
-    def _flag_with_paper_observation_only(self) -> ApiObservationConfig:
-        if self.kind == "features" and self.steps_since_event:
-            raise located_error(
-                "ObservationConfig",
-                [
-                    (
-                        ("steps_since_event",),
-                        "the features observation always holds the steps since the event; "
-                        "the flag extends the paper observation only",
-                        True,
-                    )
-                ],
-            )
-        return self
-
-
-def _threshold_schema(schema: dict[str, Any]) -> None:
-    with_steps = {
-        "properties": {"variant": {"const": "tracking_error_or_steps"}},
-        "required": ["variant"],
-    }
-    schema["if"] = with_steps
-    schema["then"] = {"required": ["max_steps"], "properties": {"max_steps": {"type": "integer"}}}
-    schema["else"] = {"properties": {"max_steps": {"type": "null"}}}
-
-
-class ApiThresholdHyperparameters(ThresholdHyperparameters):
-    """The threshold baseline's rule (``max_steps`` with its variant only), located."""
-
-    model_config = ConfigDict(json_schema_extra=_threshold_schema)
-
-    @model_validator(mode="after")
-    def _max_steps_with_its_variant(self) -> ApiThresholdHyperparameters:
-        with_steps = self.variant == "tracking_error_or_steps"
-        if with_steps and self.max_steps is None:
-            message = "required with variant tracking_error_or_steps"
-        elif not with_steps and self.max_steps is not None:
-            message = "only used by variant tracking_error_or_steps"
-        else:
-            return self
-        raise located_error("ThresholdHyperparameters", [(("max_steps",), message, self.max_steps)])
-
-
-def _non_negative_items(schema: dict[str, Any]) -> None:
-    """ScenarioConfig's validator: noise standard deviations are >= 0."""
-    for name in ("initial_state_noise", "train_initial_state_noise"):
-        prop = schema.get("properties", {}).get(name, {})
-        for node in [prop, *prop.get("anyOf", [])]:
-            for item in node.get("prefixItems", []):
-                item["minimum"] = 0.0
-
-
-class ApiScenarioConfig(ScenarioConfig):
-    model_config = ConfigDict(json_schema_extra=_non_negative_items)
-
-
 class GreedyEvaluationConfig(EvaluationConfig):
     """``EvaluationConfig`` of a learner without a stochastic policy: never ``sample``."""
 
@@ -204,8 +130,7 @@ class GreedyEvaluationConfig(EvaluationConfig):
 
 
 def hyperparameter_model(algorithm: str) -> type[Hyperparameters]:
-    model = ALGORITHMS[algorithm].hyperparameters
-    return ApiThresholdHyperparameters if model is ThresholdHyperparameters else model
+    return ALGORITHMS[algorithm].hyperparameters
 
 
 # --- request bodies: JSON types, as the schema says ------------------------------------------
@@ -265,21 +190,12 @@ def strict_body(model: type[Model], hints: KeyHints | None = None) -> Any:
 
 
 def _fields(exclude: tuple[str, ...] = ()) -> dict[str, Any]:
-    """RunConfig's fields as ``create_model`` definitions, with the restated types."""
-    replaced: dict[str, type[BaseModel]] = {
-        "scenario": ApiScenarioConfig,
-        "observation": ApiObservationConfig,
+    """RunConfig's fields as ``create_model`` definitions."""
+    return {
+        name: (info.annotation, info)
+        for name, info in RunConfig.model_fields.items()
+        if name not in exclude
     }
-    fields: dict[str, Any] = {}
-    for name, info in RunConfig.model_fields.items():
-        if name in exclude:
-            continue
-        if name in replaced:
-            model = replaced[name]
-            fields[name] = (model, Field(default_factory=model, description=info.description))
-        else:
-            fields[name] = (info.annotation, info)
-    return fields
 
 
 def _title(algorithm: str) -> str:
@@ -317,12 +233,14 @@ def _submission_model(config_model: type[StrictModel], algorithm: str) -> type[S
     return create_model(
         f"{_title(algorithm)}RunSubmission",
         __base__=config_model,
-        __doc__=f"A run of algorithm {algorithm} to queue: its RunConfig, a name and tags.",
+        __doc__=f"A run of algorithm {algorithm} to queue: its RunConfig, a name, tags and a "
+        "queue priority.",
         __validators__={
             "_no_reevaluation": field_validator("reevaluation", mode="before")(_no_reevaluation)
         },
         name=(RunName | None, Field(None, description="Shown in lists; default from the config.")),
         tags=(TagList, Field(default_factory=list, description="Free labels to filter by.")),
+        priority=(Priority, Field(DEFAULT_PRIORITY)),
         reevaluation=(None, Field(None, description=REEVALUATION_ONLY_MESSAGE)),
     )
 
@@ -378,8 +296,8 @@ else:
 
 
 def submission_config(submission: BaseModel) -> RunConfig:
-    """The RunConfig of a validated submission (without its name and tags)."""
-    return validate_run_config(submission.model_dump(mode="json", exclude={"name", "tags"}))
+    """The RunConfig of a validated submission (without its name, tags and priority)."""
+    return validate_run_config(submission.model_dump(mode="json", exclude=set(SUBMISSION_FIELDS)))
 
 
 def validate_run_config(values: Mapping[str, Any]) -> RunConfig:

@@ -15,6 +15,7 @@ from backend.run_models import (
     SWEEP_GRID_MESSAGE,
     TRAINING_SETTING_MESSAGE,
     CloneOverrides,
+    Priority,
     ReevaluationOverrides,
     SweepBase,
     SweepHyperparameters,
@@ -115,6 +116,9 @@ class RunOut(MethodParts):
     name: str
     algorithm: str
     status: RunStatusName
+    priority: int = Field(
+        description="Queue priority: the queued run of highest priority is claimed first."
+    )
     progress: float
     cancel_requested: bool
     rho_c: float
@@ -146,6 +150,7 @@ class CloneRequest(BaseModel):
 
     name: RunName | None = None
     tags: TagList | None = Field(None, description="Default: the source run's tags.")
+    priority: Priority | None = Field(None, description="Default: the source run's priority.")
     overrides: CloneOverrides = Field(
         default_factory=CloneOverrides,
         description="RunConfig fields to change (nested objects merge). Values that do not fit "

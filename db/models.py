@@ -27,6 +27,7 @@ from sqlalchemy import (
     String,
     Text,
     UniqueConstraint,
+    text,
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 from sqlalchemy.orm.attributes import InstrumentedAttribute
@@ -44,6 +45,8 @@ NAME_MAX_CHARS = 200
 ALGORITHM_MAX_CHARS = 64
 WORKER_ID_MAX_CHARS = 200
 DEFAULT_MAX_ATTEMPTS = 3
+DEFAULT_PRIORITY = 0
+PRIORITY_LIMIT = 1_000_000  # priorities are integers in [-PRIORITY_LIMIT, PRIORITY_LIMIT]
 
 
 def utc_now() -> datetime:
@@ -91,7 +94,7 @@ class Run(Base):
         ),
         CheckConstraint("progress >= 0 AND progress <= 1", name="progress"),
         CheckConstraint("attempt >= 0 AND max_attempts >= 1", name="attempts"),
-        # The claim query: oldest queued run first.
+        # Queued runs by id (oldest first): what claiming took before priorities (migration 0005).
         Index("ix_runs_status_id", "status", "id"),
         # The stalled-run sweep: running rows by lease expiry.
         Index("ix_runs_status_lease", "status", "lease_expires_at"),
@@ -109,6 +112,12 @@ class Run(Base):
     )
 
     status: Mapped[str] = mapped_column(String(16), default=RunStatus.QUEUED.value)
+    # Workers claim the queued run of highest priority first, the oldest among equals. Grid
+    # planners set it to the run's expected seconds (longest first); 0 when not given. The
+    # server default lets code from before migration 0005 insert rows without it.
+    priority: Mapped[int] = mapped_column(
+        Integer, default=DEFAULT_PRIORITY, server_default=text(str(DEFAULT_PRIORITY))
+    )
     cancel_requested: Mapped[bool] = mapped_column(Boolean, default=False)
     progress: Mapped[float] = mapped_column(Float, default=0.0)
     # Number of times the run was claimed; the fencing token of every worker write.
@@ -176,6 +185,10 @@ class Run(Base):
     @property
     def is_finished(self) -> bool:
         return self.status in FINISHED_STATUSES
+
+
+# The claim query: the queued run of highest priority, the oldest among equals (migration 0005).
+Index("ix_runs_status_priority_id", Run.status, Run.priority.desc(), Run.id)
 
 
 class EpisodeMetric(Base):

@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass, field
+from datetime import datetime
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -30,6 +31,7 @@ from db.errors import (
     TraceNotFound,
 )
 from db.models import (
+    FINISHED_STATUSES,
     SUMMARY_COLUMNS,
     Artifact,
     EpisodeMetric,
@@ -54,6 +56,7 @@ SORT_COLUMNS: dict[str, Any] = {
     "progress": Run.progress,
     "rho_c": Run.rho_c,
     "seed": Run.seed,
+    "priority": Run.priority,
     **SUMMARY_COLUMNS,
 }
 # Every sort a list takes: a key ascending, or "-" and the key descending.
@@ -200,6 +203,45 @@ def run_log(session: Session, run_id: int) -> str:
     if log is None:
         raise RunNotFound(run_id)
     return log[0] or ""
+
+
+@dataclass(frozen=True)
+class RunVersion:
+    """What says whether a run's stored data changed: its identity (id, created_at: SQLite can
+    hand a deleted run's id out again), its attempt, its status and its last write.
+
+    A finished run's data (episodes, traces, evaluations, artifacts, summary) is written for the
+    last time by the same transaction that sets ``finished_at``; after that only a retry (status
+    and, once claimed, attempt change), a new queue priority (failed or cancelled runs of a
+    planned sweep) or the removal of a run it points at (``source_run_id``, ``sweep_id``) change
+    what the API shows of it, so these columns are part of the version too.
+    """
+
+    id: int
+    created_at: datetime
+    attempt: int
+    status: str
+    finished_at: datetime | None
+    priority: int
+    source_run_id: int | None
+    sweep_id: int | None
+
+    @property
+    def is_finished(self) -> bool:
+        return self.status in FINISHED_STATUSES
+
+
+def run_version(session: Session, run_id: int) -> RunVersion:
+    """The ``RunVersion`` of a run (one row by primary key, no JSON); ``RunNotFound``."""
+    row = session.execute(
+        select(
+            Run.id, Run.created_at, Run.attempt, Run.status, Run.finished_at, Run.priority,
+            Run.source_run_id, Run.sweep_id,
+        ).where(Run.id == run_id)
+    ).one_or_none()  # fmt: skip
+    if row is None:
+        raise RunNotFound(run_id)
+    return RunVersion(*row)
 
 
 def list_reevaluations(session: Session, run_id: int) -> list[Run]:

@@ -34,10 +34,12 @@ from db.engine import read_session, write_session
 from db.errors import InvalidTransition, QueueError, RunNotFound
 from db.models import (
     DEFAULT_MAX_ATTEMPTS,
+    DEFAULT_PRIORITY,
     EVALUATION_LABEL_MAX_CHARS,
     FINISHED_STATUSES,
     NAME_MAX_CHARS,
     OUTCOMES,
+    PRIORITY_LIMIT,
     SUMMARY_COLUMNS,
     Artifact,
     EpisodeMetric,
@@ -58,6 +60,8 @@ CANCEL_RETRIES = 5
 
 __all__ = [
     "DEFAULT_MAX_ATTEMPTS",
+    "DEFAULT_PRIORITY",
+    "PRIORITY_LIMIT",
     "HeartbeatResult",
     "InvalidTransition",
     "Lease",
@@ -68,6 +72,7 @@ __all__ = [
     "RunNotFound",
     "StalledRun",
     "cancel",
+    "check_priority",
     "claim",
     "complete",
     "delete_run",
@@ -178,6 +183,16 @@ def _check_tags(tags: Iterable[str]) -> list[str]:
     return result
 
 
+def check_priority(priority: Any) -> int:
+    """``priority`` as stored: an integer in [-PRIORITY_LIMIT, PRIORITY_LIMIT] (``ValueError``
+    naming the field otherwise)."""
+    if isinstance(priority, bool) or not isinstance(priority, int | np.integer):
+        raise ValueError(f"priority: expected an integer, got {priority!r}")
+    if not -PRIORITY_LIMIT <= int(priority) <= PRIORITY_LIMIT:
+        raise ValueError(f"priority: must be between {-PRIORITY_LIMIT} and {PRIORITY_LIMIT}")
+    return int(priority)
+
+
 def new_run(
     config: Mapping[str, Any],
     *,
@@ -186,11 +201,13 @@ def new_run(
     sweep_id: int | None = None,
     max_attempts: int = DEFAULT_MAX_ATTEMPTS,
     source_run_id: int | None = None,
+    priority: int = DEFAULT_PRIORITY,
 ) -> Run:
     """A checked, unsaved ``queued`` run row, for callers that add runs inside their own write
     transaction (``db.sweeps``); ``enqueue`` is this plus the insert. Raises ``ValueError``
     naming the bad field (see ``enqueue``)."""
     stored = _check_config(config)
+    checked_priority = check_priority(priority)
     if len(name) > NAME_MAX_CHARS:
         raise ValueError(f"name: longer than {NAME_MAX_CHARS} characters")
     if max_attempts < 1:
@@ -209,6 +226,7 @@ def new_run(
         sweep_id=sweep_id,
         source_run_id=source_run_id,
         status=RunStatus.QUEUED.value,
+        priority=checked_priority,
         cancel_requested=False,
         progress=0.0,
         attempt=0,
@@ -227,13 +245,14 @@ def enqueue(
     sweep_id: int | None = None,
     max_attempts: int = DEFAULT_MAX_ATTEMPTS,
     source_run_id: int | None = None,
+    priority: int = DEFAULT_PRIORITY,
 ) -> int:
     """Queue one run and return its id.
 
     ``config`` is ``RunConfig.model_dump(mode="json")`` (validated by the caller); ``algorithm``,
     ``rho_c`` and ``seed`` are copied into columns for filtering. ``source_run_id``: the run whose
-    checkpoints a re-evaluation scores (``RunNotFound`` when it does not exist). Raises
-    ``ValueError`` naming the bad field.
+    checkpoints a re-evaluation scores (``RunNotFound`` when it does not exist). ``priority``:
+    workers claim higher first (``claim``). Raises ``ValueError`` naming the bad field.
     """
     run = new_run(
         config,
@@ -242,6 +261,7 @@ def enqueue(
         sweep_id=sweep_id,
         max_attempts=max_attempts,
         source_run_id=source_run_id,
+        priority=priority,
     )
     with write_session(engine) as session:
         if source_run_id is not None and session.get(Run, source_run_id) is None:
@@ -260,15 +280,20 @@ def enqueue_sweep(
     run_names: Sequence[str] | None = None,
     tags: Iterable[str] = (),
     max_attempts: int = DEFAULT_MAX_ATTEMPTS,
+    priorities: Sequence[int] | None = None,
 ) -> tuple[int, list[int]]:
     """Store a sweep (its ``grid`` as JSON) and queue all its ``configs`` in one transaction.
 
-    The caller expands the grid into validated configs. Returns (sweep id, run ids in order).
+    The caller expands the grid into validated configs. ``priorities``: one per config (e.g.
+    ``worker.config.grids.planned_priority`` of each); default ``DEFAULT_PRIORITY``. Returns
+    (sweep id, run ids in order).
     """
     if not configs:
         raise ValueError("configs: a sweep needs at least one run")
     if run_names is not None and len(run_names) != len(configs):
         raise ValueError("run_names: must have one name per config")
+    if priorities is not None and len(priorities) != len(configs):
+        raise ValueError("priorities: must have one priority per config")
     if len(name) > NAME_MAX_CHARS:
         raise ValueError(f"name: longer than {NAME_MAX_CHARS} characters")
     try:
@@ -279,9 +304,12 @@ def enqueue_sweep(
     names = (
         list(run_names) if run_names is not None else [f"{name} #{i}" for i in range(len(configs))]
     )
+    run_priorities = (
+        list(priorities) if priorities is not None else [DEFAULT_PRIORITY] * len(configs)
+    )
     runs = [
-        new_run(config, name=run_name, tags=tag_list, max_attempts=max_attempts)
-        for config, run_name in zip(configs, names, strict=True)
+        new_run(config, name=run_name, tags=tag_list, max_attempts=max_attempts, priority=priority)
+        for config, run_name, priority in zip(configs, names, run_priorities, strict=True)
     ]
     with write_session(engine) as session:
         sweep = Sweep(name=name, grid=stored_grid)
@@ -404,11 +432,13 @@ def claim(
     environment: Mapping[str, Any] | None = None,
     run_id: int | None = None,
 ) -> Lease | None:
-    """Atomically take the oldest queued run, or return None when there is none.
+    """Atomically take the queued run of highest ``priority`` (the oldest, lowest id, among
+    equal priorities), or return None when there is none.
 
-    One ``UPDATE ... WHERE id = (oldest queued) RETURNING``: under BEGIN IMMEDIATE on SQLite, and
+    One ``UPDATE ... WHERE id = (first queued) RETURNING``: under BEGIN IMMEDIATE on SQLite, and
     with ``FOR UPDATE SKIP LOCKED`` in the subquery on PostgreSQL so concurrent workers take
-    different rows without waiting. The attempt number goes up by one: the new fencing token.
+    different rows without waiting (index ``ix_runs_status_priority_id`` serves the order). The
+    attempt number goes up by one: the new fencing token.
     With ``run_id``, only that run is taken (None when it is not queued, e.g. another worker
     took it first).
     """
@@ -417,10 +447,10 @@ def claim(
     queued = [Run.status == RunStatus.QUEUED.value]
     if run_id is not None:
         queued.append(Run.id == run_id)
-    oldest_queued = (
+    first_queued = (
         select(Run.id)
         .where(*queued)
-        .order_by(Run.id)
+        .order_by(Run.priority.desc(), Run.id)
         .limit(1)
         .with_for_update(skip_locked=True)
         .scalar_subquery()
@@ -445,7 +475,7 @@ def claim(
     with write_session(engine) as session:
         row = session.execute(
             update(Run)
-            .where(Run.id == oldest_queued)
+            .where(Run.id == first_queued)
             .values(**values)
             .returning(Run.id, Run.attempt, Run.config)
             .execution_options(synchronize_session=False)

@@ -6,6 +6,11 @@ runs that are missing (by run name) and requeues the failed and cancelled ones, 
 runs are never redone and an interrupted grid picks up where it stopped. A plan with more cells
 (more seeds) grows the sweep; its ``grid`` description is then the growing plan's. With
 ``dry_run=True`` the same classification is made and nothing is written.
+
+Every cell carries a ``priority`` (workers claim higher first; the planners give each run its
+expected seconds). Re-planning also gives the sweep's queued runs, and the failed and cancelled
+ones it requeues, the plan's priorities: a grid queued before priorities existed (all 0) is
+reordered by planning it again. Running and finished runs keep theirs.
 """
 
 from __future__ import annotations
@@ -14,12 +19,12 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal, Protocol, overload
 
-from sqlalchemy import Engine, select
+from sqlalchemy import Engine, select, update
 from sqlalchemy.orm import Session
 
 from db import queue
 from db.engine import read_session, write_session
-from db.models import Run, RunStatus, Sweep
+from db.models import DEFAULT_PRIORITY, Run, RunStatus, Sweep
 from db.queries import find_sweep, status_counts
 
 # A planned cell whose run ended like this is queued again; any other run is kept.
@@ -28,11 +33,13 @@ REQUEUED_STATUSES: frozenset[str] = frozenset({RunStatus.FAILED.value, RunStatus
 
 @dataclass(frozen=True)
 class PlannedCell:
-    """One run of a planned sweep; ``name`` is unique within the sweep."""
+    """One run of a planned sweep; ``name`` is unique within the sweep. ``priority``: workers
+    claim higher first (``db.queue.claim``)."""
 
     name: str
     config: Mapping[str, Any]
     tags: Sequence[str] = ()
+    priority: int = DEFAULT_PRIORITY
 
 
 class _JsonModel(Protocol):
@@ -40,7 +47,7 @@ class _JsonModel(Protocol):
 
 
 class PlannedRunLike(Protocol):
-    """What ``worker.config.grids.grid_runs`` plans: a name, a config model and tags."""
+    """What ``worker.config.grids.grid_runs`` plans: a name, a config model, tags, a priority."""
 
     @property
     def name(self) -> str: ...
@@ -48,11 +55,16 @@ class PlannedRunLike(Protocol):
     def config(self) -> _JsonModel: ...
     @property
     def tags(self) -> Sequence[str]: ...
+    @property
+    def priority(self) -> int: ...
 
 
 def cells_of(planned: Iterable[PlannedRunLike]) -> list[PlannedCell]:
     """Planned runs (``worker.config.grids.PlannedRun``) as cells, their configs as stored JSON."""
-    return [PlannedCell(p.name, p.config.model_dump(mode="json"), tuple(p.tags)) for p in planned]
+    return [
+        PlannedCell(p.name, p.config.model_dump(mode="json"), tuple(p.tags), p.priority)
+        for p in planned
+    ]
 
 
 @dataclass
@@ -77,10 +89,12 @@ class SweepPreview:
 
 @dataclass
 class SweepPlan(SweepPreview):
-    """What planning a sweep did: ``created`` are the ids of the ``new`` cells' runs."""
+    """What planning a sweep did: ``created`` are the ids of the ``new`` cells' runs;
+    ``reprioritised``: the queued or requeued runs whose priority changed to the plan's."""
 
     sweep_id: int = 0
     created: list[int] = field(default_factory=list)
+    reprioritised: list[int] = field(default_factory=list)
 
     @property
     def run_ids(self) -> list[int]:
@@ -106,6 +120,28 @@ def _classify(
         (plan.requeued if status in REQUEUED_STATUSES else plan.kept).append(run_id)
     plan.new = [cell.name for cell in missing]
     return missing
+
+
+# A planned cell's run in one of these states takes the plan's priority when the plan runs again.
+REPRIORITISED_STATUSES: frozenset[str] = REQUEUED_STATUSES | {RunStatus.QUEUED.value}
+
+
+def _reprioritise(session: Session, sweep_id: int, cells: Sequence[PlannedCell]) -> list[int]:
+    """Give the sweep's queued, failed and cancelled runs their cell's priority; their ids."""
+    wanted = {cell.name: queue.check_priority(cell.priority) for cell in cells}
+    rows = session.execute(
+        select(Run.id, Run.name, Run.priority).where(
+            Run.sweep_id == sweep_id, Run.status.in_(REPRIORITISED_STATUSES)
+        )
+    ).all()
+    changes = [
+        {"id": row.id, "priority": wanted[row.name]}
+        for row in rows
+        if row.name in wanted and row.priority != wanted[row.name]
+    ]
+    if changes:
+        session.execute(update(Run), changes)  # by primary key, one statement
+    return sorted(change["id"] for change in changes)
 
 
 def _unique_names(cells: Sequence[PlannedCell]) -> None:
@@ -159,8 +195,15 @@ def ensure_sweep(
             session.flush()
         plan = SweepPlan(name, sweep.id)
         missing = _classify(session, plan, cells)
+        plan.reprioritised = _reprioritise(session, sweep.id, cells)
         new_runs = [
-            queue.new_run(cell.config, name=cell.name, tags=cell.tags, sweep_id=sweep.id)
+            queue.new_run(
+                cell.config,
+                name=cell.name,
+                tags=cell.tags,
+                sweep_id=sweep.id,
+                priority=cell.priority,
+            )
             for cell in missing
         ]
         session.add_all(new_runs)

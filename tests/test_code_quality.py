@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -25,3 +26,33 @@ def test_tool_reports_no_problem(command: list[str]) -> None:
         [sys.executable, "-m", *command], cwd=ROOT, capture_output=True, text=True, timeout=600
     )
     assert done.returncode == 0, f"{' '.join(command)}:\n{done.stdout}\n{done.stderr}"
+
+
+def _backticked_paths(text: str) -> set[str]:
+    """Repository paths quoted in ``text``: `a/b.py`, `docs/x.md`, `bench/` (not code or URLs)."""
+    found = set()
+    for quoted in re.findall(r"`([^`\s]+)`", text):
+        path = quoted.rstrip("/")
+        top = path.split("/")[0]
+        if (
+            top in {"worker", "db", "backend", "frontend", "bench", "docs", "tests"}
+            and "*" not in path
+        ):
+            found.add(path)
+    return found
+
+
+def test_code_map_names_only_files_that_exist() -> None:
+    text = (ROOT / "docs" / "contributing.md").read_text()
+    paths = _backticked_paths(text)
+    assert len(paths) > 30, "the code map names the project's files"
+    missing = sorted(p for p in paths if not (ROOT / p).exists())
+    assert not missing, f"docs/contributing.md names paths that do not exist: {missing}"
+
+
+def test_make_bench_runs_scripts_that_exist() -> None:
+    makefile = (ROOT / "Makefile").read_text()
+    scripts = re.findall(r"(bench/[\w/]+\.py)", makefile)
+    assert scripts, "make bench runs the benchmark scripts"
+    missing = [s for s in scripts if not (ROOT / s).exists()]
+    assert not missing, f"Makefile runs benchmark scripts that do not exist: {missing}"

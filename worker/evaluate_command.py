@@ -25,6 +25,7 @@ from db.evaluations import ReevaluationRefused, reevaluation_source
 from db.models import Run
 from db.queue import RunNotFound, enqueue
 from db.settings import Settings
+from worker.cli_options import add_set_option
 from worker.config import (
     REEVALUATION_TAG,
     parse_override,
@@ -37,12 +38,8 @@ from worker.hyperparams import ALGORITHMS
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("run_id", type=int, metavar="RUN_ID", help="A finished learned run.")
-    parser.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
+    add_set_option(
+        parser,
         help="Change an evaluation setting, e.g. evaluation.action_selection=greedy (repeatable).",
     )
     parser.add_argument(

@@ -11,7 +11,26 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic_core import InitErrorDetails, PydanticCustomError
+
+Location = tuple[str | int, ...]
+
+
+def located_error(title: str, errors: list[tuple[Location, str, Any]]) -> ValidationError:
+    """A ValidationError of (location, message, input) entries.
+
+    Raised inside a validator, pydantic keeps the locations (relative to what the validator
+    validates) and the message as given: a cross-field rule names the field it refuses, and no
+    caller ever parses a message for a field name.
+    """
+    return ValidationError.from_exception_data(
+        title,
+        [
+            InitErrorDetails(type=PydanticCustomError("value_error", message), loc=loc, input=value)
+            for loc, message, value in errors
+        ],
+    )
 
 
 class Hyperparameters(BaseModel):
@@ -40,6 +59,17 @@ THRESHOLD_VARIANTS: tuple[str, ...] = (
 )
 
 
+def _threshold_schema(schema: dict[str, Any]) -> None:
+    """The validator's rule in the JSON schema: ``max_steps`` exactly with its variant."""
+    with_steps = {
+        "properties": {"variant": {"const": "tracking_error_or_steps"}},
+        "required": ["variant"],
+    }
+    schema["if"] = with_steps
+    schema["then"] = {"required": ["max_steps"], "properties": {"max_steps": {"type": "integer"}}}
+    schema["else"] = {"properties": {"max_steps": {"type": "null"}}}
+
+
 class ThresholdHyperparameters(Hyperparameters):
     variant: str = Field(
         "tracking_error",
@@ -60,13 +90,18 @@ class ThresholdHyperparameters(Hyperparameters):
         "many steps have passed since the last successful solve.",
     )
 
+    model_config = ConfigDict(json_schema_extra=_threshold_schema)
+
     @model_validator(mode="after")
     def _max_steps_with_its_variant(self) -> ThresholdHyperparameters:
-        if self.variant == "tracking_error_or_steps" and self.max_steps is None:
-            raise ValueError("max_steps: required with variant tracking_error_or_steps")
-        if self.variant != "tracking_error_or_steps" and self.max_steps is not None:
-            raise ValueError("max_steps: only used by variant tracking_error_or_steps")
-        return self
+        with_steps = self.variant == "tracking_error_or_steps"
+        if with_steps and self.max_steps is None:
+            message = "required with variant tracking_error_or_steps"
+        elif not with_steps and self.max_steps is not None:
+            message = "only used by variant tracking_error_or_steps"
+        else:
+            return self
+        raise located_error("ThresholdHyperparameters", [(("max_steps",), message, self.max_steps)])
 
 
 class RandomHyperparameters(Hyperparameters):

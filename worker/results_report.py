@@ -1,14 +1,22 @@
 """``empc report``: render docs/results.md from a sweep's exported CSVs.
 
-    # export runs.csv and evaluation_episodes.csv of the sweep(s) into docs/results/, then render
+    # export runs.csv, evaluation_episodes.csv (and run_configs.json) of the sweep(s) into
+    # docs/results/, then render
     empc report --api http://127.0.0.1:8000 --sweep 1 [--sweep 2] [--output docs/results.md]
-    # render from CSV files already exported
+    # render from files already exported
     empc report --csv-dir docs/results
 
 Nothing in the output is typed by hand but the paper's Table I (``worker.paper.TABLE_ONE``): the tables,
 the calibration of the baselines, the paired comparisons, the claims, the timings and the
-figure are computed from the two CSV files. Baseline settings are chosen on validation starts
+figure are computed from the exported files. Baseline settings are chosen on validation starts
 only (``validation_cost``), never on the x0 or test cost; test starts are only scored.
+
+Several sweeps are read together (the robust grid's safe arm is compared with the Table I
+grid's learners, its paper arm); a run name planned by two sweeps (the baselines both grids
+plan) is counted once (``deduplicate``). With safe-arm runs present the report adds the robust
+grid's section: every learner x arm beside the calibrated baselines, the best learned
+configuration per rho_c chosen on validation starts, a verdict on each goal line, and that
+configuration's RunConfig as ``docs/results/best_trigger_rho_<rho_c>.json``.
 
 Statistics are pure functions (``summarize``, ``outcome_counts``, ``choose_by_validation``,
 ``paired_costs``, ``paired_bootstrap``) so that they can be tested on numbers known in advance.
@@ -18,23 +26,32 @@ from __future__ import annotations
 
 import argparse
 import io
+import json
 import math
 import sys
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import httpx
 import numpy as np
 import pandas as pd
 
+from worker.config import RunConfig
 from worker.config.grids import (
     DEFAULT_GRID_SEEDS,
     GRID_TEST_STARTS,
     GRID_VALIDATION_STARTS,
+    ROBUST_GUARD,
+    ROBUST_RHO_C,
+    ROBUST_TAG,
+    SAFE_ARM_TAG,
     TABLE_ONE_LEARNERS,
     TABLE_ONE_PERIODS,
     TABLE_ONE_RHO_C,
+    TABLE_ONE_TAG,
+    robust_runs,
     table_one_runs,
 )
 from worker.config.methods import method_parts
@@ -53,6 +70,10 @@ from worker.sink import (
 
 RUNS_CSV = "runs.csv"
 EPISODES_CSV = "evaluation_episodes.csv"
+# run id -> {"name", "sweep_id", "config", "guard_solves": {model: mean per test episode}} of the
+# learner runs at ROBUST_RHO_C, from GET /api/runs/{id} (runs.csv has no config column)
+RUN_CONFIGS_JSON = "run_configs.json"
+BEST_TRIGGER_JSON = "best_trigger_rho_{rho_c:g}.json"  # the best learned configuration's RunConfig
 FIGURE = "tradeoff.png"
 RESULTS_SUBDIR = "results"  # beside the output: exported CSVs and the figure
 DEFAULT_OUTPUT = Path("docs/results.md")
@@ -63,6 +84,22 @@ CONFIDENCE = 0.95
 EXPORT_LIMIT = 100_000
 SUCCEEDED = "succeeded"
 UNFINISHED = frozenset({"queued", "running"})
+TAG_SEPARATOR = ";"  # runs.csv joins a run's tags with it
+# The two arms of the robust comparison: the paper arm (the Table I grid's learners: the
+# paper's observation, no guard) and the safe arm (the robust grid's learners, tag safe-arm).
+ARM_PAPER = "paper"
+ARM_SAFE = "safe"
+ARMS: tuple[str, ...] = (ARM_PAPER, ARM_SAFE)
+GUARDED_VARIANT = "tracking_error_or_steps"  # the guarded threshold rule's variant
+GOAL_SEEDS = DEFAULT_GRID_SEEDS  # a verdict on fewer seeds of the configuration is provisional
+TRADEOFF_TAG = "tradeoff"  # runs of a trade-off sweep (none is planned yet)
+TRADEOFF_MIN_RHO_C = 0.001
+GRID_LABELS: dict[str, str] = {
+    TABLE_ONE_TAG: "Table I grid",
+    ROBUST_TAG: "robust grid",
+    "extended": "extended grid",
+    TRADEOFF_TAG: "trade-off sweep",
+}
 MACHINE_PACKAGES = (
     "numpy",
     "pandas",
@@ -120,26 +157,57 @@ EPISODE_TEXT = ("model", "set", "outcome")
 
 @dataclass(frozen=True)
 class GridMethod:
-    """A method of the Table I grid: its label in runs.csv, algorithm and baseline setting."""
+    """A method the Table I or robust grid plans: its label in runs.csv, algorithm, setting.
+
+    ``arm`` is ``paper`` for the Table I grid's learners, ``safe`` for the robust grid's (tag
+    safe-arm), empty for baselines; ``variant`` is a threshold's variant, ``period`` a period's
+    steps (both from the planned config, never parsed from the label).
+    """
 
     label: str
     algorithm: str
     setting: str  # "k3", "tracking_error=0.01"; "" for learners and always
+    arm: str = ""
+    variant: str = ""
+    period: int | None = None
+
+    @property
+    def same_as_always(self) -> bool:
+        """periodic k1 triggers at every step: the same policy as always-triggering."""
+        return self.algorithm == "periodic" and self.period == 1
 
     @property
     def display(self) -> str:
         name = LABELS.get(self.algorithm, self.algorithm)
-        return f"{name} [{self.setting}]" if self.setting else name
+        if self.arm == ARM_SAFE:
+            name += " safe arm"
+        shown = f"{name} [{self.setting}]" if self.setting else name
+        return f"{shown} (= always)" if self.same_as_always else shown
 
 
 def grid_methods() -> dict[str, GridMethod]:
-    """label -> method, for every method ``worker.config.grids.table_one_runs`` plans."""
+    """label -> method, for every method ``table_one_runs`` and ``robust_runs`` plan."""
     methods: dict[str, GridMethod] = {}
-    for planned in table_one_runs("paper", 1):
+    for planned in (*table_one_runs("paper", 1), *robust_runs("paper", 1)):
         config = planned.config
         parts = method_parts(config.algorithm, config.model_dump(mode="json"))
         label = parts["method"] or config.algorithm
-        methods[label] = GridMethod(label, config.algorithm, parts["baseline_setting"] or "")
+        arm = ""
+        if config.algorithm in TABLE_ONE_LEARNERS:
+            arm = ARM_SAFE if SAFE_ARM_TAG in planned.tags else ARM_PAPER
+        hyper = config.hyperparameters
+        period = hyper.get("period_steps")
+        methods.setdefault(
+            label,
+            GridMethod(
+                label,
+                config.algorithm,
+                parts["baseline_setting"] or "",
+                arm,
+                str(hyper.get("variant") or ""),
+                int(period) if period is not None else None,
+            ),
+        )
     return methods
 
 
@@ -156,7 +224,9 @@ def export_csvs(client: httpx.Client, sweeps: Sequence[int], directory: Path) ->
     """Download runs.csv and evaluation_episodes.csv of ``sweeps`` (concatenated) into ``directory``.
 
     ``client`` has the server's base URL. Cells are copied as text, so the files hold exactly
-    what the server sent. Returns the paths of (runs.csv, evaluation_episodes.csv).
+    what the server sent. Also writes ``run_configs.json`` (``export_run_configs``) beside them,
+    so that rendering needs the files only. Returns the paths of (runs.csv,
+    evaluation_episodes.csv).
     """
     if not sweeps:
         raise ValueError("sweeps: give at least one sweep id")
@@ -171,7 +241,63 @@ def export_csvs(client: httpx.Client, sweeps: Sequence[int], directory: Path) ->
     paths = (directory / RUNS_CSV, directory / EPISODES_CSV)
     for frames, path in zip((runs, episodes), paths, strict=True):
         pd.concat(frames, ignore_index=True).to_csv(path, index=False)
+    export_run_configs(client, load_runs(paths[0]), directory / RUN_CONFIGS_JSON)
     return paths
+
+
+def config_run_ids(runs: pd.DataFrame) -> list[int]:
+    """The runs whose configs the report needs: with a safe-arm run among ``runs``, every
+    succeeded learner run (either arm) at ``ROBUST_RHO_C``, one of which may be the best learned
+    configuration; none otherwise."""
+    methods = grid_methods()
+    arms = runs["method"].map(lambda m: methods[m].arm if m in methods else "")
+    done = runs["status"] == SUCCEEDED
+    if not (done & (arms == ARM_SAFE)).any():
+        return []
+    at_rho = runs["rho_c"].map(lambda r: any(math.isclose(r, x) for x in ROBUST_RHO_C))
+    chosen = runs[done & arms.isin(ARMS) & at_rho]
+    return sorted({int(i) for i in chosen["id"].dropna()})
+
+
+def _test_guard_solves(evaluation: Any) -> dict[str, float]:
+    """model -> mean guard-forced solves per test episode, from a run's ``evaluation`` JSON."""
+    models = evaluation.get("models") if isinstance(evaluation, dict) else None
+    found: dict[str, float] = {}
+    for model, sets in (models or {}).items():
+        value = (sets or {}).get(SET_TEST, {}).get("guard_solves")
+        if isinstance(value, int | float) and math.isfinite(value):
+            found[str(model)] = float(value)
+    return found
+
+
+def export_run_configs(client: httpx.Client, runs: pd.DataFrame, path: Path) -> Path:
+    """Write ``run_configs.json``: for each run of ``config_run_ids`` (GET /api/runs/{id}) its
+    name, sweep, config and test-start guard solves per model; ``{}`` without safe-arm runs, so
+    no configs of an earlier export stay behind."""
+    entries: dict[str, dict[str, Any]] = {}
+    for run_id in config_run_ids(runs):
+        response = client.get(f"/api/runs/{run_id}")
+        response.raise_for_status()
+        body = response.json()
+        entries[str(run_id)] = {
+            "name": body.get("name"),
+            "sweep_id": body.get("sweep_id"),
+            "config": body.get("config"),
+            "guard_solves": _test_guard_solves(body.get("evaluation")),
+        }
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(entries, indent=1, sort_keys=True) + "\n", encoding="utf-8")
+    return path
+
+
+def load_run_configs(path: Path) -> dict[int, dict[str, Any]]:
+    """``run_configs.json`` by run id; empty when the file does not exist."""
+    if not path.exists():
+        return {}
+    raw = json.loads(path.read_text(encoding="utf-8"))
+    if not isinstance(raw, dict):
+        raise ValueError(f"{path}: must be a JSON object of run id -> entry")
+    return {int(key): value for key, value in raw.items() if isinstance(value, dict)}
 
 
 # --- loading -------------------------------------------------------------------------------------
@@ -212,27 +338,57 @@ def load_episodes(path: Path) -> pd.DataFrame:
     return episodes[episodes["attempt"] == latest].reset_index(drop=True)
 
 
+def deduplicate(runs: pd.DataFrame) -> pd.DataFrame:
+    """The succeeded runs of ``runs``, one per run name.
+
+    A planned run's name is its cell (method, rho_c, seed), so the same name in two sweeps is
+    the same config run twice: the Table I and the robust grid both plan the calibrated
+    baselines at rho_c 0.001 and 0.01, which are deterministic. Counting both would give those
+    baselines twice the weight (two "seeds", every episode twice). Rule: keep the run of the
+    lowest sweep id (the sweep that planned the cell first), then of the lowest run id; runs
+    without a sweep come last. Runs without a name are all kept.
+    """
+    done = runs[runs["status"] == SUCCEEDED]
+    order = done.assign(_sweep=done["sweep_id"].fillna(math.inf)).sort_values(["_sweep", "id"])
+    named = order[order["name"] != ""].drop_duplicates("name", keep="first")
+    kept = pd.concat([named, order[order["name"] == ""]]).drop(columns="_sweep")
+    return kept.sort_index()
+
+
 @dataclass(frozen=True)
 class ReportData:
-    """Every row of runs.csv, the succeeded Table I grid runs, and their evaluation episodes."""
+    """Every row of runs.csv, the succeeded Table I and robust grid runs, their episodes."""
 
-    runs: pd.DataFrame  # all rows, every status
-    grid: pd.DataFrame  # succeeded runs of Table I grid methods, with algorithm and setting
-    episodes: pd.DataFrame  # episodes of ``grid`` runs, with method, algorithm, rho_c, seed
+    runs: pd.DataFrame  # all rows, every status, every sweep (completeness, timing)
+    grid: pd.DataFrame  # succeeded grid runs, one per name (``deduplicate``), with setting, arm
+    episodes: pd.DataFrame  # episodes of ``grid`` runs, with method, algorithm, arm, rho_c, seed
     methods: dict[str, GridMethod]
+    done: pd.DataFrame  # every succeeded run, one per name (``deduplicate``)
+    configs: dict[int, dict[str, Any]] = field(default_factory=dict)  # run_configs.json
 
 
-def prepare(runs: pd.DataFrame, episodes: pd.DataFrame) -> ReportData:
+def prepare(
+    runs: pd.DataFrame, episodes: pd.DataFrame, configs: Mapping[int, dict[str, Any]] | None = None
+) -> ReportData:
     methods = grid_methods()
-    grid = runs[(runs["status"] == SUCCEEDED) & runs["method"].isin(methods)].copy()
+    done = deduplicate(runs)
+    grid = done[done["method"].isin(methods)].copy()
     grid["setting"] = [methods[m].setting for m in grid["method"]]
+    grid["arm"] = [methods[m].arm for m in grid["method"]]
     joined = episodes.merge(
-        grid[["id", "method", "algorithm", "rho_c", "seed"]],
+        grid[["id", "method", "algorithm", "arm", "rho_c", "seed"]],
         left_on="run_id",
         right_on="id",
         how="inner",
     )
-    return ReportData(runs=runs, grid=grid, episodes=joined, methods=methods)
+    return ReportData(
+        runs=runs,
+        grid=grid,
+        episodes=joined,
+        methods=methods,
+        done=done,
+        configs=dict(configs or {}),
+    )
 
 
 # --- statistics (pure) ---------------------------------------------------------------------------
@@ -388,6 +544,7 @@ class Calibration:
     always: str | None
     periodic: str | None
     threshold: str | None
+    guarded: str | None = None  # the best guarded threshold rule (variant tracking_error_or_steps)
 
     @property
     def calibrated(self) -> str | None:
@@ -402,13 +559,22 @@ def calibrate(data: ReportData, rho_c: float) -> Calibration:
         str(m): float(v) for m, v in at_rho.groupby("method")["validation_cost"].mean().items()
     }
 
-    def best(algorithm: str) -> str | None:
-        labels = set(at_rho.loc[at_rho["algorithm"] == algorithm, "method"])
+    def best(algorithm: str, variant: str | None = None) -> str | None:
+        labels = {
+            m
+            for m in at_rho.loc[at_rho["algorithm"] == algorithm, "method"]
+            if variant is None or data.methods[m].variant == variant
+        }
         return choose_by_validation({m: validation[m] for m in labels})
 
     always = sorted(set(at_rho.loc[at_rho["algorithm"] == "always", "method"]))
     return Calibration(
-        rho_c, validation, always[0] if always else None, best("periodic"), best("threshold")
+        rho_c,
+        validation,
+        always[0] if always else None,
+        best("periodic"),
+        best("threshold"),
+        best("threshold", GUARDED_VARIANT),
     )
 
 
@@ -427,13 +593,27 @@ def _display(data: ReportData, method: str, model: str = MODEL_FINAL) -> str:
     return f"{name} ({MODEL_LABELS[model]})" if _is_learner(data, method) else name
 
 
-def _learner_methods(data: ReportData) -> list[str]:
-    by_algorithm = {m.algorithm: label for label, m in data.methods.items()}
-    return [by_algorithm[a] for a in TABLE_ONE_LEARNERS if a in by_algorithm]
+def _arm_method(data: ReportData, algorithm: str, arm: str) -> str | None:
+    """The label of ``algorithm``'s learner in ``arm`` (None when no grid plans it)."""
+    found = [
+        label for label, m in data.methods.items() if m.algorithm == algorithm and m.arm == arm
+    ]
+    return found[0] if found else None
 
 
-def _baselines(calibration: Calibration) -> list[str]:
-    chosen = (calibration.always, calibration.periodic, calibration.threshold)
+def _learner_methods(data: ReportData, arm: str = ARM_PAPER) -> list[str]:
+    """The learners of one arm in ``TABLE_ONE_LEARNERS`` order (the Table I sections: paper)."""
+    found = (_arm_method(data, a, arm) for a in TABLE_ONE_LEARNERS)
+    return [m for m in found if m is not None]
+
+
+def _baselines(data: ReportData, calibration: Calibration) -> list[str]:
+    """always, the best period and the best threshold; the best period is left out when it is
+    k1, which is always-triggering (shown once, as always)."""
+    periodic = calibration.periodic
+    if periodic is not None and calibration.always is not None:
+        periodic = None if data.methods[periodic].same_as_always else periodic
+    chosen = (calibration.always, periodic, calibration.threshold)
     return [m for m in chosen if m is not None]
 
 
@@ -449,7 +629,7 @@ def policies_at(
             if len(subset):
                 name = _display(data, method, model)
                 found.append(policy_stats(name, subset, per_seed, learner=True))
-    for method in _baselines(calibration):
+    for method in _baselines(data, calibration):
         subset = rows[(rows["method"] == method) & (rows["model"] == MODEL_FINAL)]
         if len(subset):
             found.append(policy_stats(_display(data, method), subset, per_seed, learner=False))
@@ -463,6 +643,7 @@ class Comparison:
     baseline: str  # display name
     reference: str  # "always" or "calibrated"
     difference: PairedDifference
+    calibrated: bool = False  # against the calibrated baseline (also "always" when that is k1)
 
 
 def _compare(
@@ -481,11 +662,19 @@ def _compare(
 def comparisons(data: ReportData, calibration: Calibration) -> list[Comparison]:
     """Every learner (final, selected) against always and against the calibrated baseline."""
     rows = _episodes(data, SET_TEST, calibration.rho_c)
-    references = [("always", calibration.always), ("calibrated", calibration.calibrated)]
+    calibrated = calibration.calibrated
+    references = [("always", calibration.always, False), ("calibrated", calibrated, True)]
+    if (
+        calibrated is not None
+        and calibration.always is not None
+        and data.methods[calibrated].same_as_always
+    ):
+        # periodic k1 is always-triggering: one comparison, against always, stands for both
+        references = [("always", calibration.always, True)]
     found = []
     for method in _learner_methods(data):
         for model in (MODEL_FINAL, MODEL_BEST):
-            for reference, baseline in references:
+            for reference, baseline, is_calibrated in references:
                 if baseline is None:
                     continue
                 difference = _compare(data, rows, method, model, baseline)
@@ -497,6 +686,7 @@ def comparisons(data: ReportData, calibration: Calibration) -> list[Comparison]:
                             _display(data, baseline),
                             reference,
                             difference,
+                            is_calibrated,
                         )
                     )
     return found
@@ -565,9 +755,14 @@ def _per_sweep(runs: pd.DataFrame) -> list[tuple[str, pd.DataFrame]]:
     return groups + ([("none", loose)] if len(loose) else [])
 
 
+def _paper_learners(data: ReportData) -> pd.DataFrame:
+    """The Table I grid's learner runs (the paper arm)."""
+    return data.grid[data.grid["arm"] == ARM_PAPER]
+
+
 def _seed_range(data: ReportData) -> tuple[int, int]:
     """(min, max) seeds over every learner x rho_c cell of the grid (0 for an empty cell)."""
-    learners = data.grid[data.grid["algorithm"].isin(TABLE_ONE_LEARNERS)]
+    learners = _paper_learners(data)
     counts = learners.groupby(["algorithm", "rho_c"])["seed"].nunique()
     cells = [int(counts.get((a, r), 0)) for a in TABLE_ONE_LEARNERS for r in TABLE_ONE_RHO_C]
     return min(cells), max(cells)
@@ -575,7 +770,7 @@ def _seed_range(data: ReportData) -> tuple[int, int]:
 
 def _learner_minutes_per_seed(data: ReportData) -> tuple[float, list[str]]:
     """Worker-minutes of one seed of every learner cell, and the learners never measured."""
-    learners = data.grid[data.grid["algorithm"].isin(TABLE_ONE_LEARNERS)]
+    learners = _paper_learners(data)
     per_run = learners.groupby("algorithm")["wall_time_s"].mean()
     measured = [a for a in TABLE_ONE_LEARNERS if a in per_run.index and math.isfinite(per_run[a])]
     seconds = sum(float(per_run[a]) * len(TABLE_ONE_RHO_C) for a in measured)
@@ -590,7 +785,10 @@ def _seed_sentence(data: ReportData) -> list[str]:
     if low >= DEFAULT_GRID_SEEDS:
         return lines
     per_seed, unmeasured = _learner_minutes_per_seed(data)
-    baselines = data.grid[~data.grid["algorithm"].isin(TABLE_ONE_LEARNERS)]
+    grid = data.grid
+    baselines = grid[
+        ~grid["algorithm"].isin(TABLE_ONE_LEARNERS) & grid["rho_c"].isin(TABLE_ONE_RHO_C)
+    ]
     baseline_minutes = float(baselines["wall_time_s"].fillna(0).sum()) / 60.0
     total = DEFAULT_GRID_SEEDS * per_seed + baseline_minutes
     sentence = (
@@ -629,7 +827,23 @@ def completeness(data: ReportData) -> list[str]:
             "cells with fewer seeds than the others are incomplete.",
             "",
         ]
-    return [*lines, *_seed_sentence(data)]
+    return [*lines, *_duplicate_sentence(data), *_seed_sentence(data)]
+
+
+DEDUPLICATION_RULE = (
+    "A run name that several sweeps plan (the calibrated baselines, which the Table I and the "
+    "robust grid both plan at rho_c 0.001 and 0.01 with the same config; deterministic) is one "
+    "cell: the tables count one succeeded run of it, the one of the lowest sweep id (then the "
+    "lowest run id)."
+)
+
+
+def _duplicate_sentence(data: ReportData) -> list[str]:
+    succeeded = data.runs[(data.runs["status"] == SUCCEEDED) & (data.runs["name"] != "")]
+    dropped = len(succeeded) - int(succeeded["name"].nunique())
+    if dropped == 0:
+        return []
+    return [f"{DEDUPLICATION_RULE} Left out as duplicates: {dropped} succeeded runs.", ""]
 
 
 def protocol() -> list[str]:
@@ -760,9 +974,12 @@ def calibration_table(data: ReportData, calibrations: Sequence[Calibration]) -> 
         for method, cost in sorted(calibration.validation.items(), key=lambda kv: kv[0]):
             if data.methods[method].algorithm not in ("periodic", "threshold"):
                 continue
-            mark = "best of its kind" if method in chosen else ""
+            marks = ["best of its kind"] if method in chosen else []
             if method == calibration.calibrated:
-                mark = "**calibrated baseline**"
+                marks = ["**calibrated baseline**"]
+            if method == calibration.guarded:
+                marks.append("best guarded threshold")
+            mark = "; ".join(marks)
             lines.append(
                 f"| {calibration.rho_c:g} | {_display(data, method)} | {_num(cost)} | "
                 f"{_num(_set_cost(data, SET_TEST, method, MODEL_FINAL, calibration.rho_c))} | {mark} |"
@@ -772,7 +989,11 @@ def calibration_table(data: ReportData, calibrations: Sequence[Calibration]) -> 
         "",
         "Each period and threshold setting's final-model mean cost on the validation starts "
         "(`validation_cost`) and, for reference only, on the test starts. The best of each kind "
-        "and the calibrated baseline (the better of the two) are chosen by the validation cost.",
+        "and the calibrated baseline (the better of the two) are chosen by the validation cost, "
+        "and so is the best guarded threshold (variant tracking_error_or_steps, among the "
+        "thresholds). periodic [k1] triggers at every step, the same policy as always: listed "
+        "here as a period (it competes for the best period), and where it is the best period the "
+        "tables show it once, as always (k1).",
         "",
     ]
     return [*head, *(lines if len(lines) > 2 else ["No runs."]), ""]
@@ -798,13 +1019,494 @@ def paired_section(found: Sequence[Comparison]) -> list[str]:
         "seeds with replacement, then test starts with replacement; 2.5th and 97.5th "
         f"percentiles; numpy generator seeded with {BOOTSTRAP_SEED}). Against: always-triggering, "
         "and the calibrated baseline of that rho_c (the best period or the best threshold, "
-        "whichever has the lower validation cost).",
+        "whichever has the lower validation cost); once only, against always, where the "
+        "calibrated baseline is periodic k1 (the same policy).",
         "",
     ]
     if not found:
         return [*head, "No runs.", ""]
     claims = [f"- {claim(c)}" for c in found]
     return [*head, *lines, "", "### Claims", "", *claims, ""]
+
+
+# --- the robust grid: safe arm vs paper arm -----------------------------------------------------
+
+
+@dataclass(frozen=True)
+class LearnerCell:
+    """One learner x arm at one rho_c: its succeeded runs (one per seed, duplicates dropped)."""
+
+    rho_c: float
+    method: str
+    algorithm: str
+    arm: str
+    run_ids: tuple[int, ...]  # in seed order
+    seeds: tuple[int, ...]
+    validation: float  # mean over seeds of the selected model's mean validation-start cost
+
+    @property
+    def name(self) -> str:
+        return f"{LABELS.get(self.algorithm, self.algorithm)}, {self.arm} arm"
+
+
+def has_safe_arm(data: ReportData) -> bool:
+    return bool((data.grid["arm"] == ARM_SAFE).any())
+
+
+def model_set_costs(episodes: pd.DataFrame, model: str, set_name: str) -> dict[int, float]:
+    """run id -> mean cost of the run's ``model`` episodes on ``set_name``.
+
+    The selected model's validation cost is this with ``MODEL_BEST`` and the validation set:
+    the ``validation_cost`` column is the *final* model's (``worker.empc.evaluation``), so a
+    choice among selected models never reads it.
+    """
+    rows = episodes[(episodes["model"] == model) & (episodes["set"] == set_name)]
+    return {int(i): float(c) for i, c in rows.groupby("run_id")["cost"].mean().items()}
+
+
+def learner_cells(data: ReportData, rho_c: float) -> list[LearnerCell]:
+    """Every learner x arm with a succeeded run at ``rho_c`` (learner order, then arm)."""
+    at_rho = data.grid[np.isclose(data.grid["rho_c"], rho_c)]
+    validation = model_set_costs(data.episodes, MODEL_BEST, SET_VALIDATION)
+    cells = []
+    for algorithm in TABLE_ONE_LEARNERS:
+        for arm in ARMS:
+            method = _arm_method(data, algorithm, arm)
+            rows = at_rho[at_rho["method"] == method].sort_values("seed")
+            if method is None or rows.empty:
+                continue
+            ids = tuple(int(i) for i in rows["id"])
+            costs = [validation[i] for i in ids if i in validation]
+            cells.append(
+                LearnerCell(
+                    rho_c,
+                    method,
+                    algorithm,
+                    arm,
+                    ids,
+                    tuple(int(seed) for seed in rows["seed"]),
+                    float(np.mean(costs)) if costs else float("nan"),
+                )
+            )
+    return cells
+
+
+def best_learner_cell(cells: Sequence[LearnerCell]) -> LearnerCell | None:
+    """The cell with the lowest mean validation cost of its selected model over its seeds; the
+    test starts play no part (ties: the first method label in sorted order)."""
+    chosen = choose_by_validation({c.method: c.validation for c in cells})
+    return next((c for c in cells if c.method == chosen), None)
+
+
+@dataclass(frozen=True)
+class CellStats:
+    """One model's final-evaluation episodes of some runs on the test starts."""
+
+    seeds: int
+    validation: float  # mean over runs of the model's mean validation-start cost
+    per_seed: Spread  # of the runs' mean test costs
+    pooled: Spread  # of every test episode's cost (seeds x test starts)
+    outcomes: tuple[int, int, int]
+    a_f: float
+    e_mpc: float
+    guard_solves: float  # mean guard-forced solves per test episode (NaN: not exported)
+
+    @property
+    def episodes(self) -> int:
+        return sum(self.outcomes)
+
+
+def _guard_solves(data: ReportData, run_ids: Sequence[int], model: str) -> float:
+    """Mean over runs of the mean guard-forced solves per test episode of ``model``: from
+    run_configs.json (the evaluation's per-model aggregate), else for the final model the
+    ``guard_solves`` summary column (taken over the final model's test episodes)."""
+    summary = data.grid.set_index("id")["guard_solves"]
+    values = []
+    for run_id in run_ids:
+        value = (data.configs.get(run_id) or {}).get("guard_solves", {}).get(model)
+        if value is None and model == MODEL_FINAL and run_id in summary.index:
+            value = summary.loc[run_id]
+        if value is not None and math.isfinite(float(value)):
+            values.append(float(value))
+    return float(np.mean(values)) if values else float("nan")
+
+
+def cell_stats(data: ReportData, run_ids: Sequence[int], model: str) -> CellStats | None:
+    """``model``'s test-start stats of ``run_ids`` (None without any test episode)."""
+    episodes = data.episodes[data.episodes["run_id"].isin(run_ids)]
+    test = episodes[(episodes["model"] == model) & (episodes["set"] == SET_TEST)]
+    if test.empty:
+        return None
+    validation = model_set_costs(episodes, model, SET_VALIDATION)
+    return CellStats(
+        seeds=int(test["run_id"].nunique()),
+        validation=float(np.mean(list(validation.values()))) if validation else float("nan"),
+        per_seed=summarize(test.groupby("run_id")["cost"].mean()),
+        pooled=summarize(test["cost"]),
+        outcomes=outcome_counts(test["outcome"]),
+        a_f=float(test["A_f"].mean()),
+        e_mpc=float(test["E_mpc"].mean()),
+        guard_solves=_guard_solves(data, run_ids, model),
+    )
+
+
+def _method_run_ids(data: ReportData, method: str, rho_c: float) -> list[int]:
+    g = data.grid
+    return [int(i) for i in g.loc[(g["method"] == method) & np.isclose(g["rho_c"], rho_c), "id"]]
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """A goal line judged: met (True), not met (False, ``by`` how much) or not measured (None)."""
+
+    goal: str
+    met: bool | None
+    detail: str  # the numbers, or why it is not measured
+    by: str = ""
+
+    def line(self, provisional: str = "") -> str:
+        if self.met is None:
+            return f"- {self.goal}: not measured: {self.detail}"
+        status = "met" if self.met else f"not met: by {self.by}"
+        return f"- {self.goal}: {status} ({self.detail}){provisional}"
+
+
+def band_verdict(stats: CellStats) -> Verdict:
+    """No test episode of the configuration (seeds x test starts) leaves the band."""
+    _, off_path, left_band = stats.outcomes
+    detail = (
+        f"{left_band} of {stats.episodes} test episodes left the band, {off_path} off_path "
+        f"({stats.seeds} seeds x test starts)"
+    )
+    episodes = "episode" if left_band == 1 else "episodes"
+    return Verdict(
+        "no test episode leaves the band", left_band == 0, detail, f"{left_band} {episodes}"
+    )
+
+
+def _difference_text(d: PairedDifference) -> str:
+    return (
+        f"mean paired difference {d.mean:+.4f}, 95% interval {_interval(d)}, "
+        f"{d.n_seeds} seeds x {d.n_starts} test starts"
+    )
+
+
+def cheaper_verdict(goal: str, difference: PairedDifference | None) -> Verdict:
+    """Met when the paired 95% interval (learner - baseline) lies below 0; missed by the
+    interval's upper end otherwise."""
+    if difference is None:
+        return Verdict(goal, None, "no test episodes of the baseline or of the learner here")
+    met = difference.high < 0.0
+    detail = _difference_text(difference)
+    if not met:
+        detail = f"the interval's upper end must be below 0; {detail}"
+    return Verdict(goal, met, detail, f"{difference.high:+.4f}")
+
+
+def no_worse_verdict(goal: str, difference: PairedDifference | None) -> Verdict:
+    """Met when the mean paired difference (learner - baseline) is <= 0; missed by it otherwise."""
+    if difference is None:
+        return Verdict(goal, None, "no test episodes of the baseline or of the learner here")
+    return Verdict(
+        goal, difference.mean <= 0.0, _difference_text(difference), f"{difference.mean:+.4f}"
+    )
+
+
+TRADEOFF_GOAL = (
+    f"the learned configuration's (A_f, E_mpc) points lie on or below the periodic front at "
+    f"every rho_c >= {TRADEOFF_MIN_RHO_C:g}"
+)
+
+
+def periodic_front(data: ReportData) -> tuple[np.ndarray, np.ndarray]:
+    """(A_f, E_mpc) of every fixed period (mean test-start summary over its runs), by A_f."""
+    periodic = data.grid[data.grid["algorithm"] == "periodic"]
+    points = periodic.groupby("method")[["A_f", "E_mpc"]].mean().dropna().sort_values("A_f")
+    return points["A_f"].to_numpy(dtype=float), points["E_mpc"].to_numpy(dtype=float)
+
+
+def tradeoff_verdict(data: ReportData, method: str) -> Verdict:
+    """The trade-off goal line for the learned configuration ``method``.
+
+    Reads the succeeded runs tagged ``tradeoff`` of that method at rho_c >= 0.001 (a trade-off
+    sweep: the configuration trained at several rho_c); each rho_c gives a point, the selected
+    model's mean test-start A_f and E_mpc over its seeds (``best_A_f``, ``best_E_mpc``). A point
+    is on or below the periodic front (periods k1..k8, linear between neighbouring periods, the
+    end values beyond them) when its E_mpc is at most the front's at its A_f. No such runs:
+    not measured.
+    """
+    done = data.done
+    tagged = done["tags"].map(lambda tags: TRADEOFF_TAG in str(tags).split(TAG_SEPARATOR))
+    runs = done[tagged & (done["method"] == method) & (done["rho_c"] >= TRADEOFF_MIN_RHO_C)]
+    if runs.empty:
+        return Verdict(
+            TRADEOFF_GOAL,
+            None,
+            f"no runs tagged {TRADEOFF_TAG!r} of this configuration: these sweeps train it at "
+            f"the grid's rho_c values only, and the trade-off sweep (the configuration at every "
+            f"rho_c >= {TRADEOFF_MIN_RHO_C:g}) has not been run",
+        )
+    front_a_f, front_e_mpc = periodic_front(data)
+    if len(front_a_f) < 2:
+        return Verdict(TRADEOFF_GOAL, None, "fewer than two fixed periods to draw the front")
+    points = runs.groupby("rho_c")[["best_A_f", "best_E_mpc"]].mean().dropna()
+    if points.empty:
+        return Verdict(TRADEOFF_GOAL, None, "the tradeoff runs have no selected-model summary")
+    excess = {
+        float(rho_c): float(row["best_E_mpc"] - np.interp(row["best_A_f"], front_a_f, front_e_mpc))
+        for rho_c, row in points.iterrows()
+    }
+    worst = max(excess, key=lambda r: excess[r])
+    detail = "; ".join(
+        f"rho_c={rho_c:g}: A_f {points.loc[rho_c, 'best_A_f']:.3f}, "
+        f"E_mpc {points.loc[rho_c, 'best_E_mpc']:.4f} ({value:+.4f} from the front)"
+        for rho_c, value in excess.items()
+    )
+    return Verdict(
+        TRADEOFF_GOAL,
+        excess[worst] <= 0.0,
+        detail,
+        f"{excess[worst]:+.4f} E_mpc above the front at rho_c={worst:g}",
+    )
+
+
+@dataclass(frozen=True)
+class RobustResult:
+    """The robust comparison at one rho_c: the cells, the best one, the baselines."""
+
+    rho_c: float
+    cells: list[LearnerCell]
+    best: LearnerCell | None
+    calibration: Calibration
+
+
+def robust_results(data: ReportData) -> list[RobustResult]:
+    """Per ``ROBUST_RHO_C`` value; empty without safe-arm runs."""
+    if not has_safe_arm(data):
+        return []
+    results = []
+    for rho_c in ROBUST_RHO_C:
+        cells = learner_cells(data, rho_c)
+        results.append(RobustResult(rho_c, cells, best_learner_cell(cells), calibrate(data, rho_c)))
+    return results
+
+
+def goal_verdicts(data: ReportData, result: RobustResult) -> list[Verdict]:
+    """The verdict on each goal line for ``result.best`` (its selected model, test starts)."""
+    best, calibration = result.best, result.calibration
+    if best is None:
+        return []
+    stats = cell_stats(data, best.run_ids, MODEL_BEST)
+    rows = _episodes(data, SET_TEST, result.rho_c)
+
+    def against(baseline: str | None) -> PairedDifference | None:
+        return None if baseline is None else _compare(data, rows, best.method, MODEL_BEST, baseline)
+
+    def named(what: str, baseline: str | None, chosen: bool = True) -> str:
+        if baseline is None:
+            return what
+        how = "chosen on validation: " if chosen else ""
+        return f"{what} ({how}{_display(data, baseline)})"
+
+    verdicts = [
+        band_verdict(stats)
+        if stats is not None
+        else Verdict("no test episode leaves the band", None, "no test episodes")
+    ]
+    verdicts.append(
+        cheaper_verdict(
+            named("mean test cost lower than always-triggering", calibration.always, False)
+            + ", paired 95% interval below 0",
+            against(calibration.always),
+        )
+    )
+    verdicts.append(
+        cheaper_verdict(
+            named("mean test cost lower than the best fixed period", calibration.periodic)
+            + ", paired 95% interval below 0",
+            against(calibration.periodic),
+        )
+    )
+    verdicts.append(
+        no_worse_verdict(
+            named("cost no worse than the calibrated guarded threshold rule", calibration.guarded)
+            + ", mean paired difference <= 0",
+            against(calibration.guarded),
+        )
+    )
+    verdicts.append(tradeoff_verdict(data, best.method))
+    return verdicts
+
+
+def provisional_mark(cell: LearnerCell) -> str:
+    """ " -- provisional (k of 5 seeds)" for a configuration with fewer than 5 seeds."""
+    if len(cell.seeds) >= GOAL_SEEDS:
+        return ""
+    return f" — provisional ({len(cell.seeds)} of {GOAL_SEEDS} seeds)"
+
+
+def best_trigger_config(data: ReportData, cell: LearnerCell) -> tuple[dict[str, Any] | None, str]:
+    """The RunConfig JSON of ``cell``'s seed-0 run (else its lowest seed's), and a note.
+
+    The config comes from run_configs.json; it must belong to that run (same name) and
+    validate as a ``RunConfig``; the JSON written is the validated config, every field filled.
+    """
+    grid = data.grid.set_index("id")
+    run_id = cell.run_ids[0]  # in seed order: seed 0 when it exists
+    seed = cell.seeds[0]
+    entry = data.configs.get(run_id)
+    if entry is None or not isinstance(entry.get("config"), dict):
+        return None, f"run {run_id} has no config in {RUN_CONFIGS_JSON} (export with --api)"
+    if entry.get("name") != grid.loc[run_id, "name"]:
+        return None, f"the config of run {run_id} in {RUN_CONFIGS_JSON} is another run's"
+    config = RunConfig.model_validate(entry["config"]).model_dump(mode="json")
+    note = f"the config of run {run_id}, seed {seed}"
+    if seed != 0:
+        note += " (no succeeded seed-0 run)"
+    return config, note
+
+
+def write_best_triggers(
+    data: ReportData, results: Sequence[RobustResult], directory: Path
+) -> dict[float, tuple[Path | None, str]]:
+    """Write ``best_trigger_rho_<rho_c>.json`` per rho_c with a best learned configuration;
+    rho_c -> (path or None, note). Nothing without safe-arm runs (``results`` empty)."""
+    written: dict[float, tuple[Path | None, str]] = {}
+    for result in results:
+        if result.best is None:
+            continue
+        config, note = best_trigger_config(data, result.best)
+        if config is None:
+            written[result.rho_c] = (None, note)
+            continue
+        path = directory / BEST_TRIGGER_JSON.format(rho_c=result.rho_c)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(config, indent=2, sort_keys=True) + "\n", encoding="utf-8")
+        written[result.rho_c] = (path, note)
+    return written
+
+
+def _stats_cells(stats: CellStats | None) -> str:
+    if stats is None:
+        return "0 | — | — | — | — | — | — | — |"
+    ok, off_path, left_band = stats.outcomes
+    return (
+        f"{stats.seeds} | {_num(stats.validation)} | {_mean_std(stats.per_seed)} | "
+        f"{_median_iqr(stats.pooled)} | {ok}/{off_path}/{left_band} of {stats.episodes} | "
+        f"{_num(stats.a_f)} | {_num(stats.e_mpc)} | {_num(stats.guard_solves, 2)} |"
+    )
+
+
+def robust_grid_table(data: ReportData, result: RobustResult) -> list[str]:
+    lines = [
+        "| policy | arm | model | seeds | validation cost | test cost mean ± std (seeds) | "
+        "median [IQR] (seeds x starts) | outcomes | A_f | E_mpc | guard solves | chosen |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for cell in result.cells:
+        for model in (MODEL_BEST, MODEL_FINAL):
+            best = result.best is not None and cell.method == result.best.method
+            chosen = "**best (validation)**" if best and model == MODEL_BEST else ""
+            lines.append(
+                f"| {LABELS.get(cell.algorithm, cell.algorithm)} | {cell.arm} | "
+                f"{MODEL_LABELS[model]} | {_stats_cells(cell_stats(data, cell.run_ids, model))} "
+                f"{chosen} |"
+            )
+    calibration = result.calibration
+    periodic = calibration.periodic
+    baselines = [(calibration.always, "always")]
+    if periodic is not None and data.methods[periodic].same_as_always:
+        baselines[0] = (calibration.always, "always; also the best fixed period (k1)")
+    else:
+        baselines.append((periodic, "best fixed period (validation)"))
+    baselines.append((calibration.guarded, "calibrated guarded threshold (validation)"))
+    for method, role in baselines:
+        if method is None:
+            continue
+        ids = _method_run_ids(data, method, result.rho_c)
+        lines.append(
+            f"| {_display(data, method)} | baseline | final | "
+            f"{_stats_cells(cell_stats(data, ids, MODEL_FINAL))} {role} |"
+        )
+    return lines
+
+
+def _best_paragraph(
+    result: RobustResult, written: Mapping[float, tuple[Path | None, str]], output: Path
+) -> list[str]:
+    best = result.best
+    if best is None:
+        return ["No learned configuration has a validation cost at this rho_c.", ""]
+    text = (
+        f"**Best learned configuration** (chosen on validation starts only: the lowest mean "
+        f"validation cost of the selected model over its seeds, among the {len(result.cells)} "
+        f"learner x arm cells above): **{best.name}** (`{best.method}`), validation cost "
+        f"{_num(best.validation, 4)} over {len(best.seeds)} of {GOAL_SEEDS} seeds."
+    )
+    path, note = written.get(result.rho_c, (None, "not written"))
+    if path is None:
+        text += f" Its RunConfig is not written: {note}."
+    else:
+        link = _relative(path, output)
+        text += (
+            f" Its RunConfig ({note}): [`{link}`]({link}); run it with "
+            f"`.venv/bin/empc run --config {path} --seed N --json`."
+        )
+    return [text, ""]
+
+
+def robust_grid_section(
+    data: ReportData,
+    results: Sequence[RobustResult],
+    written: Mapping[float, tuple[Path | None, str]],
+    output: Path,
+) -> list[str]:
+    """The robust grid's section (nothing without safe-arm runs)."""
+    if not results:
+        return []
+    guard = ROBUST_GUARD
+    lines = [
+        "## Robust grid: safe arm vs paper arm",
+        "",
+        "Every learner in two arms at each rho_c of the robust grid. **safe**: the robust "
+        "grid's learners (the features observation, normalised; a guard that solves once "
+        f"{guard.max_steps_since_event} steps passed without a solve or the tracking error "
+        f"exceeds {guard.max_tracking_error_m:g} m; training from randomised starts). "
+        "**paper**: the same learners with the paper's observation and no guard, i.e. the "
+        "Table I grid's learner runs at the same rho_c (never trained twice). Beside them the "
+        "baselines chosen on validation starts: always-triggering, the best fixed period (k1..k8) "
+        f"and the calibrated guarded threshold rule (the best {GUARDED_VARIANT} setting). "
+        f"{DEDUPLICATION_RULE}",
+        "",
+        "Per learner x arm and model (*selected*: the checkpoint chosen on validation starts "
+        f"during training; *final*: the last weights): seeds; validation cost, the mean over "
+        f"seeds x {GRID_VALIDATION_STARTS} validation starts of that model's cost; test cost mean "
+        "± std over the seeds' means and median [IQR] over every episode of seeds x "
+        f"{GRID_TEST_STARTS} test starts; outcomes ok/off_path/left_band over those episodes; "
+        "mean A_f, E_mpc and guard-forced solves per test episode (— where not exported).",
+        "",
+        "The best learned configuration of each rho_c is the cell whose selected model has the "
+        "lowest mean validation cost; test starts only score it. Its goal lines, on its selected "
+        "model's test episodes, paired by test start with each baseline (difference = learner - "
+        "baseline, two-level bootstrap as in the paired differences above): *met*, *not met: "
+        "by* the amount missing, or *not measured* with the reason; *provisional* while the "
+        f"configuration has fewer than {GOAL_SEEDS} seeds.",
+        "",
+    ]
+    for result in results:
+        lines += [f"### rho_c = {result.rho_c:g}", ""]
+        if not result.cells:
+            lines += ["No learner runs.", ""]
+            continue
+        lines += [*robust_grid_table(data, result), ""]
+        lines += _best_paragraph(result, written, output)
+        verdicts = goal_verdicts(data, result)
+        if result.best is not None and verdicts:
+            mark = provisional_mark(result.best)
+            lines += [f"Goal lines for {result.best.name} at rho_c = {result.rho_c:g}:", ""]
+            lines += [v.line(mark if v.met is not None else "") for v in verdicts]
+            lines.append("")
+    return lines
 
 
 def _in_short_line(
@@ -817,7 +1519,7 @@ def _in_short_line(
         return text + "; no learner runs."
     best = min(learners, key=lambda p: p.cost.mean)
     text += f"; best learner {best.name} ({_num(best.cost.mean)})"
-    against = [c for c in found if c.reference == "calibrated"]
+    against = [c for c in found if c.calibrated]
     if not against:
         return text + "; no calibrated baseline to compare with."
     winners = [c for c in against if c.difference.high < 0.0]
@@ -940,10 +1642,18 @@ def _minutes(seconds: float) -> str:
     return f"{seconds / 60:.1f}"
 
 
+def sweep_grid(rows: pd.DataFrame) -> str:
+    """The grid(s) a sweep's runs belong to, by their grid tags ("robust grid")."""
+    tags = {tag for value in rows["tags"] for tag in str(value).split(TAG_SEPARATOR)}
+    found = [label for tag, label in GRID_LABELS.items() if tag in tags]
+    return ", ".join(found) or "—"
+
+
 def timing(runs: pd.DataFrame) -> list[str]:
     lines = [
-        "| sweep | worker-minutes | wall minutes | worker-minutes per algorithm |",
-        "|---|---|---|---|",
+        "| sweep | grid | worker-minutes | wall minutes | worker-minutes / "
+        f"{REPORT_WORKERS} workers | worker-minutes per algorithm |",
+        "|---|---|---|---|---|---|",
     ]
     for sweep, rows in _per_sweep(runs):
         done = rows[rows["status"] == SUCCEEDED]
@@ -954,33 +1664,38 @@ def timing(runs: pd.DataFrame) -> list[str]:
             span = (finished.max() - created.min()).total_seconds()
         per_algorithm = done.groupby("algorithm")["wall_time_s"].sum()
         algorithms = ", ".join(f"{a} {_minutes(float(s))}" for a, s in per_algorithm.items())
+        worker_seconds = float(done["wall_time_s"].fillna(0).sum())
         lines.append(
-            f"| {sweep} | {_minutes(float(done['wall_time_s'].fillna(0).sum()))} | "
-            f"{_minutes(span) if math.isfinite(span) else '—'} | {algorithms or '—'} |"
+            f"| {sweep} | {sweep_grid(rows)} | {_minutes(worker_seconds)} | "
+            f"{_minutes(span) if math.isfinite(span) else '—'} | "
+            f"{_minutes(worker_seconds / REPORT_WORKERS)} | {algorithms or '—'} |"
         )
     head = [
         "## Timing",
         "",
-        "Worker-minutes: the sum of the succeeded runs' wall_time_s. Wall minutes: from the "
-        "sweep's first created_at to its last finished_at, including any time the sweep waited "
-        "(interrupted, sharing the machine).",
+        "Per sweep, labelled by its runs' grid tags. Worker-minutes: the sum of the succeeded "
+        "runs' wall_time_s, every run the sweep executed (a baseline that two sweeps plan ran in "
+        "each and counts in each). Wall minutes: from the sweep's first created_at to its last "
+        "finished_at, including any time the sweep waited (interrupted, sharing the machine). "
+        f"Worker-minutes / {REPORT_WORKERS} workers: the wall time the sweep needs on "
+        f"{REPORT_WORKERS} workers with nothing else on the machine.",
         "",
     ]
     return [*head, *(lines if len(lines) > 2 else ["No runs."]), ""]
 
 
 def other_runs(data: ReportData) -> list[str]:
-    done = data.runs[(data.runs["status"] == SUCCEEDED) & ~data.runs["method"].isin(data.methods)]
+    done = data.done[~data.done["method"].isin(data.methods)]
     lines = ["| method | rho_c | runs | summary cost mean ± std |", "|---|---|---|---|"]
     for (method, rho_c), rows in done.groupby(["method", "rho_c"]):
         lines.append(
             f"| {method} | {float(rho_c):g} | {len(rows)} | {_mean_std(summarize(rows['cost']))} |"
         )
     head = [
-        "## Runs outside the Table I grid",
+        "## Runs outside the Table I and robust grids",
         "",
-        "Succeeded runs of methods the Table I grid does not plan (e.g. the extended grid); "
-        "their run summary as stored, not part of the tables above.",
+        "Succeeded runs of methods neither the Table I nor the robust grid plans (e.g. the "
+        "extended grid); their run summary as stored, not part of the tables above.",
         "",
     ]
     return [*head, *(lines if len(lines) > 2 else ["No runs."]), ""]
@@ -994,21 +1709,39 @@ def regenerate(runs: pd.DataFrame) -> list[str]:
         "```sh",
         "# the Table I grid (re-running resumes without redoing finished runs)",
         f".venv/bin/empc reproduce --grid table1 --seeds {DEFAULT_GRID_SEEDS} --workers 2",
+        "# the robust grid (its safe arm; the paper arm is the Table I grid's learners)",
+        f".venv/bin/empc reproduce --grid robust --seeds {DEFAULT_GRID_SEEDS} --workers 2",
         "# serve the same database, then export and render (sweep ids: GET /api/sweeps)",
         ".venv/bin/empc serve --port 8000 --workers 0 &",
         f".venv/bin/empc report --api http://127.0.0.1:8000 {sweeps}",
+        "# or render the files already exported",
+        f".venv/bin/empc report --csv-dir docs/{RESULTS_SUBDIR}",
         "```",
+        "",
+        "Give the Table I and the robust sweep together: the robust section compares the two.",
         "",
     ]
 
 
-def render(runs_csv: Path, episodes_csv: Path, output: Path, machine: str) -> str:
-    """The text of results.md; writes the figure to ``<output dir>/results/tradeoff.png``."""
-    data = prepare(load_runs(runs_csv), load_episodes(episodes_csv))
+def render(
+    runs_csv: Path,
+    episodes_csv: Path,
+    output: Path,
+    machine: str,
+    configs_json: Path | None = None,
+) -> str:
+    """The text of results.md; writes the figure to ``<output dir>/results/tradeoff.png`` and,
+    with safe-arm runs, ``best_trigger_rho_<rho_c>.json`` beside it. ``configs_json``: the
+    exported run configs (default: ``run_configs.json`` beside ``runs_csv``)."""
+    configs = load_run_configs(configs_json or runs_csv.parent / RUN_CONFIGS_JSON)
+    data = prepare(load_runs(runs_csv), load_episodes(episodes_csv), configs)
     rhos = _rhos(data)
     calibrations = [calibrate(data, rho_c) for rho_c in rhos]
     found = [c for calibration in calibrations for c in comparisons(data, calibration)]
-    figure = output.parent / RESULTS_SUBDIR / FIGURE
+    results_dir = output.parent / RESULTS_SUBDIR
+    figure = results_dir / FIGURE
+    robust = robust_results(data)
+    written = write_best_triggers(data, robust, results_dir)
     lines = [
         "# Results: Table I reproduced",
         "",
@@ -1023,6 +1756,7 @@ def render(runs_csv: Path, episodes_csv: Path, output: Path, machine: str) -> st
         *table_one(data, calibrations),
         *robust_table(data, calibrations),
         *paired_section(found),
+        *robust_grid_section(data, robust, written, output),
         *figure_section(data, rhos, figure, f"{RESULTS_SUBDIR}/{FIGURE}"),
         *timing(data.runs),
         *other_runs(data),
@@ -1053,7 +1787,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--csv-dir",
         type=Path,
-        help=f"Render from {RUNS_CSV} and {EPISODES_CSV} already exported into this directory.",
+        help=f"Render from {RUNS_CSV}, {EPISODES_CSV} (and {RUN_CONFIGS_JSON}) already exported "
+        "into this directory.",
     )
     parser.add_argument(
         "--output",

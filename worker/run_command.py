@@ -25,6 +25,7 @@ from typing import Any
 
 from pydantic import ValidationError
 
+from worker.cli_options import add_set_option
 from worker.config import (
     RunConfig,
     apply_overrides,
@@ -44,12 +45,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="FILE",
         help="RunConfig JSON (the body of POST /api/runs); '-' reads standard input.",
     )
-    parser.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
+    add_set_option(
+        parser,
         help="Override a config field by dotted key, e.g. evaluation.test_starts=50 (repeatable).",
     )
     parser.add_argument(

@@ -40,12 +40,13 @@ import time
 import uuid
 from collections.abc import Iterable
 from dataclasses import dataclass, field
+from enum import StrEnum
 from importlib import metadata
 from multiprocessing.connection import Connection
 from multiprocessing.process import BaseProcess
 from pathlib import Path
 from types import FrameType
-from typing import Any
+from typing import Any, assert_never
 
 from sqlalchemy import Engine
 from sqlalchemy.exc import IntegrityError, SQLAlchemyError
@@ -54,6 +55,7 @@ from db.engine import database_url_for_display, make_engine, upgrade_to_head
 from db.queue import (
     Lease,
     LeaseLost,
+    MetricBatch,
     NonFiniteMetric,
     RunStatus,
     claim,
@@ -64,7 +66,7 @@ from db.queue import (
     requeue_stalled,
 )
 from db.settings import Settings
-from worker.db_sink import STOP, RunRecorder
+from worker.db_sink import STOP, ChildReport, RunRecorder, RunResultMessage
 from worker.run_process import DEFAULT_RUN_FUNCTION, TEST_RUN_FUNCTION_ENV, run_child
 
 log = logging.getLogger("empc.worker")
@@ -202,6 +204,84 @@ def resolve_checkpoints(config: dict[str, Any], data_dir: Path) -> dict[str, Any
     return {**config, "reevaluation": {**source, "checkpoints": resolved}}
 
 
+# --- a run's outcome -------------------------------------------------------------------------
+
+
+class StopReason(StrEnum):
+    """Why the worker asked (or forced) a run's process to stop; the values are stable strings."""
+
+    CANCEL = "cancel"  # a cancel request was seen at a write
+    SHUTDOWN = "shutdown"  # the worker is shutting down
+    FAILURE = "failure"  # the run already failed (NaN guard, time limit): killed
+
+
+SHUTDOWN_RELEASE_REASON = "worker shut down before the run finished"
+
+
+@dataclass(frozen=True)
+class Abandoned:
+    """The lease was lost: write nothing (the run belongs to someone else now)."""
+
+
+@dataclass(frozen=True)
+class Failed:
+    error: str
+    keep_records: bool = True  # False when the database refused them: fail without them
+
+
+@dataclass(frozen=True)
+class Cancelled:
+    result: RunResultMessage | None  # what the run reported before it stopped, if anything
+
+
+@dataclass(frozen=True)
+class Released:
+    """Back to the queue (or failed once out of attempts: ``db.queue.release`` decides)."""
+
+    reason: str
+
+
+@dataclass(frozen=True)
+class Completed:
+    result: RunResultMessage
+
+
+Outcome = Abandoned | Failed | Cancelled | Released | Completed
+
+
+def decide_outcome(
+    report: ChildReport,
+    *,
+    stop_reason: StopReason | None,
+    exitcode: int | None,
+    lease_lost: bool,
+) -> Outcome:
+    """How an attempt ends, from what its process reported and how the worker stopped it.
+
+    In this order: a lost lease writes nothing; a failure (NaN guard, refused records, time limit)
+    fails the run; a cancel ends it cancelled with whatever result it reported; a shutdown
+    releases it unless it had finished; a result completes it; else it failed, with the error it
+    reported or, without one, how its process died.
+    """
+    if lease_lost:
+        return Abandoned()
+    if report.failure is not None:
+        return Failed(report.failure, keep_records=not report.records_refused)
+    result = report.result
+    if stop_reason == StopReason.CANCEL:
+        return Cancelled(result)
+    if stop_reason == StopReason.SHUTDOWN and (result is None or result.stopped_early):
+        return Released(SHUTDOWN_RELEASE_REASON)
+    if result is not None:
+        return Completed(result)
+    if report.child_error is not None:
+        return Failed(report.child_error)
+    return Failed(
+        f"the run's process died with {describe_exit(exitcode)} before reporting a result "
+        "(a crash in native code, or killed, e.g. out of memory)"
+    )
+
+
 # --- the worker ------------------------------------------------------------------------------
 
 
@@ -214,7 +294,7 @@ class RunSlot:
     connection: Connection
     recorder: RunRecorder
     next_write_at: float
-    stop_reason: str | None = None  # "cancel" | "shutdown" | "failure"
+    stop_reason: StopReason | None = None
     kill_at: float | None = None
     lease_lost: bool = False
     connection_open: bool = True
@@ -465,13 +545,13 @@ class Worker:
             and slot.process.is_alive()
         ):
             # A hung run keeps heartbeating through its worker, so nothing else would end it.
-            slot.recorder.failure = (
+            slot.recorder.fail(
                 f"time limit: the run was still going after {slot.time_limit_s:g} s "
                 "(max_wall_time_s / EMPC_WORKER_RUN_TIME_LIMIT_S)"
             )
-        if slot.recorder.failure is not None and slot.stop_reason != "failure":
+        if slot.recorder.failure is not None and slot.stop_reason != StopReason.FAILURE:
             # NaN guard tripped: the run is over, no point letting it compute further.
-            slot.stop_reason = "failure"
+            slot.stop_reason = StopReason.FAILURE
             slot.process.kill()
         if not slot.process.is_alive():
             self._drain(slot)  # whatever it sent just before exiting
@@ -512,11 +592,12 @@ class Worker:
             self._lose_lease(slot)
             return
         except NonFiniteMetric as error:
-            slot.recorder.failure = f"NaN guard: {error}"
+            slot.recorder.fail(f"NaN guard: {error}")
             return
         except IntegrityError as error:
-            slot.recorder.failure = f"could not store the run's records: {error.orig}"
-            slot.recorder.discard_records = True
+            slot.recorder.fail(
+                f"could not store the run's records: {error.orig}", refuse_records=True
+            )
             return
         except SQLAlchemyError as error:
             log.error("run %d: write failed (will retry): %s", slot.lease.run_id, error)
@@ -525,9 +606,9 @@ class Worker:
         slot.next_write_at = time.monotonic() + self.settings.worker_heartbeat_interval_s
         if result.cancel_requested and slot.stop_reason is None:
             log.info("run %d: cancel requested", slot.lease.run_id)
-            self._ask_to_stop(slot, "cancel", self.settings.worker_cancel_grace_s)
+            self._ask_to_stop(slot, StopReason.CANCEL, self.settings.worker_cancel_grace_s)
 
-    def _ask_to_stop(self, slot: RunSlot, reason: str, grace_s: float) -> None:
+    def _ask_to_stop(self, slot: RunSlot, reason: StopReason, grace_s: float) -> None:
         slot.stop_reason = reason
         slot.kill_at = time.monotonic() + grace_s
         with contextlib.suppress(OSError, EOFError):  # already gone: nothing to stop
@@ -541,30 +622,37 @@ class Worker:
         """The child has exited: write the run's outcome (fenced) and free the slot."""
         slot.process.join(REAP_TIMEOUT_S)
         lease, recorder = slot.lease, slot.recorder
-        outcome = "lease lost"
-        if not slot.lease_lost:
-            unwritten = recorder.pending  # each outcome is one transaction: all of it or nothing
+        outcome = decide_outcome(
+            recorder.report(),
+            stop_reason=slot.stop_reason,
+            exitcode=slot.process.exitcode,
+            lease_lost=slot.lease_lost,
+        )
+        written = "lease lost"
+        if not isinstance(outcome, Abandoned):
+            batch = recorder.take_batch()  # each outcome is one transaction: all of it or nothing
             try:
-                outcome = self._write_outcome(slot)
+                written = self._write_outcome(lease, outcome, batch)
             except LeaseLost as error:
                 log.warning("%s", error)
             except IntegrityError as error:
                 # Records the schema refuses (e.g. an episode index reported twice): not
                 # transient, so the run fails instead of retrying the same write forever.
-                recorder.failure = f"could not store the run's records: {error.orig}"
-                recorder.discard_records = True
+                recorder.fail(
+                    f"could not store the run's records: {error.orig}", refuse_records=True
+                )
                 slot.finalize_after = time.monotonic()
                 return
             except SQLAlchemyError as error:
                 log.error("run %d: final write failed (will retry): %s", lease.run_id, error)
-                recorder.pending = unwritten
+                recorder.restore(batch)
                 slot.finalize_after = time.monotonic() + DB_RETRY_DELAY_S
                 return
         log.info(
             "run %d attempt %d: %s (%.2f s)",
             lease.run_id,
             lease.attempt,
-            outcome,
+            written,
             time.monotonic() - slot.started_monotonic,
         )
         slot.connection.close()
@@ -574,14 +662,12 @@ class Worker:
         self._next_claim_at = 0.0  # a slot is free: claim at once
         del recorder
 
-    def _write_outcome(self, slot: RunSlot) -> str:
-        lease, recorder = slot.lease, slot.recorder
-        batch = recorder.take_batch()
-        exit_text = describe_exit(slot.process.exitcode)
-        if recorder.failure is not None:
-            return self._fail(lease, recorder.failure, None if recorder.discard_records else batch)
-        if slot.stop_reason == "cancel":
-            stopped = recorder.result
+    def _write_outcome(self, lease: Lease, outcome: Outcome, batch: MetricBatch) -> str:
+        """Write ``outcome`` with the attempt's last records; what happened, for the log."""
+        if isinstance(outcome, Failed):
+            return self._fail(lease, outcome.error, batch if outcome.keep_records else None)
+        if isinstance(outcome, Cancelled):
+            stopped = outcome.result
             try:
                 finish(
                     self.engine,
@@ -596,12 +682,11 @@ class Worker:
             except NonFiniteMetric:
                 finish(self.engine, lease, RunStatus.CANCELLED, stopped_early=True)
             return "cancelled"
-        result = recorder.result
-        if slot.stop_reason == "shutdown" and (result is None or result.stopped_early):
-            reason = "worker shut down before the run finished"
-            status = release(self.engine, lease, reason, batch=batch)
+        if isinstance(outcome, Released):
+            status = release(self.engine, lease, outcome.reason, batch=batch)
             return f"released ({status.value})"
-        if result is not None:
+        if isinstance(outcome, Completed):
+            result = outcome.result
             artifacts, notes = artifact_rows(result.artifacts, self.settings.data_dir)
             batch.log_lines.extend(notes)
             try:
@@ -618,16 +703,11 @@ class Worker:
             except NonFiniteMetric as error:
                 return self._fail(lease, f"NaN guard: {error}", None)
             return "succeeded"
-        if recorder.child_error is not None:
-            return self._fail(lease, recorder.child_error, batch)
-        return self._fail(
-            lease,
-            f"the run's process died with {exit_text} before reporting a result "
-            "(a crash in native code, or killed, e.g. out of memory)",
-            batch,
-        )
+        if isinstance(outcome, Abandoned):
+            raise ValueError("an abandoned attempt writes nothing")
+        assert_never(outcome)
 
-    def _fail(self, lease: Lease, error: str, batch: Any) -> str:
+    def _fail(self, lease: Lease, error: str, batch: MetricBatch | None) -> str:
         try:
             fail(self.engine, lease, error, batch=batch)
         except NonFiniteMetric as bad:
@@ -646,7 +726,7 @@ class Worker:
         )
         for slot in self.slots:
             if slot.stop_reason is None or immediate:
-                reason = slot.stop_reason or "shutdown"
+                reason = slot.stop_reason or StopReason.SHUTDOWN
                 self._ask_to_stop(slot, reason, grace)
 
     def _kill_all(self) -> None:

@@ -7,7 +7,7 @@ console sink prints a progress bar, tests collect records in memory. Records are
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
@@ -96,8 +96,8 @@ def episode_outcome(terminated: bool, E_mpc: float) -> str:
 SPREAD_KEYS: dict[str, str] = {"cost_std": "cost", "A_f_std": "A_f", "E_mpc_std": "E_mpc"}
 
 
-class EvaluatedEpisode(Protocol):
-    """What a summary is computed from (``worker.empc.evaluation.EpisodeEvaluation``)."""
+class EvaluationMetrics(Protocol):
+    """What an ``EvaluationRecord`` is built from: one evaluated episode's metrics."""
 
     @property
     def return_(self) -> float: ...
@@ -108,9 +108,17 @@ class EvaluatedEpisode(Protocol):
     @property
     def E_mpc(self) -> float: ...
     @property
-    def mpc_solves(self) -> int: ...
+    def mpc_solves(self) -> float: ...
     @property
     def mpc_time_s(self) -> float: ...
+
+
+class EvaluatedEpisode(EvaluationMetrics, Protocol):
+    """What a summary is computed from (``worker.empc.evaluation.EpisodeEvaluation``): the
+    metrics of one episode, its outcome and its guard-forced solves."""
+
+    @property
+    def mpc_solves(self) -> int: ...
     @property
     def outcome(self) -> str: ...
     @property
@@ -191,6 +199,52 @@ class EvaluationRecord:
     # Mean cost over the validation starts at this point of training (checkpoint selection);
     # None when the run has no validation starts.
     validation_cost: float | None = None
+
+    @classmethod
+    def of(
+        cls,
+        metrics: EvaluationMetrics | Mapping[str, float],
+        *,
+        episode: int,
+        env_step: int,
+        trace: dict[str, np.ndarray] | None = None,
+        validation_cost: float | None = None,
+    ) -> EvaluationRecord:
+        """The record of an evaluation after episode ``episode``: ``metrics`` is one evaluated
+        episode (``worker.empc.evaluation.EpisodeEvaluation``) or a run summary (its "return",
+        "cost", "A_f", "E_mpc", "mpc_solves", "mpc_time_s" keys); ``mpc_solves`` is rounded
+        (a summary holds the mean)."""
+        if isinstance(metrics, Mapping):
+            values = (
+                metrics["return"],
+                metrics["cost"],
+                metrics["A_f"],
+                metrics["E_mpc"],
+                metrics["mpc_solves"],
+                metrics["mpc_time_s"],
+            )
+        else:
+            values = (
+                metrics.return_,
+                metrics.cost,
+                metrics.A_f,
+                metrics.E_mpc,
+                metrics.mpc_solves,
+                metrics.mpc_time_s,
+            )
+        eval_return, cost, A_f, E_mpc, mpc_solves, mpc_time_s = values
+        return cls(
+            episode=episode,
+            env_step=env_step,
+            eval_return=eval_return,
+            cost=cost,
+            A_f=A_f,
+            E_mpc=E_mpc,
+            mpc_solves=round(mpc_solves),
+            mpc_time_s=mpc_time_s,
+            trace=trace,
+            validation_cost=validation_cost,
+        )
 
 
 @dataclass

@@ -101,15 +101,7 @@ def _report_baseline_episode(
         )
     )
     sink.evaluation_finished(
-        EvaluationRecord(
-            episode=episode,
-            env_step=env_step,
-            eval_return=one.return_,
-            cost=one.cost,
-            A_f=one.A_f,
-            E_mpc=one.E_mpc,
-            mpc_solves=one.mpc_solves,
-            mpc_time_s=one.mpc_time_s,
-            trace=one.trace if with_trace else None,
+        EvaluationRecord.of(
+            one, episode=episode, env_step=env_step, trace=one.trace if with_trace else None
         )
     )

@@ -136,3 +136,30 @@ def reproduce(
     with read_session(engine) as session:
         sweep = sweep_out(session, queries.get_sweep(session, plan.sweep_id))
     return ReproduceOut(sweep=sweep, created=plan.created, requeued=plan.requeued, kept=plan.kept)
+
+
+class GridOut(BaseModel):
+    """A named grid of ``worker.config.grids.GRIDS``: what the dashboard's panel offers."""
+
+    name: GridName = Field(description="The grid's name (`empc reproduce --grid NAME`).")  # type: ignore[valid-type]
+    title: str = Field(description="Display title; the sweep is named after it.")
+    summary: str = Field(description="What the grid plans.")
+    sweep_name: str = Field(description="The sweep's name with the paper budget.")
+    uses_learners: bool = Field(description="The grid takes a learner choice (`learners`).")
+    default_seeds: int = Field(description="Seeds per learner cell when none are given.")
+
+
+@router.get("/api/grids", response_model=list[GridOut])
+def list_grids() -> list[GridOut]:
+    """Every grid ``POST /api/reproduce`` plans, in the registry's order."""
+    return [
+        GridOut(
+            name=grid.name,
+            title=grid.title,
+            summary=grid.summary,
+            sweep_name=grid.sweep_name("paper"),
+            uses_learners=grid.uses_learners,
+            default_seeds=DEFAULT_GRID_SEEDS,
+        )
+        for grid in GRIDS.values()
+    ]

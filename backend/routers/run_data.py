@@ -8,11 +8,12 @@ from collections.abc import AsyncIterator
 from typing import Annotated, Any
 
 import numpy as np
-from fastapi import APIRouter, Header, Query, Request
+from fastapi import APIRouter, Header, Query, Request, Response
 from fastapi.responses import StreamingResponse
 from sqlalchemy import Engine
 from starlette.concurrency import run_in_threadpool
 
+from backend.caching import NOT_MODIFIED, RunCachingDep
 from backend.dependencies import EngineDep, RunId, SessionDep, SettingsDep, TraceCacheDep
 from backend.downsampling import downsample_columns, min_points_for
 from backend.responses import episode_rows, run_out
@@ -21,23 +22,36 @@ from backend.sse import format_comment, format_event
 from backend.trace_query import TraceQuery, parse_episode, parse_fields
 from db import queries
 from db.engine import read_session
+from db.errors import TraceNotFound
 from db.models import FINISHED_STATUSES
 
 router = APIRouter(prefix="/api/runs", tags=["run data"])
 
 MAX_EPISODES_PER_READ = 10_000
 EVENT_BATCH_EPISODES = 1_000  # rows read per poll of an event stream
+NO_TRACE_YET: dict[int | str, dict[str, Any]] = {
+    204: {
+        "description": "No content: `episode=last` of a queued or running run that has no "
+        "evaluation trace yet (not an error: it appears after the first evaluation)."
+    }
+}
 
 
-@router.get("/{run_id}/episodes", response_model=EpisodesOut, responses=error_responses(404))
+@router.get(
+    "/{run_id}/episodes",
+    response_model=EpisodesOut,
+    responses={**NOT_MODIFIED, **error_responses(404)},
+)
 def run_episodes(
     run_id: RunId,
     session: SessionDep,
+    caching: RunCachingDep,
     after: Annotated[
         int, Query(ge=-1, le=2**31 - 1, description="Only episodes with a larger index.")
     ] = -1,
     limit: Annotated[int, Query(ge=1, le=MAX_EPISODES_PER_READ)] = MAX_EPISODES_PER_READ,
 ) -> EpisodesOut:
+    caching.revalidate(run_id)
     run = queries.get_run(session, run_id)
     episodes, evaluations, last = episode_rows(session, run, after, limit)
     summary = run_out(run)
@@ -51,19 +65,31 @@ def run_episodes(
     )
 
 
-@router.get("/{run_id}/trace", response_model=TraceOut, responses=error_responses(404))
+@router.get(
+    "/{run_id}/trace",
+    response_model=TraceOut,
+    responses={**NO_TRACE_YET, **NOT_MODIFIED, **error_responses(404)},
+)
 def run_trace(
     run_id: RunId,
     session: SessionDep,
     cache: TraceCacheDep,
+    caching: RunCachingDep,
     query: Annotated[TraceQuery, Query()],
-) -> TraceOut:
+) -> TraceOut | Response:
     """The trace of an episode, at most ``max_points`` steps: min/max buckets keep every field's
     extremes when ``max_points`` >= 2 + 2 x (fields other than t), else evenly spaced steps."""
+    caching.revalidate(run_id)
     run = queries.get_run(session, run_id)
-    episode, columns = queries.load_trace(
-        session, run, parse_episode(query.episode), fields=parse_fields(query.fields), cache=cache
-    )
+    wanted = parse_episode(query.episode)
+    try:
+        episode, columns = queries.load_trace(
+            session, run, wanted, fields=parse_fields(query.fields), cache=cache
+        )
+    except TraceNotFound:
+        if wanted is None and not run.is_finished:
+            return Response(status_code=204, headers=caching.headers)  # not evaluated yet
+        raise
     names = list(columns)
     keep_extremes_of = [name for name in names if name != "t"]
     if query.max_points < min_points_for(len(keep_extremes_of)):

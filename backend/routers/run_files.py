@@ -9,6 +9,7 @@ from fastapi import APIRouter
 from fastapi.responses import FileResponse
 from pydantic import BaseModel
 
+from backend.caching import NOT_MODIFIED, RunCachingDep
 from backend.csv_export import safe_filename
 from backend.dependencies import ArtifactId, RunId, SessionDep, SettingsDep
 from backend.schemas import error_responses
@@ -36,15 +37,23 @@ class ArtifactOut(BaseModel):
     url: str
 
 
-@router.get("/{run_id}/log", response_model=RunLog, responses=error_responses(404))
-def run_log(run_id: RunId, session: SessionDep) -> RunLog:
+@router.get(
+    "/{run_id}/log", response_model=RunLog, responses={**NOT_MODIFIED, **error_responses(404)}
+)
+def run_log(run_id: RunId, session: SessionDep, caching: RunCachingDep) -> RunLog:
     """The last lines the run logged (the worker keeps the tail, about 20,000 characters)."""
+    caching.revalidate(run_id)
     return RunLog(run_id=run_id, log=queries.run_log(session, run_id))
 
 
-@router.get("/{run_id}/artifacts", response_model=list[ArtifactOut], responses=error_responses(404))
-def run_artifacts(run_id: RunId, session: SessionDep) -> list[ArtifactOut]:
+@router.get(
+    "/{run_id}/artifacts",
+    response_model=list[ArtifactOut],
+    responses={**NOT_MODIFIED, **error_responses(404)},
+)
+def run_artifacts(run_id: RunId, session: SessionDep, caching: RunCachingDep) -> list[ArtifactOut]:
     """Files of the run's current attempt, oldest first."""
+    caching.revalidate(run_id)
     run = queries.get_run(session, run_id)
     return [
         ArtifactOut(
@@ -65,14 +74,23 @@ def run_artifacts(run_id: RunId, session: SessionDep) -> list[ArtifactOut]:
     response_class=FileResponse,
     responses={
         200: {"content": {"application/octet-stream": {}}, "description": "The file."},
+        **NOT_MODIFIED,
         **error_responses(404),
     },
 )
 def download_artifact(
-    run_id: RunId, artifact_id: ArtifactId, session: SessionDep, settings: SettingsDep
+    run_id: RunId,
+    artifact_id: ArtifactId,
+    session: SessionDep,
+    settings: SettingsDep,
+    caching: RunCachingDep,
 ) -> FileResponse:
+    caching.revalidate(run_id)
     artifact = queries.artifact_file(session, run_id, artifact_id, settings.data_dir)
     path = (settings.data_dir.resolve() / artifact.path).resolve()
     suffix = _UNSAFE_SUFFIX_CHARS.sub("", Path(artifact.path).suffix)[:MAX_SUFFIX_CHARS] or ".bin"
     name = safe_filename(f"run-{run_id}-{artifact.kind}-{Path(artifact.path).stem}", suffix)
-    return FileResponse(path, media_type="application/octet-stream", filename=name)
+    # A finished run's tag replaces the file's own (mtime and size); a live run's file keeps it.
+    return FileResponse(
+        path, media_type="application/octet-stream", filename=name, headers=caching.headers
+    )

@@ -7,6 +7,7 @@ from typing import Annotated
 from fastapi import APIRouter, Query, Response
 from sqlalchemy import Engine
 
+from backend.caching import NOT_MODIFIED, RunCachingDep
 from backend.dependencies import TOKEN_REQUIRED, EngineDep, RunId, SessionDep, SettingsDep
 from backend.responses import run_out
 from backend.run_listing import RunListQuery
@@ -29,7 +30,7 @@ def _read_run(engine: Engine, run_id: int) -> RunOut:
 @router.post("", status_code=201, dependencies=TOKEN_REQUIRED, response_model=RunOut)
 def submit_run(submission: RunSubmission, engine: EngineDep) -> RunOut:
     """Queue a run. The body is a RunConfig of one algorithm (``oneOf`` by ``algorithm``) with
-    an optional name and tags."""
+    an optional name, tags and queue priority."""
     config = submission_config(submission)
     try:
         run_id = queue.enqueue(
@@ -37,6 +38,7 @@ def submit_run(submission: RunSubmission, engine: EngineDep) -> RunOut:
             config.model_dump(mode="json"),
             name=getattr(submission, "name", None) or default_run_name(config),
             tags=getattr(submission, "tags", []),
+            priority=getattr(submission, "priority", queue.DEFAULT_PRIORITY),
         )
     except ValueError as error:
         raise queue_refusal(error) from None
@@ -56,8 +58,9 @@ def runs_page(session: SessionDep, listing: Annotated[RunListQuery, Query()]) ->
     )
 
 
-@router.get("/{run_id}", response_model=RunOut, responses=error_responses(404))
-def read_run(run_id: RunId, session: SessionDep) -> RunOut:
+@router.get("/{run_id}", response_model=RunOut, responses={**NOT_MODIFIED, **error_responses(404)})
+def read_run(run_id: RunId, session: SessionDep, caching: RunCachingDep) -> RunOut:
+    caching.revalidate(run_id)
     return run_out(queries.get_run(session, run_id))
 
 
@@ -98,7 +101,8 @@ def retry_run(run_id: RunId, engine: EngineDep) -> RunOut:
     responses=error_responses(404, 409),
 )
 def clone_run(run_id: RunId, engine: EngineDep, request: CloneBody | None = None) -> RunOut:
-    """Queue a copy of a run's config with ``overrides`` applied."""
+    """Queue a copy of a run's config with ``overrides`` applied (and the source's priority,
+    unless ``priority`` is given)."""
     request = request or CloneRequest()
     source = _read_run(engine, run_id)
     config = cloned_config(source.config, request.overrides)
@@ -111,6 +115,7 @@ def clone_run(run_id: RunId, engine: EngineDep, request: CloneBody | None = None
             name=request.name or default_run_name(config),
             tags=source.tags if request.tags is None else request.tags,
             source_run_id=trained,
+            priority=source.priority if request.priority is None else request.priority,
         )
     except queue.RunNotFound:
         raise InvalidTransition(

@@ -14,6 +14,7 @@ from backend.submission import default_run_name, queue_refusal, sweep_configs
 from backend.values import MAX_ID, NAME_MAX_CHARS
 from db import queries, queue
 from db.engine import read_session
+from worker.config.grids import planned_priority
 
 router = APIRouter(prefix="/api/sweeps", tags=["sweeps"])
 
@@ -45,6 +46,7 @@ def create_sweep(request: SweepBody, engine: EngineDep, settings: SettingsDep) -
                 f"{request.name}: {default_run_name(config)}"[:NAME_MAX_CHARS] for config in configs
             ],
             tags=request.tags,
+            priorities=[planned_priority(config) for config in configs],
         )
     except ValueError as error:
         raise queue_refusal(error) from None

@@ -4,7 +4,13 @@ from __future__ import annotations
 
 from fastapi.testclient import TestClient
 
-from worker.config.grids import extended_runs, table_one_runs
+from worker.config.grids import (
+    DEFAULT_GRID_SEEDS,
+    GRIDS,
+    extended_runs,
+    reproduce_sweep_name,
+    table_one_runs,
+)
 
 SHORT_ONE_SEED = {"budget": "short", "seeds": 1}
 
@@ -93,3 +99,18 @@ def test_bad_grid_or_learner_is_a_422_naming_the_field(client: TestClient) -> No
     detail = response.json()["detail"][0]
     assert detail["field"] == "learners" and "always" in detail["msg"]
     assert client.get("/api/sweeps").json()["total"] == 0
+
+
+def test_grids_lists_the_registry_with_sweep_names(client: TestClient) -> None:
+    response = client.get("/api/grids")
+    assert response.status_code == 200
+    grids = response.json()
+    assert [g["name"] for g in grids] == list(GRIDS)
+    robust = next(g for g in grids if g["name"] == "robust")
+    assert robust["sweep_name"] == reproduce_sweep_name("robust", "paper")
+    assert robust["default_seeds"] == DEFAULT_GRID_SEEDS and not robust["uses_learners"]
+    assert next(g for g in grids if g["name"] == "extended")["uses_learners"]
+    # Every listed grid plans through POST /api/reproduce under that name.
+    preview = client.post("/api/reproduce?dry_run=true", json={"grid": "robust", "budget": "short"})
+    assert preview.status_code == 200
+    assert preview.json()["name"] == reproduce_sweep_name("robust", "short")

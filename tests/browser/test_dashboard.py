@@ -28,7 +28,13 @@ from tests.browser.browser_helpers import (
     wait_for_run,
 )
 from tests.browser.server_process import ServerProcess
-from worker.config.grids import grid_runs, reproduce_sweep_name
+from worker.config.grids import (
+    DEFAULT_GRID_SEEDS,
+    GRID_NAMES,
+    GRIDS,
+    grid_runs,
+    reproduce_sweep_name,
+)
 
 
 def trace_length(server: ServerProcess, run_id: int) -> int:
@@ -119,7 +125,7 @@ def test_validation_error_from_the_api_is_shown_beside_the_field(page, server, s
 
 def test_table_one_panel_counts_the_runs_without_queueing(page, server, screenshot) -> None:
     """The shared server never holds a reproduce sweep (that test has its own server)."""
-    paper_runs = planned_runs("table1", "paper", 3)
+    paper_runs = planned_runs("table1", "paper", DEFAULT_GRID_SEEDS)
     short_runs = planned_runs("table1", "short", 1)
     extended_runs = planned_runs("extended", "short", 1)
     short_name = reproduce_sweep_name("table1", "short")
@@ -127,7 +133,14 @@ def test_table_one_panel_counts_the_runs_without_queueing(page, server, screensh
     page.goto(f"{server.base_url}/#/new")
     with page.expect_response(lambda r: "/api/reproduce?dry_run=true" in r.url) as preview:
         page.click("#preset-table1")
-    assert preview.value.request.post_data_json == {"grid": "table1", "budget": "paper", "seeds": 3}
+    assert preview.value.request.post_data_json == {
+        "grid": "table1",
+        "budget": "paper",
+        "seeds": DEFAULT_GRID_SEEDS,
+    }
+    # The grid buttons are the registry's (GET /api/grids), Table I first.
+    expect(page.locator("#reproduce-grid [data-grid]")).to_have_count(len(GRID_NAMES))
+    expect(page.locator('#reproduce-grid [data-grid="robust"]')).to_have_text(GRIDS["robust"].title)
     expect(page.locator("#new-run-form")).to_be_hidden()
     expect(page).to_have_url(re.compile(r"#/new\?preset=table1$"))
     expect(page.locator("#reproduce-count")).to_have_text(
@@ -151,6 +164,13 @@ def test_table_one_panel_counts_the_runs_without_queueing(page, server, screensh
         reproduce_sweep_name("extended", "short")
     )
     expect(page.locator("#reproduce-grid-text")).to_contain_text("steps-since-event ablation")
+    page.click('#reproduce-grid [data-grid="robust"]')
+    expect(page.locator("#reproduce-sweep-name")).to_have_text(
+        reproduce_sweep_name("robust", "short")
+    )
+    expect(page.locator("#reproduce-count")).to_have_text(
+        f"{planned_runs('robust', 'short', 1)} runs will be queued (new sweep)."
+    )
     page.click('#reproduce-grid [data-grid="table1"]')
     expect(page.locator("#reproduce-sweep-name")).to_have_text(short_name)
     page.fill("#reproduce-seeds", "0")

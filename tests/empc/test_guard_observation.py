@@ -187,8 +187,12 @@ def test_guarded_threshold_hyperparameters_are_validated() -> None:
         )
     where, message = validation_error_location(raised.value)
     assert where == "hyperparameters.max_steps" and message.startswith("required with variant")
-    with pytest.raises(ValueError, match=r"hyperparameters\.max_steps: only used"):
+    with pytest.raises(ValidationError) as raised:
         RunConfig(algorithm="threshold", hyperparameters={"max_steps": 3})
+    assert validation_error_location(raised.value) == (
+        "hyperparameters.max_steps",
+        "only used by variant tracking_error_or_steps",
+    )
     with pytest.raises(ValueError, match="max_steps"):
         ThresholdTrigger("tracking_error_or_steps", 0.01)
     with pytest.raises(ValueError, match="max_steps"):

@@ -17,8 +17,10 @@ tracking_error=0.01 (0.40) 0.40 + h is the calibrated baseline; PPO final 0.50 +
 
 from __future__ import annotations
 
+import argparse
 import csv
 import io
+import json
 import math
 from pathlib import Path
 from typing import Any
@@ -29,9 +31,20 @@ import pandas as pd
 import pytest
 
 from worker import results_report as report
+from worker import run_command
 from worker.cli import SUBCOMMANDS, build_parser
 from worker.cli import main as cli_main
-from worker.config.grids import GRID_TEST_STARTS, GRID_VALIDATION_STARTS
+from worker.config import RunConfig
+from worker.config.grids import (
+    GRID_TEST_STARTS,
+    GRID_VALIDATION_STARTS,
+    ROBUST_GUARD,
+    SAFE_ARM_TAG,
+    robust_runs,
+    table_one_runs,
+)
+from worker.config.methods import method_label
+from worker.sink import SUMMARY_KEYS
 
 ROOT = Path(__file__).resolve().parents[2]
 MACHINE = "Test CPU, 2 cores, 4 GiB, Linux, Python 3.11; numpy 2"
@@ -45,23 +58,7 @@ RUN_COLUMNS = (
     "rho_c",
     "seed",
     "total_steps",
-    "return",
-    "cost",
-    "A_f",
-    "E_mpc",
-    "mpc_solves",
-    "mpc_time_s",
-    "wall_time_s",
-    "cost_std",
-    "A_f_std",
-    "E_mpc_std",
-    "outcome_ok",
-    "outcome_off_path",
-    "outcome_left_band",
-    "validation_cost",
-    "best_cost",
-    "best_A_f",
-    "best_E_mpc",
+    *SUMMARY_KEYS,
     "action_selection",
     "tags",
     "sweep_id",
@@ -98,6 +95,7 @@ class Grid:
     def __init__(self) -> None:
         self.runs: list[dict[str, Any]] = []
         self.episodes: list[dict[str, Any]] = []
+        self.configs: dict[str, dict[str, Any]] = {}  # run_configs.json
 
     def run(
         self,
@@ -113,11 +111,15 @@ class Grid:
         action_selection: str = "greedy",
         method: str | None = None,
         finished_at: str = "2026-01-01T01:00:00Z",
+        tags: str = "table-i",
+        summary: dict[str, float] | None = None,
     ) -> int:
         run_id = len(self.runs) + 1
         label = _method(algorithm, setting) if method is None else method
         self.runs.append(
             {
+                "guard_solves": 0.0,
+                **(summary or {}),
                 "id": run_id,
                 "name": f"{label or 'ddqn[k-obs,rand20]'} rho_c={rho_c:g} seed={seed}",
                 "algorithm": algorithm,
@@ -130,7 +132,7 @@ class Grid:
                 "wall_time_s": wall_time_s,
                 "validation_cost": validation,
                 "action_selection": action_selection,
-                "tags": "table-i",
+                "tags": tags,
                 "sweep_id": sweep,
                 "created_at": "2026-01-01T00:00:00Z",
                 "started_at": "2026-01-01T00:00:01Z",
@@ -177,8 +179,12 @@ class Grid:
         test_offset: float,
         x0: float,
         setting: str = "",
+        sweep: int = 1,
+        tags: str = "table-i",
     ) -> int:
-        run_id = self.run(algorithm, rho_c, setting=setting, validation=validation)
+        run_id = self.run(
+            algorithm, rho_c, setting=setting, validation=validation, sweep=sweep, tags=tags
+        )
         self.episodes_of(run_id, "x0", [x0])
         self.episodes_of(run_id, "validation", [validation] * GRID_VALIDATION_STARTS)
         self.episodes_of(run_id, "test", [test_offset + h for h in H])
@@ -220,6 +226,7 @@ class Grid:
         episodes = directory / report.EPISODES_CSV
         pd.DataFrame(self.runs, columns=list(RUN_COLUMNS)).to_csv(runs, index=False)
         pd.DataFrame(self.episodes, columns=list(EPISODE_COLUMNS)).to_csv(episodes, index=False)
+        (directory / report.RUN_CONFIGS_JSON).write_text(json.dumps(self.configs))
         return runs, episodes
 
 
@@ -307,7 +314,7 @@ def _grid() -> Grid:
     )
     grid.episodes_of(failed, "test", [0.0] * GRID_TEST_STARTS)
     # the extended grid's sweep: a method Table I does not plan; empty method column (old export)
-    grid.run("ddqn", 0.01, sweep=2, method="", wall_time_s=120.0)
+    grid.run("ddqn", 0.01, sweep=2, method="", wall_time_s=120.0, tags="extended;learner")
     return grid
 
 
@@ -568,10 +575,11 @@ def test_figure_timing_other_runs_and_regenerate(rendered: tuple[str, Path]) -> 
     timing = _section(text, "Timing")
     # PPO 4 x 600 s, DDQN 2 x 300 s, 10 baselines x 60 s; the failed run's 999 s left out
     assert _row(timing, "1") == (
-        "| 1 | 60.0 | 120.0 | always 2.0, ddqn 10.0, periodic 4.0, ppo 40.0, threshold 4.0 |"
+        "| 1 | Table I grid | 60.0 | 120.0 | 30.0 | "
+        "always 2.0, ddqn 10.0, periodic 4.0, ppo 40.0, threshold 4.0 |"
     )
-    assert _row(timing, "2").startswith("| 2 | 2.0 | 60.0 |")
-    other = _section(text, "Runs outside the Table I grid")
+    assert _row(timing, "2").startswith("| 2 | extended grid | 2.0 | 60.0 | 1.0 |")
+    other = _section(text, "Runs outside the Table I and robust grids")
     assert _row(other, "ddqn[k-obs,rand20]") == "| ddqn[k-obs,rand20] | 0.01 | 1 | 1.000 |"
     regenerate = _section(text, "How to regenerate")
     assert ".venv/bin/empc reproduce --grid table1 --seeds 5 --workers 2" in regenerate
@@ -591,10 +599,433 @@ def test_empty_export_says_no_runs(tmp_path: Path) -> None:
         "Paired differences",
         "Trade-off",
         "Timing",
-        "Runs outside the Table I grid",
+        "Runs outside the Table I and robust grids",
     ):
         assert "No runs." in _section(text, title), title
     assert not (tmp_path / "results" / "tradeoff.png").exists()
+
+
+# --- the robust grid -----------------------------------------------------------------------
+
+# Every planned run of both grids by name: the configs run_configs.json holds for learner runs.
+PLANNED = {p.name: p for p in (*table_one_runs("paper", 5), *robust_runs("paper", 5))}
+SAFE = {
+    p.config.algorithm: method_label(p.config.algorithm, p.config.model_dump(mode="json"))
+    for p in robust_runs("paper", 1)
+    if SAFE_ARM_TAG in p.tags
+}
+GUARDED = "tracking_error_or_steps=0.01,k4"
+# (algorithm, setting, validation cost, test offset) of the baselines at each robust rho_c: the
+# test starts would pick periodic k2 and the looser guarded rule, validation picks k3 and
+# GUARDED; plain tracking_error=0.01 has the lowest validation cost of all thresholds but is not
+# a guarded rule.
+ROBUST_BASELINES = (
+    ("always", "", 1.0, 1.0),
+    ("periodic", "k1", 1.0, 1.0),
+    ("periodic", "k2", 0.6, 0.45),
+    ("periodic", "k3", 0.5, 0.5),
+    ("threshold", "tracking_error=0.01", 0.3, 0.9),
+    ("threshold", GUARDED, 0.4, 0.4),
+    ("threshold", "tracking_error_or_steps=0.04,k5", 0.45, 0.3),
+)
+
+
+def _learner_run(
+    grid: Grid,
+    algorithm: str,
+    arm: str,
+    rho_c: float,
+    seed: int,
+    *,
+    validation: float,
+    test: float,
+    final_validation: float,
+    final_test: float,
+    outcomes: list[str] | None = None,
+    status: str = "succeeded",
+) -> int:
+    """A learner run; ``validation``/``test``: its selected model's costs (offsets + h)."""
+    method = SAFE[algorithm] if arm == "safe" else _method(algorithm)
+    sweep, tags = (2, "robust;learner;safe-arm") if arm == "safe" else (1, "table-i;learner")
+    run_id = grid.run(
+        algorithm,
+        rho_c,
+        seed=seed,
+        validation=final_validation,  # the validation_cost column: the final model's
+        method=method,
+        sweep=sweep,
+        tags=tags,
+        status=status,
+        wall_time_s=600.0,
+        summary={"best_cost": test},
+    )
+    grid.episodes_of(run_id, "x0", [final_test])
+    grid.episodes_of(run_id, "validation", [final_validation] * GRID_VALIDATION_STARTS)
+    grid.episodes_of(run_id, "validation", [validation] * GRID_VALIDATION_STARTS, model="best")
+    grid.episodes_of(run_id, "test", _offset(final_test))
+    grid.episodes_of(run_id, "test", _offset(test), model="best", outcomes=outcomes)
+    name = grid.runs[-1]["name"]
+    grid.configs[str(run_id)] = {
+        "name": name,
+        "sweep_id": sweep,
+        "config": PLANNED[name].config.model_dump(mode="json"),
+        "guard_solves": {"final": 3.0, "best": 2.5} if arm == "safe" else {"final": 0.0},
+    }
+    return run_id
+
+
+def _robust_grid(safe_status: str = "succeeded") -> Grid:
+    """Sweep 1 (Table I): baselines and the paper arm; sweep 2 (robust): the same baselines
+    again (their costs shifted by +1, so a table that counts the copies shows it) and the safe
+    arm.
+
+    rho_c = 0.01: PPO safe (5 seeds; selected validation 0.30, test 0.35 + h, 2 off_path
+    episodes) is the best by validation; DDQN safe would be by test cost (0.20 + h) and by the
+    validation_cost column (its final model: 0.10). Against always 1.0 + h, k3 0.5 + h and
+    GUARDED 0.4 + h: -0.65, -0.15, -0.05, all met.
+    rho_c = 0.001: PPO safe with 3 seeds (validation 0.2, test 0.45 + h, 2 left_band): +0.05
+    against GUARDED (not met), provisional.
+    """
+    grid = Grid()
+    for sweep, shift, tags in ((1, 0.0, "table-i;baseline"), (2, 1.0, "robust;baseline")):
+        for rho_c in (0.001, 0.01):
+            for algorithm, setting, validation, test in ROBUST_BASELINES:
+                grid.baseline(
+                    algorithm,
+                    rho_c,
+                    validation + shift,
+                    test + shift,
+                    1.0,
+                    setting=setting,
+                    sweep=sweep,
+                    tags=tags,
+                )
+    off_path = ["off_path"] * 2 + ["ok"] * (GRID_TEST_STARTS - 2)
+    left_band = ["left_band"] * 2 + ["ok"] * (GRID_TEST_STARTS - 2)
+    for seed in range(2):
+        for rho_c, validation, test in ((0.01, 0.35, 0.45), (0.001, 0.5, 0.5)):
+            _learner_run(
+                grid,
+                "ppo",
+                "paper",
+                rho_c,
+                seed,
+                validation=validation,
+                test=test,
+                final_validation=0.5,
+                final_test=0.5,
+            )
+    for seed in range(5):
+        _learner_run(
+            grid,
+            "ppo",
+            "safe",
+            0.01,
+            seed,
+            validation=0.30,
+            test=0.35,
+            final_validation=0.32,
+            final_test=0.36,
+            outcomes=off_path if seed == 0 else None,
+            status=safe_status,
+        )
+        _learner_run(
+            grid,
+            "ddqn",
+            "safe",
+            0.01,
+            seed,
+            validation=0.38,
+            test=0.20,
+            final_validation=0.10,
+            final_test=0.9,
+            status=safe_status,
+        )
+    for seed in range(3):
+        _learner_run(
+            grid,
+            "ppo",
+            "safe",
+            0.001,
+            seed,
+            validation=0.2,
+            test=0.45,
+            final_validation=0.25,
+            final_test=0.5,
+            outcomes=left_band if seed == 1 else None,
+            status=safe_status,
+        )
+    return grid
+
+
+@pytest.fixture()
+def robust_rendered(tmp_path: Path) -> tuple[str, Path]:
+    runs, episodes = _robust_grid().write(tmp_path / "csv")
+    output = tmp_path / "docs" / "results.md"
+    return report.render(runs, episodes, output, MACHINE), output
+
+
+def _rho_block(text: str, rho_c: str) -> str:
+    section = _section(text, "Robust grid: safe arm vs paper arm")
+    start = section.index(f"### rho_c = {rho_c}\n")
+    end = section.find("\n### ", start + 1)
+    return section[start : end if end >= 0 else len(section)]
+
+
+def _goal(block: str, start: str) -> str:
+    lines = [line for line in block.splitlines() if line.startswith(f"- {start}")]
+    assert len(lines) == 1, f"{start!r}: {len(lines)} lines in\n{block}"
+    return lines[0]
+
+
+def test_deduplicate_keeps_the_lowest_sweep_then_run_id() -> None:
+    runs = pd.DataFrame(
+        {
+            "id": [1.0, 2.0, 3.0, 4.0, 5.0],
+            "name": ["always", "always", "always", "ppo", ""],
+            "status": ["succeeded", "succeeded", "failed", "succeeded", "succeeded"],
+            "sweep_id": [2.0, 1.0, 0.0, math.nan, math.nan],
+        }
+    )
+    kept = report.deduplicate(runs)
+    # the failed copy (sweep 0) is never kept; sweep 1 beats sweep 2; nameless runs all stay
+    assert kept["id"].tolist() == [2.0, 4.0, 5.0]
+
+
+def test_robust_section_lists_every_learner_and_arm_beside_the_baselines(
+    robust_rendered: tuple[str, Path],
+) -> None:
+    text, _ = robust_rendered
+    block = _rho_block(text, "0.01")
+    safe = _row(block, "PPO", "safe", "selected")
+    h_mean = float(np.mean(H))
+    pooled = report.summarize(_offset(0.35) * 5)
+    assert safe == (
+        f"| PPO | safe | selected | 5 | 0.300 | {0.35 + h_mean:.3f} ± 0.000 | "
+        f"{pooled.median:.3f} [{pooled.q25:.3f}, {pooled.q75:.3f}] | 248/2/0 of 250 | 0.500 | "
+        f"{0.35 + h_mean:.3f} | 2.50 | **best (validation)** |"
+    )
+    assert _row(block, "PPO", "safe", "final").startswith("| PPO | safe | final | 5 | 0.320 | ")
+    assert _row(block, "PPO", "safe", "final").endswith("| 3.00 |  |")
+    assert _row(block, "PPO", "paper", "selected").startswith(
+        "| PPO | paper | selected | 2 | 0.350 | "
+    )
+    assert _row(block, "DDQN", "safe", "selected").startswith(
+        "| DDQN | safe | selected | 5 | 0.380 | "
+    )
+    # baselines: chosen on validation (k3, GUARDED), one run each (the sweep-2 copies dropped)
+    assert _row(block, "always (k1)", "baseline").startswith(
+        f"| always (k1) | baseline | final | 1 | 1.000 | {1 + h_mean:.3f} | "
+    )
+    assert "| 50/0/0 of 50 |" in _row(block, "always (k1)", "baseline")
+    assert _row(block, "periodic [k3]", "baseline").endswith("| best fixed period (validation) |")
+    assert _row(block, f"threshold [{GUARDED}]", "baseline").endswith(
+        "| calibrated guarded threshold (validation) |"
+    )
+    assert "periodic [k2]" not in block and "tracking_error=0.01]" not in block
+    assert "DDQN | paper" not in block  # no paper-arm DDQN runs at this rho_c
+    section = _section(text, "Robust grid: safe arm vs paper arm")
+    assert "the one of the lowest sweep id (then the lowest run id)" in section
+    assert "PPO | safe" not in _section(text, "Robust protocol")  # Table I sections: paper arm
+
+
+def test_best_configuration_is_chosen_on_validation_starts(
+    robust_rendered: tuple[str, Path],
+) -> None:
+    block = _rho_block(robust_rendered[0], "0.01")
+    # DDQN safe: the lowest selected test cost (0.20 + h) and the lowest validation_cost
+    # column (its final model, 0.10); PPO safe: the lowest selected validation cost (0.30)
+    assert "**Best learned configuration**" in block
+    assert f"**PPO, safe arm** (`{SAFE['ppo']}`), validation cost 0.3000 over 5 of 5 seeds" in block
+    assert "| DDQN | safe | selected |" in block
+    assert "best (validation)" not in _row(block, "DDQN", "safe", "selected")
+    assert "Goal lines for PPO, safe arm at rho_c = 0.01:" in block
+
+
+def test_goal_verdicts_met_and_not_met_with_provisional_marking(
+    robust_rendered: tuple[str, Path],
+) -> None:
+    text, _ = robust_rendered
+    one = _rho_block(text, "0.01")
+    assert _goal(one, "no test episode leaves the band") == (
+        "- no test episode leaves the band: met (0 of 250 test episodes left the band, "
+        "2 off_path (5 seeds x test starts))"
+    )
+    assert _goal(one, "mean test cost lower than always-triggering") == (
+        "- mean test cost lower than always-triggering (always (k1)), paired 95% interval "
+        "below 0: met (mean paired difference -0.6500, 95% interval [-0.6500, -0.6500], "
+        "5 seeds x 50 test starts)"
+    )
+    assert _goal(one, "mean test cost lower than the best fixed period").startswith(
+        "- mean test cost lower than the best fixed period (chosen on validation: "
+        "periodic [k3]), paired 95% interval below 0: met (mean paired difference -0.1500"
+    )
+    assert _goal(one, "cost no worse than the calibrated guarded threshold rule") == (
+        "- cost no worse than the calibrated guarded threshold rule (chosen on validation: "
+        f"threshold [{GUARDED}]), "
+        "mean paired difference <= 0: met (mean paired difference -0.0500, 95% interval "
+        "[-0.0500, -0.0500], 5 seeds x 50 test starts)"
+    )
+    tradeoff = _goal(one, "the learned configuration's (A_f, E_mpc) points")
+    assert "every rho_c >= 0.001: not measured: no runs tagged 'tradeoff'" in tradeoff
+    assert "provisional" not in one
+
+    thousandth = _rho_block(text, "0.001")
+    mark = " — provisional (3 of 5 seeds)"
+    assert _goal(thousandth, "no test episode leaves the band") == (
+        "- no test episode leaves the band: not met: by 2 episodes (2 of 150 test episodes "
+        f"left the band, 0 off_path (3 seeds x test starts)){mark}"
+    )
+    guarded = _goal(thousandth, "cost no worse than the calibrated guarded threshold rule")
+    assert guarded == (
+        "- cost no worse than the calibrated guarded threshold rule (chosen on validation: "
+        f"threshold [{GUARDED}]), "
+        "mean paired difference <= 0: not met: by +0.0500 (mean paired difference +0.0500, "
+        f"95% interval [+0.0500, +0.0500], 3 seeds x 50 test starts){mark}"
+    )
+    always = _goal(thousandth, "mean test cost lower than always-triggering")
+    assert always.startswith("- mean test cost lower than always-triggering (always (k1)), ")
+    assert ": met (mean paired difference -0.5500" in always and always.endswith(mark)
+    assert not _goal(thousandth, "the learned configuration's").endswith(mark)  # not measured
+
+
+def test_cheaper_verdict_misses_by_the_upper_end_of_the_interval() -> None:
+    d = report.PairedDifference(-0.01, -0.03, 0.02, 5, 50)
+    verdict = report.cheaper_verdict("cheaper than always", d)
+    assert verdict.met is False
+    assert verdict.line() == (
+        "- cheaper than always: not met: by +0.0200 (the interval's upper end must be below 0; "
+        "mean paired difference -0.0100, 95% interval [-0.0300, +0.0200], 5 seeds x 50 test "
+        "starts)"
+    )
+    # the same difference meets "no worse": its mean is below 0
+    assert report.no_worse_verdict("no worse", d).met is True
+    assert report.cheaper_verdict("x", None).line().startswith("- x: not measured: ")
+
+
+def test_tradeoff_verdict_against_the_periodic_front(tmp_path: Path) -> None:
+    def data(points: list[tuple[float, float, float]]) -> report.ReportData:
+        grid = Grid()
+        for period, a_f, e_mpc in ((1, 1.0, 0.05), (2, 0.5, 0.1), (4, 0.25, 0.3)):
+            grid.run("periodic", 0.01, setting=f"k{period}", summary={"A_f": a_f, "E_mpc": e_mpc})
+        for seed, (rho_c, a_f, e_mpc) in enumerate(points):
+            grid.run(
+                "ppo",
+                rho_c,
+                seed=seed,
+                method=SAFE["ppo"],
+                tags="tradeoff;learner",
+                summary={"best_A_f": a_f, "best_E_mpc": e_mpc},
+            )
+        runs, episodes = grid.write(tmp_path / str(len(points)))
+        return report.prepare(report.load_runs(runs), report.load_episodes(episodes))
+
+    # rho_c=0.001 at A_f 0.5 lies 0.01 below the front; rho_c=0.0001 is below the goal's range
+    below = report.tradeoff_verdict(data([(0.001, 0.5, 0.09), (0.0001, 0.25, 9.0)]), SAFE["ppo"])
+    assert below.met is True and "rho_c=0.001: A_f 0.500, E_mpc 0.0900 (-0.0100" in below.detail
+    # at A_f 0.375 the front is (0.1 + 0.3) / 2 = 0.2: 0.25 is 0.05 above it
+    above = report.tradeoff_verdict(data([(0.001, 0.5, 0.09), (0.01, 0.375, 0.25)]), SAFE["ppo"])
+    assert above.met is False and above.by == "+0.0500 E_mpc above the front at rho_c=0.01"
+    assert report.tradeoff_verdict(data([]), SAFE["ppo"]).met is None
+
+
+def test_baselines_of_two_sweeps_are_counted_once(robust_rendered: tuple[str, Path]) -> None:
+    text, _ = robust_rendered
+    completeness = _section(text, "Completeness")
+    # 7 baselines x 2 rho_c planned by both sweeps
+    assert "Left out as duplicates: 14 succeeded runs." in completeness
+    # each sweep's own runs, copies included: 14 baselines + 4 paper-arm / 13 safe-arm runs
+    assert _row(completeness, "1") == "| 1 | 18 | 18 | 0 | 0 | complete |"
+    assert _row(completeness, "2") == "| 2 | 27 | 27 | 0 | 0 | complete |"
+    table = _section(text, "Table I under the authors' protocol")
+    # sweep 1's always (x0 1.0); sweep 2's copy has validation 2.0, test 2.0 + h
+    assert _row(table, "0.01", "always (k1)").startswith("| 0.01 | always (k1) | 1 | 1.000 |")
+    calibration = _section(text, "Robust protocol").split("### Calibration")[1]
+    assert _row(calibration, "0.01", "periodic [k3]") == (
+        "| 0.01 | periodic [k3] | 0.500 | 0.520 | best of its kind |"
+    )
+    timing = _section(text, "Timing")
+    # the robust sweep: 14 baselines x 60 s + 13 safe-arm learners x 600 s = 144 worker-minutes
+    assert _row(timing, "2").startswith("| 2 | robust grid | 144.0 | 60.0 | 72.0 | ")
+    assert _row(timing, "1").startswith("| 1 | Table I grid | 54.0 | 60.0 | 27.0 | ")
+
+
+def test_best_trigger_json_validates_and_runs_with_a_seed(
+    robust_rendered: tuple[str, Path],
+) -> None:
+    text, output = robust_rendered
+    results = output.parent / "results"
+    path = results / "best_trigger_rho_0.01.json"
+    config = RunConfig.model_validate(json.loads(path.read_text()))
+    assert config == PLANNED[f"{SAFE['ppo']} rho_c=0.01 seed=0"].config
+    assert config.guard == ROBUST_GUARD and config.observation.kind == "features"
+    thousandth = RunConfig.model_validate_json(
+        (results / "best_trigger_rho_0.001.json").read_text()
+    )
+    assert (thousandth.algorithm, thousandth.rho_c, thousandth.seed) == ("ppo", 0.001, 0)
+    assert "[`results/best_trigger_rho_0.01.json`](results/best_trigger_rho_0.01.json)" in text
+    # ``empc run --config <file> --seed N --json`` takes it, the seed replaced
+    parser = argparse.ArgumentParser()
+    run_command.add_arguments(parser)
+    args = parser.parse_args(["--config", str(path), "--seed", "3", "--json"])
+    assert run_command.build_config(args) == config.model_copy(update={"seed": 3})
+
+
+def test_best_trigger_config_must_be_that_runs(tmp_path: Path) -> None:
+    grid = _robust_grid()
+    chosen = next(k for k, v in grid.configs.items() if v["name"].startswith(SAFE["ppo"]))
+    grid.configs[chosen]["name"] = "another run"
+    runs, episodes = grid.write(tmp_path / "csv")
+    output = tmp_path / "docs" / "results.md"
+    text = report.render(runs, episodes, output, MACHINE)
+    assert not (output.parent / "results" / "best_trigger_rho_0.01.json").exists()
+    assert f"the config of run {chosen} in run_configs.json is another run's" in text
+
+
+@pytest.mark.parametrize("status", ["succeeded", "queued"])
+def test_no_robust_section_or_best_trigger_without_safe_arm_runs(
+    tmp_path: Path, status: str
+) -> None:
+    # the Table I grid alone, or the robust grid before any safe-arm run succeeded
+    grid = _grid() if status == "succeeded" else _robust_grid(safe_status=status)
+    runs, episodes = grid.write(tmp_path / "csv")
+    output = tmp_path / "docs" / "results.md"
+    text = report.render(runs, episodes, output, MACHINE)
+    assert "## Robust grid" not in text and "Goal lines" not in text
+    assert list((output.parent / "results").glob("best_trigger_*")) == []
+    assert (output.parent / "results" / "tradeoff.png").exists()  # the rest is rendered
+
+
+def test_period_k1_is_shown_once_as_always(tmp_path: Path) -> None:
+    grid = Grid()
+    grid.baseline("always", 0.0, 0.10, 0.10, 0.05)
+    grid.baseline("periodic", 0.0, 0.10, 0.10, 0.05, setting="k1")  # the best period
+    grid.baseline("periodic", 0.0, 0.20, 0.05, 0.04, setting="k2")
+    grid.baseline("threshold", 0.0, 0.30, 0.30, 0.3, setting="tracking_error=0.01")
+    grid.learner(
+        "ppo",
+        0.0,
+        0,
+        _offset(0.08),
+        _offset(0.09),
+        x0=0.1,
+        validation=0.1,
+        wall_time_s=60.0,
+        action_selection="sample",
+    )
+    runs, episodes = grid.write(tmp_path)
+    text = report.render(runs, episodes, tmp_path / "results.md", MACHINE)
+    for title in ("Table I under the authors' protocol", "Paired differences"):
+        assert "periodic [k1]" not in _section(text, title), title
+    assert "| 0 | always (k1) | 1 |" in _section(text, "Table I under the authors' protocol")
+    calibration = _section(text, "Robust protocol").split("### Calibration")[1]
+    assert _row(calibration, "0", "periodic [k1] (= always)").endswith(
+        "| **calibrated baseline** |"
+    )
+    claims = _section(text, "Paired differences").split("### Claims")[1]
+    assert claims.count("\n- ") == 2  # final and selected, against always only
+    short = _section(text, "In short")
+    assert "the calibrated baseline always (k1)" in short
 
 
 # --- export and command ------------------------------------------------------------------------
@@ -611,6 +1042,18 @@ def _csv_text(rows: list[dict[str, Any]], columns: tuple[str, ...]) -> str:
 def _server(grid: Grid, seen: list[httpx.URL]) -> httpx.MockTransport:
     def handler(request: httpx.Request) -> httpx.Response:
         seen.append(request.url)
+        if request.url.path.startswith("/api/runs/"):
+            run_id = request.url.path.rsplit("/", 1)[1]
+            entry = grid.configs[run_id]
+            evaluation = {
+                "models": {
+                    m: {"test": {"guard_solves": v}} for m, v in entry["guard_solves"].items()
+                }
+            }
+            body = {"id": int(run_id), "name": entry["name"], "sweep_id": entry["sweep_id"]}
+            return httpx.Response(
+                200, json={**body, "config": entry["config"], "evaluation": evaluation}
+            )
         sweep = int(request.url.params["sweep_id"])
         if request.url.path == "/api/runs.csv":
             rows = [r for r in grid.runs if r["sweep_id"] == sweep]
@@ -643,12 +1086,39 @@ def test_export_concatenates_sweeps_and_renders_the_same(tmp_path: Path) -> None
     assert len(exported) == len(grid.runs) and list(exported.columns) == list(RUN_COLUMNS)
     assert exported.loc[exported["status"] == "queued", "finished_at"].tolist() == [""]
     assert len(pd.read_csv(episodes)) == len(grid.episodes)
+    # no safe-arm run: no config is fetched (``seen`` above) and the file is empty
+    assert json.loads((tmp_path / "results" / report.RUN_CONFIGS_JSON).read_text()) == {}
     direct = _grid().write(tmp_path / "direct")
     output = tmp_path / "results.md"
     from_export = report.render(runs, episodes, output, MACHINE)
     from_direct = report.render(*direct, output, MACHINE)
     strip = [line for line in from_export.splitlines() if not line.startswith("Generated by")]
     assert strip == [line for line in from_direct.splitlines() if not line.startswith("Generated")]
+
+
+def test_export_fetches_the_learner_configs_of_a_robust_report(tmp_path: Path) -> None:
+    grid = _robust_grid()
+    seen: list[httpx.URL] = []
+    with httpx.Client(base_url="http://server", transport=_server(grid, seen)) as client:
+        runs, episodes = report.export_csvs(client, [1, 2], tmp_path / "results")
+    # every learner run of both arms at rho_c 0.001 and 0.01, none of the baselines
+    fetched = sorted(int(u.path.rsplit("/", 1)[1]) for u in seen if u.path.startswith("/api/runs/"))
+    assert fetched == sorted(int(i) for i in grid.configs) and len(fetched) == 17
+    exported = json.loads((tmp_path / "results" / report.RUN_CONFIGS_JSON).read_text())
+    assert exported == grid.configs
+    from_export = report.render(runs, episodes, tmp_path / "results.md", MACHINE)
+    direct = grid.write(tmp_path / "direct")
+    from_direct = report.render(*direct, tmp_path / "results.md", MACHINE)
+    skip = ("Generated by", "Report generated")
+    strip = [line for line in from_export.splitlines() if not line.startswith(skip)]
+    assert strip == [line for line in from_direct.splitlines() if not line.startswith(skip)]
+    assert "Goal lines for PPO, safe arm at rho_c = 0.01:" in from_export
+    # without run_configs.json (CSV files only) the best configuration is named, not written
+    (tmp_path / "results" / "best_trigger_rho_0.01.json").unlink()
+    (tmp_path / "results" / report.RUN_CONFIGS_JSON).unlink()
+    text = report.render(runs, episodes, tmp_path / "results.md", MACHINE)
+    assert not (tmp_path / "results" / "best_trigger_rho_0.01.json").exists()
+    assert "Its RunConfig is not written: run " in text and "(export with --api)" in text
 
 
 def test_export_fails_on_a_server_error(tmp_path: Path) -> None:

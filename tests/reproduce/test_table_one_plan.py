@@ -6,13 +6,23 @@ from collections import Counter
 from pathlib import Path
 
 import pytest
-from sqlalchemy import update
+from sqlalchemy import select, update
 
-from db.engine import make_engine, upgrade_to_head, write_session
+from db.engine import make_engine, read_session, upgrade_to_head, write_session
 from db.models import Run, RunStatus
 from db.sweeps import sweep_status
 from worker.config import RunConfig
-from worker.config.grids import TABLE_ONE_LEARNERS, TABLE_ONE_RHO_C, table_one_runs
+from worker.config.grids import (
+    BASELINE_SECONDS,
+    BUDGETS,
+    PAPER_BUDGET_SECONDS,
+    TABLE_ONE_LEARNERS,
+    TABLE_ONE_RHO_C,
+    PlannedRun,
+    expected_priority,
+    planned_priority,
+    table_one_runs,
+)
 from worker.reproduce import plan_table_one
 
 
@@ -86,7 +96,59 @@ def test_learners_are_planned_seed_by_seed_longest_first() -> None:
 
     learners = [p.config for p in table_one_runs("paper", 3) if "learner" in p.tags]
     per_round = len(TABLE_ONE_LEARNERS_LONGEST_FIRST) * len(TABLE_ONE_RHO_C)
-    # Every cell gets seed s before any cell gets seed s + 1 (workers claim in plan order).
+    # Every cell gets seed s before any cell gets seed s + 1 (the order of creation).
     assert [c.seed for c in learners] == [s for s in range(3) for _ in range(per_round)]
     first_round = [c.algorithm for c in learners[:per_round]]
     assert first_round == [a for a in TABLE_ONE_LEARNERS_LONGEST_FIRST for _ in TABLE_ONE_RHO_C]
+
+
+def test_priorities_follow_seed_rounds_then_expected_durations() -> None:
+    for budget in BUDGETS:
+        planned = table_one_runs(budget, 3)
+        assert all(p.priority == planned_priority(p.config) for p in planned)
+        seed_zero = [p for p in planned if p.config.seed == 0]
+        learners = [p.priority for p in seed_zero if "learner" in p.tags]
+        baselines = [p.priority for p in seed_zero if "baseline" in p.tags]
+        assert len(learners) + len(baselines) == len(seed_zero)
+        assert min(learners) > max(baselines), budget
+        by_algorithm = {p.config.algorithm: p.priority for p in seed_zero}
+        assert by_algorithm["ppo_lstm"] > by_algorithm["lstdq"], budget
+        # Every run of seed s is claimed before any run of seed s + 1: a stopped grid keeps
+        # every cell at the same number of seeds.
+        for seed in (1, 2):
+            earlier = min(p.priority for p in planned if p.config.seed == seed - 1)
+            later = max(p.priority for p in planned if p.config.seed == seed)
+            assert earlier > later, (budget, seed)
+    paper = {p.config.algorithm: p.priority for p in table_one_runs("paper", 1)}
+    assert paper["ppo_lstm"] == expected_priority(
+        next(p.config for p in table_one_runs("paper", 1) if p.config.algorithm == "ppo_lstm")
+    )
+    assert paper["ppo_lstm"] == round(PAPER_BUDGET_SECONDS["ppo_lstm"]) == 510
+    assert paper["always"] == paper["threshold"] == round(BASELINE_SECONDS)
+    # The measured order, longest first (what claiming by priority follows).
+    assert sorted(TABLE_ONE_LEARNERS, key=lambda a: -paper[a]) == [
+        "ppo_lstm",
+        "ddqn_lstm_per",
+        "sac",
+        "ppo",
+        "ddqn",
+        "lstdq",
+    ]
+
+
+def test_priorities_do_not_change_names_or_configs() -> None:
+    for planned in table_one_runs("paper", 2):
+        again = PlannedRun(name=planned.name, config=planned.config, tags=planned.tags)
+        assert again == planned  # the priority is derived from the config alone
+
+
+def test_planned_priorities_reach_the_queued_runs(tmp_path: Path) -> None:
+    engine = make_engine(f"sqlite:///{tmp_path / 'plan.sqlite3'}")
+    upgrade_to_head(engine)
+    plan = plan_table_one(engine, "paper", 1)
+    with read_session(engine) as session:
+        stored = dict(
+            session.execute(select(Run.name, Run.priority).where(Run.id.in_(plan.run_ids))).all()
+        )
+    assert stored == {p.name: p.priority for p in table_one_runs("paper", 1)}
+    engine.dispose()

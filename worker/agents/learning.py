@@ -120,15 +120,10 @@ class _TrainingMonitor:
             validation = evaluate_set(policy, self.config, SET_VALIDATION, self.eval_env)
             validation_cost = float(np.mean([episode.cost for episode in validation]))
         self.sink.evaluation_finished(
-            EvaluationRecord(
+            EvaluationRecord.of(
+                one,
                 episode=self.episodes - 1,
                 env_step=self.steps,
-                eval_return=one.return_,
-                cost=one.cost,
-                A_f=one.A_f,
-                E_mpc=one.E_mpc,
-                mpc_solves=one.mpc_solves,
-                mpc_time_s=one.mpc_time_s,
                 trace=one.trace,
                 validation_cost=validation_cost,
             )
@@ -204,15 +199,10 @@ def _final_result(
     evaluation = run_final_evaluation(policies, config, env)
     summary = evaluation.summary()
     sink.evaluation_finished(
-        EvaluationRecord(
+        EvaluationRecord.of(
+            summary,
             episode=episode,
             env_step=env_step,
-            eval_return=summary["return"],
-            cost=summary["cost"],
-            A_f=summary["A_f"],
-            E_mpc=summary["E_mpc"],
-            mpc_solves=round(summary["mpc_solves"]),
-            mpc_time_s=summary["mpc_time_s"],
             trace=evaluation.first_trace(),
             validation_cost=summary.get("validation_cost"),
         )

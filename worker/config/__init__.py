@@ -17,6 +17,8 @@ from worker.hyperparams import (
     ALGORITHM_NAMES,
     ALGORITHMS,
     STOCHASTIC_POLICY_ALGORITHMS,
+    Location,
+    located_error,
     validate_hyperparameters,
 )
 
@@ -38,25 +40,38 @@ class StrictModel(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
 
 
-def _check_finite_tree(value: Any, path: str) -> None:
-    """Reject NaN, inf and absurd magnitudes anywhere inside nested lists and dicts."""
+def _non_finite_entries(value: Any, loc: Location = ()) -> list[tuple[Location, str, Any]]:
+    """(location, message, value) of every NaN, inf or absurd magnitude inside nested lists and
+    dicts (locations relative to ``value``)."""
     if isinstance(value, bool):
-        return
+        return []
     if isinstance(value, int | float):
         if not math.isfinite(value):
-            raise ValueError(f"{path}: must be a finite number")
+            return [(loc, "must be a finite number", value)]
         if abs(value) > MAX_ABS_VALUE:
-            raise ValueError(f"{path}: magnitude above {MAX_ABS_VALUE:g}")
-    elif isinstance(value, dict):
-        for key, item in value.items():
-            _check_finite_tree(item, f"{path}.{key}")
+            return [(loc, f"magnitude above {MAX_ABS_VALUE:g}", value)]
+        return []
+    items: list[tuple[str | int, Any]] = []
+    if isinstance(value, dict):
+        items = list(value.items())
     elif isinstance(value, list | tuple):
-        for index, item in enumerate(value):
-            _check_finite_tree(item, f"{path}[{index}]")
+        items = list(enumerate(value))
+    return [entry for key, item in items for entry in _non_finite_entries(item, (*loc, key))]
+
+
+def _non_negative_noise_schema(schema: dict[str, Any]) -> None:
+    """The noise validator's rule in the JSON schema: every standard deviation is >= 0."""
+    for name in ("initial_state_noise", "train_initial_state_noise"):
+        prop = schema.get("properties", {}).get(name, {})
+        for node in [prop, *prop.get("anyOf", [])]:
+            for item in node.get("prefixItems", []):
+                item["minimum"] = 0.0
 
 
 class ScenarioConfig(StrictModel):
     """The path-following task: reference path, timing, initial state, termination."""
+
+    model_config = ConfigDict(json_schema_extra=_non_negative_noise_schema)
 
     path_amplitude_m: float = Field(
         4.0, gt=0.0, le=100.0, description="Amplitude of the sine path."
@@ -139,8 +154,18 @@ class MPCConfig(StrictModel):
 ObservationKind = Literal["paper", "features"]
 
 
+def _features_without_flag_schema(schema: dict[str, Any]) -> None:
+    """The validator's rule in the JSON schema: no steps-since-event flag with ``features``."""
+    schema["not"] = {
+        "required": ["kind", "steps_since_event"],
+        "properties": {"kind": {"const": "features"}, "steps_since_event": {"const": True}},
+    }
+
+
 class ObservationConfig(StrictModel):
     """What the trigger policy observes (``docs/simulation.md``, "Observations")."""
+
+    model_config = ConfigDict(json_schema_extra=_features_without_flag_schema)
 
     kind: ObservationKind = Field(
         "paper",
@@ -158,6 +183,16 @@ class ObservationConfig(StrictModel):
         description="Learners normalise observations by running mean and std (SB3 VecNormalize "
         "or an equivalent), saved with the checkpoint and frozen at evaluation.",
     )
+
+    @model_validator(mode="after")
+    def _flag_with_paper_observation_only(self) -> ObservationConfig:
+        if self.kind == "features" and self.steps_since_event:
+            message = (
+                "the features observation always holds the steps since the event; the flag "
+                "extends the paper observation only"
+            )
+            raise located_error("ObservationConfig", [(("steps_since_event",), message, True)])
+        return self
 
 
 class GuardConfig(StrictModel):
@@ -331,7 +366,9 @@ class RunConfig(StrictModel):
     @field_validator("hyperparameters")
     @classmethod
     def _finite_hyperparameters(cls, value: dict[str, Any]) -> dict[str, Any]:
-        _check_finite_tree(value, "hyperparameters")
+        refused = _non_finite_entries(value)
+        if refused:
+            raise located_error("RunConfig", refused)
         return value
 
     @model_validator(mode="after")
@@ -339,12 +376,14 @@ class RunConfig(StrictModel):
         try:
             resolved = validate_hyperparameters(self.algorithm, self.hyperparameters)
         except ValidationError as error:
-            first = error.errors()[0]
-            where = ".".join(str(part) for part in first["loc"])
-            message = str(first["msg"]).removeprefix("Value error, ")
-            if not where:  # a model validator names its field: "<field>: <message>"
-                where, _, message = message.partition(": ")
-            raise ValueError(f"hyperparameters.{where}: {message}") from None
+            # The hyperparameter model's locations, under "hyperparameters".
+            raise located_error(
+                "RunConfig",
+                [
+                    (("hyperparameters", *item["loc"]), _message(item), item.get("input"))
+                    for item in error.errors()
+                ],
+            ) from None
         # Store the complete set so that a stored run says exactly what it ran with.
         object.__setattr__(self, "hyperparameters", resolved.model_dump(mode="json"))
         return self
@@ -357,18 +396,17 @@ class RunConfig(StrictModel):
             and self.algorithm in ALGORITHMS
             and ALGORITHMS[self.algorithm].learned
         ):
-            raise ValueError(
-                "evaluation.action_selection: 'sample' needs a stochastic policy ("
+            message = (
+                "'sample' needs a stochastic policy ("
                 + ", ".join(STOCHASTIC_POLICY_ALGORITHMS)
                 + f"); {self.algorithm} acts greedily on its Q values"
             )
-        if self.reevaluation is not None and not ALGORITHMS[self.algorithm].learned:
-            raise ValueError("reevaluation: only learned runs have checkpoints to re-evaluate")
-        if self.observation.kind == "features" and self.observation.steps_since_event:
-            raise ValueError(
-                "observation.steps_since_event: the features observation always holds the "
-                "steps since the event; the flag extends the paper observation only"
+            raise located_error(
+                "RunConfig", [(("evaluation", "action_selection"), message, "sample")]
             )
+        if self.reevaluation is not None and not ALGORITHMS[self.algorithm].learned:
+            message = "only learned runs have checkpoints to re-evaluate"
+            raise located_error("RunConfig", [(("reevaluation",), message, None)])
         return self
 
     @property
@@ -433,16 +471,20 @@ def apply_overrides(config: dict[str, Any], overrides: dict[str, Any]) -> dict[s
     return result
 
 
+def _message(item: Any) -> str:
+    """An error's message without pydantic's "Value error, " prefix (a validator's own text)."""
+    return str(item["msg"]).removeprefix("Value error, ")
+
+
 def validation_error_location(error: ValidationError) -> tuple[str, str]:
-    """(dotted field location, message) of the first error of a RunConfig validation."""
+    """(dotted field location, message) of the first error of a RunConfig validation.
+
+    Every rule raises with its field's location (``located_error``), so the location is
+    pydantic's own; "config" when an error concerns the whole config.
+    """
     first = error.errors()[0]
     where = ".".join(str(part) for part in first["loc"]) or "config"
-    message = str(first["msg"]).removeprefix("Value error, ")
-    # A model validator raises "<field>: <message>"; report the field it names.
-    head, separator, rest = message.partition(": ")
-    if separator and " " not in head and where in ("config", head.split(".")[0]):
-        return head, rest
-    return where, message
+    return where, _message(first)
 
 
 REEVALUATION_TAG = "re-evaluation"  # tag of every re-evaluation run

@@ -11,6 +11,13 @@ grid, write its planner and register it (``docs/contributing.md``).
 - ``extended``: a rho_c sweep with the fixed schedules and a steps-since-event ablation;
 - ``robust``: the safe learned-trigger arm (features observation, normalisation, guard,
   randomised training starts) against calibrated baselines under the robust protocol.
+
+Every planned run carries a ``priority`` (``planned_priority``): workers claim the queued run of
+highest priority first. Seeds come in rounds (every run of seed 0, then of seed 1, ...), so a grid
+stopped part-way has every learner cell at the same number of seeds; within a round the longest
+run is claimed first (its expected wall time in whole seconds, ``expected_seconds``, from the
+measured ``PAPER_BUDGET_SECONDS``), so each round ends with its short runs spread over the workers
+rather than one long run keeping a worker busy alone.
 """
 
 from __future__ import annotations
@@ -18,6 +25,8 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
+
+from pydantic import Field
 
 from worker.config import (
     EvaluationConfig,
@@ -73,12 +82,81 @@ SHORT_BUDGET_HYPERPARAMETERS: dict[str, dict[str, Any]] = {
 }
 
 
+# --- expected durations: the claim order of planned runs --------------------------------------
+
+# Wall time of one run at its algorithm's paper budget (ALGORITHMS[a].default_total_steps: 50,000
+# env steps off-policy, 100,000 PPO), in seconds, under the Table I grid's protocol (x0 + 20
+# validation + 50 test starts, an evaluation every 25 episodes), measured on the 2-core
+# development machine running 2 workers: the medians of the succeeded runs of the Table I sweep,
+# rounded (wall_time_s in docs/results/runs.csv; "Timing" in docs/results.md). Only the order
+# and the rough ratios matter: they set the claim order (``expected_priority``).
+PAPER_BUDGET_SECONDS: dict[str, float] = {
+    "ppo_lstm": 510.0,
+    "ddqn_lstm_per": 420.0,
+    "sac": 380.0,
+    "ppo": 240.0,
+    "ddqn": 180.0,
+    "lstdq": 120.0,
+    # Not measured (in no grid): assumed equal to the measured variant with the same network.
+    "ddqn_lstm": 420.0,  # as ddqn_lstm_per
+    "ddqn_per": 180.0,  # as ddqn
+}
+# Seconds of a run that does not train (every baseline, whatever its budget): the evaluation
+# episodes alone (measured: 1 to 11 s, median 3 s; 5 s is the planning figure).
+BASELINE_SECONDS = 5.0
+
+
+def expected_seconds(config: RunConfig) -> float:
+    """The expected wall time of a run on the development machine, in seconds.
+
+    Baselines: ``BASELINE_SECONDS``. Learners: the evaluation time of a baseline plus the
+    measured training time scaled by ``total_steps`` against the paper budget (the short
+    budget's 300 steps: 6 to 7 s). A learner without a measurement counts as the longest
+    measured one (better claimed too early than too late).
+    """
+    spec = ALGORITHMS[config.algorithm]
+    if not spec.learned:
+        return BASELINE_SECONDS
+    paper = PAPER_BUDGET_SECONDS.get(config.algorithm, max(PAPER_BUDGET_SECONDS.values()))
+    share = config.total_steps / spec.default_total_steps
+    return BASELINE_SECONDS + (paper - BASELINE_SECONDS) * share
+
+
+def expected_priority(config: RunConfig) -> int:
+    """A planned run's queue priority: its expected seconds, rounded (longest claimed first)."""
+    return round(expected_seconds(config))
+
+
+# Priority between two seed rounds: more than any run's expected seconds, so that every run of
+# seed n is claimed before any of seed n + 1 (a run expected to take longer counts as this long).
+SEED_ROUND_PRIORITY_STRIDE = 10_000
+
+
+def planned_priority(config: RunConfig) -> int:
+    """A planned run's queue priority: its seed's round first, then longest first.
+
+    ``expected_priority`` (capped below the stride) minus ``seed * SEED_ROUND_PRIORITY_STRIDE``:
+    seed 0 runs span 5..9,999, seed 1 runs -9,995..-1, and so on (``db.queue.check_priority``
+    bounds hold for every grid seed). A run submitted by hand (priority 0) goes after the first
+    seed round of a grid and before the rest.
+    """
+    duration = min(expected_priority(config), SEED_ROUND_PRIORITY_STRIDE - 1)
+    return duration - config.seed * SEED_ROUND_PRIORITY_STRIDE
+
+
+def _planned_priority_of(data: dict[str, Any]) -> int:
+    config = data.get("config")
+    return planned_priority(config) if isinstance(config, RunConfig) else 0
+
+
 class PlannedRun(StrictModel):
-    """One cell of a planned sweep: a unique name within the sweep, its config and tags."""
+    """One cell of a planned sweep: a unique name within the sweep, its config and tags, and its
+    queue priority (default: ``planned_priority`` of the config; higher is claimed first)."""
 
     name: str
     config: RunConfig
     tags: tuple[str, ...] = ()
+    priority: int = Field(default_factory=_planned_priority_of)
 
 
 def table_one_runs(budget: str = "paper", seeds: int = DEFAULT_GRID_SEEDS) -> list[PlannedRun]:
@@ -94,9 +172,9 @@ def table_one_runs(budget: str = "paper", seeds: int = DEFAULT_GRID_SEEDS) -> li
     planned: list[PlannedRun] = []
     for rho_c in TABLE_ONE_RHO_C:
         planned.extend(_calibrated_baselines(rho_c, TABLE_ONE_TAG))
-    # Seed-major, longest learners first within a seed: workers claim in this order, so a grid
-    # stopped part-way has every cell at the same number of seeds, and a round ends with the
-    # short runs instead of one long run keeping a worker busy alone.
+    # Seed-major, longest learners first within a seed: the order of creation, and the claim
+    # order too (``planned_priority``: seed rounds, longest first within a round), so a grid
+    # stopped part-way has every cell at the same number of seeds.
     for seed in range(seeds):
         for algorithm in TABLE_ONE_LEARNERS_LONGEST_FIRST:
             for rho_c in TABLE_ONE_RHO_C:

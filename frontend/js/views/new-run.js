@@ -10,9 +10,26 @@ import { parseNumberList } from "../stats.js";
 import { buildReproducePanel } from "./reproduce-panel.js";
 
 const MAX_SWEEP_RUNS = 500; // the API's cap (docs/api.md)
+// The submission's queue priority (POST /api/runs; not part of RunConfig, so not in
+// run_config.fields). Bounds as the API's.
+const PRIORITY_FIELD = {
+  name: "priority",
+  type: "integer",
+  default: 0,
+  minimum: -1000000,
+  maximum: 1000000,
+  nullable: false,
+  description: "Higher is claimed first; grid runs get their expected seconds",
+};
 
 // evaluation.* (action selection, validation and test starts) sit with the budget fields.
-const SECTION_OF_PREFIX = { scenario: "Scenario", mpc: "MPC", evaluation: "Budget" };
+const SECTION_OF_PREFIX = {
+  scenario: "Scenario",
+  mpc: "MPC",
+  evaluation: "Budget",
+  observation: "Safety",
+  guard: "Safety",
+};
 
 function parseTags(text) {
   return String(text || "")
@@ -242,6 +259,9 @@ function renderForm(root, catalog, params, source) {
     h("span", { class: "field-help" }, "Comma separated."),
     h("span", { class: "field-error", hidden: true }),
   );
+  // Single runs only: POST /api/sweeps sets each run's priority itself (seed rounds, longest
+  // run first within a round: worker.config.grids.planned_priority).
+  const priorityField = buildField(PRIORITY_FIELD, "priority");
 
   const singleIdentity = h(
     "div",
@@ -259,7 +279,7 @@ function renderForm(root, catalog, params, source) {
   );
 
   // --- budget, scenario, MPC sections from run_config.fields ---------------------------
-  const sections = { Budget: [], Scenario: [], MPC: [] };
+  const sections = { Budget: [], Scenario: [], MPC: [], Safety: [] };
   for (const field of configFields) {
     if (field.name === "rho_c" || field.name === "seed") continue;
     const prefix = field.name.includes(".") ? field.name.split(".")[0] : "";
@@ -295,7 +315,7 @@ function renderForm(root, catalog, params, source) {
       h(
         "section",
         { class: "form-section" },
-        h("div", { class: "form-grid" }, nameField, tagsField),
+        h("div", { class: "form-grid" }, nameField, tagsField, priorityField.element),
       ),
       h(
         "section",
@@ -322,6 +342,16 @@ function renderForm(root, catalog, params, source) {
           { class: "advanced", id: "advanced-mpc" },
           h("summary", {}, "MPC (horizon, weights, bounds, solver)"),
           h("div", { class: "form-grid" }, sections.MPC),
+        ),
+      ),
+      h(
+        "section",
+        { class: "form-section" },
+        h(
+          "details",
+          { class: "advanced", id: "advanced-safety" },
+          h("summary", {}, "Observation and guard (beyond the paper: safe eMPC)"),
+          h("div", { class: "form-grid" }, sections.Safety),
         ),
       ),
     ),
@@ -439,6 +469,7 @@ function renderForm(root, catalog, params, source) {
     }
     singleIdentity.hidden = mode !== "single";
     sweepIdentity.hidden = mode !== "sweep";
+    priorityField.element.hidden = mode !== "single";
     nameInput.placeholder = mode === "single" ? "automatic" : "sweep name";
     if (totalSteps) {
       totalSteps.element.querySelector(".field-help").textContent =
@@ -565,6 +596,8 @@ function renderForm(root, catalog, params, source) {
     if (nameInput.value.trim()) body.name = nameInput.value.trim();
     const tags = parseTags(tagsInput.value);
     if (tags.length) body.tags = tags;
+    const priority = priorityField.read();
+    if (priority.value !== undefined && !priorityField.isDefault()) body.priority = priority.value;
     return { body, errors };
   }
 
@@ -660,6 +693,7 @@ function renderForm(root, catalog, params, source) {
         control.write(config.hyperparameters[name]);
     }
     tagsInput.value = (run.tags || []).join(", ");
+    priorityField.write(run.priority ?? PRIORITY_FIELD.default);
   }
 
   algorithmSelect.addEventListener("change", onAlgorithmChange);

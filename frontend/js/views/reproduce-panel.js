@@ -2,34 +2,16 @@
 // budget and the seeds; a dry run (?dry_run=true) counts what a submit would queue, including
 // whether the named sweep already exists (then a submit resumes it: finished runs are kept,
 // failed and cancelled ones queued again). After the submit the runs table shows the sweep.
-// The grid is Table I (default) or the extended grid beyond the paper (`empc reproduce --grid
-// extended` with its default learners): each is its own named sweep.
+// The grids (Table I by default, and those beyond the paper) come from GET /api/grids, the
+// registry `empc reproduce --grid` uses: each is its own named sweep.
 import { ApiError, api, ServerUnreachable } from "../api.js";
 import { debounce, h, replaceChildren, toast } from "../dom.js";
 import { navigate } from "../router.js";
 
-const DEFAULT_SEEDS = 3; // the endpoint's and the CLI's default
+const FALLBACK_SEEDS = 5; // until GET /api/grids says the server's default
 const MAX_SEEDS = 100;
 const PREVIEW_DELAY_MS = 250; // typing "12" asks for one preview, not two
 
-const GRIDS = {
-  table1: {
-    label: "Table I",
-    submit: "Queue Table I",
-    text:
-      "Queues the paper's grid as one named sweep: the always baseline, periodic triggering every 2, 3 and 5 steps, "
-      + "the threshold baseline calibrated over nine thresholds, and the six learners (lstdq, sac, ddqn, ddqn_lstm_per, ppo, ppo_lstm) × seeds, "
-      + "each for ρ_c ∈ {0, 0.001, 0.01}, P = 50 m.",
-  },
-  extended: {
-    label: "Extended",
-    submit: "Queue extended grid",
-    text:
-      "Beyond the paper, as one named sweep: a ρ_c sweep (0 and seven half-decade values from 1e-4 to 1e-1, Table I’s 0.001 and 0.01 among them) of ddqn_lstm_per and ppo_lstm × seeds "
-      + "with the always and periodic baselines, and the steps-since-event ablation of lstdq, sac, ddqn and ppo (with and without the observation) "
-      + "at ρ_c ∈ {0, 0.001, 0.01}; every run is evaluated on 1 deterministic + 20 randomised-start episodes.",
-  },
-};
 const RESUME_TEXT =
   " Submitting again resumes the sweep: queued, running and finished runs are kept, failed and cancelled ones are queued again.";
 
@@ -51,30 +33,26 @@ function parseSeeds(text) {
 }
 
 export function buildReproducePanel() {
-  const state = { budget: "paper", grid: "table1", preview: null, previewSerial: 0 };
+  const state = {
+    budget: "paper",
+    grid: "table1",
+    grids: new Map(), // name -> GET /api/grids entry
+    preview: null,
+    previewSerial: 0,
+  };
 
-  const gridButtons = Object.entries(GRIDS).map(([grid, { label }]) =>
-    h(
-      "button",
-      {
-        class: "btn",
-        type: "button",
-        "data-grid": grid,
-        "aria-pressed": String(grid === state.grid),
-        onclick: () => setGrid(grid),
-      },
-      label,
-    ),
-  );
+  let gridButtons = [];
+  const gridGroup = h("div", {
+    class: "btn-group",
+    role: "group",
+    "aria-label": "Grid",
+    id: "reproduce-grid",
+  });
   const gridField = h(
     "div",
-    { class: "field", "data-field": "grid" },
+    { class: "field", "data-field": "grid", style: { gridColumn: "span 2" } },
     h("span", { class: "field-label" }, "Grid"),
-    h(
-      "div",
-      { class: "btn-group", role: "group", "aria-label": "Grid", id: "reproduce-grid" },
-      gridButtons,
-    ),
+    gridGroup,
   );
   const gridText = h("p", {
     class: "muted",
@@ -121,7 +99,7 @@ export function buildReproducePanel() {
     min: 1,
     max: MAX_SEEDS,
     step: 1,
-    value: DEFAULT_SEEDS,
+    value: FALLBACK_SEEDS,
     oninput: onSeedsInput,
   });
   const seedsError = h("span", { class: "field-error", hidden: true });
@@ -149,7 +127,7 @@ export function buildReproducePanel() {
   const submitButton = h(
     "button",
     { class: "btn btn-primary", type: "submit", id: "submit-reproduce", disabled: true },
-    "Queue Table I",
+    "Queue grid",
   );
 
   const panel = h(
@@ -158,7 +136,7 @@ export function buildReproducePanel() {
     h(
       "div",
       { class: "card-head" },
-      h("h2", {}, "Reproduce Table I"),
+      h("h2", {}, "Reproduce a grid"),
       h("span", { class: "muted" }, "same sweep as empc reproduce"),
     ),
     formError,
@@ -192,12 +170,51 @@ export function buildReproducePanel() {
 
   const requestPreviewSoon = debounce(requestPreview, PREVIEW_DELAY_MS);
 
+  function gridTitle() {
+    return state.grids.get(state.grid)?.title ?? state.grid;
+  }
+
   function setGrid(grid) {
     state.grid = grid;
     for (const button of gridButtons)
       button.setAttribute("aria-pressed", String(button.dataset.grid === grid));
-    gridText.textContent = GRIDS[grid].text + RESUME_TEXT;
+    const summary = state.grids.get(grid)?.summary ?? "";
+    gridText.textContent = `${summary.charAt(0).toUpperCase()}${summary.slice(1)}.${RESUME_TEXT}`;
     requestPreview();
+  }
+
+  function showGrids(grids) {
+    state.grids = new Map(grids.map((grid) => [grid.name, grid]));
+    if (!state.grids.has(state.grid) && grids.length) state.grid = grids[0].name;
+    gridButtons = grids.map((grid) =>
+      h(
+        "button",
+        {
+          class: "btn",
+          type: "button",
+          "data-grid": grid.name,
+          "aria-pressed": String(grid.name === state.grid),
+          onclick: () => setGrid(grid.name),
+        },
+        grid.title,
+      ),
+    );
+    replaceChildren(gridGroup, ...gridButtons);
+    const chosen = state.grids.get(state.grid);
+    if (chosen) seedsInput.value = String(chosen.default_seeds);
+    setGrid(state.grid);
+  }
+
+  async function loadGrids() {
+    try {
+      showGrids(await api.get("/api/grids"));
+    } catch (error) {
+      if (!(error instanceof ApiError || error instanceof ServerUnreachable)) throw error;
+      planNode.textContent =
+        error instanceof ServerUnreachable
+          ? "The server is not reachable."
+          : `Cannot list the grids: ${error.message}`;
+    }
   }
 
   function setBudget(budget) {
@@ -237,7 +254,7 @@ export function buildReproducePanel() {
 
   async function requestPreview() {
     const body = currentBody();
-    if (!body) return;
+    if (!body || !state.grids.size) return; // the grids are not listed yet
     const serial = ++state.previewSerial; // only the latest answer is shown
     submitButton.disabled = true;
     planNode.textContent = "Counting runs…";
@@ -249,7 +266,7 @@ export function buildReproducePanel() {
     } catch (error) {
       if (serial !== state.previewSerial) return;
       state.preview = null;
-      submitButton.textContent = GRIDS[state.grid].submit;
+      submitButton.textContent = `Queue ${gridTitle()}`;
       submitButton.disabled = false; // a submit reports the same trouble beside the form
       planNode.textContent =
         error instanceof ApiError && error.status === 401
@@ -315,7 +332,7 @@ export function buildReproducePanel() {
     }
   }
 
-  gridText.textContent = GRIDS[state.grid].text + RESUME_TEXT;
   setBudget(state.budget);
+  loadGrids();
   return panel;
 }

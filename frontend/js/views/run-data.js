@@ -1,6 +1,7 @@
 // The run page's data: the run, its episodes and evaluations (GET /api/runs/{id} and
-// /episodes), the last evaluation trace, the checkpoint files (/artifacts), and live updates
-// from server-sent events (/events), with polling as the fallback. No DOM: the page is told
+// /episodes), the last evaluation trace (asked for once an evaluation with a trace is listed, so
+// a fresh run's page makes no failing request), the checkpoint files (/artifacts), and live
+// updates from server-sent events (/events), with polling as the fallback. No DOM: the page is told
 // through the callbacks of watchRun and reads the state from its getters.
 import { ApiError, api, ServerUnreachable } from "../api.js";
 import { ACTIVE_STATUSES, TERMINAL_STATUSES } from "../format.js";
@@ -46,10 +47,22 @@ export function watchRun(id, view) {
   }
 
   // --- trace and checkpoints -----------------------------------------------------------
+  // Whether the rows list an evaluation with a trace: only then is there one to ask for (GET
+  // /trace of a run without one answers 204 while it runs and 404 once it finished).
+  function hasTrace() {
+    return evaluations.some((row) => row.has_trace !== false);
+  }
+
   async function loadTrace() {
     if (traceLoading) return;
+    if (!hasTrace()) {
+      trace = null;
+      if (!disposed) view.onTrace(); // the empty card's text follows the run's status
+      return;
+    }
     traceLoading = true;
     try {
+      // null (204) when the run was requeued and its new attempt has no trace yet
       trace = await api.get(`/api/runs/${id}/trace?episode=last&max_points=${TRACE_MAX_POINTS}`);
     } catch (error) {
       if (!(error instanceof ApiError && error.status === 404)) console.warn("trace", error);

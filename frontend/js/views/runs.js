@@ -23,7 +23,8 @@ const POLL_IDLE_MS = 10000; // to pick up runs submitted elsewhere
 const PAGE_SIZES = [25, 50, 100, 500];
 const DEFAULT_SORT = "-id";
 
-// key: the API's sort key; get: the cell value; numeric columns are right-aligned.
+// key: the API's sort key (a column without one is not sortable: sortable false); numeric
+// columns are right-aligned.
 const COLUMNS = [
   { key: "id", label: "ID", numeric: true },
   { key: "name", label: "Name" },
@@ -36,6 +37,12 @@ const COLUMNS = [
   { key: "E_mpc", label: "E_mpc", numeric: true },
   { key: "wall_time_s", label: "Wall time", numeric: true },
   { key: "created_at", label: "Created" },
+  {
+    key: "priority",
+    label: "Priority",
+    numeric: true,
+    title: "Queue priority: workers claim the queued run of highest priority first",
+  },
 ];
 
 function readState(params) {
@@ -397,6 +404,7 @@ export function mount(root, { params }) {
       h("td", { class: "num" }, formatNumber(summary.E_mpc)),
       h("td", { class: "num" }, formatDuration(summary.wall_time_s)),
       h("td", { title: formatTimestamp(run.created_at) }, formatRelativeTime(run.created_at)),
+      h("td", { class: "num", "data-col": "priority" }, String(run.priority ?? 0)),
       h("td", { class: "actions" }, actionButtons(run)),
     );
   }
@@ -417,6 +425,13 @@ export function mount(root, { params }) {
       },
     });
     const cells = COLUMNS.map((column) => {
+      if (column.sortable === false) {
+        return h(
+          "th",
+          { class: column.numeric ? "num" : "", "data-col": column.key, title: column.title },
+          column.label,
+        );
+      }
       const ascending = state.sort === column.key;
       const descending = state.sort === `-${column.key}`;
       const mark = ascending ? "▲" : descending ? "▼" : "";
