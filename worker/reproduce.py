@@ -22,8 +22,10 @@ import subprocess
 import sys
 import time
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
+from pydantic import ValidationError
 from sqlalchemy import Engine
 
 from db import queries
@@ -31,6 +33,7 @@ from db.engine import make_engine, read_session, upgrade_to_head
 from db.errors import RunNotFound
 from db.settings import get_settings
 from db.sweeps import PlannedCell, SweepPlan, SweepPreview, cells_of, ensure_sweep, sweep_status
+from worker.config import RunConfig, validation_error_location
 from worker.config.grids import (
     BUDGETS,
     DEFAULT_GRID_SEEDS,
@@ -38,7 +41,7 @@ from worker.config.grids import (
     GRID_NAMES,
     GRIDS,
     grid_runs,
-    reproduce_grid_description,
+    plan_sweep,
     reproduce_sweep_name,
 )
 
@@ -68,6 +71,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=EXTENDED_DEFAULT_LEARNERS,
         help="Comma-separated learners of the extended grid's rho_c sweep "
         f"(default {','.join(EXTENDED_DEFAULT_LEARNERS)}; the other grids plan every learner).",
+    )
+    parser.add_argument(
+        "--config",
+        type=_config_file,
+        default=None,
+        metavar="FILE",
+        help="The configuration a grid of one configuration sweeps (--grid tradeoff): a RunConfig "
+        "JSON file such as docs/results/best_trigger_rho_0.01.json.",
     )
     parser.add_argument(
         "--seeds",
@@ -103,14 +114,15 @@ def sweep_name(budget: str) -> str:
 
 
 def _sweep(
-    grid: str, budget: str, seeds: int, learners: tuple[str, ...]
+    grid: str,
+    budget: str,
+    seeds: int,
+    learners: tuple[str, ...],
+    config: RunConfig | None = None,
 ) -> tuple[str, dict[str, Any], list[PlannedCell]]:
     """(name, description, cells) of a named grid's sweep, as ``POST /api/reproduce`` plans it."""
-    return (
-        reproduce_sweep_name(grid, budget, learners),
-        reproduce_grid_description(grid, budget, seeds, learners),
-        cells_of(grid_runs(grid, budget, seeds, learners)),
-    )
+    planned = plan_sweep(grid, budget, seeds, learners, config)
+    return planned.name, planned.description, cells_of(planned.runs)
 
 
 def plan_grid(
@@ -119,9 +131,10 @@ def plan_grid(
     budget: str,
     seeds: int,
     learners: tuple[str, ...] = EXTENDED_DEFAULT_LEARNERS,
+    config: RunConfig | None = None,
 ) -> SweepPlan:
     """Plan the named grid as its sweep: create it, or resume and grow it."""
-    return ensure_sweep(engine, *_sweep(grid, budget, seeds, learners))
+    return ensure_sweep(engine, *_sweep(grid, budget, seeds, learners, config))
 
 
 def preview_grid(
@@ -130,9 +143,25 @@ def preview_grid(
     budget: str,
     seeds: int,
     learners: tuple[str, ...] = EXTENDED_DEFAULT_LEARNERS,
+    config: RunConfig | None = None,
 ) -> SweepPreview:
     """What ``plan_grid`` would do, written nowhere (``--dry-run``)."""
-    return ensure_sweep(engine, *_sweep(grid, budget, seeds, learners), dry_run=True)
+    return ensure_sweep(engine, *_sweep(grid, budget, seeds, learners, config), dry_run=True)
+
+
+def _config_file(text: str) -> RunConfig:
+    """``--config FILE``: a RunConfig JSON file (e.g. docs/results/best_trigger_rho_0.01.json)."""
+    try:
+        data = json.loads(Path(text).read_text())
+    except OSError as error:
+        raise argparse.ArgumentTypeError(f"cannot read {text}: {error.strerror}") from None
+    except json.JSONDecodeError as error:
+        raise argparse.ArgumentTypeError(f"{text} is not JSON: {error}") from None
+    try:
+        return RunConfig.model_validate(data)
+    except ValidationError as error:
+        where, message = validation_error_location(error)
+        raise argparse.ArgumentTypeError(f"{text}: {where}: {message}") from None
 
 
 def plan_table_one(engine: Engine, budget: str, seeds: int) -> SweepPlan:
@@ -188,8 +217,15 @@ def main(args: argparse.Namespace) -> int:
     settings.data_dir.mkdir(parents=True, exist_ok=True)
     engine = make_engine(settings.resolved_database_url)
     upgrade_to_head(engine)
+    try:  # a grid that cannot be planned from these arguments: say which, before any write
+        plan_sweep(args.grid, args.budget, args.seeds, args.learners, args.config)
+    except ValueError as error:
+        print(f"reproduce: {error}", file=sys.stderr)
+        return 2
     if args.dry_run:
-        preview = preview_grid(engine, args.grid, args.budget, args.seeds, args.learners)
+        preview = preview_grid(
+            engine, args.grid, args.budget, args.seeds, args.learners, args.config
+        )
         summary = {
             "dry_run": True,
             "name": preview.name,
@@ -201,7 +237,7 @@ def main(args: argparse.Namespace) -> int:
         }
         print(json.dumps(summary))
         return 0
-    plan = plan_grid(engine, args.grid, args.budget, args.seeds, args.learners)
+    plan = plan_grid(engine, args.grid, args.budget, args.seeds, args.learners, args.config)
     print(
         f"sweep {plan.sweep_id}: {len(plan.run_ids)} runs ({len(plan.created)} new, "
         f"{len(plan.requeued)} requeued, {len(plan.kept)} kept)",

@@ -51,6 +51,8 @@ from worker.config.grids import (
     TABLE_ONE_PERIODS,
     TABLE_ONE_RHO_C,
     TABLE_ONE_TAG,
+    TRADEOFF_RHO_C,
+    TRADEOFF_TAG,
     robust_runs,
     table_one_runs,
 )
@@ -92,8 +94,9 @@ ARM_SAFE = "safe"
 ARMS: tuple[str, ...] = (ARM_PAPER, ARM_SAFE)
 GUARDED_VARIANT = "tracking_error_or_steps"  # the guarded threshold rule's variant
 GOAL_SEEDS = DEFAULT_GRID_SEEDS  # a verdict on fewer seeds of the configuration is provisional
-TRADEOFF_TAG = "tradeoff"  # runs of a trade-off sweep (none is planned yet)
-TRADEOFF_MIN_RHO_C = 0.001
+# The trade-off curve's points: the robust grid's rho_c and the trade-off grid's.
+TRADEOFF_CURVE_RHO_C: tuple[float, ...] = tuple(sorted({*ROBUST_RHO_C, *TRADEOFF_RHO_C}))
+TRADEOFF_MIN_RHO_C = min(TRADEOFF_CURVE_RHO_C)
 GRID_LABELS: dict[str, str] = {
     TABLE_ONE_TAG: "Table I grid",
     ROBUST_TAG: "robust grid",
@@ -1228,24 +1231,34 @@ def periodic_front(data: ReportData) -> tuple[np.ndarray, np.ndarray]:
 def tradeoff_verdict(data: ReportData, method: str) -> Verdict:
     """The trade-off goal line for the learned configuration ``method``.
 
-    Reads the succeeded runs tagged ``tradeoff`` of that method at rho_c >= 0.001 (a trade-off
-    sweep: the configuration trained at several rho_c); each rho_c gives a point, the selected
-    model's mean test-start A_f and E_mpc over its seeds (``best_A_f``, ``best_E_mpc``). A point
-    is on or below the periodic front (periods k1..k8, linear between neighbouring periods, the
-    end values beyond them) when its E_mpc is at most the front's at its A_f. No such runs:
-    not measured.
+    The curve's points are every succeeded run of that method at ``TRADEOFF_CURVE_RHO_C``: the
+    robust grid's runs at its rho_c and the trade-off grid's (``empc reproduce --grid tradeoff
+    --config <best_trigger JSON>``, runs tagged ``tradeoff``) at the others; each rho_c gives a
+    point, the selected model's mean test-start A_f and E_mpc over its seeds (``best_A_f``,
+    ``best_E_mpc``). A point is on or below the periodic front (periods k1..k8, linear between
+    neighbouring periods, the end values beyond them) when its E_mpc is at most the front's at
+    its A_f. Without the trade-off sweep, or with a point missing: not measured.
     """
     done = data.done
     tagged = done["tags"].map(lambda tags: TRADEOFF_TAG in str(tags).split(TAG_SEPARATOR))
-    runs = done[tagged & (done["method"] == method) & (done["rho_c"] >= TRADEOFF_MIN_RHO_C)]
-    if runs.empty:
+    of_method = done[(done["method"] == method) & done["rho_c"].isin(TRADEOFF_CURVE_RHO_C)]
+    if not (tagged & (done["method"] == method)).any():
         return Verdict(
             TRADEOFF_GOAL,
             None,
-            f"no runs tagged {TRADEOFF_TAG!r} of this configuration: these sweeps train it at "
-            f"the grid's rho_c values only, and the trade-off sweep (the configuration at every "
-            f"rho_c >= {TRADEOFF_MIN_RHO_C:g}) has not been run",
+            f"no runs tagged {TRADEOFF_TAG!r} of this configuration: the trade-off sweep (`empc "
+            "reproduce --grid tradeoff --config` with this configuration's best_trigger JSON, "
+            f"rho_c {', '.join(f'{r:g}' for r in TRADEOFF_RHO_C)}) has not been run",
         )
+    missing = sorted(set(TRADEOFF_CURVE_RHO_C) - set(of_method["rho_c"]))
+    if missing:
+        return Verdict(
+            TRADEOFF_GOAL,
+            None,
+            f"the curve lacks rho_c {', '.join(f'{r:g}' for r in missing)} "
+            f"({len(TRADEOFF_CURVE_RHO_C) - len(missing)} of {len(TRADEOFF_CURVE_RHO_C)} points)",
+        )
+    runs = of_method
     front_a_f, front_e_mpc = periodic_front(data)
     if len(front_a_f) < 2:
         return Verdict(TRADEOFF_GOAL, None, "fewer than two fixed periods to draw the front")
@@ -1711,6 +1724,9 @@ def regenerate(runs: pd.DataFrame) -> list[str]:
         f".venv/bin/empc reproduce --grid table1 --seeds {DEFAULT_GRID_SEEDS} --workers 2",
         "# the robust grid (its safe arm; the paper arm is the Table I grid's learners)",
         f".venv/bin/empc reproduce --grid robust --seeds {DEFAULT_GRID_SEEDS} --workers 2",
+        "# the trade-off curve of the best configuration (its other rho_c values)",
+        f".venv/bin/empc reproduce --grid tradeoff --config docs/{RESULTS_SUBDIR}/"
+        f"best_trigger_rho_0.01.json --seeds {DEFAULT_GRID_SEEDS} --workers 2",
         "# serve the same database, then export and render (sweep ids: GET /api/sweeps)",
         ".venv/bin/empc serve --port 8000 --workers 0 &",
         f".venv/bin/empc report --api http://127.0.0.1:8000 {sweeps}",
@@ -1718,7 +1734,8 @@ def regenerate(runs: pd.DataFrame) -> list[str]:
         f".venv/bin/empc report --csv-dir docs/{RESULTS_SUBDIR}",
         "```",
         "",
-        "Give the Table I and the robust sweep together: the robust section compares the two.",
+        "Give the Table I and the robust sweep together (and the trade-off sweep once it ran): the "
+        "robust section compares the two arms, the trade-off line reads the curve.",
         "",
     ]
 

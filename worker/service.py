@@ -26,25 +26,19 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import hashlib
 import logging
 import multiprocessing
 import multiprocessing.connection
 import os
-import platform
 import signal
 import socket
-import subprocess
 import sys
 import time
 import uuid
 from collections.abc import Iterable
 from dataclasses import dataclass, field
-from enum import StrEnum
-from importlib import metadata
 from multiprocessing.connection import Connection
 from multiprocessing.process import BaseProcess
-from pathlib import Path
 from types import FrameType
 from typing import Any, assert_never
 
@@ -66,220 +60,25 @@ from db.queue import (
     requeue_stalled,
 )
 from db.settings import Settings
-from worker.db_sink import STOP, ChildReport, RunRecorder, RunResultMessage
+from worker.artifacts import MissingCheckpoint, artifact_rows, resolve_checkpoints
+from worker.db_sink import STOP, RunRecorder
+from worker.outcome import (
+    Abandoned,
+    Cancelled,
+    Completed,
+    Failed,
+    Outcome,
+    Released,
+    StopReason,
+    decide_outcome,
+)
+from worker.provenance import environment_info
 from worker.run_process import DEFAULT_RUN_FUNCTION, TEST_RUN_FUNCTION_ENV, run_child
 
 log = logging.getLogger("empc.worker")
 
-PACKAGES_RECORDED = (
-    "empc-dashboard",
-    "numpy",
-    "scipy",
-    "torch",
-    "casadi",
-    "gymnasium",
-    "stable-baselines3",
-    "sb3-contrib",
-    "pydantic",
-    "sqlalchemy",
-)
-GIT_TIMEOUT_S = 5.0
 REAP_TIMEOUT_S = 5.0  # after SIGKILL, how long to wait for the child to be gone
 DB_RETRY_DELAY_S = 1.0  # after a database error, wait this long before the next try
-PROJECT_ROOT = Path(__file__).resolve().parents[1]
-
-
-# --- environment info ------------------------------------------------------------------------
-
-
-def git_commit(root: Path = PROJECT_ROOT) -> tuple[str, bool | None]:
-    """(commit hash or "unknown", whether the tree has uncommitted changes or None if unknown)."""
-    try:
-        head = subprocess.run(
-            ["git", "-C", str(root), "rev-parse", "HEAD"],
-            capture_output=True,
-            text=True,
-            timeout=GIT_TIMEOUT_S,
-            check=True,
-        ).stdout.strip()
-        status = subprocess.run(
-            ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
-            capture_output=True,
-            text=True,
-            timeout=GIT_TIMEOUT_S,
-            check=True,
-        ).stdout
-    except (OSError, subprocess.SubprocessError):
-        return "unknown", None
-    return (head or "unknown"), bool(status.strip())
-
-
-def environment_info() -> dict[str, Any]:
-    """What a run records about the software it ran with."""
-    packages: dict[str, str | None] = {}
-    for name in PACKAGES_RECORDED:
-        try:
-            packages[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            packages[name] = None
-    commit, dirty = git_commit()
-    return {
-        "python": platform.python_version(),
-        "platform": platform.platform(),
-        "hostname": socket.gethostname(),
-        "packages": packages,
-        "git_commit": commit,
-        "git_dirty": dirty,
-    }
-
-
-def describe_exit(exitcode: int | None) -> str:
-    if exitcode is None:
-        return "no exit status"
-    if exitcode < 0:
-        try:
-            return f"signal {signal.Signals(-exitcode).name}"
-        except ValueError:
-            return f"signal {-exitcode}"
-    return f"exit code {exitcode}"
-
-
-def artifact_rows(paths: dict[str, str], data_dir: Path) -> tuple[list[dict[str, Any]], list[str]]:
-    """Rows for ``db.queue.finish`` (size, sha256, path relative to the data dir) and notes."""
-    rows, notes = [], []
-    for kind, raw_path in paths.items():
-        path = Path(raw_path)
-        if not path.is_file():
-            notes.append(f"artifact {kind}: {raw_path} does not exist; not recorded")
-            continue
-        digest = hashlib.sha256()
-        with path.open("rb") as handle:
-            for chunk in iter(lambda: handle.read(1 << 20), b""):
-                digest.update(chunk)
-        try:
-            stored = str(path.resolve().relative_to(data_dir.resolve()))
-        except ValueError:
-            stored = str(path.resolve())
-        rows.append(
-            {
-                "kind": kind,
-                "path": stored,
-                "size_bytes": path.stat().st_size,
-                "sha256": digest.hexdigest(),
-            }
-        )
-    return rows, notes
-
-
-class MissingCheckpoint(Exception):
-    """A re-evaluation names a checkpoint file that is not (or no longer) in the data directory."""
-
-
-def resolve_checkpoints(config: dict[str, Any], data_dir: Path) -> dict[str, Any]:
-    """``config`` for the run's process: a re-evaluation's checkpoint paths made absolute.
-
-    ``config["reevaluation"]["checkpoints"]`` maps kind -> path relative to ``data_dir`` (as the
-    artifact rows store them); the stored config keeps those. Other configs come back as they
-    are. Raises ``MissingCheckpoint`` naming the kind and path when a file is missing or lies
-    outside the data directory.
-    """
-    source = config.get("reevaluation")
-    if not source:
-        return config
-    root = data_dir.resolve()
-    resolved: dict[str, str] = {}
-    for kind, stored in dict(source.get("checkpoints") or {}).items():
-        path = (root / str(stored)).resolve()
-        where = (
-            f"re-evaluation of run {source.get('source_run_id')}: checkpoint {kind!r} ({stored})"
-        )
-        if root not in path.parents:
-            raise MissingCheckpoint(f"{where} lies outside the data directory {root}")
-        if not path.is_file():
-            raise MissingCheckpoint(
-                f"{where} is missing from the data directory {root} (deleted with its run, or "
-                "the worker does not share the data directory the API wrote it to)"
-            )
-        resolved[kind] = str(path)
-    return {**config, "reevaluation": {**source, "checkpoints": resolved}}
-
-
-# --- a run's outcome -------------------------------------------------------------------------
-
-
-class StopReason(StrEnum):
-    """Why the worker asked (or forced) a run's process to stop; the values are stable strings."""
-
-    CANCEL = "cancel"  # a cancel request was seen at a write
-    SHUTDOWN = "shutdown"  # the worker is shutting down
-    FAILURE = "failure"  # the run already failed (NaN guard, time limit): killed
-
-
-SHUTDOWN_RELEASE_REASON = "worker shut down before the run finished"
-
-
-@dataclass(frozen=True)
-class Abandoned:
-    """The lease was lost: write nothing (the run belongs to someone else now)."""
-
-
-@dataclass(frozen=True)
-class Failed:
-    error: str
-    keep_records: bool = True  # False when the database refused them: fail without them
-
-
-@dataclass(frozen=True)
-class Cancelled:
-    result: RunResultMessage | None  # what the run reported before it stopped, if anything
-
-
-@dataclass(frozen=True)
-class Released:
-    """Back to the queue (or failed once out of attempts: ``db.queue.release`` decides)."""
-
-    reason: str
-
-
-@dataclass(frozen=True)
-class Completed:
-    result: RunResultMessage
-
-
-Outcome = Abandoned | Failed | Cancelled | Released | Completed
-
-
-def decide_outcome(
-    report: ChildReport,
-    *,
-    stop_reason: StopReason | None,
-    exitcode: int | None,
-    lease_lost: bool,
-) -> Outcome:
-    """How an attempt ends, from what its process reported and how the worker stopped it.
-
-    In this order: a lost lease writes nothing; a failure (NaN guard, refused records, time limit)
-    fails the run; a cancel ends it cancelled with whatever result it reported; a shutdown
-    releases it unless it had finished; a result completes it; else it failed, with the error it
-    reported or, without one, how its process died.
-    """
-    if lease_lost:
-        return Abandoned()
-    if report.failure is not None:
-        return Failed(report.failure, keep_records=not report.records_refused)
-    result = report.result
-    if stop_reason == StopReason.CANCEL:
-        return Cancelled(result)
-    if stop_reason == StopReason.SHUTDOWN and (result is None or result.stopped_early):
-        return Released(SHUTDOWN_RELEASE_REASON)
-    if result is not None:
-        return Completed(result)
-    if report.child_error is not None:
-        return Failed(report.child_error)
-    return Failed(
-        f"the run's process died with {describe_exit(exitcode)} before reporting a result "
-        "(a crash in native code, or killed, e.g. out of memory)"
-    )
 
 
 # --- the worker ------------------------------------------------------------------------------

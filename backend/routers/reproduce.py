@@ -1,9 +1,8 @@
 """``/api/reproduce``: queue (or resume) a named grid (``worker.config.grids.GRIDS``) as a sweep.
 
-The same sweep as ``empc reproduce [--grid ...]``: planned by ``worker.config.grids.grid_runs`` and
-``db.sweeps.ensure_sweep`` (the dry run too) under the same name
-(``worker.config.grids.reproduce_sweep_name``), so the CLI and the dashboard resume each other's grid
-instead of starting a second one.
+The same sweep as ``empc reproduce [--grid ...]``: planned by ``worker.config.grids.plan_sweep``
+and ``db.sweeps.ensure_sweep`` (the dry run too) under the same name, so the CLI and the
+dashboard resume each other's grid instead of starting a second one.
 """
 
 from __future__ import annotations
@@ -22,23 +21,22 @@ from db import queries
 from db.engine import read_session
 from db.sweeps import cells_of, ensure_sweep
 from worker.config.grids import (
+    API_GRID_NAMES,
     BUDGETS,
     DEFAULT_GRID_SEEDS,
     EXTENDED_DEFAULT_LEARNERS,
-    GRID_NAMES,
     GRIDS,
     MAX_GRID_SEEDS,
-    grid_runs,
-    reproduce_grid_description,
-    reproduce_sweep_name,
+    GridRequest,
+    plan_sweep,
 )
 
 router = APIRouter(tags=["sweeps"])
 
-GridName = Literal.__getitem__(GRID_NAMES)
+GridName = Literal.__getitem__(API_GRID_NAMES)
 BudgetName = Literal.__getitem__(BUDGETS)
-GRID_HELP = "; ".join(f"{grid.name}: {grid.summary}" for grid in GRIDS.values())
-LEARNER_GRIDS = ", ".join(grid.name for grid in GRIDS.values() if grid.uses_learners)
+GRID_HELP = "; ".join(f"{name}: {GRIDS[name].summary}" for name in API_GRID_NAMES)
+LEARNER_GRIDS = ", ".join(name for name in API_GRID_NAMES if GRIDS[name].uses_learners)
 
 
 class ReproduceRequest(BaseModel):
@@ -116,9 +114,8 @@ def reproduce(
 ) -> ReproduceOut | ReproducePreview:
     request = request or ReproduceRequest()
     learners = tuple(request.learners)
-    name = reproduce_sweep_name(request.grid, request.budget, learners)
-    grid = reproduce_grid_description(request.grid, request.budget, request.seeds, learners)
-    cells = cells_of(grid_runs(request.grid, request.budget, request.seeds, learners))
+    planned = plan_sweep(request.grid, request.budget, request.seeds, learners)
+    name, grid, cells = planned.name, planned.description, cells_of(planned.runs)
     if dry_run:
         response.status_code = 200
         preview = ensure_sweep(engine, name, grid, cells, dry_run=True)
@@ -151,15 +148,16 @@ class GridOut(BaseModel):
 
 @router.get("/api/grids", response_model=list[GridOut])
 def list_grids() -> list[GridOut]:
-    """Every grid ``POST /api/reproduce`` plans, in the registry's order."""
+    """Every grid ``POST /api/reproduce`` plans, in the registry's order (a grid of one
+    configuration, such as ``tradeoff``, is planned with ``empc reproduce --config``)."""
     return [
         GridOut(
             name=grid.name,
             title=grid.title,
             summary=grid.summary,
-            sweep_name=grid.sweep_name("paper"),
+            sweep_name=grid.sweep_name(GridRequest(budget="paper")),
             uses_learners=grid.uses_learners,
             default_seeds=DEFAULT_GRID_SEEDS,
         )
-        for grid in GRIDS.values()
+        for grid in (GRIDS[name] for name in API_GRID_NAMES)
     ]

@@ -5,6 +5,7 @@ from __future__ import annotations
 from fastapi.testclient import TestClient
 
 from worker.config.grids import (
+    API_GRID_NAMES,
     DEFAULT_GRID_SEEDS,
     GRIDS,
     extended_runs,
@@ -105,7 +106,8 @@ def test_grids_lists_the_registry_with_sweep_names(client: TestClient) -> None:
     response = client.get("/api/grids")
     assert response.status_code == 200
     grids = response.json()
-    assert [g["name"] for g in grids] == list(GRIDS)
+    assert [g["name"] for g in grids] == list(API_GRID_NAMES)
+    assert "tradeoff" in GRIDS and "tradeoff" not in API_GRID_NAMES  # planned by the CLI
     robust = next(g for g in grids if g["name"] == "robust")
     assert robust["sweep_name"] == reproduce_sweep_name("robust", "paper")
     assert robust["default_seeds"] == DEFAULT_GRID_SEEDS and not robust["uses_learners"]

@@ -29,8 +29,8 @@ from tests.browser.browser_helpers import (
 )
 from tests.browser.server_process import ServerProcess
 from worker.config.grids import (
+    API_GRID_NAMES,
     DEFAULT_GRID_SEEDS,
-    GRID_NAMES,
     GRIDS,
     grid_runs,
     reproduce_sweep_name,
@@ -139,7 +139,7 @@ def test_table_one_panel_counts_the_runs_without_queueing(page, server, screensh
         "seeds": DEFAULT_GRID_SEEDS,
     }
     # The grid buttons are the registry's (GET /api/grids), Table I first.
-    expect(page.locator("#reproduce-grid [data-grid]")).to_have_count(len(GRID_NAMES))
+    expect(page.locator("#reproduce-grid [data-grid]")).to_have_count(len(API_GRID_NAMES))
     expect(page.locator('#reproduce-grid [data-grid="robust"]')).to_have_text(GRIDS["robust"].title)
     expect(page.locator("#new-run-form")).to_be_hidden()
     expect(page).to_have_url(re.compile(r"#/new\?preset=table1$"))

@@ -920,12 +920,22 @@ def test_tradeoff_verdict_against_the_periodic_front(tmp_path: Path) -> None:
         runs, episodes = grid.write(tmp_path / str(len(points)))
         return report.prepare(report.load_runs(runs), report.load_episodes(episodes))
 
-    # rho_c=0.001 at A_f 0.5 lies 0.01 below the front; rho_c=0.0001 is below the goal's range
-    below = report.tradeoff_verdict(data([(0.001, 0.5, 0.09), (0.0001, 0.25, 9.0)]), SAFE["ppo"])
+    curve = report.TRADEOFF_CURVE_RHO_C
+    assert curve[0] == 0.001 and len(curve) == 5  # the robust grid's 2 + the trade-off grid's 3
+    # Every point at A_f 0.5 lies 0.01 below the front; rho_c=0.0001 is outside the curve.
+    below = report.tradeoff_verdict(
+        data([(r, 0.5, 0.09) for r in curve] + [(0.0001, 0.25, 9.0)]), SAFE["ppo"]
+    )
     assert below.met is True and "rho_c=0.001: A_f 0.500, E_mpc 0.0900 (-0.0100" in below.detail
+    assert "rho_c=0.0001" not in below.detail
     # at A_f 0.375 the front is (0.1 + 0.3) / 2 = 0.2: 0.25 is 0.05 above it
-    above = report.tradeoff_verdict(data([(0.001, 0.5, 0.09), (0.01, 0.375, 0.25)]), SAFE["ppo"])
+    above = report.tradeoff_verdict(
+        data([(r, 0.5, 0.09) for r in curve if r != 0.01] + [(0.01, 0.375, 0.25)]), SAFE["ppo"]
+    )
     assert above.met is False and above.by == "+0.0500 E_mpc above the front at rho_c=0.01"
+    # a point missing: not measured, naming it
+    partial = report.tradeoff_verdict(data([(r, 0.5, 0.09) for r in curve[:-1]]), SAFE["ppo"])
+    assert partial.met is None and f"lacks rho_c {curve[-1]:g}" in partial.detail
     assert report.tradeoff_verdict(data([]), SAFE["ppo"]).met is None
 
 

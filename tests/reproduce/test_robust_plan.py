@@ -10,6 +10,7 @@ import pytest
 from db.engine import make_engine, upgrade_to_head
 from worker.config import RunConfig
 from worker.config.grids import (
+    API_GRID_NAMES,
     GRID_NAMES,
     GRIDS,
     ROBUST_GUARD,
@@ -17,12 +18,15 @@ from worker.config.grids import (
     SAFE_ARM_TAG,
     TABLE_ONE_LEARNERS,
     TABLE_ONE_LEARNERS_LONGEST_FIRST,
+    TRADEOFF_RHO_C,
     get_grid,
     grid_runs,
+    plan_sweep,
     reproduce_grid_description,
     reproduce_sweep_name,
     robust_runs,
     table_one_runs,
+    tradeoff_runs,
 )
 from worker.config.methods import method_parts
 from worker.reproduce import plan_grid, preview_grid
@@ -92,6 +96,10 @@ def test_registry_dispatch_names_and_descriptions() -> None:
     assert [p.name for p in grid_runs("robust", "short", 1)] == [
         p.name for p in robust_runs("short", 1)
     ]
+    planned = plan_sweep("robust", "short", 2)
+    assert planned.name == reproduce_sweep_name("robust", "short")
+    assert planned.description == reproduce_grid_description("robust", "short", 2)
+    assert [p.name for p in planned.runs] == [p.name for p in robust_runs("short", 2)]
     with pytest.raises(ValueError, match="grid: must be one of"):
         get_grid("table2")
     with pytest.raises(ValueError, match="budget"):
@@ -122,3 +130,85 @@ def test_grids_doc_states_the_planned_safe_arm() -> None:
     assert f"rho_c {rhos}" in text
     for name in GRID_NAMES:
         assert f"## `{name}`" in text, f"docs/grids.md describes the {name} grid"
+    assert "(" + ", ".join(f"{r:g}" for r in TRADEOFF_RHO_C[:-1]) + " and" in text
+
+
+def _best_safe_config(rho_c: float = 0.01) -> RunConfig:
+    return next(
+        p.config
+        for p in _learners(robust_runs("paper", 1))
+        if p.config.algorithm == "ppo_lstm" and p.config.rho_c == rho_c
+    )
+
+
+def test_tradeoff_grid_sweeps_one_configuration_over_the_missing_rho() -> None:
+    base = _best_safe_config()
+    assert set(TRADEOFF_RHO_C).isdisjoint(ROBUST_RHO_C) and min(TRADEOFF_RHO_C) > 0.001
+    planned = tradeoff_runs(base, "paper", 2)
+    learners = _learners(planned)
+    assert {(p.config.rho_c, p.config.seed) for p in learners} == {
+        (r, s) for r in TRADEOFF_RHO_C for s in (0, 1)
+    }
+    for p in learners:
+        # everything but rho_c and seed is the given configuration
+        same = p.config.model_dump(mode="json") | {"rho_c": base.rho_c, "seed": base.seed}
+        assert same == base.model_dump(mode="json")
+        assert "tradeoff" in p.tags
+    # the points at the robust grid's rho_c are that grid's runs: the same names
+    at_robust = {
+        p.name for p in _learners(robust_runs("paper", 2)) if p.config.algorithm == "ppo_lstm"
+    }
+    renamed = {
+        p.name.replace(f"rho_c={p.config.rho_c:g}", f"rho_c={base.rho_c:g}") for p in learners
+    }
+    assert renamed <= at_robust
+    baselines = {p.config.rho_c for p in planned if "baseline" in p.tags}
+    assert baselines == set(TRADEOFF_RHO_C)
+    short = _learners(tradeoff_runs(base, "short", 1))
+    assert all(p.config.total_steps <= 1000 for p in short)
+
+
+def test_tradeoff_grid_needs_a_learned_config_and_is_cli_only() -> None:
+    base = _best_safe_config()
+    sweep = plan_sweep("tradeoff", "paper", 1, config=base)
+    assert sweep.name == (
+        "Reproduce trade-off grid of "
+        "ppo_lstm[features,norm,guard=k5+e0.1,train-noise,v20t50] (paper budget)"
+    )
+    assert sweep.description["config"] == base.model_dump(mode="json")
+    with pytest.raises(ValueError, match="config: the tradeoff grid is of one configuration"):
+        plan_sweep("tradeoff", "paper", 1)
+    with pytest.raises(ValueError, match="config: the robust grid takes no configuration"):
+        plan_sweep("robust", "paper", 1, config=base)
+    baseline = RunConfig(algorithm="periodic", hyperparameters={"period_steps": 2})
+    with pytest.raises(ValueError, match="config: a trade-off sweep is of a learned"):
+        tradeoff_runs(baseline)
+    assert "tradeoff" in GRID_NAMES and "tradeoff" not in API_GRID_NAMES
+
+
+def test_reproduce_cli_plans_the_tradeoff_grid_from_a_config_file(tmp_path: Path) -> None:
+    import json
+    import os
+    import subprocess
+    import sys
+
+    config_file = tmp_path / "best.json"
+    config_file.write_text(json.dumps(_best_safe_config().model_dump(mode="json")))
+    env = {**os.environ, "EMPC_DATA_DIR": str(tmp_path / "data")}
+    command = [sys.executable, "-m", "worker.cli", "reproduce", "--grid", "tradeoff", "--dry-run"]
+    with_config = subprocess.run(
+        [*command, "--config", str(config_file), "--budget", "short", "--seeds", "1"],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=ROOT,
+        check=False,
+    )
+    assert with_config.returncode == 0, with_config.stderr
+    preview = json.loads(with_config.stdout)
+    assert preview["planned"] == len(tradeoff_runs(_best_safe_config(), "short", 1))
+    assert preview["name"].startswith("Reproduce trade-off grid of ppo_lstm[")
+    without = subprocess.run(
+        command, capture_output=True, text=True, env=env, cwd=ROOT, check=False
+    )
+    assert without.returncode == 2 and "config: the tradeoff grid" in without.stderr

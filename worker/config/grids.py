@@ -36,7 +36,7 @@ from worker.config import (
     ScenarioConfig,
     StrictModel,
 )
-from worker.config.methods import run_name
+from worker.config.methods import method_label, run_name
 from worker.hyperparams import ALGORITHMS
 
 # --- the paper's Table I grid ----------------------------------------------------------------
@@ -428,9 +428,60 @@ def robust_runs(budget: str = "paper", seeds: int = DEFAULT_GRID_SEEDS) -> list[
     return planned
 
 
+# --- beyond the paper: the trade-off sweep of one configuration -----------------------------
+
+TRADEOFF_TAG = "tradeoff"  # tag of every run of a trade-off grid
+# The rho_c values of the curve at and above 0.001 (the extended grid's half-decade steps) that
+# the robust grid does not already train: together with its two they make the curve.
+TRADEOFF_RHO_C: tuple[float, ...] = tuple(
+    r for r in EXTENDED_RHO_C if r >= min(ROBUST_RHO_C) and r not in ROBUST_RHO_C
+)
+
+
+def tradeoff_runs(
+    config: RunConfig, budget: str = "paper", seeds: int = DEFAULT_GRID_SEEDS
+) -> list[PlannedRun]:
+    """A rho_c sweep of one configuration (e.g. ``docs/results/best_trigger_rho_0.01.json``):
+    ``config`` at every ``TRADEOFF_RHO_C`` x seeds, beside the calibrated baselines there.
+
+    The configuration keeps everything but ``rho_c`` and ``seed`` (and, with the short budget,
+    its training length). Its points at the robust grid's rho_c are that grid's runs (same
+    names), so the report reads both sweeps for the whole curve.
+    """
+    _check_budget_and_seeds(budget, seeds)
+    if not config.is_learned:
+        raise ValueError("config: a trade-off sweep is of a learned configuration")
+    if config.reevaluation is not None:
+        raise ValueError("config.reevaluation: give a training configuration")
+    planned: list[PlannedRun] = []
+    for rho_c in TRADEOFF_RHO_C:
+        planned.extend(_calibrated_baselines(rho_c, TRADEOFF_TAG))
+    hyper, steps = _learner_budget(config.algorithm, budget)
+    fields = config.model_dump(mode="json")
+    if budget == "short":
+        fields["hyperparameters"] = {**fields["hyperparameters"], **hyper}
+        fields["total_steps"] = steps
+    for seed in range(seeds):
+        for rho_c in TRADEOFF_RHO_C:
+            run = RunConfig.model_validate({**fields, "rho_c": rho_c, "seed": seed})
+            planned.append(
+                PlannedRun(name=run_name(run), config=run, tags=(TRADEOFF_TAG, "learner"))
+            )
+    return planned
+
+
 # --- the registry ------------------------------------------------------------------------------
 
-GridPlanner = Callable[[str, int, tuple[str, ...]], list[PlannedRun]]
+
+@dataclass(frozen=True)
+class GridRequest:
+    """What a grid is planned from: the budget, the seeds, and where a grid takes them, the
+    learners (``Grid.uses_learners``) or one configuration (``Grid.needs_config``)."""
+
+    budget: str = "paper"
+    seeds: int = DEFAULT_GRID_SEEDS
+    learners: tuple[str, ...] = EXTENDED_DEFAULT_LEARNERS
+    config: RunConfig | None = None
 
 
 @dataclass(frozen=True)
@@ -438,41 +489,56 @@ class Grid:
     """A named grid: its planner, the name of its sweep and the description stored with it.
 
     ``uses_learners``: the planner takes a learner choice (``--learners``), which is then part
-    of the sweep's name. The seed count never is: more seeds grow the same sweep.
+    of the sweep's name. ``needs_config``: the grid is of one configuration (``--config``), whose
+    method label is part of the sweep's name; such a grid is planned by ``empc reproduce`` only
+    (the dashboard sweeps any configuration over rho_c with ``POST /api/sweeps``). The seed
+    count is never part of the name: more seeds grow the same sweep.
     """
 
     name: str
     title: str
     summary: str
-    plan: GridPlanner
-    describe: Callable[[str, int, tuple[str, ...]], dict[str, Any]]
+    plan: Callable[[GridRequest], list[PlannedRun]]
+    describe: Callable[[GridRequest], dict[str, Any]]
     uses_learners: bool = False
+    needs_config: bool = False
 
-    def sweep_name(self, budget: str, learners: tuple[str, ...] = EXTENDED_DEFAULT_LEARNERS) -> str:
+    def sweep_name(self, request: GridRequest) -> str:
         """The sweep's name, shared by ``empc reproduce`` and ``POST /api/reproduce`` (the key a
         grid resumes by); learners given in another order do not make another sweep."""
         chosen = ""
-        if self.uses_learners and set(learners) != set(EXTENDED_DEFAULT_LEARNERS):
-            chosen = f", learners {','.join(sorted(learners))}"
-        return f"Reproduce {self.title} ({budget} budget{chosen})"
+        if self.uses_learners and set(request.learners) != set(EXTENDED_DEFAULT_LEARNERS):
+            chosen = f", learners {','.join(sorted(request.learners))}"
+        of = ""
+        if self.needs_config and request.config is not None:
+            of = f" of {method_label(request.config.algorithm, request.config.model_dump(mode='json'))}"
+        return f"Reproduce {self.title}{of} ({request.budget} budget{chosen})"
+
+    def checked(self, request: GridRequest) -> GridRequest:
+        """``request`` if this grid can be planned from it; a ValueError naming the field."""
+        if self.needs_config and request.config is None:
+            raise ValueError(f"config: the {self.name} grid is of one configuration; give it")
+        if not self.needs_config and request.config is not None:
+            raise ValueError(f"config: the {self.name} grid takes no configuration")
+        return request
 
 
-def _describe_table_one(budget: str, seeds: int, learners: tuple[str, ...]) -> dict[str, Any]:
+def _describe_table_one(request: GridRequest) -> dict[str, Any]:
     return {
         "kind": "table-i",
-        "budget": budget,
-        "seeds": seeds,
+        "budget": request.budget,
+        "seeds": request.seeds,
         "algorithms": ["always", "periodic", "threshold", *TABLE_ONE_LEARNERS],
         "rho_c": list(TABLE_ONE_RHO_C),
     }
 
 
-def _describe_extended(budget: str, seeds: int, learners: tuple[str, ...]) -> dict[str, Any]:
+def _describe_extended(request: GridRequest) -> dict[str, Any]:
     return {
         "kind": "extended",
-        "budget": budget,
-        "seeds": seeds,
-        "algorithms": ["always", "periodic", *learners],
+        "budget": request.budget,
+        "seeds": request.seeds,
+        "algorithms": ["always", "periodic", *request.learners],
         "rho_c": list(EXTENDED_RHO_C),
         "ablation_algorithms": list(ABLATION_LEARNERS),
         "ablation_rho_c": list(TABLE_ONE_RHO_C),
@@ -480,11 +546,11 @@ def _describe_extended(budget: str, seeds: int, learners: tuple[str, ...]) -> di
     }
 
 
-def _describe_robust(budget: str, seeds: int, learners: tuple[str, ...]) -> dict[str, Any]:
+def _describe_robust(request: GridRequest) -> dict[str, Any]:
     return {
         "kind": "robust",
-        "budget": budget,
-        "seeds": seeds,
+        "budget": request.budget,
+        "seeds": request.seeds,
         "algorithms": ["always", "periodic", "threshold", *TABLE_ONE_LEARNERS],
         "rho_c": list(ROBUST_RHO_C),
         "safe_arm": {
@@ -494,6 +560,24 @@ def _describe_robust(budget: str, seeds: int, learners: tuple[str, ...]) -> dict
     }
 
 
+def _describe_tradeoff(request: GridRequest) -> dict[str, Any]:
+    assert request.config is not None  # Grid.checked
+    return {
+        "kind": "tradeoff",
+        "budget": request.budget,
+        "seeds": request.seeds,
+        "rho_c": list(TRADEOFF_RHO_C),
+        "config": request.config.model_dump(mode="json"),
+        "other_points": "the robust grid's runs of this configuration at "
+        + ", ".join(f"{r:g}" for r in ROBUST_RHO_C),
+    }
+
+
+def _plan_tradeoff(request: GridRequest) -> list[PlannedRun]:
+    assert request.config is not None  # Grid.checked
+    return tradeoff_runs(request.config, request.budget, request.seeds)
+
+
 GRIDS: dict[str, Grid] = {
     grid.name: grid
     for grid in (
@@ -501,7 +585,7 @@ GRIDS: dict[str, Grid] = {
             "table1",
             "Table I",
             "the paper's Table I: learners x rho_c {0, 0.001, 0.01}, calibrated baselines",
-            lambda budget, seeds, learners: table_one_runs(budget, seeds),
+            lambda request: table_one_runs(request.budget, request.seeds),
             _describe_table_one,
         ),
         Grid(
@@ -509,7 +593,7 @@ GRIDS: dict[str, Grid] = {
             "extended grid",
             "rho_c sweep of --learners with fixed schedules, steps-since-event ablation, "
             "randomised-start evaluation (beyond the paper)",
-            extended_runs,
+            lambda request: extended_runs(request.budget, request.seeds, request.learners),
             _describe_extended,
             uses_learners=True,
         ),
@@ -519,12 +603,26 @@ GRIDS: dict[str, Grid] = {
             "safe learned triggering: every learner with features, normalisation, guard and "
             "randomised training starts at rho_c {0.001, 0.01}, calibrated baselines (beyond "
             "the paper; its paper-observation arm is the table1 grid)",
-            lambda budget, seeds, learners: robust_runs(budget, seeds),
+            lambda request: robust_runs(request.budget, request.seeds),
             _describe_robust,
+        ),
+        Grid(
+            "tradeoff",
+            "trade-off grid",
+            "one configuration (--config, e.g. docs/results/best_trigger_rho_0.01.json) at "
+            "rho_c {" + ", ".join(f"{r:g}" for r in TRADEOFF_RHO_C) + "} with the calibrated "
+            "baselines: with the robust grid's points, its A_f vs E_mpc curve",
+            _plan_tradeoff,
+            _describe_tradeoff,
+            needs_config=True,
         ),
     )
 }
 GRID_NAMES: tuple[str, ...] = tuple(GRIDS)
+# The grids POST /api/reproduce plans (a grid of one configuration is planned by the CLI).
+API_GRID_NAMES: tuple[str, ...] = tuple(
+    name for name, grid in GRIDS.items() if not grid.needs_config
+)
 
 
 def get_grid(name: str) -> Grid:
@@ -533,25 +631,58 @@ def get_grid(name: str) -> Grid:
     return GRIDS[name]
 
 
+@dataclass(frozen=True)
+class PlannedSweep:
+    """What planning a named grid gives: the sweep's name (its resume key), the description
+    stored with it and its runs. ``empc reproduce`` and ``POST /api/reproduce`` both plan
+    through ``plan_sweep`` and hand the result to ``db.sweeps.ensure_sweep``."""
+
+    name: str
+    description: dict[str, Any]
+    runs: list[PlannedRun]
+
+
+def plan_sweep(
+    grid: str,
+    budget: str = "paper",
+    seeds: int = DEFAULT_GRID_SEEDS,
+    learners: tuple[str, ...] = EXTENDED_DEFAULT_LEARNERS,
+    config: RunConfig | None = None,
+) -> PlannedSweep:
+    """The named grid's sweep: name, description and planned runs."""
+    chosen = get_grid(grid)
+    request = chosen.checked(GridRequest(budget, seeds, learners, config))
+    return PlannedSweep(chosen.sweep_name(request), chosen.describe(request), chosen.plan(request))
+
+
 def grid_runs(
     grid: str,
     budget: str = "paper",
     seeds: int = 3,
     learners: tuple[str, ...] = EXTENDED_DEFAULT_LEARNERS,
+    config: RunConfig | None = None,
 ) -> list[PlannedRun]:
     """The planned runs of the named grid (``GRIDS``)."""
-    return get_grid(grid).plan(budget, seeds, learners)
+    return plan_sweep(grid, budget, seeds, learners, config).runs
 
 
 def reproduce_sweep_name(
-    grid: str, budget: str, learners: tuple[str, ...] = EXTENDED_DEFAULT_LEARNERS
+    grid: str,
+    budget: str,
+    learners: tuple[str, ...] = EXTENDED_DEFAULT_LEARNERS,
+    config: RunConfig | None = None,
 ) -> str:
     """The sweep name of the named grid (``Grid.sweep_name``)."""
-    return get_grid(grid).sweep_name(budget, learners)
+    chosen = get_grid(grid)
+    return chosen.sweep_name(chosen.checked(GridRequest(budget, 1, learners, config)))
 
 
 def reproduce_grid_description(
-    grid: str, budget: str, seeds: int, learners: tuple[str, ...] = EXTENDED_DEFAULT_LEARNERS
+    grid: str,
+    budget: str,
+    seeds: int,
+    learners: tuple[str, ...] = EXTENDED_DEFAULT_LEARNERS,
+    config: RunConfig | None = None,
 ) -> dict[str, Any]:
     """The sweep's stored ``grid`` JSON: what was planned, for people reading the sweep."""
-    return get_grid(grid).describe(budget, seeds, learners)
+    return plan_sweep(grid, budget, seeds, learners, config).description
