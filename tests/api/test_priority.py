@@ -9,6 +9,7 @@ from fastapi.testclient import TestClient
 from sqlalchemy import Engine
 
 from db import queue
+from db.queue import check_priority
 from worker.config import RunConfig
 from worker.config.grids import planned_priority, table_one_runs
 
@@ -106,3 +107,12 @@ def test_sweep_runs_are_claimed_in_seed_rounds_longest_first(client: TestClient)
         (1, "ppo_lstm"),
         (1, "lstdq"),
     ]
+
+
+def test_planned_priorities_stay_in_the_queue_bounds_for_any_seed() -> None:
+    for seed in (0, 1, 99, 100, 2**31 - 1):
+        for algorithm in ("always", "ppo_lstm"):
+            config = RunConfig(algorithm=algorithm, seed=seed, total_steps=10_000_000)
+            check_priority(planned_priority(config))  # raises out of bounds
+    late = RunConfig(algorithm="ppo_lstm", seed=2**31 - 1)
+    assert planned_priority(late) == planned_priority(late.model_copy(update={"seed": 99}))

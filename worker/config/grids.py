@@ -130,18 +130,21 @@ def expected_priority(config: RunConfig) -> int:
 # Priority between two seed rounds: more than any run's expected seconds, so that every run of
 # seed n is claimed before any of seed n + 1 (a run expected to take longer counts as this long).
 SEED_ROUND_PRIORITY_STRIDE = 10_000
+# Seeds from this one on share the last round, so every priority stays within the queue's
+# bounds (db.queue.check_priority: -1,000,000 .. 1,000,000) whatever seed a sweep is given.
+LAST_SEED_ROUND = 99
 
 
 def planned_priority(config: RunConfig) -> int:
     """A planned run's queue priority: its seed's round first, then longest first.
 
-    ``expected_priority`` (capped below the stride) minus ``seed * SEED_ROUND_PRIORITY_STRIDE``:
-    seed 0 runs span 5..9,999, seed 1 runs -9,995..-1, and so on (``db.queue.check_priority``
-    bounds hold for every grid seed). A run submitted by hand (priority 0) goes after the first
-    seed round of a grid and before the rest.
+    ``expected_priority`` (capped below the stride) minus ``round * SEED_ROUND_PRIORITY_STRIDE``,
+    the round being the seed (seeds past ``LAST_SEED_ROUND`` share the last one): seed 0 runs
+    span 5..9,999, seed 1 runs -9,995..-1, and so on, never below -990,000. A run submitted by
+    hand (priority 0) goes after the first seed round of a grid and before the rest.
     """
     duration = min(expected_priority(config), SEED_ROUND_PRIORITY_STRIDE - 1)
-    return duration - config.seed * SEED_ROUND_PRIORITY_STRIDE
+    return duration - min(config.seed, LAST_SEED_ROUND) * SEED_ROUND_PRIORITY_STRIDE
 
 
 def _planned_priority_of(data: dict[str, Any]) -> int:
