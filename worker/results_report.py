@@ -1556,8 +1556,34 @@ def _in_short_line(
     return text + "."
 
 
+def _robust_in_short_line(data: ReportData, result: RobustResult) -> str | None:
+    """The robust grid's headline at one rho_c: the configuration chosen on validation and how
+    many of its goal lines are met (the missed ones with the amount)."""
+    if result.best is None:
+        return None
+    verdicts = goal_verdicts(data, result)
+    measured = [v for v in verdicts if v.met is not None]
+    missed = [f"{v.goal.split(' (')[0]} (by {v.by})" for v in measured if v.met is False]
+    seeds = len(result.best.seeds)
+    provisional = f", provisional: {seeds} of {GOAL_SEEDS} seeds" if seeds < GOAL_SEEDS else ""
+    text = (
+        f"- **Robust grid, rho_c = {result.rho_c:g}**: the configuration chosen on validation "
+        f"starts is {result.best.name}; it meets {sum(bool(v.met) for v in measured)} of "
+        f"{len(measured)} measured goal lines{provisional}"
+    )
+    if missed:
+        text += "; not met: " + "; ".join(missed)
+    unmeasured = len(verdicts) - len(measured)
+    if unmeasured:
+        text += f"; {unmeasured} not measured yet (see the robust grid section)"
+    return text + "."
+
+
 def in_short(
-    data: ReportData, calibrations: Sequence[Calibration], found: Sequence[Comparison]
+    data: ReportData,
+    calibrations: Sequence[Calibration],
+    found: Sequence[Comparison],
+    robust: Sequence[RobustResult] = (),
 ) -> list[str]:
     lines = []
     for calibration in calibrations:
@@ -1565,13 +1591,16 @@ def in_short(
         if policies:
             at_rho = [c for c in found if c.rho_c == calibration.rho_c]
             lines.append(_in_short_line(calibration.rho_c, policies, at_rho))
+    lines += [line for result in robust if (line := _robust_in_short_line(data, result))]
     head = [
         "## In short",
         "",
-        "Per rho_c, on the test starts: the lowest mean cost among the learners (final and "
-        "selected models) and the baselines of the tables below, the best learner, and whether "
-        "any learner is cheaper than the calibrated baseline (fixed period or threshold, chosen "
-        "on validation starts) with a paired 95% interval below 0.",
+        "Per rho_c, on the test starts: the lowest mean cost among the Table I grid's learners "
+        "(the paper's observation; final and selected models) and the baselines of the tables "
+        "below, the best of those learners, and whether any is cheaper than the calibrated "
+        "baseline (fixed period or threshold, chosen on validation starts) with a paired 95% "
+        "interval below 0. Then, where the robust grid has run, its configuration chosen on "
+        "validation starts and how many goal lines it meets.",
         "",
     ]
     return [*head, *(lines or ["No runs."]), ""]
@@ -1769,7 +1798,7 @@ def render(
         "",
         *completeness(data),
         *protocol(),
-        *in_short(data, calibrations, found),
+        *in_short(data, calibrations, found, robust),
         *table_one(data, calibrations),
         *robust_table(data, calibrations),
         *paired_section(found),

@@ -22,6 +22,7 @@ import csv
 import io
 import json
 import math
+import re
 from pathlib import Path
 from typing import Any
 
@@ -1169,3 +1170,14 @@ def test_registered_subcommand_and_layering() -> None:
         for path in (ROOT / package).rglob("*.py"):
             assert "results_report" not in path.read_text(), path
     assert not (ROOT / "docs" / "generate_results.py").exists()
+
+
+def test_in_short_gives_the_robust_grids_verdict_count(robust_rendered: tuple[str, Path]) -> None:
+    text, _ = robust_rendered
+    short = _section(text, "In short")
+    lines = [line for line in short.splitlines() if line.startswith("- **Robust grid, rho_c =")]
+    assert len(lines) == len(report.ROBUST_RHO_C)
+    at_001 = next(line for line in lines if "rho_c = 0.01**" in line)
+    assert "the configuration chosen on validation starts is PPO, safe arm" in at_001
+    assert re.search(r"it meets \d of \d measured goal lines", at_001)
+    assert "not measured yet" in at_001  # the trade-off line: no trade-off sweep in the fixture
