@@ -1607,18 +1607,20 @@ def in_short(
 
 
 def _figure_points(data: ReportData, rho_c: float) -> list[tuple[GridMethod, float, float]]:
-    """(label, mean A_f, mean E_mpc) on the test starts: learners, periodic k1..k8, threshold."""
+    """(label, mean A_f, mean E_mpc) on the test starts: learners of both arms, periodic k1..k8,
+    the threshold setting and the guarded threshold rule chosen on validation starts."""
     rows = _episodes(data, SET_TEST, rho_c)
     rows = rows[rows["model"] == MODEL_FINAL]
     calibration = calibrate(data, rho_c)
-    methods = [*_learner_methods(data)]
+    methods = [*_learner_methods(data), *_learner_methods(data, ARM_SAFE)]
     methods += [
         label
         for label, m in data.methods.items()
         if m.algorithm == "periodic" and m.setting in {f"k{k}" for k in TABLE_ONE_PERIODS}
     ]
-    if calibration.threshold is not None:
-        methods.append(calibration.threshold)
+    for chosen in (calibration.threshold, calibration.guarded):
+        if chosen is not None and chosen not in methods:  # the two may be the same setting
+            methods.append(chosen)
     points = []
     for method in methods:
         subset = rows[rows["method"] == method]
@@ -1650,8 +1652,9 @@ def tradeoff_figure(data: ReportData, rhos: Sequence[float], path: Path) -> bool
         for method, a_f, e_mpc in points:
             if method.algorithm == "periodic":
                 continue
-            marker = "*" if method.algorithm == "threshold" else "o"
-            ax.scatter([a_f], [e_mpc], marker=marker, s=36, label=method.display)
+            safe = method.arm == ARM_SAFE  # its display name says "safe arm"
+            marker = "*" if method.algorithm == "threshold" else ("D" if safe else "o")
+            ax.scatter([a_f], [e_mpc], marker=marker, s=30 if safe else 36, label=method.display)
         if all(p[2] > 0 for p in points):
             ax.set_yscale("log")
         ax.set_title(f"rho_c = {rho_c:g}")
@@ -1672,8 +1675,9 @@ def figure_section(data: ReportData, rhos: Sequence[float], path: Path, link: st
         return [*head, "No runs.", ""]
     return [
         *head,
-        "Mean over seeds and test starts per method (learners: final model; every period "
-        "k1..k8; the threshold setting chosen on validation starts); one panel per rho_c.",
+        "Mean over seeds and test starts per method (learners: final model, circles the paper "
+        "arm, diamonds the robust grid's safe arm; every period k1..k8; the threshold setting "
+        "and the guarded threshold rule chosen on validation starts); one panel per rho_c.",
         "",
         f"![A_f vs E_mpc]({link})",
         "",

@@ -1181,3 +1181,17 @@ def test_in_short_gives_the_robust_grids_verdict_count(robust_rendered: tuple[st
     assert "the configuration chosen on validation starts is PPO, safe arm" in at_001
     assert re.search(r"it meets \d of \d measured goal lines", at_001)
     assert "not measured yet" in at_001  # the trade-off line: no trade-off sweep in the fixture
+
+
+def test_tradeoff_figure_shows_both_arms_and_the_guarded_rule(tmp_path: Path) -> None:
+    runs, episodes = _robust_grid().write(tmp_path / "csv")
+    data = report.prepare(report.load_runs(runs), report.load_episodes(episodes))
+    points = report._figure_points(data, 0.01)
+    arms = {method.arm for method, _, _ in points if method.algorithm == "ppo"}
+    assert arms == {"paper", "safe"}
+    guarded = report.calibrate(data, 0.01).guarded
+    labels = [method.label for method, _, _ in points]
+    assert guarded is not None and guarded in labels
+    assert len(labels) == len(set(labels)), "a setting chosen twice is drawn once"
+    assert report.tradeoff_figure(data, [0.01], tmp_path / "figure.png")
+    assert (tmp_path / "figure.png").stat().st_size > 0
