@@ -178,12 +178,36 @@ def table_one_runs(budget: str = "paper", seeds: int = DEFAULT_GRID_SEEDS) -> li
     # Seed-major, longest learners first within a seed: the order of creation, and the claim
     # order too (``planned_priority``: seed rounds, longest first within a round), so a grid
     # stopped part-way has every cell at the same number of seeds.
+    planned += _seed_major_learners(TABLE_ONE_RHO_C, budget, seeds, TABLE_ONE_TAG, ("learner",))
+    return planned
+
+
+def _seed_major_learners(
+    rhos: tuple[float, ...],
+    budget: str,
+    seeds: int,
+    grid_tag: str,
+    tags: tuple[str, ...],
+    **settings: Any,
+) -> list[PlannedRun]:
+    """Every learner x ``rhos`` x seeds under the robust protocol, seed-major and longest first
+    within a seed (the creation order; the claim order is ``planned_priority``)."""
+    planned = []
     for seed in range(seeds):
         for algorithm in TABLE_ONE_LEARNERS_LONGEST_FIRST:
-            for rho_c in TABLE_ONE_RHO_C:
-                hyper, steps = _learner_budget(algorithm, budget)
+            hyper, steps = _learner_budget(algorithm, budget)
+            for rho_c in rhos:
                 planned.append(
-                    _planned(algorithm, rho_c, seed, hyper, ("learner",), total_steps=steps)
+                    _planned(
+                        algorithm,
+                        rho_c,
+                        seed,
+                        hyper,
+                        tags,
+                        total_steps=steps,
+                        grid_tag=grid_tag,
+                        **settings,
+                    )
                 )
     return planned
 
@@ -412,22 +436,9 @@ def robust_runs(budget: str = "paper", seeds: int = DEFAULT_GRID_SEEDS) -> list[
     planned: list[PlannedRun] = []
     for rho_c in ROBUST_RHO_C:
         planned.extend(_calibrated_baselines(rho_c, ROBUST_TAG))
-    for seed in range(seeds):
-        for algorithm in TABLE_ONE_LEARNERS_LONGEST_FIRST:
-            for rho_c in ROBUST_RHO_C:
-                hyper, steps = _learner_budget(algorithm, budget)
-                planned.append(
-                    _planned(
-                        algorithm,
-                        rho_c,
-                        seed,
-                        hyper,
-                        ("learner", SAFE_ARM_TAG),
-                        total_steps=steps,
-                        grid_tag=ROBUST_TAG,
-                        **safe_arm_settings(),
-                    )
-                )
+    planned += _seed_major_learners(
+        ROBUST_RHO_C, budget, seeds, ROBUST_TAG, ("learner", SAFE_ARM_TAG), **safe_arm_settings()
+    )
     return planned
 
 
@@ -688,4 +699,5 @@ def reproduce_grid_description(
     config: RunConfig | None = None,
 ) -> dict[str, Any]:
     """The sweep's stored ``grid`` JSON: what was planned, for people reading the sweep."""
-    return plan_sweep(grid, budget, seeds, learners, config).description
+    chosen = get_grid(grid)
+    return chosen.describe(chosen.checked(GridRequest(budget, seeds, learners, config)))
