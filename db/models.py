@@ -10,6 +10,7 @@ worker). The summary keys of ``worker/sink.py`` are columns, so the API can sort
 from __future__ import annotations
 
 import enum
+import uuid as uuid_module
 from datetime import UTC, datetime
 from typing import Any
 
@@ -49,6 +50,15 @@ DEFAULT_PRIORITY = 0
 PRIORITY_LIMIT = 1_000_000  # priorities are integers in [-PRIORITY_LIMIT, PRIORITY_LIMIT]
 
 
+UUID_CHARS = 36
+NOTES_MAX_CHARS = 20_000  # a run's notes (Markdown text)
+
+
+def new_uuid() -> str:
+    """A fresh random uuid, as text: the stable identity of a run or sweep across databases."""
+    return str(uuid_module.uuid4())
+
+
 def utc_now() -> datetime:
     """Naive UTC now: what every timestamp column stores."""
     return datetime.now(UTC).replace(tzinfo=None)
@@ -79,6 +89,10 @@ class Sweep(Base):
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
     name: Mapped[str] = mapped_column(String(NAME_MAX_CHARS))
     grid: Mapped[dict[str, Any]] = mapped_column(JSON)
+    # Stable identity across databases (bundle export/import matches on it; migration 0006).
+    uuid: Mapped[str] = mapped_column(
+        String(UUID_CHARS), default=new_uuid, index=True, unique=True, nullable=True
+    )
     created_at: Mapped[datetime] = mapped_column(DateTime, default=utc_now)
 
     runs: Mapped[list[Run]] = relationship(back_populates="sweep", passive_deletes=True)
@@ -107,6 +121,12 @@ class Run(Base):
     rho_c: Mapped[float] = mapped_column(Float, index=True)
     seed: Mapped[int] = mapped_column(Integer)
     tags: Mapped[list[str]] = mapped_column(JSON, default=list)
+    # Stable identity across databases (bundle export/import matches on it; migration 0006).
+    uuid: Mapped[str] = mapped_column(
+        String(UUID_CHARS), default=new_uuid, index=True, unique=True, nullable=True
+    )
+    # What the run showed, in the user's words (Markdown text, at most NOTES_MAX_CHARS).
+    notes: Mapped[str] = mapped_column(Text, default="", server_default=text("''"))
     sweep_id: Mapped[int | None] = mapped_column(
         ForeignKey("sweeps.id", ondelete="SET NULL"), index=True, default=None
     )
