@@ -31,6 +31,7 @@ from sqlalchemy import Engine
 from db import queries
 from db.engine import make_engine, read_session, upgrade_to_head
 from db.errors import RunNotFound
+from db.restore import restore_runs
 from db.settings import get_settings
 from db.sweeps import PlannedCell, SweepPlan, SweepPreview, cells_of, ensure_sweep, sweep_status
 from worker.config import RunConfig, validation_error_location
@@ -44,6 +45,7 @@ from worker.config.grids import (
     plan_sweep,
     reproduce_sweep_name,
 )
+from worker.restore_export import select_restorable
 
 POLL_INTERVAL_S = 1.0
 WORKER_STOP_GRACE_S = 30.0
@@ -107,6 +109,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--timeout-s", type=float, default=None, help="Give up waiting after this long."
     )
+    parser.add_argument(
+        "--restore-from",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="Before planning, restore the grid's finished runs from an `empc report` CSV export "
+        "(DIR/runs.csv, DIR/evaluation_episodes.csv, e.g. docs/results) when the database they "
+        "ran in is gone: summaries and evaluation episodes, no traces or checkpoints.",
+    )
+    parser.add_argument(
+        "--restore-only",
+        action="store_true",
+        help="With --restore-from: restore, and queue nothing (to look at the results).",
+    )
 
 
 def sweep_name(budget: str) -> str:
@@ -162,6 +178,30 @@ def _config_file(text: str) -> RunConfig:
     except ValidationError as error:
         where, message = validation_error_location(error)
         raise argparse.ArgumentTypeError(f"{text}: {where}: {message}") from None
+
+
+def _restore(engine: Engine, args: argparse.Namespace) -> dict[str, Any]:
+    """Restore the grid's runs that the export in ``args.restore_from`` holds (``--dry-run``:
+    count them, write nothing); what was done, for printing."""
+    planned = plan_sweep(args.grid, args.budget, args.seeds, args.learners, args.config)
+    selection = select_restorable(cells_of(planned.runs), args.restore_from)
+    summary: dict[str, Any] = {
+        "restore_from": str(args.restore_from),
+        "sweep": planned.name,
+        "planned": len(planned.runs),
+        "in_export": len(selection.runs),
+        "not_in_export": len(selection.not_exported),
+        "exported_twice": len(selection.duplicates),
+    }
+    if args.dry_run:
+        return {"dry_run": True, **summary}
+    result = restore_runs(engine, planned.name, planned.description, selection.runs)
+    return {
+        **summary,
+        "sweep_id": result.sweep_id,
+        "restored": len(result.restored),
+        "already_present": len(result.already_present),
+    }
 
 
 def plan_table_one(engine: Engine, budget: str, seeds: int) -> SweepPlan:
@@ -221,6 +261,18 @@ def main(args: argparse.Namespace) -> int:
         plan_sweep(args.grid, args.budget, args.seeds, args.learners, args.config)
     except ValueError as error:
         print(f"reproduce: {error}", file=sys.stderr)
+        return 2
+    if args.restore_from is not None:
+        try:
+            restored = _restore(engine, args)
+        except (OSError, ValueError, KeyError) as error:
+            print(f"reproduce: --restore-from: {error}", file=sys.stderr)
+            return 2
+        print(json.dumps(restored), file=sys.stderr if not args.restore_only else sys.stdout)
+        if args.restore_only:
+            return 0
+    elif args.restore_only:
+        print("reproduce: --restore-only: give --restore-from DIR", file=sys.stderr)
         return 2
     if args.dry_run:
         preview = preview_grid(

@@ -1,0 +1,183 @@
+"""Runs of a grid restored from its report's CSV export (``empc reproduce --restore-from DIR``).
+
+``empc report`` writes ``runs.csv`` and ``evaluation_episodes.csv`` of the grids it reports into
+``docs/results/``. When the database the grid ran in is gone, those files still hold every
+number the report needs. This module matches their rows to the runs the grid's planner plans:
+
+- a row is taken when it succeeded and its name and tags are those of a planned run, and its
+  algorithm, rho_c, seed and training steps agree with that run's config (any disagreement is an
+  error naming the row: the export is of another version of the grid);
+- the config is the planner's (``runs.csv`` has none), the summary and the evaluation episodes
+  (the latest attempt's) are the export's; training curves, traces and checkpoints are not in the
+  export and stay absent;
+- where one name was exported from several sweeps (a name shared by two grids' exports of the
+  same tags), the lowest old run id is taken, as the report counts it.
+
+``db.restore.restore_runs`` writes the matches; re-planning the grid then queues only what the
+export does not hold.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from db.models import SUMMARY_COLUMNS
+from db.restore import RestoredEpisode, RestoredRun
+from db.sweeps import PlannedCell
+
+RUNS_CSV = "runs.csv"
+EPISODES_CSV = "evaluation_episodes.csv"
+RUN_CONFIGS_JSON = "run_configs.json"  # test-start guard solves per model, where exported
+SUCCEEDED = "succeeded"
+TAG_SEPARATOR = ";"
+QUOTE = "'"  # the CSV export prefixes it to text a spreadsheet would read as a formula
+RHO_C_REL_TOL = 1e-9
+
+
+class ExportMismatch(ValueError):
+    """A row of the export names a planned run but disagrees with its config."""
+
+
+@dataclass
+class RestoreSelection:
+    """The planned runs found in an export, and what was left out and why."""
+
+    runs: list[RestoredRun] = field(default_factory=list)
+    not_exported: list[str] = field(default_factory=list)  # planned, no succeeded row
+    duplicates: list[str] = field(default_factory=list)  # names exported more than once
+
+
+def _text(cell: str) -> str:
+    return cell[1:] if cell.startswith(QUOTE) else cell
+
+
+def _number(cell: str) -> float | None:
+    if cell == "":
+        return None
+    value = float(cell)
+    return value if math.isfinite(value) else None
+
+
+def _time(cell: str) -> datetime | None:
+    if cell == "":
+        return None
+    moment = datetime.fromisoformat(cell.replace("Z", "+00:00"))
+    return moment.astimezone(UTC).replace(tzinfo=None) if moment.tzinfo else moment
+
+
+def _tags(cell: str) -> tuple[str, ...]:
+    text = _text(cell)
+    return tuple(sorted(tag for tag in text.split(TAG_SEPARATOR) if tag)) if text else ()
+
+
+def _read(path: Path) -> pd.DataFrame:
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: no such file (an `empc report` export directory?)")
+    return pd.read_csv(path, dtype=str, keep_default_na=False)
+
+
+def _check_row(row: Mapping[str, str], cell: PlannedCell, where: str) -> None:
+    config = cell.config
+    problems = []
+    if row["algorithm"] != config["algorithm"]:
+        problems.append(f"algorithm {row['algorithm']} != {config['algorithm']}")
+    if not math.isclose(float(row["rho_c"]), float(config["rho_c"]), rel_tol=RHO_C_REL_TOL):
+        problems.append(f"rho_c {row['rho_c']} != {config['rho_c']}")
+    if int(row["seed"]) != int(config["seed"]):
+        problems.append(f"seed {row['seed']} != {config['seed']}")
+    if row.get("total_steps", "") not in ("", str(config["total_steps"])):
+        problems.append(f"total_steps {row['total_steps']} != {config['total_steps']}")
+    if problems:
+        raise ExportMismatch(
+            f"{where}: run {cell.name!r} differs from the plan: {'; '.join(problems)}"
+        )
+
+
+def _episodes(frame: pd.DataFrame) -> list[RestoredEpisode]:
+    latest = frame[frame["attempt"].astype(int) == frame["attempt"].astype(int).max()]
+    return [
+        RestoredEpisode(
+            model=row["model"],
+            set_name=row["set"],
+            start_index=int(row["index"]),
+            return_=float(row["return"]),
+            cost=float(row["cost"]),
+            A_f=float(row["A_f"]),
+            E_mpc=float(row["E_mpc"]),
+            mpc_solves=int(float(row["mpc_solves"])),
+            mpc_time_s=float(row["mpc_time_s"]),
+            length=int(row["length"]),
+            outcome=row["outcome"],
+        )
+        for row in latest.to_dict("records")
+    ]
+
+
+def _evaluation(row: Mapping[str, str], configs_entry: Mapping[str, Any] | None) -> dict[str, Any]:
+    """What the export knows of the final evaluation's JSON: the action selection, and the
+    test-start guard solves per model where ``run_configs.json`` kept them."""
+    evaluation: dict[str, Any] = {RESTORED_FROM_EXPORT: True}
+    if row.get("action_selection"):
+        evaluation["action_selection"] = row["action_selection"]
+    solves = (configs_entry or {}).get("guard_solves") or {}
+    if solves:
+        evaluation["models"] = {
+            model: {"test": {"guard_solves": value}} for model, value in solves.items()
+        }
+    return evaluation
+
+
+RESTORED_FROM_EXPORT = "restored_from_export"  # marks an evaluation JSON rebuilt from the export
+
+
+def _load_configs(directory: Path) -> dict[str, Any]:
+    path = directory / RUN_CONFIGS_JSON
+    if not path.exists():
+        return {}
+    raw = json.loads(path.read_text(encoding="utf-8"))
+    return raw if isinstance(raw, dict) else {}
+
+
+def select_restorable(cells: Sequence[PlannedCell], directory: Path) -> RestoreSelection:
+    """The planned ``cells`` that the export in ``directory`` holds as succeeded runs."""
+    runs = _read(directory / RUNS_CSV)
+    episodes = _read(directory / EPISODES_CSV)
+    configs = _load_configs(directory)
+    by_run = {run_id: frame for run_id, frame in episodes.groupby("run_id")}
+    succeeded = runs[runs["status"] == SUCCEEDED]
+    candidates: dict[tuple[str, tuple[str, ...]], list[dict[str, str]]] = {}
+    for row in succeeded.to_dict("records"):
+        candidates.setdefault((_text(row["name"]), _tags(row["tags"])), []).append(row)
+    selection = RestoreSelection()
+    for cell in cells:
+        rows = candidates.get((cell.name, tuple(sorted(cell.tags))), [])
+        if not rows:
+            selection.not_exported.append(cell.name)
+            continue
+        if len(rows) > 1:
+            selection.duplicates.append(cell.name)
+        row = min(rows, key=lambda r: int(r["id"]))
+        where = f"{directory / RUNS_CSV} id {row['id']}"
+        _check_row(row, cell, where)
+        summary = {key: _number(row.get(key, "")) for key in SUMMARY_COLUMNS}
+        selection.runs.append(
+            RestoredRun(
+                cell=cell,
+                summary=summary,
+                episodes=_episodes(by_run[row["id"]]) if row["id"] in by_run else [],
+                created_at=_time(row.get("created_at", "")),
+                started_at=_time(row.get("started_at", "")),
+                finished_at=_time(row.get("finished_at", "")),
+                evaluation=_evaluation(row, configs.get(row["id"])),
+                source={"export": str(directory), "run_id": int(row["id"])},
+            )
+        )
+    return selection
