@@ -22,6 +22,7 @@ from backend.errors import install_error_handlers
 from backend.openapi import install_openapi
 from backend.routers import (
     algorithms,
+    bundles,
     compare,
     evaluations,
     exports,
@@ -74,11 +75,13 @@ def create_app(settings: ServerSettings | None = None, engine: Engine | None = N
     app.add_middleware(Compression)
     # Added last, so it runs first: an oversized body is refused before anything reads it.
     app.add_middleware(BodySizeLimit, max_body_bytes=settings.max_body_bytes)
+    # Wraps BodySizeLimit: POST /api/import gets EMPC_API_BUNDLE_MAX_BYTES instead.
+    app.add_middleware(bundles.BundleUploadLimit, max_body_bytes=settings.api_bundle_max_bytes)
 
     # CSV routes first: "/api/runs.csv" must not be taken for a run id.
     for module in (
         exports, runs, run_data, run_files, evaluations, sweeps, reproduce, compare, algorithms,
-        paper, health,
+        paper, health, bundles,
     ):  # fmt: skip
         app.include_router(module.router)
     install_openapi(app, token_required=bool(settings.api_token))

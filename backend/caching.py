@@ -3,9 +3,10 @@
 Every response of a run's data (``GET /api/runs/{id}``, ``/episodes``, ``/trace``, ``/log``,
 ``/artifacts``, an artifact's file) says ``Cache-Control: no-cache``: a browser may keep it but
 asks again each time. A finished run's data also carries a strong ``ETag`` derived from the
-run's id, created_at, attempt and last write (``db.queries.RunVersion``; the URL tells the query
-apart), and a request whose ``If-None-Match`` names it is answered ``304 Not Modified`` without
-reading or encoding the data. A queued or running run's data has no ETag: it is sent in full
+run's id, created_at, attempt, last write and what users label it with (name, tags, notes: an
+edit changes the tag) (``db.queries.RunVersion``; the URL tells the query apart), and a
+request whose ``If-None-Match`` names it is answered ``304 Not Modified`` without reading or
+encoding the data. A queued or running run's data has no ETag: it is sent in full
 every time, so it is never served stale.
 
 The version is read before the data (``RunCaching.revalidate`` comes first in a route), so a
@@ -18,6 +19,7 @@ routes only see the identity one.
 from __future__ import annotations
 
 import hashlib
+import json
 from typing import Annotated, Any
 
 from fastapi import Depends, HTTPException, Request, Response
@@ -30,7 +32,7 @@ from db.queries import RunVersion
 CACHE_CONTROL = "no-cache"
 # Part of every tag: bump it when a finished run's responses change for the same stored data
 # (a new field, another downsampling), so browsers do not keep the old body.
-ETAG_REVISION = "1"
+ETAG_REVISION = "2"  # 2: runs carry notes and uuid
 ETAG_DIGEST_CHARS = 20
 
 NOT_MODIFIED: dict[int | str, dict[str, Any]] = {
@@ -47,11 +49,13 @@ def run_etag(version: RunVersion) -> str | None:
         return None
     created = version.created_at.isoformat()
     finished = version.finished_at.isoformat() if version.finished_at else ""
+    # What users label the run with, as one JSON text: free text cannot blur the parts' borders.
+    labels = json.dumps([version.name, version.tags, version.notes or ""], ensure_ascii=False)
     text = "|".join(
         str(part)
         for part in (
             ETAG_REVISION, version.id, created, version.attempt, version.status, finished,
-            version.priority, version.source_run_id, version.sweep_id,
+            version.priority, version.source_run_id, version.sweep_id, labels,
         )
     )  # fmt: skip
     digest = hashlib.sha256(text.encode()).hexdigest()[:ETAG_DIGEST_CHARS]

@@ -1,16 +1,29 @@
-"""``GET /api/compare``: runs side by side and a Table-I-style matrix (method x rho_c)."""
+"""``GET /api/compare``: runs side by side, a Table-I-style matrix (method x rho_c) and the
+config keys in which the runs differ (``config_diff``, also ``GET /api/compare/config.csv``)."""
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Sequence
+from typing import Any
 
-from backend.responses import OUTCOME_KEYS, SUMMARY_KEYS, method_of, summary_of
+from backend.responses import (
+    OUTCOME_KEYS,
+    SUMMARY_KEYS,
+    flatten,
+    json_object,
+    method_of,
+    summary_of,
+)
 from backend.schemas import (
     CompareCell,
     CompareMatrix,
     CompareOut,
     CompareRun,
+    ConfigDiff,
+    ConfigDiffRow,
+    ConfigEqualKey,
     OutcomeSums,
     Summary,
     finite_float,
@@ -58,6 +71,40 @@ def _cell(members: list[CompareRun]) -> CompareCell:
     )
 
 
+_ABSENT = object()
+
+
+def _canonical(value: Any) -> str:
+    """A JSON value as comparable text: 1 and 1.0, or true and 1, are different values here."""
+    return json.dumps(value, sort_keys=True, separators=(",", ":"))
+
+
+def config_diff(runs: Sequence[Run]) -> ConfigDiff:
+    """The runs' stored configs, flattened to dotted keys (in the order the keys first appear),
+    split into the keys whose value differs among the runs (absent counts as a value of its
+    own) and those equal in all of them."""
+    flats = [flatten(json_object(run.config) or {}) for run in runs]
+    keys = list(dict.fromkeys(key for flat in flats for key in flat))
+    differing: list[ConfigDiffRow] = []
+    equal: list[ConfigEqualKey] = []
+    for key in keys:
+        values = [flat.get(key, _ABSENT) for flat in flats]
+        texts = {"" if value is _ABSENT else _canonical(value) for value in values}
+        if len(texts) == 1:
+            equal.append(ConfigEqualKey(key=key, value=values[0]))
+            continue
+        differing.append(
+            ConfigDiffRow(
+                key=key,
+                values=[None if value is _ABSENT else value for value in values],
+                absent=[
+                    run.id for run, value in zip(runs, values, strict=True) if value is _ABSENT
+                ],
+            )
+        )
+    return ConfigDiff(run_ids=[run.id for run in runs], differing=differing, equal=equal)
+
+
 def compare_runs(runs: Sequence[Run]) -> CompareOut:
     """``runs`` (in the order asked for) and one matrix cell per method and rho_c."""
     rows = [
@@ -91,4 +138,5 @@ def compare_runs(runs: Sequence[Run]) -> CompareOut:
             rho_c=sorted({c.rho_c for c in cells}),
             cells=cells,
         ),
+        config_diff=config_diff(runs),
     )

@@ -69,8 +69,8 @@ def build_openapi(app: FastAPI, *, token_required: bool) -> dict[str, Any]:
         SECURITY_SCHEME: {
             "type": "http",
             "scheme": "bearer",
-            "description": "EMPC_API_TOKEN, on POST and DELETE; required only when the server "
-            "has one set (GET /healthz says: auth_required).",
+            "description": "EMPC_API_TOKEN, on POST, PATCH and DELETE; required only when the "
+            "server has one set (GET /healthz says: auth_required).",
         }
     }
     for route in iter_route_contexts(app.routes):

@@ -89,6 +89,8 @@ def run_out(run: Run) -> RunOut:
         evaluation=evaluation,
         error=run.error,
         tags=[str(tag) for tag in tags],
+        notes=run.notes or "",
+        uuid=run.uuid,
         sweep_id=run.sweep_id,
         source_run_id=run.source_run_id,
         created_at=run.created_at,
@@ -194,11 +196,13 @@ def evaluation_settings(config: dict[str, Any] | None) -> dict[str, Any]:
     return {key: config[key] for key in EVALUATION_SETTING_KEYS if key in config}
 
 
-def _flatten(values: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+def flatten(values: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Nested objects as dotted keys (``hyperparameters.learning_rate``), in their order; lists
+    and empty objects are values."""
     flat: dict[str, Any] = {}
     for key, value in values.items():
         if isinstance(value, dict) and value:
-            flat.update(_flatten(value, f"{prefix}{key}."))
+            flat.update(flatten(value, f"{prefix}{key}."))
         else:
             flat[f"{prefix}{key}"] = value
     return flat
@@ -209,8 +213,8 @@ def _evaluation_entry(run: Run, source_settings: dict[str, Any] | None) -> Evalu
     settings = evaluation_settings(json_object(run.config))
     changed: dict[str, Any] = {}
     if source_settings is not None:
-        before = _flatten(source_settings)
-        changed = {k: v for k, v in _flatten(settings).items() if k not in before or before[k] != v}
+        before = flatten(source_settings)
+        changed = {k: v for k, v in flatten(settings).items() if k not in before or before[k] != v}
     return EvaluationEntry(
         run_id=run.id,
         name=run.name or "",
@@ -253,6 +257,7 @@ def sweep_out(session: Session, sweep: Sweep) -> SweepOut:
     return SweepOut(
         id=sweep.id,
         name=sweep.name,
+        uuid=sweep.uuid,
         created_at=sweep.created_at,
         grid=json_object(sweep.grid) or {},
         run_ids=queries.sweep_run_ids(session, sweep.id),

@@ -51,6 +51,9 @@ class RunListQuery(BaseModel):
     q: Annotated[
         str | None, Field(max_length=200, pattern=TEXT_PATTERN, description="Text in the name.")
     ] = None
+    notes: Annotated[
+        str | None, Field(max_length=200, pattern=TEXT_PATTERN, description="Text in the notes.")
+    ] = None
     sort: SortKey = "-id"
     limit: Annotated[int, Field(ge=1, le=MAX_PAGE_SIZE)] = DEFAULT_PAGE_SIZE
     offset: Annotated[int, Field(ge=0, le=MAX_ID)] = 0
@@ -63,6 +66,7 @@ class RunListQuery(BaseModel):
             tag=self.tag,
             rho_c=self.rho_c,
             text=self.q,
+            notes=self.notes,
         )
 
 

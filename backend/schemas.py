@@ -25,6 +25,7 @@ from backend.values import (
     MAX_ID,
     NAME_MAX_CHARS,
     NAME_PATTERN,
+    TEXT_PATTERN,
     AlgorithmName,
     RunName,
     RunStatusName,
@@ -32,6 +33,7 @@ from backend.values import (
     UtcDatetime,
     unique_list,
 )
+from db.models import NOTES_MAX_CHARS
 from worker.config import MAX_ABS_VALUE
 from worker.hyperparams import ALGORITHM_NAMES
 
@@ -134,6 +136,10 @@ class RunOut(MethodParts):
     )
     error: str | None
     tags: list[str]
+    notes: str = Field(description="What the run showed, in the user's words (Markdown text).")
+    uuid: str | None = Field(
+        description="The run's stable identity across databases (bundle export and import)."
+    )
     sweep_id: int | None
     source_run_id: int | None = Field(
         description="A re-evaluation: the run whose checkpoints it scores."
@@ -143,6 +149,37 @@ class RunOut(MethodParts):
     finished_at: UtcDatetime | None
     attempt: int
     environment: dict[str, Any] | None
+
+
+Notes = Annotated[
+    str,
+    Field(
+        max_length=NOTES_MAX_CHARS,
+        pattern=TEXT_PATTERN,
+        description=f"Markdown text, at most {NOTES_MAX_CHARS} characters (shown as written).",
+    ),
+]
+
+
+NonEmptyName = Annotated[str, Field(min_length=1, max_length=NAME_MAX_CHARS, pattern=NAME_PATTERN)]
+
+
+class RunUpdate(BaseModel):
+    """What ``PATCH /api/runs/{id}`` changes; absent (or null) fields keep their value."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    name: NonEmptyName | None = Field(None, description="A new name.")
+    tags: TagList | None = Field(None, description="The new tags (they replace the old ones).")
+    notes: Notes | None = Field(
+        None, description="The new notes (they replace the old ones; empty: none)."
+    )
+
+
+if TYPE_CHECKING:
+    RunUpdateBody = RunUpdate
+else:
+    RunUpdateBody = strict_body(RunUpdate)
 
 
 class CloneRequest(BaseModel):
@@ -326,7 +363,7 @@ class SweepCreate(BaseModel):
         extra="forbid", allow_inf_nan=False, json_schema_extra=_sample_needs_a_stochastic_learner
     )
 
-    name: Annotated[str, Field(min_length=1, max_length=NAME_MAX_CHARS, pattern=NAME_PATTERN)]
+    name: NonEmptyName
     algorithms: unique_list(  # type: ignore[valid-type]
         AlgorithmName, min_length=1, max_length=len(ALGORITHM_NAMES)
     )
@@ -359,9 +396,26 @@ else:
     )
 
 
+class SweepUpdate(BaseModel):
+    """What ``PATCH /api/sweeps/{id}`` changes: the sweep's name."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    name: NonEmptyName = Field(
+        description="Unique among sweeps: planned grids find their sweep by name."
+    )
+
+
+if TYPE_CHECKING:
+    SweepUpdateBody = SweepUpdate
+else:
+    SweepUpdateBody = strict_body(SweepUpdate)
+
+
 class SweepOut(BaseModel):
     id: int
     name: str
+    uuid: str | None = Field(description="The sweep's stable identity across databases.")
     created_at: UtcDatetime
     grid: dict[str, Any]
     run_ids: list[int]
@@ -413,9 +467,36 @@ class CompareMatrix(BaseModel):
     cells: list[CompareCell]
 
 
+class ConfigDiffRow(BaseModel):
+    """A config key whose value differs among the compared runs."""
+
+    key: str = Field(description="Dotted config key, e.g. hyperparameters.learning_rate.")
+    values: list[Any] = Field(
+        description="One JSON value per run, in the order of run_ids (null where absent)."
+    )
+    absent: list[int] = Field(description="The runs whose config lacks the key.")
+
+
+class ConfigEqualKey(BaseModel):
+    """A config key with the same value in every compared run."""
+
+    key: str
+    value: Any
+
+
+class ConfigDiff(BaseModel):
+    """Every config key (flattened, dotted: hyperparameters, scenario, evaluation, ...) of the
+    compared runs, split into the keys whose values differ and those equal in all of them."""
+
+    run_ids: list[int]
+    differing: list[ConfigDiffRow] = Field(description="In the configs' key order.")
+    equal: list[ConfigEqualKey] = Field(description="In the configs' key order.")
+
+
 class CompareOut(BaseModel):
     runs: list[CompareRun]
     matrix: CompareMatrix
+    config_diff: ConfigDiff
 
 
 # --- algorithms and health ---------------------------------------------------------------

@@ -33,6 +33,12 @@ class ServerSettings(Settings):
         256, ge=0, description="Memory for decoded traces kept between requests (0 = none)."
     )
     retry_after_s: int = Field(2, ge=1, description="Retry-After sent with 503 responses.")
+    api_bundle_max_bytes: int = Field(
+        200 * 2**20,
+        ge=1,
+        description="Largest bundle POST /api/import takes (413 beyond; the archive and what "
+        "it unpacks to).",
+    )
     sse_poll_interval_s: float = Field(
         0.5, gt=0.0, description="How often an event stream looks for new rows."
     )

@@ -9,8 +9,8 @@ Public API (import from the submodules; names are stable):
 - ``db.models``: ``Base``, ``Run``, ``Sweep``, ``EpisodeMetric``, ``EvaluationEpisode``, ``Trace``,
   ``Artifact``, ``RunStatus``, ``FINISHED_STATUSES``, ``SUMMARY_COLUMNS`` (summary key -> Run
   column; ``Run.summary`` gives the dict with key "return" etc.), ``utc_now()``.
-- ``db.queue``: ``enqueue`` (``source_run_id=`` for re-evaluations), ``enqueue_sweep``, ``cancel``, ``retry``, ``delete_run`` (user
-  actions); ``new_run`` (an unsaved queued row, for callers with their own transaction);
+- ``db.queue``: ``enqueue`` (``source_run_id=`` for re-evaluations), ``enqueue_sweep``, ``cancel``, ``retry``, ``delete_run``,
+  ``delete_sweep`` (user actions); ``new_run`` (an unsaved queued row, for callers with their own transaction);
   ``claim``, ``heartbeat``, ``write_batch``, ``complete``, ``fail``, ``finish``,
   ``release``, ``requeue_stalled`` (worker side, fenced on (run id, attempt); ``complete`` and
   ``finish`` also store the final evaluation's JSON and episodes); ``DEFAULT_MAX_ATTEMPTS``;
@@ -21,10 +21,12 @@ Public API (import from the submodules; names are stable):
   sweep_id=None)``, ``list_artifacts``, ``artifact_file``, ``list_episodes(session, run_id,
   after_episode=N)``, ``list_trace_episodes``, ``load_trace`` (and ``get_trace``),
   ``list_evaluation_episodes(session, run_ids)``, ``get_sweep``, ``find_sweep``,
-  ``sweep_run_ids``, ``list_sweeps``.
+  ``sweep_run_ids``, ``list_sweeps``; and the edits of what users label runs and sweeps with,
+  ``update_run`` (name, tags, notes) and ``rename_sweep``.
 - ``db.errors``: ``NotFound`` (``RunNotFound``, ``RunsNotFound``, ``SweepNotFound``,
   ``TraceNotFound``, ``TraceFieldsNotFound``, ``ArtifactNotFound``) and ``Conflict``
-  (``InvalidTransition``, ``ReevaluationRefused``): what ``backend.errors`` maps to 404 and 409.
+  (``InvalidTransition``, ``ReevaluationRefused``, ``SweepBusy``, ``SweepNameTaken``): what
+  ``backend.errors`` maps to 404 and 409.
 - ``db.sweeps``: ``ensure_sweep(engine, name, grid, cells)`` -> ``SweepPlan`` (plan or resume a
   named sweep; ``dry_run=True`` -> ``SweepPreview``, nothing written), ``cells_of``,
   ``sweep_status``.

@@ -84,3 +84,25 @@ class InvalidTransition(QueueError, Conflict):
 
 class ReevaluationRefused(QueueError, Conflict):
     """The run cannot be re-evaluated; the message says why."""
+
+
+class SweepBusy(QueueError, Conflict):
+    """A sweep with queued or running runs cannot be deleted without ``force``."""
+
+    def __init__(self, sweep_id: int, counts: dict[str, int]) -> None:
+        active = " and ".join(f"{count} {status}" for status, count in counts.items() if count)
+        super().__init__(
+            f"sweep {sweep_id} has {active} run(s): cancel them first, or delete with force=true "
+            "(stops and deletes them too)"
+        )
+        self.sweep_id = sweep_id
+        self.counts = dict(counts)
+
+
+class SweepNameTaken(Conflict):
+    """Another sweep has that name (planned grids find their sweep by name)."""
+
+    def __init__(self, name: str, sweep_id: int) -> None:
+        super().__init__(f"sweep {sweep_id} is already named {name!r}")
+        self.name = name
+        self.sweep_id = sweep_id

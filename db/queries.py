@@ -2,7 +2,9 @@
 
 Each function takes a ``Session`` (``db.engine.read_session``) and returns ORM rows or plain
 values; a missing row is a ``db.errors`` exception (``RunNotFound``, ``SweepNotFound``, ...),
-never an HTTP answer (``backend.errors`` maps them). Writes go through ``db.queue``.
+never an HTTP answer (``backend.errors`` maps them). Writes go through ``db.queue``, except the
+edits of what users label runs and sweeps with (``update_run``, ``rename_sweep``: no queue
+state), which take an engine and write in their own transaction.
 
 Metrics and traces are per attempt: a run that was requeued after a crash starts again from
 episode 0 under a new attempt number. These functions return the rows of the run's current
@@ -19,19 +21,23 @@ from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
-from sqlalchemy import ColumnElement, Select, String, cast, func, select
-from sqlalchemy.orm import Session, defer
+from sqlalchemy import ColumnElement, Engine, Select, String, cast, func, select, update
+from sqlalchemy.orm import InstrumentedAttribute, Session, defer
 
+from db.engine import write_session
 from db.errors import (
     ArtifactNotFound,
     RunNotFound,
     RunsNotFound,
+    SweepNameTaken,
     SweepNotFound,
     TraceFieldsNotFound,
     TraceNotFound,
 )
 from db.models import (
     FINISHED_STATUSES,
+    NAME_MAX_CHARS,
+    NOTES_MAX_CHARS,
     SUMMARY_COLUMNS,
     Artifact,
     EpisodeMetric,
@@ -41,6 +47,7 @@ from db.models import (
     Sweep,
     Trace,
 )
+from db.queue import check_tags
 from db.traces import decode_trace
 
 RUN_STATUSES: tuple[str, ...] = tuple(status.value for status in RunStatus)
@@ -75,8 +82,11 @@ def has_tag(tag: str) -> ColumnElement[bool]:
     return cast(Run.tags, String).contains(json.dumps(tag), autoescape=True)
 
 
-def _name_contains(text: str, dialect: str) -> ColumnElement[bool]:
-    """Case-insensitive substring match, with LIKE wildcards in ``text`` taken literally.
+def _text_contains(
+    column: InstrumentedAttribute[str], text: str, dialect: str
+) -> ColumnElement[bool]:
+    """Case-insensitive substring match of a text column, with LIKE wildcards in ``text`` taken
+    literally.
 
     SQLite's LIKE already ignores ASCII case (``icontains`` would add lower() on both sides);
     PostgreSQL gets ILIKE.
@@ -84,8 +94,8 @@ def _name_contains(text: str, dialect: str) -> ColumnElement[bool]:
     escaped = text.replace("\\", "\\\\").replace("%", "\\%").replace("_", "\\_")
     pattern = f"%{escaped}%"
     if dialect == "sqlite":
-        return Run.name.like(pattern, escape="\\")
-    return Run.name.ilike(pattern, escape="\\")
+        return column.like(pattern, escape="\\")
+    return column.ilike(pattern, escape="\\")
 
 
 @dataclass
@@ -98,10 +108,11 @@ class RunFilters:
     tag: str | None = None  # one whole tag
     rho_c: float | None = None
     text: str | None = None  # case-insensitive substring of the name
+    notes: str | None = None  # case-insensitive substring of the notes
 
     def is_empty(self) -> bool:
         return not (
-            self.statuses or self.algorithms or self.tag or self.text
+            self.statuses or self.algorithms or self.tag or self.text or self.notes
             or self.sweep_id is not None or self.rho_c is not None
         )  # fmt: skip
 
@@ -117,7 +128,9 @@ class RunFilters:
         if self.rho_c is not None:
             query = query.where(Run.rho_c == self.rho_c)
         if self.text:
-            query = query.where(_name_contains(self.text, dialect))
+            query = query.where(_text_contains(Run.name, self.text, dialect))
+        if self.notes:
+            query = query.where(_text_contains(Run.notes, self.notes, dialect))
         return query
 
 
@@ -213,8 +226,9 @@ class RunVersion:
     A finished run's data (episodes, traces, evaluations, artifacts, summary) is written for the
     last time by the same transaction that sets ``finished_at``; after that only a retry (status
     and, once claimed, attempt change), a new queue priority (failed or cancelled runs of a
-    planned sweep) or the removal of a run it points at (``source_run_id``, ``sweep_id``) change
-    what the API shows of it, so these columns are part of the version too.
+    planned sweep), the removal of a run it points at (``source_run_id``, ``sweep_id``) or an
+    edit of what users label it with (``name``, ``tags``, ``notes``: ``update_run``) change what
+    the API shows of it, so these columns are part of the version too.
     """
 
     id: int
@@ -225,6 +239,9 @@ class RunVersion:
     priority: int
     source_run_id: int | None
     sweep_id: int | None
+    name: str
+    tags: Any  # the stored JSON list
+    notes: str
 
     @property
     def is_finished(self) -> bool:
@@ -232,16 +249,85 @@ class RunVersion:
 
 
 def run_version(session: Session, run_id: int) -> RunVersion:
-    """The ``RunVersion`` of a run (one row by primary key, no JSON); ``RunNotFound``."""
+    """The ``RunVersion`` of a run (one row by primary key; of its JSON only the short tag
+    list, of its text the name and notes, at most ``NOTES_MAX_CHARS``); ``RunNotFound``."""
     row = session.execute(
         select(
             Run.id, Run.created_at, Run.attempt, Run.status, Run.finished_at, Run.priority,
-            Run.source_run_id, Run.sweep_id,
+            Run.source_run_id, Run.sweep_id, Run.name, Run.tags, Run.notes,
         ).where(Run.id == run_id)
     ).one_or_none()  # fmt: skip
     if row is None:
         raise RunNotFound(run_id)
     return RunVersion(*row)
+
+
+# --- edits: what users label runs and sweeps with ----------------------------------------
+# Not queue state: a run's name, tags and notes (and a sweep's name) change in any status, and
+# no worker ever writes them, so these updates never meet the fencing rule.
+
+
+def update_run(
+    engine: Engine,
+    run_id: int,
+    *,
+    name: str | None = None,
+    tags: Sequence[str] | None = None,
+    notes: str | None = None,
+) -> None:
+    """Set the run's name, tags and/or notes (None: keep), in any status.
+
+    Tags are stored as ``db.queue`` stores them (unique, in order). ``ValueError`` naming the
+    field for a name over ``NAME_MAX_CHARS``, notes over ``NOTES_MAX_CHARS`` or a bad tag;
+    ``RunNotFound``. The run's version (``run_version``) changes with every edit, so cached
+    responses of a finished run are refreshed.
+    """
+    values: dict[str, Any] = {}
+    if name is not None:
+        if len(name) > NAME_MAX_CHARS:
+            raise ValueError(f"name: longer than {NAME_MAX_CHARS} characters")
+        values["name"] = name
+    if tags is not None:
+        values["tags"] = check_tags(tags)
+    if notes is not None:
+        if len(notes) > NOTES_MAX_CHARS:
+            raise ValueError(f"notes: longer than {NOTES_MAX_CHARS} characters")
+        values["notes"] = notes
+    with write_session(engine) as session:
+        if not values:
+            if session.get(Run, run_id) is None:
+                raise RunNotFound(run_id)
+            return
+        updated = session.execute(
+            update(Run)
+            .where(Run.id == run_id)
+            .values(**values)
+            .returning(Run.id)
+            .execution_options(synchronize_session=False)
+        ).first()
+        if updated is None:
+            raise RunNotFound(run_id)
+
+
+def rename_sweep(engine: Engine, sweep_id: int, name: str) -> None:
+    """Give the sweep another name (1 to ``NAME_MAX_CHARS`` characters; ``ValueError``).
+
+    ``SweepNotFound``; ``SweepNameTaken`` when another sweep has the name already: planned
+    grids (``db.sweeps.ensure_sweep``) find their sweep by name, so two of one name would make
+    a grid resume whichever is older.
+    """
+    if not name or len(name) > NAME_MAX_CHARS:
+        raise ValueError(f"name: must be 1 to {NAME_MAX_CHARS} characters")
+    with write_session(engine) as session:
+        sweep = session.get(Sweep, sweep_id, with_for_update=True)
+        if sweep is None:
+            raise SweepNotFound(sweep_id)
+        other = session.scalars(
+            select(Sweep.id).where(Sweep.name == name, Sweep.id != sweep_id).order_by(Sweep.id)
+        ).first()
+        if other is not None:
+            raise SweepNameTaken(name, other)
+        sweep.name = name
 
 
 def list_reevaluations(session: Session, run_id: int) -> list[Run]:

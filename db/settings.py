@@ -23,6 +23,11 @@ class Settings(BaseSettings):
     api_token: str | None = Field(None, description="Bearer token required by mutating endpoints.")
     cors_origins: list[str] = Field(default_factory=list, description="Allowed CORS origins.")
     max_body_bytes: int = Field(1 << 20, description="Larger request bodies get 413.")
+    bundle_max_bytes: int = Field(
+        2 * 2**30,
+        ge=1,
+        description="Largest bundle `empc import` takes (the archive and what it unpacks to).",
+    )
 
     # Workers (``empc worker``); the lease must outlast several heartbeats.
     worker_lease_s: float = Field(
@@ -55,6 +60,14 @@ class Settings(BaseSettings):
         description="Fail a run that has run this long (s) unless its config sets "
         "max_wall_time_s; a run that hangs but whose worker still heartbeats would else hold "
         "its slot forever. None: no limit.",
+    )
+    worker_run_nice: int = Field(
+        10,
+        ge=0,
+        le=19,
+        description="Run processes run at this niceness (or the worker's own, if higher): a lower "
+        "CPU priority than the API's, so that the dashboard stays responsive while workers train. "
+        "0: the worker's own.",
     )
     worker_preload_modules: list[str] = Field(
         default_factory=lambda: [

@@ -25,6 +25,8 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "reproduce": ("worker.reproduce", "Queue the paper's Table I grid as one sweep."),
     "migrate": ("db.migrate_command", "Upgrade the database schema to the newest revision."),
     "report": ("worker.results_report", "Render docs/results.md from a sweep's exported CSVs."),
+    "export": ("worker.bundle_command", "Write finished runs (a sweep, or ids) as one bundle."),
+    "import": ("worker.bundle_command", "Import a bundle written by empc export (ids remapped)."),
 }
 
 

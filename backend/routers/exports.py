@@ -6,12 +6,10 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Query, Request
 from fastapi.responses import StreamingResponse
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from backend.comparison import compare_runs
 from backend.csv_export import csv_response
 from backend.dependencies import RunId, SessionDep, TraceCacheDep
-from backend.errors import InvalidRequest, error_item, validation_error_items
 from backend.responses import (
     EPISODE_CSV_COLUMNS,
     EVALUATION_EPISODE_COLUMNS,
@@ -21,16 +19,15 @@ from backend.responses import (
     evaluation_episode_row,
     run_out,
 )
-from backend.routers.compare import CompareIds, ids_pattern, parse_ids
+from backend.routers.compare import CompareIds, parse_ids
 from backend.run_listing import RunCsvQuery
+from backend.run_selection import SELECTION_PARAMETER, SweepSelection, run_selection
 from backend.schemas import MethodParts, RunOut, error_responses
 from backend.trace_query import TraceCsvQuery, parse_episode
-from backend.values import MAX_ID
 from db import queries
 
 router = APIRouter(tags=["csv"])
 
-MAX_EXPORT_RUNS = 1000  # run ids one evaluation-episodes export takes
 CSV_RESPONSE: dict[int | str, dict[str, Any]] = {
     200: {"content": {"text/csv": {}}, "description": "A CSV attachment."}
 }
@@ -54,6 +51,8 @@ RUN_COLUMNS = (
     "started_at",
     "finished_at",
     "error",
+    "notes",
+    "uuid",
 )
 
 
@@ -78,6 +77,8 @@ def _run_row(run: RunOut) -> list[Any]:
         run.started_at,
         run.finished_at,
         run.error,
+        run.notes,
+        run.uuid,
     ]
 
 
@@ -139,58 +140,6 @@ def run_evaluation_episodes_csv(run_id: RunId, session: SessionDep) -> Streaming
     return csv_response(f"run-{run.id}-evaluation-episodes", EVALUATION_EPISODE_COLUMNS, rows)
 
 
-class SweepSelection(BaseModel):
-    model_config = ConfigDict(extra="forbid", title="The runs of a sweep")
-
-    sweep_id: int = Field(ge=1, le=MAX_ID, description="The runs of this sweep.")
-
-
-class IdsSelection(BaseModel):
-    model_config = ConfigDict(extra="forbid", title="Listed runs")
-
-    ids: str = Field(
-        max_length=MAX_EXPORT_RUNS * 11,
-        pattern=ids_pattern(MAX_EXPORT_RUNS),
-        description=f"Comma list of run ids (at most {MAX_EXPORT_RUNS}).",
-    )
-
-
-# Exactly one of sweep_id and ids: one query parameter object (form style, exploded: its
-# properties are the query keys), one of two shapes.
-SELECTION_PARAMETER = {
-    "name": "selection",
-    "in": "query",
-    "required": True,
-    "style": "form",
-    "explode": True,
-    "description": "Either sweep_id=N or ids=1,2,3 (not both).",
-    "schema": {
-        "oneOf": [
-            SweepSelection.model_json_schema(),
-            IdsSelection.model_json_schema(),
-        ]
-    },
-}
-
-
-def _selection(request: Request) -> SweepSelection | IdsSelection:
-    values = dict(request.query_params)
-    model: type[SweepSelection | IdsSelection]
-    if ("sweep_id" in values) == ("ids" in values):
-        raise InvalidRequest(
-            [
-                error_item(
-                    ["query", "sweep_id"], "give either sweep_id or ids (a comma list of run ids)"
-                )
-            ]
-        )
-    model = SweepSelection if "sweep_id" in values else IdsSelection
-    try:
-        return model.model_validate(values)
-    except ValidationError as error:
-        raise InvalidRequest(validation_error_items(error, ("query",))) from None
-
-
 @router.get(
     "/api/evaluation_episodes.csv",
     response_class=StreamingResponse,
@@ -201,7 +150,7 @@ def evaluation_episodes_csv(request: Request, session: SessionDep) -> StreamingR
     """The final-evaluation episodes of many runs (a sweep's or the listed ones), for paired
     statistics: episode ``index`` of set ``test`` started from the same state in every run with
     the same ``evaluation.starts_seed``. Give ``sweep_id`` or ``ids``, not both."""
-    selection = _selection(request)
+    selection = run_selection(request)
     if isinstance(selection, SweepSelection):
         run_ids = queries.sweep_run_ids(session, selection.sweep_id)
         name = f"sweep-{selection.sweep_id}-evaluation-episodes"

@@ -1,4 +1,5 @@
-"""``/api/runs``: submit, list, read, cancel, retry, clone and delete runs."""
+"""``/api/runs``: submit, list, read, edit (name, tags, notes), cancel, retry, clone and delete
+runs."""
 
 from __future__ import annotations
 
@@ -12,7 +13,14 @@ from backend.dependencies import TOKEN_REQUIRED, EngineDep, RunId, SessionDep, S
 from backend.responses import run_out
 from backend.run_listing import RunListQuery
 from backend.run_models import RunSubmission, submission_config
-from backend.schemas import CloneBody, CloneRequest, Page, RunOut, error_responses
+from backend.schemas import (
+    CloneBody,
+    CloneRequest,
+    Page,
+    RunOut,
+    RunUpdateBody,
+    error_responses,
+)
 from backend.submission import cloned_config, default_run_name, queue_refusal
 from db import queries, queue
 from db.engine import read_session
@@ -62,6 +70,22 @@ def runs_page(session: SessionDep, listing: Annotated[RunListQuery, Query()]) ->
 def read_run(run_id: RunId, session: SessionDep, caching: RunCachingDep) -> RunOut:
     caching.revalidate(run_id)
     return run_out(queries.get_run(session, run_id))
+
+
+@router.patch(
+    "/{run_id}",
+    dependencies=TOKEN_REQUIRED,
+    response_model=RunOut,
+    responses=error_responses(404),
+)
+def update_run(run_id: RunId, update: RunUpdateBody, engine: EngineDep) -> RunOut:
+    """Change the run's name, tags and/or notes (absent fields are kept), in any status. The
+    edit changes the ETag of a finished run's data, so cached responses are refreshed."""
+    try:
+        queries.update_run(engine, run_id, name=update.name, tags=update.tags, notes=update.notes)
+    except ValueError as error:
+        raise queue_refusal(error) from None
+    return _read_run(engine, run_id)
 
 
 @router.post(

@@ -1,15 +1,22 @@
-"""``/api/sweeps``: queue a grid of runs as one sweep; list and read sweeps."""
+"""``/api/sweeps``: queue a grid of runs as one sweep; list, read, rename and delete sweeps."""
 
 from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Query
+from fastapi import APIRouter, Query, Response
 
 from backend.dependencies import TOKEN_REQUIRED, EngineDep, SessionDep, SettingsDep, SweepId
 from backend.responses import run_out, sweep_out
 from backend.run_listing import DEFAULT_PAGE_SIZE, MAX_PAGE_SIZE
-from backend.schemas import Page, SweepBody, SweepCreated, SweepOut, error_responses
+from backend.schemas import (
+    Page,
+    SweepBody,
+    SweepCreated,
+    SweepOut,
+    SweepUpdateBody,
+    error_responses,
+)
 from backend.submission import default_run_name, queue_refusal, sweep_configs
 from backend.values import MAX_ID, NAME_MAX_CHARS
 from db import queries, queue
@@ -75,3 +82,45 @@ def sweeps_page(
 @router.get("/{sweep_id}", response_model=SweepOut, responses=error_responses(404))
 def read_sweep(sweep_id: SweepId, session: SessionDep) -> SweepOut:
     return sweep_out(session, queries.get_sweep(session, sweep_id))
+
+
+@router.patch(
+    "/{sweep_id}",
+    dependencies=TOKEN_REQUIRED,
+    response_model=SweepOut,
+    responses=error_responses(404, 409),
+)
+def rename_sweep(sweep_id: SweepId, update: SweepUpdateBody, engine: EngineDep) -> SweepOut:
+    """Rename the sweep; 409 when another sweep has that name (planned grids, ``POST
+    /api/reproduce`` and ``empc reproduce``, find their sweep by name: a renamed grid sweep is
+    no longer resumed, the grid starts a new one)."""
+    try:
+        queries.rename_sweep(engine, sweep_id, update.name)
+    except ValueError as error:
+        raise queue_refusal(error) from None
+    with read_session(engine) as session:
+        return sweep_out(session, queries.get_sweep(session, sweep_id))
+
+
+@router.delete(
+    "/{sweep_id}",
+    status_code=204,
+    dependencies=TOKEN_REQUIRED,
+    responses=error_responses(404, 409),
+)
+def delete_sweep(
+    sweep_id: SweepId,
+    engine: EngineDep,
+    settings: SettingsDep,
+    force: Annotated[
+        bool,
+        Query(
+            description="Also delete the sweep's queued and running runs (running ones are "
+            "stopped by their workers: their next write is refused)."
+        ),
+    ] = False,
+) -> Response:
+    """Delete the sweep with all its runs, their metrics, traces and artifact files. 409 while
+    runs of it are queued or running, unless ``force=true``."""
+    queue.delete_sweep(engine, sweep_id, force=force, data_dir=settings.data_dir)
+    return Response(status_code=204)

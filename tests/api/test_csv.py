@@ -62,6 +62,21 @@ def test_runs_csv_uses_the_list_filters(client: TestClient, engine: Engine) -> N
     assert client.get("/api/runs.csv?sort=nope").status_code == 422
 
 
+def test_runs_csv_ends_with_notes_and_uuid(client: TestClient, engine: Engine) -> None:
+    noted = store_finished_run(engine)
+    plain = store_finished_run(engine, seed=1)
+    notes = '- first line, "quoted"\n=second line'
+    assert client.patch(f"/api/runs/{noted}", json={"notes": notes}).status_code == 200
+    frame = read_csv(client.get("/api/runs.csv?sort=id"))
+    columns = list(frame.columns)
+    assert columns[:5] == ["id", "name", "algorithm", "method", "baseline_setting"]
+    assert columns[-3:] == ["error", "notes", "uuid"]  # appended: readers by position keep
+    assert frame["notes"].tolist()[0] == "'" + notes  # multi-line, neutralised like all text
+    assert frame["notes"].isna().tolist() == [False, True]  # no notes: an empty cell
+    runs = {run_id: client.get(f"/api/runs/{run_id}").json() for run_id in (noted, plain)}
+    assert frame["uuid"].tolist() == [runs[noted]["uuid"], runs[plain]["uuid"]]
+
+
 def test_text_cells_of_tags_and_errors_are_neutralised(client: TestClient, engine: Engine) -> None:
     run = client.post("/api/runs", json={"algorithm": "always", "tags": ["-x", "@y"]}).json()
     frame = read_csv(client.get("/api/runs.csv"))

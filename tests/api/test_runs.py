@@ -21,7 +21,8 @@ SUMMARY_KEYS = {
 }  # fmt: skip
 RUN_KEYS = {
     "id", "name", "algorithm", "status", "progress", "cancel_requested", "rho_c", "seed", "config",
-    "summary", "action_selection", "evaluation", "error", "tags", "sweep_id", "source_run_id",
+    "summary", "action_selection", "evaluation", "error", "tags", "notes", "uuid", "sweep_id",
+    "source_run_id",
     "created_at", "started_at", "finished_at", "attempt", "environment", "priority",
     # worker.config.methods.method_parts
     "method", "baseline_setting", "method_family", "observation", "evaluation_protocol",

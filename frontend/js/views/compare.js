@@ -1,4 +1,5 @@
-// Compare view: the selected runs side by side. Table I matrix (method × rho_c, best per
+// Compare view: the selected runs side by side. Their config differences (every dotted config
+// key whose value differs, the equal ones folded away), Table I matrix (method × rho_c, best per
 // row in bold), A_f vs E_mpc with the Pareto front, training curves with mean ± std bands over
 // seeds, and the evaluation traces overlaid.
 import { api, ServerUnreachable } from "../api.js";
@@ -44,6 +45,11 @@ const METRICS = {
   A_f: { label: "A_f", episode: (e) => e.A_f },
   E_mpc: { label: "E_mpc", episode: (e) => e.E_mpc },
 };
+
+/** A config value as text: strings as they are, everything else as JSON. */
+function configText(value) {
+  return typeof value === "string" ? value : JSON.stringify(value);
+}
 
 /** A std next to its mean: same fixed decimals, never an exponent. */
 function formatSpread(value) {
@@ -308,6 +314,7 @@ export function mount(root, { params }) {
     replaceChildren(
       body,
       renderSummaryTable(),
+      renderConfigDiff(),
       renderMatrix(),
       h(
         "div",
@@ -428,6 +435,114 @@ export function mount(root, { params }) {
           h("tbody", {}, rows),
         ),
       ),
+    );
+  }
+
+  // Every config key whose value differs among the runs, one column per run; the keys equal in
+  // all of them are folded into a <details> line ("N equal keys hidden").
+  let equalKeysShown = false;
+  function renderConfigDiff() {
+    const diff = data.config_diff || { run_ids: [], differing: [], equal: [] };
+    const runIds = diff.run_ids;
+    const csvHref = `/api/compare/config.csv?ids=${runIds.join(",")}`;
+    const head = h(
+      "div",
+      { class: "card-head" },
+      h("h2", {}, "Config differences"),
+      h(
+        "a",
+        { class: "btn btn-small", href: csvHref, download: "", id: "export-config-csv" },
+        "Export CSV",
+      ),
+    );
+    const rows = diff.differing.map((row) => {
+      const absent = new Set(row.absent);
+      const first = absent.has(runIds[0]) ? undefined : configText(row.values[0]);
+      return h(
+        "tr",
+        { "data-key": row.key },
+        h("td", { class: "mono" }, row.key),
+        row.values.map((value, index) => {
+          if (absent.has(runIds[index]))
+            return h("td", { class: "mono absent", title: "Not in this run's config" }, "–");
+          const text = configText(value);
+          return h("td", { class: index > 0 && text !== first ? "mono changed" : "mono" }, text);
+        }),
+      );
+    });
+    const message =
+      runIds.length < 2
+        ? "Add another run to see how their configs differ."
+        : diff.differing.length
+          ? null
+          : "The configs are identical.";
+    const equal = diff.equal.length
+      ? h(
+          "details",
+          {
+            class: "config-equal",
+            id: "config-equal",
+            open: equalKeysShown, // kept across the live refreshes
+            ontoggle: (event) => {
+              equalKeysShown = event.target.open;
+            },
+          },
+          h(
+            "summary",
+            {},
+            `${diff.equal.length} equal key${diff.equal.length === 1 ? "" : "s"} hidden`,
+          ),
+          h(
+            "div",
+            { class: "table-wrap" },
+            h(
+              "table",
+              { class: "data compact" },
+              h(
+                "tbody",
+                {},
+                diff.equal.map((item) =>
+                  h(
+                    "tr",
+                    { "data-key": item.key },
+                    h("td", { class: "mono" }, item.key),
+                    h("td", { class: "mono" }, configText(item.value)),
+                  ),
+                ),
+              ),
+            ),
+          ),
+        )
+      : null;
+    return h(
+      "div",
+      { class: "card", id: "config-diff-card" },
+      head,
+      message ? h("div", { class: "card-body muted", id: "config-diff-note" }, message) : null,
+      diff.differing.length
+        ? h(
+            "div",
+            { class: "table-wrap" },
+            h(
+              "table",
+              { class: "data compact", id: "config-diff" },
+              h(
+                "thead",
+                {},
+                h(
+                  "tr",
+                  {},
+                  h("th", {}, "Key"),
+                  runIds.map((runId) =>
+                    h("th", {}, h("a", { href: `#/runs/${runId}` }, `#${runId}`)),
+                  ),
+                ),
+              ),
+              h("tbody", {}, rows),
+            ),
+          )
+        : null,
+      equal,
     );
   }
 

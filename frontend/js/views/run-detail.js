@@ -1,6 +1,7 @@
-// Run detail: status, summary, config and environment; live training curves from
-// server-sent events; the evaluation episode plotted like the paper's figures; the run's
-// evaluations and re-evaluations (run-evaluations.js); downloads. This module lays out the page,
+// Run detail: status, summary, notes (run-notes.js: name, tags and notes edited in place),
+// config and environment; live training curves from server-sent events; the evaluation episode
+// plotted like the paper's figures; the run's evaluations and re-evaluations
+// (run-evaluations.js); downloads. This module lays out the page,
 // renders the text parts and runs the actions; run-data.js fetches the run and follows it live,
 // run-plots.js draws the figures.
 import { ApiError, api, ServerUnreachable } from "../api.js";
@@ -26,6 +27,7 @@ import { resizePlots } from "../plots.js";
 import { navigate } from "../router.js";
 import { watchRun } from "./run-data.js";
 import { buildEvaluationsCard, describeOutcomes, summarySets } from "./run-evaluations.js";
+import { buildNotesCard } from "./run-notes.js";
 import { buildTraceCard, buildTrainingCard } from "./run-plots.js";
 
 const REDRAW_THROTTLE_MS = 400; // many episodes can land per second; redraw at most this often
@@ -75,8 +77,9 @@ export function mount(root, { id }) {
   // The run's data and its live updates (run-data.js); these callbacks redraw what changed and
   // are only called once load() has resolved, when the page below exists.
   const data = watchRun(id, {
-    onRun(_run, statusChanged) {
+    onRun(run, statusChanged) {
       renderHeader();
+      notesCard.render(run);
       if (statusChanged) {
         renderConfig();
         renderEnvironment();
@@ -112,6 +115,12 @@ export function mount(root, { id }) {
   const trainingCard = buildTrainingCard(data); // training curves, smoothing and log-y controls
   const traceCard = buildTraceCard(data); // the last evaluation episode
   const evaluationsPanel = buildEvaluationsCard(id); // own final evaluation, re-evaluations, form
+  const notesCard = buildNotesCard(id, {
+    onSaved(updated) {
+      data.applyRun(updated); // header (name) and this card
+      renderConfig(); // its tags row
+    },
+  });
 
   const downloadsNode = h("div", { id: "downloads" }); // CSV buttons above the checkpoint list
   const configNode = h("div", {});
@@ -631,6 +640,7 @@ export function mount(root, { id }) {
       ),
       alertsNode,
       metricsNode,
+      notesCard.element,
       trainingCard.element,
       traceCard.element,
       evaluationsPanel.element,
@@ -639,6 +649,7 @@ export function mount(root, { id }) {
     for (const details of root.querySelectorAll("details"))
       details.addEventListener("toggle", () => resizePlots(root));
     renderHeader();
+    notesCard.render(data.run);
     renderConfig();
     renderEnvironment();
     data.loadArtifacts();

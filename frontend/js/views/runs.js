@@ -1,5 +1,6 @@
-// Runs view: filterable, sortable table of runs with live status, multi-select to compare,
-// cancel/clone/delete actions and a CSV export of exactly the rows shown.
+// Runs view: filterable (name and notes text, status, algorithm, sweep, tag), sortable table of
+// runs with live status, multi-select to compare, cancel/clone/delete actions, a CSV export of
+// exactly the rows shown, and with a sweep filter: compare, rename or delete that sweep.
 import { ApiError, api, query } from "../api.js";
 import { debounce, h, replaceChildren, toast } from "../dom.js";
 import {
@@ -53,6 +54,7 @@ function readState(params) {
     sweep_id: params.get("sweep_id") || "",
     tag: params.get("tag") || "",
     q: params.get("q") || "",
+    notes: params.get("notes") || "",
     sort: params.get("sort") || DEFAULT_SORT,
     limit: PAGE_SIZES.includes(limit) ? limit : 50,
     offset: Math.max(0, Number(params.get("offset")) || 0),
@@ -60,7 +62,9 @@ function readState(params) {
 }
 
 function hasFilters(state) {
-  return Boolean(state.status || state.algorithm || state.sweep_id || state.tag || state.q);
+  return Boolean(
+    state.status || state.algorithm || state.sweep_id || state.tag || state.q || state.notes,
+  );
 }
 
 function listQuery(state) {
@@ -70,6 +74,7 @@ function listQuery(state) {
     sweep_id: state.sweep_id,
     tag: state.tag,
     q: state.q,
+    notes: state.notes,
     sort: state.sort,
     limit: state.limit,
     offset: state.offset,
@@ -124,6 +129,22 @@ export function mount(root, { params }) {
     { class: "btn", type: "button", id: "compare-sweep", hidden: true, onclick: compareWholeSweep },
     "Compare sweep",
   );
+  const renameSweepButton = h(
+    "button",
+    { class: "btn", type: "button", id: "rename-sweep", hidden: true, onclick: renameSweep },
+    "Rename sweep",
+  );
+  const deleteSweepButton = h(
+    "button",
+    {
+      class: "btn btn-danger",
+      type: "button",
+      id: "delete-sweep",
+      hidden: true,
+      onclick: deleteSweep,
+    },
+    "Delete sweep",
+  );
   const head = h(
     "div",
     { class: "page-head" },
@@ -131,6 +152,8 @@ export function mount(root, { params }) {
     h(
       "div",
       { class: "actions" },
+      renameSweepButton,
+      deleteSweepButton,
       compareSweepButton,
       compareButton,
       exportLink,
@@ -147,6 +170,17 @@ export function mount(root, { params }) {
   searchInput.addEventListener(
     "input",
     debounce(() => setFilter("q", searchInput.value.trim()), 250),
+  );
+  const notesInput = h("input", {
+    type: "text",
+    id: "notes-filter",
+    placeholder: "Search notes…",
+    value: state.notes,
+    "aria-label": "Search run notes",
+  });
+  notesInput.addEventListener(
+    "input",
+    debounce(() => setFilter("notes", notesInput.value.trim()), 250),
   );
   const statusSelect = select(
     [["", "All statuses"], ...STATUSES.map((s) => [s, s])],
@@ -194,6 +228,7 @@ export function mount(root, { params }) {
     "div",
     { class: "filters" },
     searchInput,
+    notesInput,
     statusSelect,
     algorithmSelect,
     sweepSelect,
@@ -218,6 +253,7 @@ export function mount(root, { params }) {
       sweep_id: state.sweep_id,
       tag: state.tag,
       q: state.q,
+      notes: state.notes,
       sort: state.sort === DEFAULT_SORT ? "" : state.sort,
       limit: state.limit === 50 ? "" : state.limit,
       offset: state.offset || "",
@@ -227,6 +263,51 @@ export function mount(root, { params }) {
     tagChip.hidden = !state.tag;
     tagChip.querySelector("span").textContent = `tag: ${state.tag}`;
     compareSweepButton.hidden = !state.sweep_id;
+    renameSweepButton.hidden = !state.sweep_id;
+    deleteSweepButton.hidden = !state.sweep_id;
+  }
+
+  function sweepOption() {
+    return [...sweepSelect.options].find((option) => option.value === state.sweep_id);
+  }
+
+  async function renameSweep() {
+    const sweepId = state.sweep_id;
+    const current = sweepOption()?.dataset.name || "";
+    const name = window.prompt(`New name of sweep #${sweepId}`, current);
+    if (name === null || !name.trim() || name.trim() === current) return;
+    try {
+      const sweep = await api.patch(`/api/sweeps/${sweepId}`, { name: name.trim() });
+      const option = sweepOption();
+      if (option) {
+        option.dataset.name = sweep.name;
+        option.textContent = `#${sweep.id} ${sweep.name}`;
+      }
+      toast(`Sweep #${sweep.id} renamed`);
+    } catch (error) {
+      toast(error instanceof ApiError ? error.message : "Cannot reach the server", { error: true });
+    }
+  }
+
+  async function deleteSweep() {
+    const sweepId = state.sweep_id;
+    if (!window.confirm(`Delete sweep #${sweepId} with all its runs and their data?`)) return;
+    try {
+      try {
+        await api.delete(`/api/sweeps/${sweepId}`);
+      } catch (error) {
+        // 409: runs of it are queued or running; deleting them too takes a second yes.
+        if (!(error instanceof ApiError && error.status === 409)) throw error;
+        if (!window.confirm(`${error.message}\n\nStop and delete those runs too?`)) return;
+        await api.delete(`/api/sweeps/${sweepId}?force=true`);
+      }
+      sweepOption()?.remove();
+      toast(`Sweep #${sweepId} deleted`);
+      setFilter("sweep_id", "");
+      sweepSelect.value = "";
+    } catch (error) {
+      toast(error instanceof ApiError ? error.message : "Cannot reach the server", { error: true });
+    }
   }
 
   async function compareWholeSweep() {
@@ -248,8 +329,17 @@ export function mount(root, { params }) {
   }
 
   function clearFilters() {
-    Object.assign(state, { status: "", algorithm: "", sweep_id: "", tag: "", q: "", offset: 0 });
+    Object.assign(state, {
+      status: "",
+      algorithm: "",
+      sweep_id: "",
+      tag: "",
+      q: "",
+      notes: "",
+      offset: 0,
+    });
     searchInput.value = "";
+    notesInput.value = "";
     statusSelect.value = "";
     algorithmSelect.value = "";
     sweepSelect.value = "";
@@ -464,7 +554,7 @@ export function mount(root, { params }) {
         "div",
         { class: "empty" },
         h("h2", {}, "No runs match these filters"),
-        h("p", {}, "Try another status, algorithm or search text."),
+        h("p", {}, "Try another status, algorithm, search or notes text."),
         h(
           "div",
           { class: "actions" },
@@ -625,7 +715,7 @@ export function mount(root, { params }) {
         sweepSelect.appendChild(
           h(
             "option",
-            { value, selected: value === state.sweep_id },
+            { value, selected: value === state.sweep_id, dataset: { name: sweep.name || "" } },
             `#${sweep.id} ${sweep.name || ""}`.trim(),
           ),
         );
