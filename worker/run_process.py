@@ -44,10 +44,23 @@ def _watch_worker(connection: Connection, stop_requested: threading.Event) -> No
             stop_requested.set()
 
 
+def lower_cpu_priority(niceness: int) -> int:
+    """Raise this process's niceness to ``niceness`` (never lower it: that needs privileges and
+    would undo a ``nice`` the worker was started under); the niceness it then has."""
+    current = os.nice(0)
+    return os.nice(niceness - current) if niceness > current else current
+
+
 def run_child(
-    connection: Connection, config: dict[str, Any], output_dir: str, run_function: str
+    connection: Connection,
+    config: dict[str, Any],
+    output_dir: str,
+    run_function: str,
+    niceness: int = 0,
 ) -> None:
-    """Entry point of the child process (its target)."""
+    """Entry point of the child process (its target); ``niceness``: its CPU priority
+    (``Settings.worker_run_nice``)."""
+    lower_cpu_priority(niceness)
     # Ctrl-C and a service manager's SIGTERM reach the whole process group: the worker decides
     # what happens to its runs (it asks them to stop, then kills them after a grace period).
     signal.signal(signal.SIGINT, signal.SIG_IGN)

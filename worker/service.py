@@ -302,7 +302,13 @@ class Worker:
         parent_end, child_end = self.context.Pipe(duplex=True)
         process = self.context.Process(
             target=run_child,
-            args=(child_end, config, str(output_dir.resolve()), self.run_function),
+            args=(
+                child_end,
+                config,
+                str(output_dir.resolve()),
+                self.run_function,
+                self.settings.worker_run_nice,
+            ),
             name=f"empc-run-{lease.run_id}-{lease.attempt}",
         )
         recorder = RunRecorder(self.engine, lease, self.settings.worker_lease_s)

@@ -86,6 +86,7 @@ def _trace(episode: int, poison: bool) -> dict[str, np.ndarray]:
 
 def scripted(config: RunConfig, sink: TrainingSink, *, output_dir: Path | None = None) -> RunResult:
     _record_execution(output_dir)
+    sink.log(f"niceness {os.nice(0)}")  # the worker's EMPC_WORKER_RUN_NICE, seen from the run
     behaviour = config.seed % 100
     if config.reevaluation is not None:
         for kind, path in config.reevaluation.checkpoints.items():
