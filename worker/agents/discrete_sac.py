@@ -12,6 +12,15 @@ keeps triggering at random; 0.7 * log 2 (about a 0.81/0.19 policy) leaves room t
 
 Replay uses SB3's ``ReplayBuffer`` (float observations, raw rewards, time-limit truncation not
 terminal), not the reference code's uint8 states and clipped rewards.
+
+Speed (same computation, bit for bit; ``tests/agents/test_agents_speedups.py``): forward passes
+run as plain ``F.linear``/``F.relu`` calls on the networks' own tensors (``FunctionalMLP``),
+acting runs under ``torch.inference_mode``, gradients come from ``torch.autograd.grad`` and go
+straight into the fused Adam kernel (``LeanFusedAdam``: no ``.grad`` buffers, no zeroing, no
+optimiser bookkeeping), the actor and temperature gradients come from one backward call (their
+graphs are disjoint: the temperature loss only sees the detached entropy) and one Adam step,
+alpha is read once per update, the Polyak update is three ``torch._foreach_*`` calls, and the
+loss statistics are only computed when ``update`` is called from outside the training loop.
 """
 
 from __future__ import annotations
@@ -26,7 +35,7 @@ import torch.nn.functional as F
 from stable_baselines3.common.buffers import ReplayBuffer
 
 from worker.agents.base import Agent, AgentContext, EpisodeDriver, StepHook, Transition
-from worker.agents.networks import adam, mlp
+from worker.agents.networks import FunctionalMLP, LeanFusedAdam, mlp
 from worker.agents.normalization import load_normalizer
 
 
@@ -49,9 +58,19 @@ class DiscreteSAC(Agent):
         self.critic_targets.requires_grad_(False)
         self.log_alpha = th.zeros(1, requires_grad=True)
         self.target_entropy = hp.target_entropy_ratio * math.log(n_actions)
-        self.actor_optimizer = adam(self.actor.parameters(), hp.learning_rate)
-        self.critic_optimizer = adam(self.critics.parameters(), hp.learning_rate)
-        self.alpha_optimizer = adam([self.log_alpha], hp.learning_rate)
+        # Adam (fused kernel, default betas/eps) on the critics, and on the actor together with
+        # log_alpha: both step once per update with the same learning rate, from gradients of
+        # the same pre-step networks, so one kernel call does what two optimisers did.
+        self._actor_parameters: list[th.Tensor] = list(self.actor.parameters())
+        self._critic_parameters: list[th.Tensor] = list(self.critics.parameters())
+        self._target_parameters: list[th.Tensor] = list(self.critic_targets.parameters())
+        self.critic_optimizer = LeanFusedAdam(self._critic_parameters, hp.learning_rate)
+        self.actor_alpha_optimizer = LeanFusedAdam(
+            [*self._actor_parameters, self.log_alpha], hp.learning_rate
+        )
+        self._actor = FunctionalMLP(self.actor)
+        self._critics = [FunctionalMLP(critic) for critic in self.critics]  # type: ignore[arg-type]
+        self._targets = [FunctionalMLP(target) for target in self.critic_targets]  # type: ignore[arg-type]
         self.replay = ReplayBuffer(
             hp.buffer_size,
             self.env.observation_space,
@@ -67,27 +86,25 @@ class DiscreteSAC(Agent):
     def alpha(self) -> float:
         return float(self.log_alpha.exp().item())
 
+    def _logits(self, observation: np.ndarray) -> th.Tensor:
+        """Actor logits (1, actions) for one observation; call under inference mode."""
+        return self._actor(th.as_tensor(np.asarray(observation, dtype=np.float32)).reshape(1, -1))
+
     def predict(self, observation: np.ndarray, state: Any) -> tuple[int, Any]:
-        with th.no_grad():
-            logits = self.actor(
-                th.as_tensor(np.asarray(observation, dtype=np.float32)).reshape(1, -1)
-            )
-        return int(logits.argmax(dim=1).item()), None
+        with th.inference_mode():
+            logits = self._logits(observation)
+            return int(logits.argmax(dim=1).item()), None
 
     def action_probabilities(self, observation: np.ndarray, state: Any) -> tuple[np.ndarray, Any]:
-        with th.no_grad():
-            logits = self.actor(
-                th.as_tensor(np.asarray(observation, dtype=np.float32)).reshape(1, -1)
-            )
-        return F.softmax(logits, dim=1).reshape(-1).numpy().astype(np.float64), None
+        with th.inference_mode():
+            logits = self._logits(observation)
+            return F.softmax(logits, dim=1).reshape(-1).numpy().astype(np.float64), None
 
     def _sample_action(self, observation: np.ndarray) -> int:
         if self.steps < self.hp.learning_starts:
             return int(self.rng.integers(self.n_actions))
-        with th.no_grad():
-            logits = self.actor(
-                th.as_tensor(np.asarray(observation, dtype=np.float32)).reshape(1, -1)
-            )
+        with th.inference_mode():
+            logits = self._logits(observation)
             probabilities = F.softmax(logits, dim=1).reshape(-1).numpy().astype(np.float64)
         return int(self.rng.choice(self.n_actions, p=probabilities / probabilities.sum()))
 
@@ -102,7 +119,7 @@ class DiscreteSAC(Agent):
         )
         self.steps += 1
         if self.steps >= self.hp.learning_starts:
-            self.update(self._sample_batch())
+            self._update(self._sample_batch(), with_stats=False)
 
     def _sample_batch(self) -> tuple[th.Tensor, ...]:
         upper = self.replay.buffer_size if self.replay.full else self.replay.pos
@@ -120,46 +137,59 @@ class DiscreteSAC(Agent):
         self, rewards: th.Tensor, next_obs: th.Tensor, dones: th.Tensor
     ) -> th.Tensor:
         """Soft expected-value targets over the next state's action distribution."""
+        return self._critic_targets_for(rewards, next_obs, dones, self.alpha)
+
+    def _critic_targets_for(
+        self, rewards: th.Tensor, next_obs: th.Tensor, dones: th.Tensor, alpha: float
+    ) -> th.Tensor:
         with th.no_grad():
-            next_log_pi = F.log_softmax(self.actor(next_obs), dim=1)
-            next_q = th.min(self.critic_targets[0](next_obs), self.critic_targets[1](next_obs))
-            soft_value = (next_log_pi.exp() * (next_q - self.alpha * next_log_pi)).sum(
+            next_log_pi = F.log_softmax(self._actor(next_obs), dim=1)
+            next_q = th.min(self._targets[0](next_obs), self._targets[1](next_obs))
+            soft_value = (next_log_pi.exp() * (next_q - alpha * next_log_pi)).sum(
                 dim=1, keepdim=True
             )
             return rewards + (1.0 - dones) * self.hp.gamma * soft_value
 
     def update(self, batch: tuple[th.Tensor, ...]) -> dict[str, float]:
-        obs, actions, rewards, next_obs, dones = batch
-        targets = self.critic_targets_for(rewards, next_obs, dones)
-        critic_loss = sum(
-            F.mse_loss(critic(obs).gather(1, actions), targets) for critic in self.critics
-        )
-        self.critic_optimizer.zero_grad()
-        critic_loss.backward()  # type: ignore[union-attr]
-        self.critic_optimizer.step()
+        """One gradient step of critics, actor and temperature; returns the loss statistics."""
+        stats = self._update(batch, with_stats=True)
+        assert stats is not None
+        return stats
 
-        log_pi = F.log_softmax(self.actor(obs), dim=1)
+    def _update(self, batch: tuple[th.Tensor, ...], *, with_stats: bool) -> dict[str, float] | None:
+        obs, actions, rewards, next_obs, dones = batch
+        alpha = self.alpha  # log_alpha changes only in the last step of the update
+        targets = self._critic_targets_for(rewards, next_obs, dones, alpha)
+        critic_loss = sum(
+            F.mse_loss(critic(obs).gather(1, actions), targets) for critic in self._critics
+        )
+        self.critic_optimizer.step(
+            th.autograd.grad(critic_loss, self._critic_parameters)  # type: ignore[arg-type]
+        )
+
+        log_pi = F.log_softmax(self._actor(obs), dim=1)
         pi = log_pi.exp()
         with th.no_grad():
-            q = th.min(self.critics[0](obs), self.critics[1](obs))
-        actor_loss = (pi * (self.alpha * log_pi - q)).sum(dim=1).mean()
-        self.actor_optimizer.zero_grad()
-        actor_loss.backward()
-        self.actor_optimizer.step()
+            q = th.min(self._critics[0](obs), self._critics[1](obs))
+        actor_loss = (pi * (alpha * log_pi - q)).sum(dim=1).mean()
 
         entropy = -(pi.detach() * log_pi.detach()).sum(dim=1)
         # d loss / d log_alpha = entropy - target: alpha rises while the entropy is below target.
         alpha_loss = (self.log_alpha * (entropy - self.target_entropy)).mean()
-        self.alpha_optimizer.zero_grad()
-        alpha_loss.backward()
-        self.alpha_optimizer.step()
+        # Disjoint graphs (the temperature loss sees the detached entropy): one backward call
+        # gives each its own gradient, from the networks as they were before either step.
+        self.actor_alpha_optimizer.step(
+            th.autograd.grad((actor_loss, alpha_loss), [*self._actor_parameters, self.log_alpha])
+        )
 
         with th.no_grad():
-            for target, source in zip(
-                self.critic_targets.parameters(), self.critics.parameters(), strict=True
-            ):
-                target.mul_(1.0 - self.hp.tau).add_(self.hp.tau * source)
+            tau = self.hp.tau
+            th._foreach_mul_(self._target_parameters, 1.0 - tau)
+            scaled = th._foreach_mul(self._critic_parameters, tau)
+            th._foreach_add_(self._target_parameters, list(scaled))
         self.updates += 1
+        if not with_stats:
+            return None
         return {
             "critic_loss": float(critic_loss.item()),  # type: ignore[union-attr]
             "actor_loss": float(actor_loss.item()),

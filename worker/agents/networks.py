@@ -6,6 +6,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import torch as th
+import torch.nn.functional as F
 from torch import nn
 
 
@@ -34,6 +35,80 @@ ADAM_OPTIONS: dict[str, Any] = {"fused": True}
 
 def adam(parameters: Any, learning_rate: float) -> th.optim.Adam:
     return th.optim.Adam(parameters, lr=learning_rate, fused=True)
+
+
+class LeanFusedAdam:
+    """``th.optim.Adam(fused=True)`` with default betas, eps and no weight decay, without the
+    optimiser's per-call Python machinery (hooks, grouping, state lookups): the same
+    ``torch._fused_adam_`` kernel on the same tensors, so the update is bit-for-bit the same
+    (``tests/agents/test_agents_speedups.py``). Gradients are passed in (from
+    ``torch.autograd.grad``), so no ``.grad`` is stored and nothing needs zeroing.
+    """
+
+    def __init__(
+        self,
+        parameters: Sequence[th.Tensor],
+        learning_rate: float,
+        betas: tuple[float, float] = (0.9, 0.999),
+        eps: float = 1e-8,
+    ) -> None:
+        self.parameters = list(parameters)
+        self.learning_rate = float(learning_rate)
+        self.beta1, self.beta2 = betas
+        self.eps = eps
+        # Adam's fused state: exp_avg, exp_avg_sq and a float32 step counter per parameter.
+        self.exp_avgs = [
+            th.zeros_like(p, memory_format=th.preserve_format) for p in self.parameters
+        ]
+        self.exp_avg_sqs = [
+            th.zeros_like(p, memory_format=th.preserve_format) for p in self.parameters
+        ]
+        self.steps = [th.zeros((), dtype=th.float32) for _ in self.parameters]
+
+    def step(self, gradients: Sequence[th.Tensor]) -> None:
+        with th.no_grad():
+            th._foreach_add_(self.steps, 1)
+            th._fused_adam_(
+                self.parameters,
+                list(gradients),
+                self.exp_avgs,
+                self.exp_avg_sqs,
+                [],
+                self.steps,
+                amsgrad=False,
+                lr=self.learning_rate,
+                beta1=self.beta1,
+                beta2=self.beta2,
+                weight_decay=0.0,
+                eps=self.eps,
+                maximize=False,
+                grad_scale=None,
+                found_inf=None,
+            )
+
+
+class FunctionalMLP:
+    """The forward pass of an ``mlp`` (Linear/ReLU ``nn.Sequential``) as plain ``F.linear`` and
+    ``F.relu`` calls on the module's own parameter tensors: the same kernels as the module's
+    forward without the per-module call overhead. ``load_state_dict`` and in-place edits of the
+    module reach it (it holds the parameter tensors themselves)."""
+
+    def __init__(self, network: nn.Sequential) -> None:
+        self.layers: list[tuple[th.Tensor, th.Tensor, bool]] = []
+        modules = list(network)
+        for index, module in enumerate(modules):
+            if isinstance(module, nn.Linear):
+                relu = index + 1 < len(modules) and isinstance(modules[index + 1], nn.ReLU)
+                self.layers.append((module.weight, module.bias, relu))
+            elif not isinstance(module, nn.ReLU):
+                raise TypeError(f"FunctionalMLP: unexpected layer {type(module).__name__}")
+
+    def __call__(self, x: th.Tensor) -> th.Tensor:
+        for weight, bias, relu in self.layers:
+            x = F.linear(x, weight, bias)
+            if relu:
+                x = F.relu(x)
+        return x
 
 
 LSTMState = tuple[th.Tensor, th.Tensor]  # (h, c), each (1, batch, hidden)
