@@ -531,11 +531,27 @@ class AlgorithmOut(BaseModel):
     learned: bool
     default_total_steps: int
     hyperparameters: ModelForm
+    plugin: str | None = Field(
+        None, description="The installed package of a plugin algorithm; null when built in."
+    )
+
+
+class UnavailableAlgorithmOut(BaseModel):
+    """An installed trigger-policy plugin that failed to import or validate."""
+
+    name: str = Field(description="The plugin's algorithm name (its entry point's name).")
+    entry_point: str = Field(description="What the entry point names: 'module:attribute'.")
+    distribution: str | None = Field(description="The installed package, when known.")
+    reason: str = Field(description="Why it cannot be used: the error, one line.")
 
 
 class AlgorithmsOut(BaseModel):
     items: list[AlgorithmOut]
     run_config: ModelForm
+    unavailable: list[UnavailableAlgorithmOut] = Field(
+        default_factory=list,
+        description="Installed plugins that failed to load (docs/plugins.md); not in items.",
+    )
 
 
 class PaperCell(BaseModel):

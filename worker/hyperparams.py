@@ -5,11 +5,19 @@ generate the browser's form (``/api/algorithms``), and must not pull torch or ca
 
 Defaults follow the paper (Section V-A) and ``docs/paper.md``. Every field has
 bounds and a description so the form can be generated from the JSON schema.
+
+``ALGORITHMS`` holds the built-in algorithms and, once it is first read, the installed
+trigger-policy plugins (``worker.config.plugins``, ``docs/plugins.md``); ``ALGORITHM_NAMES``,
+``BASELINE_ALGORITHMS`` and ``STOCHASTIC_POLICY_ALGORITHMS`` are computed from it on first use.
 """
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+import importlib
+import threading
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Annotated, Any
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 from pydantic_core import InitErrorDetails, PydanticCustomError
@@ -263,6 +271,24 @@ class LSTDQHyperparameters(Hyperparameters):
     exploration_steps: int = Field(20_000, ge=1, le=10_000_000, description="Epsilon decay steps.")
 
 
+@dataclass(frozen=True)
+class PluginOrigin:
+    """Where a plugin's algorithm comes from (``AlgorithmSpec.plugin``)."""
+
+    distribution: str | None  # the installed package ("empc-error-growth"), when known
+    entry_point: str  # "empc_error_growth.spec:plugin"
+    implementation: str  # "empc_error_growth.policy:ErrorGrowthTrigger"
+
+    def load_implementation(self) -> Any:
+        """Import the policy class: the heavy part, done only where a run builds the policy."""
+        module_name, _, attribute = self.implementation.partition(":")
+        module = importlib.import_module(module_name)
+        try:
+            return getattr(module, attribute)
+        except AttributeError:
+            raise ImportError(f"{module_name} has no attribute {attribute!r}") from None
+
+
 class AlgorithmSpec(BaseModel):
     """What the API and the browser need to know about one algorithm."""
 
@@ -276,12 +302,13 @@ class AlgorithmSpec(BaseModel):
     # The learned policy is a distribution over actions (PPO, discrete SAC): evaluation samples
     # from it under ``evaluation.action_selection = "auto"``, as the paper's authors did.
     stochastic_policy: bool = False
+    plugin: PluginOrigin | None = None  # None: built in
 
 
 PAPER_OFF_POLICY_STEPS = 50_000  # about 500 episodes of 100 steps (paper Section V-A)
 PAPER_ON_POLICY_STEPS = 100_000  # 1000 episodes of 100 steps
 
-ALGORITHMS: dict[str, AlgorithmSpec] = {
+BUILTIN_ALGORITHMS: dict[str, AlgorithmSpec] = {
     spec.name: spec
     for spec in [
         AlgorithmSpec(
@@ -374,11 +401,101 @@ ALGORITHMS: dict[str, AlgorithmSpec] = {
     ]
 }
 
-ALGORITHM_NAMES: tuple[str, ...] = tuple(ALGORITHMS)
-BASELINE_ALGORITHMS: tuple[str, ...] = tuple(n for n, s in ALGORITHMS.items() if not s.learned)
-STOCHASTIC_POLICY_ALGORITHMS: tuple[str, ...] = tuple(
-    n for n, s in ALGORITHMS.items() if s.stochastic_policy
-)
+BUILTIN_ALGORITHM_NAMES: tuple[str, ...] = tuple(BUILTIN_ALGORITHMS)
+
+
+class AlgorithmRegistry(Mapping[str, AlgorithmSpec]):
+    """The built-in algorithms, then the installed plugins, by name.
+
+    Plugins are discovered on the first read, once per process: importing this module stays
+    cheap, and a plugin's spec module may import ``worker.config`` without a cycle. While
+    discovery runs (a plugin module reading the registry at import) only built-ins are seen.
+    """
+
+    def __init__(self, builtin: dict[str, AlgorithmSpec]) -> None:
+        self._builtin = builtin
+        self._merged: dict[str, AlgorithmSpec] | None = None
+        self._unavailable: tuple[Any, ...] = ()
+        self._lock = threading.RLock()
+        self._discovering = False
+
+    def _all(self) -> dict[str, AlgorithmSpec]:
+        merged = self._merged
+        if merged is not None:
+            return merged
+        with self._lock:
+            if self._merged is not None:
+                return self._merged
+            if self._discovering:
+                return self._builtin
+            self._discovering = True
+            try:
+                from worker.config.plugins import discover_plugins
+
+                found = discover_plugins(set(self._builtin))
+            finally:
+                self._discovering = False
+            self._unavailable = found.unavailable
+            self._merged = {**self._builtin, **found.available}
+            return self._merged
+
+    def __getitem__(self, name: str) -> AlgorithmSpec:
+        return self._all()[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._all())
+
+    def __len__(self) -> int:
+        return len(self._all())
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._all()
+
+    def unavailable_plugins(self) -> tuple[Any, ...]:
+        """``worker.config.plugins.UnavailablePlugin`` of every plugin that failed to load."""
+        self._all()
+        return self._unavailable
+
+    def rediscover(self) -> None:
+        """Forget what was discovered: the next read looks for plugins again (tests)."""
+        with self._lock:
+            self._merged = None
+            self._unavailable = ()
+
+
+ALGORITHMS = AlgorithmRegistry(BUILTIN_ALGORITHMS)
+
+if TYPE_CHECKING:  # computed from ALGORITHMS on first use (module __getattr__ below)
+    ALGORITHM_NAMES: tuple[str, ...]
+    BASELINE_ALGORITHMS: tuple[str, ...]
+    STOCHASTIC_POLICY_ALGORITHMS: tuple[str, ...]
+
+
+def algorithm_names() -> tuple[str, ...]:
+    return tuple(ALGORITHMS)
+
+
+def baseline_algorithms() -> tuple[str, ...]:
+    return tuple(n for n, s in ALGORITHMS.items() if not s.learned)
+
+
+def stochastic_policy_algorithms() -> tuple[str, ...]:
+    return tuple(n for n, s in ALGORITHMS.items() if s.stochastic_policy)
+
+
+_DERIVED_NAMES = {
+    "ALGORITHM_NAMES": algorithm_names,
+    "BASELINE_ALGORITHMS": baseline_algorithms,
+    "STOCHASTIC_POLICY_ALGORITHMS": stochastic_policy_algorithms,
+}
+
+
+def __getattr__(name: str) -> Any:
+    # Module attributes computed on first access, so that importing this module never
+    # discovers plugins; ``from worker.hyperparams import ALGORITHM_NAMES`` discovers them.
+    if name in _DERIVED_NAMES:
+        return _DERIVED_NAMES[name]()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def validate_hyperparameters(algorithm: str, values: dict[str, Any]) -> Hyperparameters:

@@ -141,10 +141,15 @@ def main(args: argparse.Namespace) -> int:
         print(f"empc run: invalid argument: {error}", file=sys.stderr)
         return 2
     from worker.console_sink import ConsoleSink
+    from worker.plugin_policies import PluginPolicyError
     from worker.training import train
 
-    with ConsoleSink(f"{config.algorithm} rho_c={config.rho_c:g}") as sink:
-        result = train(config, sink)
+    try:
+        with ConsoleSink(f"{config.algorithm} rho_c={config.rho_c:g}") as sink:
+            result = train(config, sink)
+    except PluginPolicyError as error:  # a plugin's fault, not the command line's: no traceback
+        print(f"empc run: {error}", file=sys.stderr)
+        return 1
     summary = {key: float(value) for key, value in result.summary.items()}
     if not all(math.isfinite(value) for value in summary.values()):
         print("empc run: the run produced non-finite metrics", file=sys.stderr)

@@ -3,8 +3,9 @@
 Baselines (``always``, ``periodic``, ``threshold``, ``random``) have nothing to train: their run is
 the final evaluation (``config.eval_episodes`` x0 episodes, ``eval_random_episodes`` randomised
 ones, then the validation and test starts of ``config.evaluation``), each episode reported as an
-episode and an evaluation. Learned algorithms are delegated to ``worker.agents``; a re-evaluation
-(``config.reevaluation``) evaluates stored checkpoints. Nothing here knows about databases.
+episode and an evaluation; so have baseline plugins (``docs/plugins.md``). Learned algorithms,
+built in or plugins, are delegated to ``worker.agents``; a re-evaluation (``config.reevaluation``)
+evaluates stored checkpoints. Nothing here knows about databases.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from worker.sink import (
 
 if TYPE_CHECKING:
     from worker.empc.evaluation import EpisodeEvaluation
+    from worker.empc.triggers import TriggerPolicy
 
 # Sets whose episodes keep their per-step trace (the validation and test starts keep metrics).
 TRACED_SETS = frozenset({SET_X0, SET_RANDOM})
@@ -33,6 +35,10 @@ TRACED_SETS = frozenset({SET_X0, SET_RANDOM})
 
 def train(config: RunConfig, sink: TrainingSink, *, output_dir: Path | None = None) -> RunResult:
     """Run ``config`` to completion (or until ``sink.should_stop()``) and return its summary."""
+    if config.is_learned:
+        from worker.plugin_policies import register_plugin_agent
+
+        register_plugin_agent(config.algorithm)
     if config.reevaluation is not None:
         from worker.agents.learning import reevaluate
 
@@ -54,10 +60,9 @@ def evaluate_baseline(config: RunConfig, sink: TrainingSink) -> RunResult:
     """
     from worker.empc.env import EventTriggeredMPCEnv
     from worker.empc.evaluation import FinalEvaluation, evaluated_sets, iterate_set, set_size
-    from worker.empc.triggers import make_baseline_policy
 
     started = time.perf_counter()
-    policy = make_baseline_policy(config)
+    policy = baseline_policy(config)
     env = EventTriggeredMPCEnv(config)
     sets = evaluated_sets(config)
     total = sum(set_size(config, name) for name in sets)
@@ -85,6 +90,18 @@ def evaluate_baseline(config: RunConfig, sink: TrainingSink) -> RunResult:
         evaluation=evaluation.description(),
         evaluation_episodes=evaluation.records(),
     )
+
+
+def baseline_policy(config: RunConfig) -> TriggerPolicy:
+    """The trigger policy of a baseline ``config``: built in or a plugin's."""
+    from worker.plugin_policies import build_plugin_baseline, plugin_spec
+
+    if plugin_spec(config.algorithm) is not None:
+        policy: TriggerPolicy = build_plugin_baseline(config)
+        return policy
+    from worker.empc.triggers import make_baseline_policy
+
+    return make_baseline_policy(config)
 
 
 def _report_baseline_episode(

@@ -60,6 +60,8 @@ class ServerProcess:
                 "-m",
                 "worker.cli",
                 "serve",
+                "--host",
+                "127.0.0.1",  # loopback only, whatever the default becomes
                 "--port",
                 str(self.port),
                 "--workers",

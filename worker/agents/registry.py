@@ -43,7 +43,14 @@ AGENTS: dict[str, _AgentKind] = {
     "lstdq": _kind(LSTDQ),
 }
 
-LEARNED_ALGORITHMS: tuple[str, ...] = tuple(AGENTS)
+LEARNED_ALGORITHMS: tuple[str, ...] = tuple(AGENTS)  # the built-in ones
+
+
+def register_agent(algorithm: str, cls: type[Agent]) -> None:
+    """Make ``cls`` the learned algorithm ``algorithm`` (a trigger-policy plugin's, on its first
+    use in a process). A name already registered keeps its class: built-ins are never replaced.
+    """
+    AGENTS.setdefault(algorithm, _kind(cls))
 
 
 def _kind_of(algorithm: str) -> _AgentKind:

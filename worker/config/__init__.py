@@ -13,12 +13,15 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+# Not ALGORITHM_NAMES and the like: reading those discovers the plugins, and a plugin's spec
+# module may import this package (worker.config.plugins), so discovery waits for first use.
 from worker.hyperparams import (
-    ALGORITHM_NAMES,
     ALGORITHMS,
-    STOCHASTIC_POLICY_ALGORITHMS,
+    BUILTIN_ALGORITHM_NAMES,
     Location,
+    algorithm_names,
     located_error,
+    stochastic_policy_algorithms,
     validate_hyperparameters,
 )
 
@@ -267,7 +270,7 @@ class EvaluationConfig(StrictModel):
     def resolved_action_selection(self, algorithm: str) -> Literal["greedy", "sample"]:
         """The selection ``auto`` stands for with ``algorithm`` (greedy or sample)."""
         if self.action_selection == "auto":
-            return "sample" if algorithm in STOCHASTIC_POLICY_ALGORITHMS else "greedy"
+            return "sample" if algorithm in stochastic_policy_algorithms() else "greedy"
         return self.action_selection
 
 
@@ -289,7 +292,12 @@ MAX_RUN_WALL_TIME_S = 30 * 24 * 3600.0  # s, upper bound of a run's time limit (
 class RunConfig(StrictModel):
     """One training-and-evaluation run (or, for baselines, one evaluation)."""
 
-    algorithm: str = Field(..., description="Trigger policy: " + ", ".join(ALGORITHM_NAMES))
+    algorithm: str = Field(
+        ...,
+        description="Trigger policy: "
+        + ", ".join(BUILTIN_ALGORITHM_NAMES)
+        + " or an installed plugin's (GET /api/algorithms lists them).",
+    )
     rho_c: float = Field(0.01, ge=0.0, le=1e3, description="Trigger cost in the reward (eq. 13).")
     seed: int = Field(0, ge=0, le=2**31 - 1, description="Seed of everything random in the run.")
     total_steps: int = Field(
@@ -360,7 +368,13 @@ class RunConfig(StrictModel):
     @classmethod
     def _known_algorithm(cls, value: str) -> str:
         if value not in ALGORITHMS:
-            raise ValueError(f"unknown algorithm {value!r}; known: {', '.join(ALGORITHM_NAMES)}")
+            broken = {p.name: p for p in ALGORITHMS.unavailable_plugins()}.get(value)
+            if broken is not None:
+                raise ValueError(
+                    f"algorithm {value!r} is an installed plugin that failed to load: "
+                    f"{broken.reason}"
+                )
+            raise ValueError(f"unknown algorithm {value!r}; known: {', '.join(algorithm_names())}")
         return value
 
     @field_validator("hyperparameters")
@@ -392,13 +406,13 @@ class RunConfig(StrictModel):
     def _consistent_evaluation(self) -> RunConfig:
         if (
             self.evaluation.action_selection == "sample"
-            and self.algorithm not in STOCHASTIC_POLICY_ALGORITHMS
+            and self.algorithm not in stochastic_policy_algorithms()
             and self.algorithm in ALGORITHMS
             and ALGORITHMS[self.algorithm].learned
         ):
             message = (
                 "'sample' needs a stochastic policy ("
-                + ", ".join(STOCHASTIC_POLICY_ALGORITHMS)
+                + ", ".join(stochastic_policy_algorithms())
                 + f"); {self.algorithm} acts greedily on its Q values"
             )
             raise located_error(

@@ -1,0 +1,438 @@
+"""A Python client of the REST API (``docs/api.md``): submit runs and sweeps, wait for them, read
+their results as pandas DataFrames and download their checkpoints (``docs/client.md``).
+
+    from worker.client import Client
+
+    with Client("http://127.0.0.1:8000") as client:
+        run = client.submit_run({"algorithm": "periodic", "hyperparameters": {"period_steps": 3}})
+        run = client.wait(run["id"])
+        episodes = client.episodes(run["id"])
+
+Every answer of 400 or more raises ``ApiError`` with the server's ``detail``; a 422 (or a 409
+with field errors) also lists the dotted field names it refuses (``error.fields``). Nothing here
+imports the rest of the project: the module works against any server of the same API.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterable, Iterator, Mapping
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+import httpx
+import pandas as pd
+from tqdm.auto import tqdm
+
+DEFAULT_BASE_URL = "http://127.0.0.1:8000"
+FINISHED_STATUSES = frozenset({"succeeded", "failed", "cancelled"})
+RUNS_PAGE_SIZE = 500  # the API's largest page (GET /api/runs limit)
+EPISODES_PAGE_SIZE = 10_000  # the API's largest page (GET /api/runs/{id}/episodes limit)
+TRACE_MAX_POINTS = 100_000  # the API's largest max_points: a whole trace, never downsampled
+
+
+class ApiError(Exception):
+    """The server answered with an error status (4xx or 5xx).
+
+    ``detail`` is the body's ``detail`` as sent (a string, or for 422 and field-level 409s a
+    list of ``{"field", "loc", "msg", "type"}``); ``fields`` are the dotted field names of that
+    list (``["hyperparameters.batch_size"]``), empty when the detail is a plain message.
+    """
+
+    def __init__(self, method: str, url: str, status_code: int, detail: Any) -> None:
+        self.method = method
+        self.url = url
+        self.status_code = status_code
+        self.detail = detail
+        self.fields: list[str] = [
+            str(item["field"])
+            for item in (detail if isinstance(detail, list) else [])
+            if isinstance(item, dict) and "field" in item
+        ]
+        super().__init__(f"{method} {url}: {status_code} {self._describe()}")
+
+    def _describe(self) -> str:
+        if isinstance(self.detail, list):
+            parts = [
+                f"{item.get('field') or 'request'}: {item.get('msg')}"
+                if isinstance(item, dict)
+                else str(item)
+                for item in self.detail
+            ]
+            return "; ".join(parts)
+        return str(self.detail)
+
+
+class RunFailedError(Exception):
+    """``Client.wait`` saw the run end as failed or cancelled; ``run`` is the final Run."""
+
+    def __init__(self, run: dict[str, Any]) -> None:
+        self.run = run
+        reason = f": {run['error']}" if run.get("error") else ""
+        super().__init__(f"run {run['id']} ended {run['status']}{reason}")
+
+
+class Client:
+    """The REST API at ``base_url``; ``token``: the server's ``EMPC_API_TOKEN`` (needed by
+    POST, PATCH and DELETE when the server sets one)."""
+
+    def __init__(
+        self,
+        base_url: str = DEFAULT_BASE_URL,
+        token: str | None = None,
+        *,
+        timeout_s: float = 30.0,
+        transport: httpx.BaseTransport | None = None,
+    ) -> None:
+        if not base_url.startswith(("http://", "https://")):
+            raise ValueError(f"base_url: {base_url!r} is not an http:// or https:// URL")
+        headers = {"Authorization": f"Bearer {token}"} if token else {}
+        self._http = httpx.Client(
+            base_url=base_url.rstrip("/"), headers=headers, timeout=timeout_s, transport=transport
+        )
+
+    # --- plumbing -------------------------------------------------------------------------
+
+    def close(self) -> None:
+        self._http.close()
+
+    def __enter__(self) -> Client:
+        return self
+
+    def __exit__(
+        self,
+        kind: type[BaseException] | None,
+        value: BaseException | None,
+        traceback: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    def _request(self, method: str, path: str, **kwargs: Any) -> httpx.Response:
+        response = self._http.request(method, path, **kwargs)
+        if response.status_code >= 400:
+            raise ApiError(method, path, response.status_code, _detail(response))
+        return response
+
+    def _json(self, method: str, path: str, **kwargs: Any) -> Any:
+        return self._request(method, path, **kwargs).json()
+
+    # --- server ---------------------------------------------------------------------------
+
+    def health(self) -> dict[str, Any]:
+        """``GET /healthz``: status, database, whether a token is required, version."""
+        result: dict[str, Any] = self._json("GET", "/healthz")
+        return result
+
+    def algorithms(self) -> dict[str, Any]:
+        """``GET /api/algorithms``: every algorithm (plugins too) with its hyperparameter form."""
+        result: dict[str, Any] = self._json("GET", "/api/algorithms")
+        return result
+
+    # --- submitting -----------------------------------------------------------------------
+
+    def submit_run(
+        self,
+        config: Mapping[str, Any] | None = None,
+        *,
+        name: str | None = None,
+        tags: Iterable[str] | None = None,
+        priority: int | None = None,
+        **fields: Any,
+    ) -> dict[str, Any]:
+        """``POST /api/runs``: queue one run and return it (``status`` "queued").
+
+        ``config`` is a RunConfig as JSON (missing fields take their defaults); keyword
+        ``fields`` are added to it (``algorithm="always", rho_c=0.01``).
+        """
+        body: dict[str, Any] = {**(config or {}), **fields}
+        if name is not None:
+            body["name"] = name
+        if tags is not None:
+            body["tags"] = list(tags)
+        if priority is not None:
+            body["priority"] = priority
+        result: dict[str, Any] = self._json("POST", "/api/runs", json=body)
+        return result
+
+    def submit_sweep(
+        self,
+        name: str,
+        algorithms: Iterable[str],
+        rho_c: Iterable[float],
+        seeds: Iterable[int],
+        *,
+        base: Mapping[str, Any] | None = None,
+        hyperparameters: Mapping[str, Mapping[str, Any]] | None = None,
+        tags: Iterable[str] | None = None,
+    ) -> dict[str, Any]:
+        """``POST /api/sweeps``: queue algorithms x rho_c x seeds; returns ``{"sweep", "runs"}``.
+
+        ``base``: RunConfig fields every run shares (not algorithm, rho_c, seed or
+        hyperparameters); ``hyperparameters``: per algorithm.
+        """
+        body: dict[str, Any] = {
+            "name": name,
+            "algorithms": list(algorithms),
+            "rho_c": list(rho_c),
+            "seeds": list(seeds),
+            "base": dict(base or {}),
+            "hyperparameters": {k: dict(v) for k, v in (hyperparameters or {}).items()},
+        }
+        if tags is not None:
+            body["tags"] = list(tags)
+        result: dict[str, Any] = self._json("POST", "/api/sweeps", json=body)
+        return result
+
+    def cancel(self, run_id: int) -> dict[str, Any]:
+        """``POST /api/runs/{id}/cancel``."""
+        result: dict[str, Any] = self._json("POST", f"/api/runs/{int(run_id)}/cancel")
+        return result
+
+    # --- reading runs ---------------------------------------------------------------------
+
+    def run(self, run_id: int) -> dict[str, Any]:
+        """``GET /api/runs/{id}``: one Run."""
+        result: dict[str, Any] = self._json("GET", f"/api/runs/{int(run_id)}")
+        return result
+
+    def sweep(self, sweep_id: int) -> dict[str, Any]:
+        """``GET /api/sweeps/{id}``: one Sweep (its ``run_ids`` and status counts)."""
+        result: dict[str, Any] = self._json("GET", f"/api/sweeps/{int(sweep_id)}")
+        return result
+
+    def iter_runs(
+        self,
+        *,
+        status: str | Iterable[str] | None = None,
+        algorithm: str | Iterable[str] | None = None,
+        sweep_id: int | None = None,
+        tag: str | None = None,
+        rho_c: float | None = None,
+        q: str | None = None,
+        sort: str | None = None,
+        limit: int | None = None,
+    ) -> Iterator[dict[str, Any]]:
+        """Every Run matching the filters of ``GET /api/runs``, page by page (at most ``limit``).
+
+        ``status`` and ``algorithm`` take one name or several; ``q`` is text in the name;
+        ``sort`` a column or summary key, ``-`` prefix for descending (default ``-id``).
+        """
+        params: dict[str, Any] = {
+            "status": _comma_list(status),
+            "algorithm": _comma_list(algorithm),
+            "sweep_id": sweep_id,
+            "tag": tag,
+            "rho_c": rho_c,
+            "q": q,
+            "sort": sort,
+        }
+        params = {key: value for key, value in params.items() if value is not None}
+        if limit is not None and limit < 1:
+            raise ValueError("limit: must be >= 1 (or None for every run)")
+        returned = offset = 0
+        while limit is None or returned < limit:
+            page_size = RUNS_PAGE_SIZE if limit is None else min(RUNS_PAGE_SIZE, limit - returned)
+            page = self._json(
+                "GET", "/api/runs", params={**params, "limit": page_size, "offset": offset}
+            )
+            yield from page["items"]
+            returned += len(page["items"])
+            offset += len(page["items"])
+            if not page["items"] or offset >= page["total"]:
+                return
+
+    def runs(self, **filters: Any) -> pd.DataFrame:
+        """``iter_runs(**filters)`` as a DataFrame: one row per run, indexed by ``id``, the
+        summary as ``summary.<key>`` columns (``summary.cost``), the config as ``config``."""
+        # Only the summary is spread over columns; config, evaluation and environment stay one
+        # object per cell (spread, a config alone would be a hundred columns).
+        rows = [
+            {
+                **{key: value for key, value in run.items() if key != "summary"},
+                **{f"summary.{key}": value for key, value in (run.get("summary") or {}).items()},
+            }
+            for run in self.iter_runs(**filters)
+        ]
+        if not rows:
+            return pd.DataFrame(columns=["id"]).set_index("id")
+        return pd.DataFrame(rows).set_index("id")
+
+    def wait(
+        self,
+        run_id: int,
+        *,
+        timeout_s: float | None = None,
+        poll_interval_s: float = 1.0,
+        progress: bool = True,
+        raise_on_failure: bool = True,
+    ) -> dict[str, Any]:
+        """Poll ``GET /api/runs/{id}`` until the run finished; return the final Run.
+
+        Shows a tqdm progress bar (``progress=False``: none). Raises ``RunFailedError`` when it
+        ended failed or cancelled (unless ``raise_on_failure=False``) and ``TimeoutError``
+        after ``timeout_s``.
+        """
+        if poll_interval_s <= 0:
+            raise ValueError("poll_interval_s: must be > 0")
+        deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        run = self.run(run_id)
+        with tqdm(
+            total=100,
+            unit="%",
+            desc=f"run {run['id']} {run['algorithm']}",
+            disable=not progress,
+            bar_format="{desc}: {percentage:3.0f}%|{bar}| {elapsed} {postfix}",
+        ) as bar:
+            while True:
+                percent = round(100 * float(run.get("progress") or 0.0))
+                bar.update(max(0, percent - bar.n))
+                bar.set_postfix_str(run["status"])
+                if run["status"] in FINISHED_STATUSES:
+                    break
+                if deadline is not None and time.monotonic() >= deadline:
+                    raise TimeoutError(
+                        f"run {run_id} is still {run['status']} after {timeout_s:g} s"
+                    )
+                time.sleep(poll_interval_s)
+                run = self.run(run_id)
+        if raise_on_failure and run["status"] != "succeeded":
+            raise RunFailedError(run)
+        return run
+
+    # --- results as DataFrames ------------------------------------------------------------
+
+    def _episode_pages(self, run_id: int) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+        episodes: list[dict[str, Any]] = []
+        evaluations: list[dict[str, Any]] = []
+        after = -1
+        while True:
+            page = self._json(
+                "GET",
+                f"/api/runs/{int(run_id)}/episodes",
+                params={"after": after, "limit": EPISODES_PAGE_SIZE},
+            )
+            episodes.extend(page["items"])
+            evaluations.extend(page["evaluations"])
+            if len(page["items"]) < EPISODES_PAGE_SIZE or page["last_episode"] == after:
+                return episodes, evaluations
+            after = page["last_episode"]
+
+    def episodes(self, run_id: int) -> pd.DataFrame:
+        """Training episodes (baselines: evaluation episodes) of ``GET /api/runs/{id}/episodes``:
+        columns ``episode, env_step, train_return, A_f, E_mpc, length``, in episode order."""
+        rows, _ = self._episode_pages(run_id)
+        return pd.DataFrame(rows, columns=_EPISODE_COLUMNS)
+
+    def evaluations(self, run_id: int) -> pd.DataFrame:
+        """Evaluation rows of the run (``eval_return, cost, A_f, E_mpc, ...`` per episode)."""
+        _, rows = self._episode_pages(run_id)
+        return pd.DataFrame(rows, columns=_EVALUATION_COLUMNS)
+
+    def trace(
+        self,
+        run_id: int,
+        episode: int | str = "last",
+        *,
+        fields: Iterable[str] | None = None,
+        max_points: int = TRACE_MAX_POINTS,
+    ) -> pd.DataFrame:
+        """The per-step trace of one evaluation (``GET /api/runs/{id}/trace``): one row per step,
+        one column per field (``t, l_x, l_y, tracking_error, a, ...``).
+
+        ``episode``: "last" or an episode index. The whole trace unless it has more than
+        ``max_points`` steps (then the API's min/max downsampling). Empty (no rows, no columns)
+        while a queued or running run has no trace yet (the API's 204).
+        """
+        params: dict[str, Any] = {"episode": episode, "max_points": max_points}
+        if fields is not None:
+            params["fields"] = ",".join(fields)
+        response = self._request("GET", f"/api/runs/{int(run_id)}/trace", params=params)
+        if response.status_code == 204:
+            return pd.DataFrame()
+        body = response.json()
+        frame = pd.DataFrame(body["points"], columns=body["fields"])
+        frame.attrs.update(
+            run_id=body["run_id"], episode=body["episode"], downsampled=body["downsampled"]
+        )
+        return frame
+
+    def compare(self, run_ids: Iterable[int]) -> dict[str, Any]:
+        """``GET /api/compare?ids=``: the runs, the method x rho_c matrix and the config diff."""
+        ids = ",".join(str(int(i)) for i in run_ids)
+        result: dict[str, Any] = self._json("GET", "/api/compare", params={"ids": ids})
+        return result
+
+    # --- checkpoints ----------------------------------------------------------------------
+
+    def artifacts(self, run_id: int) -> list[dict[str, Any]]:
+        """``GET /api/runs/{id}/artifacts``: the checkpoints of the run's current attempt."""
+        result: list[dict[str, Any]] = self._json("GET", f"/api/runs/{int(run_id)}/artifacts")
+        return result
+
+    def download_checkpoints(
+        self, run_id: int, directory: str | Path, *, kinds: Iterable[str] | None = None
+    ) -> dict[str, Path]:
+        """Download the run's checkpoints (``final``, ``best``; only ``kinds`` when given) into
+        ``directory`` as ``run-<id>-<kind><suffix>``; returns kind -> path.
+
+        Each file is written under a temporary name and renamed once complete, so a failed
+        download never leaves a file that looks whole. Baselines have none: ``{}``.
+        """
+        wanted = None if kinds is None else set(kinds)
+        target = Path(directory)
+        target.mkdir(parents=True, exist_ok=True)
+        saved: dict[str, Path] = {}
+        for artifact in self.artifacts(run_id):
+            kind = str(artifact["kind"])
+            if wanted is not None and kind not in wanted:
+                continue
+            url = str(artifact["url"])
+            partial = target / f"run-{int(run_id)}-{kind}.partial"
+            with self._http.stream("GET", url) as response:
+                if response.status_code >= 400:
+                    response.read()
+                    raise ApiError("GET", url, response.status_code, _detail(response))
+                suffix = _attachment_suffix(response.headers.get("content-disposition", ""))
+                with partial.open("wb") as handle:
+                    for chunk in response.iter_bytes():
+                        handle.write(chunk)
+            path = partial.replace(target / f"run-{int(run_id)}-{kind}{suffix}")
+            saved[kind] = path
+        return saved
+
+
+_EPISODE_COLUMNS = ["episode", "env_step", "train_return", "A_f", "E_mpc", "length"]
+_EVALUATION_COLUMNS = [
+    "episode",
+    "env_step",
+    "eval_return",
+    "cost",
+    "A_f",
+    "E_mpc",
+    "mpc_solves",
+    "mpc_time_s",
+    "validation_cost",
+    "has_trace",
+]
+
+
+def _comma_list(value: str | Iterable[str] | None) -> str | None:
+    if value is None or isinstance(value, str):
+        return value
+    return ",".join(value)
+
+
+def _detail(response: httpx.Response) -> Any:
+    """The ``detail`` of an error body, or its text when it is not the API's JSON."""
+    try:
+        body = response.json()
+    except ValueError:
+        return response.text
+    return body.get("detail", body) if isinstance(body, dict) else body
+
+
+def _attachment_suffix(disposition: str) -> str:
+    """The suffix of the file name the server gives an artifact (``.zip``, ``.pt``, ``.npz``)."""
+    name = disposition.rpartition("filename=")[2].strip('"; ')
+    return Path(name).suffix if name else ""
