@@ -1,10 +1,11 @@
 #!/usr/bin/env bash
 # Installs the Debian packages the tests drive for real: postgresql (throwaway clusters on
-# loopback) and chromium (Playwright browser tests). Needs root; elsewhere it only reports.
+# loopback), chromium (Playwright browser tests) and gcc (the compiled MPC solve). Needs root; elsewhere it only reports.
 set -euo pipefail
 missing=()
 command -v chromium >/dev/null 2>&1 || missing+=(chromium)
 ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1 || missing+=(postgresql)
+command -v gcc >/dev/null 2>&1 || missing+=(gcc)  # the compiled MPC solve (CasADi C, worker/empc/sqp_c)
 if [ ${#missing[@]} -eq 0 ]; then
     exit 0
 fi

@@ -37,6 +37,10 @@ class CompilationWarning(UserWarning):
     """Compiled code was unavailable; the (slower) CasADi virtual machine is used instead."""
 
 
+class CompilationUnavailable(RuntimeError):
+    """No compiled library could be produced (no compiler, or the build failed)."""
+
+
 def cache_dir() -> Path:
     configured = os.environ.get(CACHE_DIR_ENV)
     base = Path(configured) if configured else Path.home() / ".cache" / "empc"
@@ -80,6 +84,32 @@ def _compile(source: str, target: Path, compiler: str) -> None:
         os.replace(built, target)  # atomic publish: concurrent readers never see half a file
 
 
+def library_path(source: str, module_name: str, compiler: str) -> Path:
+    """Where the library of ``source`` is cached: keyed by CasADi, compiler, flags and source."""
+    key_material = "\n".join([ca.CasadiMeta.version(), compiler, *COMPILE_FLAGS, source])
+    digest = hashlib.sha256(key_material.encode()).hexdigest()[:20]
+    return cache_dir() / f"{module_name}-{digest}.so"
+
+
+def compile_source(source: str, module_name: str) -> Path:
+    """The shared library built from the C ``source``, compiled once and cached on disk.
+
+    Raises ``CompilationUnavailable`` (with the reason) when there is no compiler or the build
+    fails; callers fall back to an uncompiled path and say so.
+    """
+    compiler = find_compiler()
+    if compiler is None:
+        raise CompilationUnavailable("no C compiler found")
+    library = library_path(source, module_name, compiler)
+    with _lock:
+        if not library.exists():
+            try:
+                _compile(source, library, compiler)
+            except (OSError, RuntimeError, subprocess.SubprocessError) as error:
+                raise CompilationUnavailable(f"compiling {module_name} failed: {error}") from error
+    return library
+
+
 def compile_functions(
     functions: Sequence[ca.Function], module_name: str, *, enabled: bool = True
 ) -> dict[str, ca.Function]:
@@ -87,8 +117,7 @@ def compile_functions(
     plain = {function.name(): function for function in functions}
     if not enabled:
         return plain
-    compiler = find_compiler()
-    if compiler is None:
+    if find_compiler() is None:
         warnings.warn(
             "no C compiler found: using CasADi's uncompiled virtual machine (slower)",
             CompilationWarning,
@@ -96,25 +125,20 @@ def compile_functions(
         )
         return plain
     source = generate_source(functions, module_name)
-    key_material = "\n".join([ca.CasadiMeta.version(), compiler, *COMPILE_FLAGS, source])
-    digest = hashlib.sha256(key_material.encode()).hexdigest()[:20]
-    with _lock:
-        if digest in _loaded:
-            return _loaded[digest]
-        library = cache_dir() / f"{module_name}-{digest}.so"
-        try:
-            if not library.exists():
-                _compile(source, library, compiler)
-            loaded = {name: ca.external(name, str(library)) for name in plain}
-        except (OSError, RuntimeError, subprocess.SubprocessError) as error:
-            warnings.warn(
-                f"compiling {module_name} failed, using CasADi's virtual machine: {error}",
-                CompilationWarning,
-                stacklevel=2,
-            )
-            return plain
-        _loaded[digest] = loaded
-        return loaded
+    try:
+        library = compile_source(source, module_name)
+        key = str(library)
+        with _lock:
+            if key not in _loaded:
+                _loaded[key] = {name: ca.external(name, key) for name in plain}
+            return _loaded[key]
+    except (CompilationUnavailable, OSError, RuntimeError) as error:
+        warnings.warn(
+            f"compiling {module_name} failed, using CasADi's virtual machine: {error}",
+            CompilationWarning,
+            stacklevel=2,
+        )
+        return plain
 
 
 class NumericFunction:
@@ -146,10 +170,13 @@ class NumericFunction:
         ]
 
     def __call__(self, *args: np.ndarray | float) -> list[np.ndarray]:
+        # This runs in every environment step: the common case (a vector or a flat array) is one
+        # slice assignment; a matrix (which numpy cannot broadcast into the flat buffer) is
+        # flattened column-major, as CasADi stores it.
         for target, value in zip(self._inputs, args, strict=True):
-            if isinstance(value, np.ndarray) and value.ndim > 1:
-                target[:] = value.ravel(order="F")
-            else:
+            try:
                 target[:] = value
+            except ValueError:
+                target[:] = np.asarray(value, dtype=float).ravel(order="F")
         self._evaluate()
         return self._outputs

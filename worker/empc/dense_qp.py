@@ -10,6 +10,10 @@ termination for positive definite H) finishes from there.
 
 ``solve_inequality_qp`` solves ``min 0.5 x'Hx + g'x  s.t.  C x <= d`` by a primal active-set method
 from a feasible start; the MPC uses it when input-rate bounds are on.
+
+``sqp_c/sqp.c`` holds a C copy of all three for the compiled NMPC solve, branch for branch (same
+active-set decisions, tie-breaking and tolerances, read from this module's constants): change
+them together; ``tests/empc/test_compiled_sqp.py`` compares the two on random QPs.
 """
 
 from __future__ import annotations

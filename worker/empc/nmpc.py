@@ -10,14 +10,21 @@ with ``l`` the stage cost of ``worker.empc.cost`` and ``e`` the tracking error. 
 x_0..x_{p-1} as in the reference code (its controller library pairs x_k with u_k); the terminal
 term is off by default (w_T = 0).
 
-Solver: a Gauss-Newton SQP on the least-squares structure of the cost. One compiled CasADi
-function evaluates, at the current iterate (x_1..x_p, u_0..u_{p-1}), the stage linearisations and
-condenses the multiple-shooting QP onto the input steps (10 variables); the box-constrained QP is
-solved by ``worker.empc.dense_qp`` (or CasADi's qrqp when rate bounds are on), followed by a
-backtracking line search on an exact-penalty merit function. The problem is built once; only x_0
-and u_prev change between solves; each solve is warm-started from the previous plan shifted by the
-steps elapsed since it was computed. IPOPT on the same formulation is the reference
-(``method="ipopt"``) and the fallback when the SQP fails.
+Solver: a Gauss-Newton SQP on the least-squares structure of the cost. At the current iterate
+(x_1..x_p, u_0..u_{p-1}) the stage linearisations are condensed onto the input steps (10
+variables); the box-constrained QP is solved by a primal-dual active-set method (finished by a
+primal active set when it does not converge), or with rate bounds by a primal active-set method
+for general inequalities, followed by a backtracking line search on an exact-penalty merit
+function. The problem is built once; only x_0 and u_prev change between solves; each solve is
+warm-started from the previous plan shifted by the steps elapsed since it was computed. IPOPT on
+the same formulation is the reference (``method="ipopt"``) and the fallback when the SQP fails.
+
+Two implementations of the same SQP: with ``mpc.compile`` (the default) the whole solve is one
+call into compiled C (``worker.empc.compiled_sqp``, ``sqp_c/sqp.c``: shift, iterations, QP, line
+search, termination); without a compiler, or with ``backend="python"``, the Python loop below
+calls one compiled CasADi function per linearisation and ``worker.empc.dense_qp`` for the QP. The
+Python loop is the reference the compiled one is tested against (same statuses, iteration
+counts and plans to about 1e-12). ``NMPC.backend`` and ``NMPC.backend_note`` say which runs.
 """
 
 from __future__ import annotations
@@ -33,7 +40,20 @@ import casadi as ca
 import numpy as np
 
 from worker.config import MPCConfig, ScenarioConfig
-from worker.empc.codegen import NumericFunction, compile_functions
+from worker.empc import dense_qp
+from worker.empc.codegen import (
+    CompilationUnavailable,
+    CompilationWarning,
+    NumericFunction,
+    compile_functions,
+)
+from worker.empc.compiled_sqp import (
+    NON_FINITE_INPUT,
+    SOLVED,
+    CompiledSQP,
+    ProblemData,
+    build_compiled_sqp,
+)
 from worker.empc.cost import tracking_error
 from worker.empc.dense_qp import solve_box_qp, solve_inequality_qp
 from worker.empc.vehicle import (
@@ -46,6 +66,7 @@ from worker.empc.vehicle import (
 )
 
 SolverMethod = Literal["sqp", "ipopt"]
+SQPBackend = Literal["auto", "compiled", "python"]
 
 STEP_TOLERANCE = 1e-7  # converged when every input step is below this fraction of its bound ...
 STATE_STEP_TOLERANCE_M = 1e-7  # ... and every state correction below this (SI units)
@@ -54,6 +75,22 @@ PENALTY_DECREASE_SHARE = 0.5  # the penalty grows so that defects give this shar
 ARMIJO_FRACTION = 1e-4
 MAX_BACKTRACKS = 12
 HESSIAN_REGULARISATION = 1e-10  # keeps the QP strictly convex when an input weight is zero
+
+# The constants of the algorithm as the compiled solve (sqp_c/sqp.c) reads them: one definition
+# each, here and in dense_qp, written into the generated C source (and so into its cache key).
+_C_CONSTANTS: dict[str, float] = {
+    "STEP_TOLERANCE": STEP_TOLERANCE,
+    "STATE_STEP_TOLERANCE": STATE_STEP_TOLERANCE_M,
+    "INITIAL_MERIT_PENALTY": INITIAL_MERIT_PENALTY,
+    "PENALTY_DECREASE_SHARE": PENALTY_DECREASE_SHARE,
+    "ARMIJO_FRACTION": ARMIJO_FRACTION,
+    "MAX_BACKTRACKS": MAX_BACKTRACKS,
+    "HESSIAN_REGULARISATION": HESSIAN_REGULARISATION,
+    "PDAS_MAX_ITERATIONS": dense_qp.PDAS_MAX_ITERATIONS,
+    "KKT_TOLERANCE": dense_qp.KKT_TOLERANCE,
+    "MULTIPLIER_TOLERANCE": dense_qp.MULTIPLIER_TOLERANCE,
+    "QP_STEP_TOLERANCE": dense_qp.STEP_TOLERANCE,
+}
 
 
 @dataclass(frozen=True)
@@ -116,9 +153,18 @@ class NMPC:
         method: SolverMethod = "sqp",
         ipopt_fallback: bool = True,
         model_parameters: VehicleParameters = MPC_MODEL_PARAMETERS,
+        backend: SQPBackend = "auto",
+        ipopt_options: dict[str, Any] | None = None,
     ) -> None:
+        """``backend`` (SQP only): ``auto`` runs the whole solve compiled when ``mpc.compile``
+        is set and a C compiler works, else the Python SQP (``backend``/``backend_note`` say
+        which and why); ``compiled`` requires the compiled solve (raises
+        ``CompilationUnavailable``); ``python`` is the reference implementation.
+        ``ipopt_options`` are passed to IPOPT (e.g. a tighter ``ipopt.tol`` for a reference)."""
         if method not in ("sqp", "ipopt"):
             raise ValueError(f"method: unknown solver method {method!r} (sqp or ipopt)")
+        if backend not in ("auto", "compiled", "python"):
+            raise ValueError(f"backend: unknown SQP backend {backend!r} (auto, compiled, python)")
         self.scenario = scenario
         self.mpc = mpc
         self.method = method
@@ -138,9 +184,12 @@ class NMPC:
         )
         self._has_rate_bounds = bool(np.isfinite(self._rate_bound).any())
         functions = _build_functions(scenario, mpc, model_parameters)
-        compiled = compile_functions(list(functions.values()), "empc_nmpc", enabled=mpc.compile)
-        self._gauss_newton = NumericFunction(compiled["empc_gn_qp"])
-        self._rollout = NumericFunction(compiled["empc_rollout"])
+        self._compiled: CompiledSQP | None = None
+        self.backend, self.backend_note = self._choose_backend(backend, model_parameters)
+        if self._compiled is None:
+            compiled = compile_functions(list(functions.values()), "empc_nmpc", enabled=mpc.compile)
+            self._gauss_newton = NumericFunction(compiled["empc_gn_qp"])
+            self._rollout = NumericFunction(compiled["empc_rollout"])
         self._difference = _difference_matrix(p)
         # Rate bounds: rows [D; -D] of C du <= d (only the components that have a bound).
         rate_limits = np.tile(self._rate_bound, self.horizon)
@@ -155,6 +204,7 @@ class NMPC:
         self._ipopt: ca.Function | None = None
         self._ipopt_max_iterations = mpc.max_iterations
         self._ipopt_functions = functions
+        self._ipopt_options = dict(ipopt_options or {})
         self._previous: _Iterate | None = None
         self._active_set: np.ndarray | None = None
 
@@ -164,6 +214,8 @@ class NMPC:
         """Forget the previous plan (the next solve starts cold); call at episode start."""
         self._previous = None
         self._active_set = None
+        if self._compiled is not None:
+            self._compiled.reset()
 
     def solve(self, x0: np.ndarray, u_prev: np.ndarray, *, shift: int = 1) -> MPCSolution:
         """Solve from state ``x0``; ``u_prev`` is the input applied in the previous step.
@@ -173,6 +225,8 @@ class NMPC:
         (zero input, model rollout from ``x0``). Never raises on solver trouble: a failure comes
         back with ``success=False`` and the previous plan is kept for the next warm start.
         """
+        if self._compiled is not None:
+            return self._solve_compiled(x0, u_prev, shift)
         started = time.perf_counter()
         x0 = np.asarray(x0, dtype=float).reshape(STATE_SIZE)
         u_prev = np.asarray(u_prev, dtype=float).reshape(INPUT_SIZE)
@@ -195,6 +249,100 @@ class NMPC:
             return self._failure(x0, ";".join(statuses) or "no_start", iterations, elapsed, outcome)
         self._previous = outcome.iterate
         self._active_set = outcome.active_set
+        return MPCSolution(
+            U=self._within_bounds(outcome.iterate.U.reshape(self.horizon, INPUT_SIZE), u_prev),
+            X=np.vstack([x0, outcome.iterate.X.reshape(self.horizon, STATE_SIZE)]),
+            cost=outcome.cost,
+            success=True,
+            status=statuses[0] if len(statuses) == 1 else "recovered:" + ";".join(statuses),
+            iterations=iterations,
+            solve_time_s=elapsed,
+        )
+
+    # --- the compiled solve -------------------------------------------------------------------
+
+    def _choose_backend(
+        self, requested: SQPBackend, model_parameters: VehicleParameters
+    ) -> tuple[str, str]:
+        """Build the compiled solver when asked for and possible: (backend, why)."""
+        if self.method != "sqp":
+            return "ipopt", "method is ipopt"
+        if requested == "python":
+            return "python", "requested"
+        if not self.mpc.compile and requested == "auto":
+            return "python", "mpc.compile is off"
+        stage, track = stage_functions(
+            self.scenario, self.mpc, model_parameters, prefix="empc_sqp", structured=True
+        )
+        data = ProblemData(
+            bound=self._bound,
+            rate_bound=self._rate_bound,
+            q_initial=self.mpc.q_tracking,
+            tracking_weights=np.array(_tracking_weights(self.mpc), dtype=float),
+            input_weights=np.tile([self.mpc.q_torque, self.mpc.q_steering], self.horizon),
+        )
+        try:
+            self._compiled = build_compiled_sqp(stage, track, self.horizon, _C_CONSTANTS, data)
+        except CompilationUnavailable as error:
+            if requested == "compiled":
+                raise
+            warnings.warn(
+                f"the compiled SQP is unavailable ({error}); solving with the Python SQP",
+                CompilationWarning,
+                stacklevel=3,
+            )
+            return "python", f"compiled SQP unavailable: {error}"
+        return "compiled", f"one C call per solve ({self._compiled.library.name})"
+
+    def _solve_compiled(self, x0: Any, u_prev: Any, shift: int) -> MPCSolution:
+        """``solve`` through one C call; IPOPT (in Python) only when both SQP attempts fail."""
+        started = time.perf_counter()
+        compiled = self._compiled
+        assert compiled is not None
+        code = compiled.run(x0, u_prev, max(int(shift), 0), self.mpc.max_iterations)
+        if code == SOLVED and compiled._info[0] == 1:
+            # The common case, kept lean: the warm (or only) attempt converged.
+            return MPCSolution(
+                U=compiled.plan.copy(),
+                X=compiled.X.copy(),
+                cost=compiled.cost,
+                success=True,
+                status="sqp_converged",
+                iterations=int(compiled._info[2]),
+                solve_time_s=time.perf_counter() - started,
+            )
+        x0 = compiled.x0.copy()
+        u_prev = compiled.u_prev.copy()
+        if code == NON_FINITE_INPUT:
+            elapsed = time.perf_counter() - started
+            return self._failure(x0, "non_finite_input", 0, elapsed, None)
+        attempts = compiled.attempts()
+        statuses = [status for status, _ in attempts]
+        iterations = sum(count for _, count in attempts)
+        if code == SOLVED:
+            return MPCSolution(
+                U=compiled.plan.copy(),
+                X=compiled.X.copy(),
+                cost=compiled.cost,
+                success=True,
+                status="recovered:" + ";".join(statuses),
+                iterations=iterations,
+                solve_time_s=time.perf_counter() - started,
+            )
+        outcome: _SolveOutcome | None = None
+        if attempts:
+            last = _Iterate(U=compiled.iterate_U.copy(), X=compiled.iterate_X.copy())
+            outcome = _SolveOutcome(last, compiled.cost, False, statuses[-1], attempts[-1][1])
+        if self._ipopt_fallback:
+            start = self._warm_start(shift) or self._cold_start(x0)
+            if start is not None:
+                outcome = self._solve_ipopt(x0, u_prev, start)
+                iterations += outcome.iterations
+                statuses.append(outcome.status)
+        elapsed = time.perf_counter() - started
+        if outcome is None or not outcome.converged:
+            return self._failure(x0, ";".join(statuses) or "no_start", iterations, elapsed, outcome)
+        compiled.store_previous(outcome.iterate.U, outcome.iterate.X)
         return MPCSolution(
             U=self._within_bounds(outcome.iterate.U.reshape(self.horizon, INPUT_SIZE), u_prev),
             X=np.vstack([x0, outcome.iterate.X.reshape(self.horizon, STATE_SIZE)]),
@@ -248,20 +396,31 @@ class NMPC:
 
     def rollout(self, x0: np.ndarray, U: np.ndarray) -> np.ndarray:
         """Predicted states (p+1, 6) of the MPC model from ``x0`` under the plan ``U`` (p, 2)."""
-        (X,) = self._rollout(np.asarray(x0, dtype=float), np.asarray(U, dtype=float).reshape(-1))
+        X = self._rollout_states(np.asarray(x0, dtype=float), np.asarray(U, dtype=float))
         return np.vstack([x0, X.reshape(self.horizon, STATE_SIZE)])
+
+    def _rollout_states(self, x0: np.ndarray, U: np.ndarray) -> np.ndarray:
+        """States x_1..x_p (6p,) of the MPC model (a fresh array)."""
+        if self._compiled is not None:
+            return self._compiled.rollout(x0, U)
+        (X,) = self._rollout(x0, U.reshape(-1))
+        return np.array(X, copy=True)
 
     # --- starts -----------------------------------------------------------------------------
 
     def _cold_start(self, x0: np.ndarray) -> _Iterate | None:
         U = np.zeros(self._n_u)
-        (X,) = self._rollout(x0, U)
+        X = self._rollout_states(x0, U)
         if not np.all(np.isfinite(X)):
             return None
-        return _Iterate(U=U, X=X.copy())
+        return _Iterate(U=U, X=X)
 
     def _warm_start(self, shift: int) -> _Iterate | None:
         previous = self._previous
+        if self._compiled is not None and self._compiled.has_previous:
+            previous = _Iterate(
+                U=self._compiled.previous_U.copy(), X=self._compiled.previous_X.copy()
+            )
         if previous is None:
             return None
         p = self.horizon
@@ -363,7 +522,11 @@ class NMPC:
     def _ipopt_solver(self) -> ca.Function:
         if self._ipopt is None or self._ipopt_max_iterations != self.mpc.max_iterations:
             self._ipopt = build_ipopt_solver(
-                self._ipopt_functions, self.horizon, self._rate_bound, self.mpc.max_iterations
+                self._ipopt_functions,
+                self.horizon,
+                self._rate_bound,
+                self.mpc.max_iterations,
+                self._ipopt_options,
             )
             self._ipopt_max_iterations = self.mpc.max_iterations
         return self._ipopt
@@ -435,24 +598,81 @@ def _tracking_weights(mpc: MPCConfig) -> list[float]:
     return [mpc.q_tracking] * (mpc.horizon - 1) + [mpc.terminal_weight]
 
 
+def stage_functions(
+    scenario: ScenarioConfig,
+    mpc: MPCConfig,
+    params: VehicleParameters,
+    prefix: str = "empc",
+    *,
+    structured: bool = False,
+) -> tuple[ca.Function, ca.Function]:
+    """The model and cost pieces both SQP paths are built from (SX, dense outputs).
+
+    ``<prefix>_stage(x, u) -> (x_next, dx_next/dx, dx_next/du)``: one RK4 step of the MPC model;
+    ``<prefix>_track(x) -> (e, de/dx)``: the tracking error (m) and its gradient.
+
+    The Jacobians come from CasADi's AD of the whole RK4 step, or (``structured``, the compiled
+    solve) from the RK4 sensitivity recursion on the sparse Jacobian of the right-hand side
+    followed by common-subexpression elimination: the same derivatives to rounding (tested),
+    about a third fewer operations, and each RK4 stage's trigonometry of the steering angle
+    (constant over the step) computed once instead of sixteen times.
+    """
+    rhs = vehicle_rhs_function(params, "mpc_rhs")
+    x = ca.SX.sym("x", STATE_SIZE)
+    u = ca.SX.sym("u", INPUT_SIZE)
+    if structured:
+        x_next, A, B = _rk4_with_sensitivities(rhs, x, u, scenario.dt_s, mpc.rk4_substeps)
+        sizes = [STATE_SIZE, STATE_SIZE * STATE_SIZE, STATE_SIZE * INPUT_SIZE]
+        joint = ca.cse(ca.vertcat(x_next, ca.vec(ca.densify(A)), ca.vec(ca.densify(B))))
+        x_part, a_part, b_part = ca.vertsplit(joint, np.cumsum([0, *sizes]).tolist())
+        outputs = [
+            x_part,
+            ca.reshape(a_part, STATE_SIZE, STATE_SIZE),
+            ca.reshape(b_part, STATE_SIZE, INPUT_SIZE),
+        ]
+    else:
+        x_next = rk4_step(rhs, x, u, scenario.dt_s, mpc.rk4_substeps)
+        outputs = [x_next, ca.densify(ca.jacobian(x_next, x)), ca.densify(ca.jacobian(x_next, u))]
+    stage = ca.Function(f"{prefix}_stage", [x, u], outputs)
+    error = tracking_error(x, scenario)
+    track = ca.Function(f"{prefix}_track", [x], [error, ca.densify(ca.jacobian(error, x))])
+    return stage, track
+
+
+def _rk4_with_sensitivities(
+    rhs: ca.Function, x: ca.SX, u: ca.SX, duration_s: float, substeps: int
+) -> tuple[ca.SX, ca.SX, ca.SX]:
+    """``vehicle.rk4_step`` (the same operations, so the same x_next) with its forward
+    sensitivities d x_next / dx and d x_next / du propagated through every RK4 stage."""
+    f = rhs(x, u)
+    derivatives = ca.Function("rhs_jac", [x, u], [f, ca.jacobian(f, x), ca.jacobian(f, u)])
+    h = duration_s / substeps
+    state, S_x, S_u = x, ca.SX.eye(STATE_SIZE), ca.SX(STATE_SIZE, INPUT_SIZE)
+    for _ in range(substeps):
+        k1, A1, B1 = derivatives(state, u)
+        d1_x, d1_u = ca.mtimes(A1, S_x), ca.mtimes(A1, S_u) + B1
+        k2, A2, B2 = derivatives(state + 0.5 * h * k1, u)
+        d2_x = ca.mtimes(A2, S_x + 0.5 * h * d1_x)
+        d2_u = ca.mtimes(A2, S_u + 0.5 * h * d1_u) + B2
+        k3, A3, B3 = derivatives(state + 0.5 * h * k2, u)
+        d3_x = ca.mtimes(A3, S_x + 0.5 * h * d2_x)
+        d3_u = ca.mtimes(A3, S_u + 0.5 * h * d2_u) + B3
+        k4, A4, B4 = derivatives(state + h * k3, u)
+        d4_x = ca.mtimes(A4, S_x + h * d3_x)
+        d4_u = ca.mtimes(A4, S_u + h * d3_u) + B4
+        state = state + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        S_x = S_x + (h / 6.0) * (d1_x + 2.0 * d2_x + 2.0 * d3_x + d4_x)
+        S_u = S_u + (h / 6.0) * (d1_u + 2.0 * d2_u + 2.0 * d3_u + d4_u)
+    return state, S_x, S_u
+
+
 def _build_functions(
     scenario: ScenarioConfig, mpc: MPCConfig, params: VehicleParameters
 ) -> dict[str, ca.Function]:
     """The CasADi Functions of the problem: stage model, Gauss-Newton QP data, rollout, cost."""
     p = mpc.horizon
     n_u = INPUT_SIZE * p
-    rhs = vehicle_rhs_function(params, "mpc_rhs")
-
-    x = ca.SX.sym("x", STATE_SIZE)
-    u = ca.SX.sym("u", INPUT_SIZE)
-    x_next = rk4_step(rhs, x, u, scenario.dt_s, mpc.rk4_substeps)
-    stage = ca.Function(
-        "empc_stage",
-        [x, u],
-        [x_next, ca.densify(ca.jacobian(x_next, x)), ca.densify(ca.jacobian(x_next, u))],
-    )
-    error = tracking_error(x, scenario)
-    track = ca.Function("empc_track", [x], [error, ca.densify(ca.jacobian(error, x))])
+    stage, track = stage_functions(scenario, mpc, params)
 
     input_weights = np.tile([mpc.q_torque, mpc.q_steering], p)
     tracking_weights = _tracking_weights(mpc)
