@@ -4,8 +4,10 @@ A grid's results outlive the database it ran in when its report's CSV export (``
 ``evaluation_episodes.csv``) is kept, e.g. committed beside ``docs/results.md``. The caller
 (``worker.restore_export``) matches every exported row to a run its grid planner plans, so the
 config is the planner's, and hands the rows here as ``RestoredRun`` values; this module writes
-them, in one transaction, as ``succeeded`` runs of the named sweep, with their summary columns and
-their evaluation episodes. What the export does not hold stays absent: training curves, traces
+them, in one transaction, as runs of the named sweep in the status they ended in: ``succeeded``
+with their summary columns and their evaluation episodes, ``failed`` or ``cancelled`` with their
+error (so that the sweep's completeness reads as it did, and re-planning requeues them as it
+requeues any failed run). What the export does not hold stays absent: training curves, traces
 and checkpoints. A restored run says so in ``environment["restored"]``.
 
 Restoring is idempotent: a planned name the sweep already holds (restored before, or run again
@@ -51,7 +53,10 @@ class RestoredEpisode:
 
 @dataclass(frozen=True)
 class RestoredRun:
-    """One exported succeeded run, matched to its planned cell.
+    """One exported finished run, matched to its planned cell.
+
+    ``status``: ``succeeded``, ``failed`` or ``cancelled`` (``RESTORABLE_STATUSES``); ``error``:
+    a failed or cancelled run's error text.
 
     ``summary``: the summary keys of ``db.models.SUMMARY_COLUMNS`` (None where the export had
     none); ``evaluation``: what is known of the final evaluation's JSON; ``source``: where the
@@ -66,6 +71,8 @@ class RestoredRun:
     finished_at: datetime | None = None
     evaluation: Mapping[str, Any] | None = None
     source: Mapping[str, Any] = field(default_factory=dict)
+    status: str = RunStatus.SUCCEEDED.value
+    error: str | None = None
 
 
 @dataclass
@@ -78,7 +85,16 @@ class RestorePlan:
     already_present: list[str] = field(default_factory=list)
 
 
-def _check_summary(name: str, summary: Mapping[str, float | None]) -> dict[str, float | None]:
+RESTORABLE_STATUSES: tuple[str, ...] = (
+    RunStatus.SUCCEEDED.value,
+    RunStatus.FAILED.value,
+    RunStatus.CANCELLED.value,
+)
+
+
+def _check_summary(
+    name: str, summary: Mapping[str, float | None], status: str
+) -> dict[str, float | None]:
     unknown = set(summary) - set(SUMMARY_COLUMNS)
     if unknown:
         raise ValueError(f"summary of {name!r}: unknown keys {sorted(unknown)}")
@@ -87,7 +103,7 @@ def _check_summary(name: str, summary: Mapping[str, float | None]) -> dict[str, 
         if value is not None and not math.isfinite(value):
             raise ValueError(f"summary of {name!r}: {key} is not finite")
         checked[key] = value
-    if checked.get("cost") is None:
+    if status == RunStatus.SUCCEEDED.value and checked.get("cost") is None:
         raise ValueError(f"summary of {name!r}: a succeeded run has a cost")
     return checked
 
@@ -102,14 +118,19 @@ def _check_episode(name: str, episode: RestoredEpisode) -> None:
 
 def _run_row(sweep_id: int, restored: RestoredRun) -> Run:
     cell = restored.cell
-    summary = _check_summary(cell.name, restored.summary)
+    if restored.status not in RESTORABLE_STATUSES:
+        raise ValueError(
+            f"status of {cell.name!r}: {restored.status!r} is not one of {RESTORABLE_STATUSES}"
+        )
+    summary = _check_summary(cell.name, restored.summary, restored.status)
     for episode in restored.episodes:
         _check_episode(cell.name, episode)
     run = queue.new_run(
         cell.config, name=cell.name, tags=cell.tags, sweep_id=sweep_id, priority=cell.priority
     )
-    run.status = RunStatus.SUCCEEDED.value
-    run.progress = 1.0
+    run.status = restored.status
+    run.error = restored.error if restored.status != RunStatus.SUCCEEDED.value else None
+    run.progress = 1.0 if restored.status == RunStatus.SUCCEEDED.value else 0.0
     run.attempt = 1
     run.created_at = restored.created_at or run.created_at
     run.started_at = restored.started_at
@@ -145,7 +166,7 @@ def _episode_rows(run_id: int, episodes: Sequence[RestoredEpisode]) -> list[Eval
 def restore_runs(
     engine: Engine, sweep_name: str, grid: Mapping[str, Any], runs: Sequence[RestoredRun]
 ) -> RestorePlan:
-    """Write ``runs`` as succeeded runs of sweep ``sweep_name`` (created with ``grid`` if it does
+    """Write ``runs`` as finished runs of sweep ``sweep_name`` (created with ``grid`` if it does
     not exist), all or nothing; names the sweep already holds are left alone."""
     names = [restored.cell.name for restored in runs]
     if len(set(names)) != len(names):

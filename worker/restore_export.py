@@ -4,7 +4,8 @@
 ``docs/results/``. When the database the grid ran in is gone, those files still hold every
 number the report needs. This module matches their rows to the runs the grid's planner plans:
 
-- a row is taken when it succeeded and its name and tags are those of a planned run, and its
+- a row is taken when it finished (succeeded, failed or cancelled: restored in that status, a
+  succeeded row first where a name has several) and its name and tags are those of a planned run, and its
   algorithm, rho_c, seed and training steps agree with that run's config (any disagreement is an
   error naming the row: the export is of another version of the grid);
 - the config is the planner's (``runs.csv`` has none), the summary and the evaluation episodes
@@ -30,7 +31,7 @@ from typing import Any
 import pandas as pd
 
 from db.models import SUMMARY_COLUMNS
-from db.restore import RestoredEpisode, RestoredRun
+from db.restore import RESTORABLE_STATUSES, RestoredEpisode, RestoredRun
 from db.sweeps import PlannedCell
 
 RUNS_CSV = "runs.csv"
@@ -51,7 +52,7 @@ class RestoreSelection:
     """The planned runs found in an export, and what was left out and why."""
 
     runs: list[RestoredRun] = field(default_factory=list)
-    not_exported: list[str] = field(default_factory=list)  # planned, no succeeded row
+    not_exported: list[str] = field(default_factory=list)  # planned, no finished row
     duplicates: list[str] = field(default_factory=list)  # names exported more than once
 
 
@@ -147,14 +148,14 @@ def _load_configs(directory: Path) -> dict[str, Any]:
 
 
 def select_restorable(cells: Sequence[PlannedCell], directory: Path) -> RestoreSelection:
-    """The planned ``cells`` that the export in ``directory`` holds as succeeded runs."""
+    """The planned ``cells`` that the export in ``directory`` holds as finished runs."""
     runs = _read(directory / RUNS_CSV)
     episodes = _read(directory / EPISODES_CSV)
     configs = _load_configs(directory)
     by_run = {run_id: frame for run_id, frame in episodes.groupby("run_id")}
-    succeeded = runs[runs["status"] == SUCCEEDED]
+    finished = runs[runs["status"].isin(RESTORABLE_STATUSES)]
     candidates: dict[tuple[str, tuple[str, ...]], list[dict[str, str]]] = {}
-    for row in succeeded.to_dict("records"):
+    for row in finished.to_dict("records"):
         candidates.setdefault((_text(row["name"]), _tags(row["tags"])), []).append(row)
     selection = RestoreSelection()
     for cell in cells:
@@ -164,7 +165,8 @@ def select_restorable(cells: Sequence[PlannedCell], directory: Path) -> RestoreS
             continue
         if len(rows) > 1:
             selection.duplicates.append(cell.name)
-        row = min(rows, key=lambda r: int(r["id"]))
+        # A succeeded row wins over a failed or cancelled one of the same name; then the lowest id.
+        row = min(rows, key=lambda r: (r["status"] != SUCCEEDED, int(r["id"])))
         where = f"{directory / RUNS_CSV} id {row['id']}"
         _check_row(row, cell, where)
         summary = {key: _number(row.get(key, "")) for key in SUMMARY_COLUMNS}
@@ -178,6 +180,8 @@ def select_restorable(cells: Sequence[PlannedCell], directory: Path) -> RestoreS
                 finished_at=_time(row.get("finished_at", "")),
                 evaluation=_evaluation(row, configs.get(row["id"])),
                 source={"export": str(directory), "run_id": int(row["id"])},
+                status=row["status"],
+                error=_text(row.get("error", "")) or None,
             )
         )
     return selection

@@ -17,10 +17,10 @@ from sqlalchemy import Engine, update
 from backend.app import create_app
 from db import queue
 from db.engine import make_engine, read_session, upgrade_to_head, write_session
-from db.models import Run, Sweep
+from db.models import EvaluationEpisode, Run, Sweep
 from db.restore import RESTORED_KEY, restore_runs
 from db.settings import get_settings
-from db.sweeps import PlannedCell, cells_of
+from db.sweeps import PlannedCell, cells_of, ensure_sweep
 from tests.api.conftest import claim_run, config_dict, make_settings
 from worker import reproduce
 from worker.config.grids import plan_sweep
@@ -243,3 +243,40 @@ def test_csv_text_cells_are_read_back(tmp_path: Path) -> None:
     from worker.restore_export import _text
 
     assert _text(pd.read_csv(io.StringIO(buffer.getvalue()), dtype=str)["name"][0]) == "-x"
+
+
+def test_a_cancelled_run_is_restored_cancelled_and_replanning_requeues_it(
+    engine: Engine, client: TestClient, fresh: tuple[Engine, TestClient], tmp_path: Path
+) -> None:
+    """A grid whose export holds a cancelled run reads as partial after restoring, as it did."""
+    original = tmp_path / "original"
+    _source_export(engine, client, original)
+    never = queue.enqueue(engine, CELLS[2].config, name=CELLS[2].name, tags=CELLS[2].tags)
+    assert queue.cancel(engine, never) == queue.RunStatus.CANCELLED
+    with write_session(engine) as session:
+        sweep_id = session.query(Sweep).one().id
+        session.execute(update(Run).where(Run.id == never).values(sweep_id=sweep_id))
+    _export(client, sweep_id, original)
+
+    selection = select_restorable(CELLS, original)
+    assert [r.status for r in selection.runs] == ["succeeded", "succeeded", "cancelled"]
+    assert selection.not_exported == []
+    target, target_client = fresh
+    plan = restore_runs(target, SWEEP, {"grid": "test"}, selection.runs)
+    assert len(plan.restored) == 3
+    restored = tmp_path / "restored"
+    _export(target_client, plan.sweep_id, restored)
+    runs_drop = [*DATABASE_COLUMNS, "error"]
+    pd.testing.assert_frame_equal(
+        _frame(original / "runs.csv", runs_drop, ["name"]),
+        _frame(restored / "runs.csv", runs_drop, ["name"]),
+    )
+    with read_session(target) as session:
+        cancelled = session.query(Run).filter(Run.name == CELLS[2].name).one()
+        assert cancelled.status == "cancelled" and cancelled.cost is None
+        assert session.query(EvaluationEpisode).filter_by(run_id=cancelled.id).count() == 0
+
+    replanned = ensure_sweep(target, SWEEP, {"grid": "test"}, CELLS)
+    assert len(replanned.requeued) == 1 and replanned.new == []
+    with read_session(target) as session:
+        assert session.query(Run).filter(Run.name == CELLS[2].name).one().status == "queued"
