@@ -18,7 +18,7 @@ import subprocess
 import tempfile
 import threading
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import casadi as ca
@@ -180,3 +180,20 @@ class NumericFunction:
                 target[:] = np.asarray(value, dtype=float).ravel(order="F")
         self._evaluate()
         return self._outputs
+
+    @property
+    def inputs(self) -> list[np.ndarray]:
+        """The preallocated (flat, column-major) input arrays: write into them in place, then
+        ``evaluate()``; the fastest way to call from a hot loop (no per-call argument loop)."""
+        return self._inputs
+
+    @property
+    def outputs(self) -> list[np.ndarray]:
+        """The output arrays ``__call__`` returns, overwritten by every evaluation."""
+        return self._outputs
+
+    @property
+    def evaluate(self) -> Callable[[], None]:
+        """Evaluate on the current contents of ``inputs`` into ``outputs`` (valid while this
+        object lives: it owns the buffer the arrays are bound to)."""
+        return self._evaluate

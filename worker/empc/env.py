@@ -66,6 +66,35 @@ FEATURE_PLAN_LATERAL_M = 0.25
 FEATURE_PLAN_HEADING_RAD = 0.05
 _TWO_PI = 2.0 * math.pi
 
+# The info dict's keys in their order; the values are those of a step without a solve (the
+# entries every step sets are placeholders). ``_info`` copies it.
+_INFO_TEMPLATE: dict[str, Any] = {
+    "t": 0.0,
+    "l_x": 0.0,
+    "l_y": 0.0,
+    "l_y_ref": 0.0,
+    "tracking_error": 0.0,
+    "a": 0,
+    "T_f": 0.0,
+    "beta_f": 0.0,
+    "stage_cost": 0.0,
+    "solver_status": SOLVER_STATUS_NO_SOLVE,
+    "solve_time_s": 0.0,
+    "steps_since_event": 0,
+    "forced": 0,
+    "solver_failed": False,
+    "solver_message": "",
+    "solver_iterations": 0,
+    "requested_action": 0,
+    "forced_trigger": False,
+    "guard_forced": False,
+    "mpc_solves": 0,
+    "mpc_time_s": 0.0,
+    "solver_failures": 0,
+    "x_hat": None,
+    "x_bar": None,
+}
+
 
 def resolve_config(config: RunConfig | None, overrides: dict[str, Any]) -> RunConfig:
     """``config`` (default: the ``always`` baseline) with ``overrides`` applied and re-validated."""
@@ -81,24 +110,39 @@ def resolve_config(config: RunConfig | None, overrides: dict[str, Any]) -> RunCo
     return RunConfig.model_validate(merged)
 
 
-def _closed_loop_step_function(config: RunConfig) -> ca.Function:
-    """(x, u, x_bar) -> plant x_next, model-predicted x_bar_next, l(x_next, u), e(x_next), and
-    two checksums (sums that are non-finite exactly when a plant or a model output is)."""
+def _plant_step_function(config: RunConfig) -> ca.Function:
+    """(x, u) -> plant x_next and [l(x_next, u), e(x_next), checksum]: the checksum (a sum that is
+    non-finite exactly when a plant output is) in one vector with the scalars, read in one call.
+    The plant's RK4 sub-steps are all in this one compiled call."""
     scenario, mpc = config.scenario, config.mpc
     x = ca.SX.sym("x", STATE_SIZE)
     u = ca.SX.sym("u", INPUT_SIZE)
-    x_bar = ca.SX.sym("x_bar", STATE_SIZE)
     x_next = plant_step_expression(x, u, scenario.dt_s, PLANT_PARAMETERS, PLANT_RK4_SUBSTEPS)
-    model = vehicle_rhs_function(MPC_MODEL_PARAMETERS, "model_rhs")
-    x_bar_next = rk4_step(model, x_bar, u, scenario.dt_s, mpc.rk4_substeps)
     cost = stage_cost(x_next, u, scenario, mpc)
     error = tracking_error(x_next, scenario)
     return ca.Function(
-        "empc_closed_loop_step",
-        [x, u, x_bar],
-        [x_next, x_bar_next, cost, error, ca.sum1(x_next) + cost + error, ca.sum1(x_bar_next)],
-        ["x", "u", "x_bar"],
-        ["x_next", "x_bar_next", "stage_cost", "tracking_error", "plant_check", "model_check"],
+        "empc_env_plant_step",
+        [x, u],
+        [x_next, ca.vertcat(cost, error, ca.sum1(x_next) + cost + error)],
+        ["x", "u"],
+        ["x_next", "scalars"],
+    )
+
+
+def _model_step_function(config: RunConfig) -> ca.Function:
+    """(x_bar, u) -> the MPC model's x_bar_next and its checksum (non-finite exactly when an
+    output is): needed only past the horizon with ``stale_prediction = "model"``."""
+    scenario, mpc = config.scenario, config.mpc
+    x_bar = ca.SX.sym("x_bar", STATE_SIZE)
+    u = ca.SX.sym("u", INPUT_SIZE)
+    model = vehicle_rhs_function(MPC_MODEL_PARAMETERS, "model_rhs")
+    x_bar_next = rk4_step(model, x_bar, u, scenario.dt_s, mpc.rk4_substeps)
+    return ca.Function(
+        "empc_env_model_step",
+        [x_bar, u],
+        [x_bar_next, ca.sum1(x_bar_next)],
+        ["x_bar", "u"],
+        ["x_bar_next", "model_check"],
     )
 
 
@@ -208,12 +252,26 @@ class EventTriggeredMPCEnv(gym.Env[np.ndarray, np.int64]):
         self.horizon = self.mpc_config.horizon
         self._roll_stale_prediction = self.scenario.stale_prediction == "model"
         self.nmpc = NMPC(self.scenario, self.mpc_config)
-        step_function = _closed_loop_step_function(self.config)
-        compiled = compile_functions([step_function], "empc_env", enabled=self.mpc_config.compile)
-        self._closed_loop_step = NumericFunction(compiled[step_function.name()])
+        # The untriggered step is the hot path (issue #18): the compiled functions are evaluated
+        # on their preallocated buffers directly (no per-step arrays, no argument loop).
+        plant_function = _plant_step_function(self.config)
+        model_function = _model_step_function(self.config)
+        compiled = compile_functions(
+            [plant_function, model_function], "empc_env", enabled=self.mpc_config.compile
+        )
+        # Held by the env: the buffers (and the memory the arrays below point into) live as
+        # long as these objects.
+        self._plant_step = plant = NumericFunction(compiled[plant_function.name()])
+        (self._plant_x, self._plant_u), self._plant_evaluate = plant.inputs, plant.evaluate
+        self._plant_x_next, self._plant_scalars = plant.outputs
+        self._model_step = model = NumericFunction(compiled[model_function.name()])
+        (self._model_x_bar, self._model_u), self._model_evaluate = model.inputs, model.evaluate
+        self._model_x_bar_next, self._model_check = model.outputs
+        self._last_plan_index = self.horizon - 1
         observation = self.config.observation
         self._observe_steps_since_event = observation.steps_since_event
-        self._observation: Callable[[], np.ndarray]
+        # (state, x_bar as lists of floats) -> observation
+        self._observation: Callable[[list[float], list[float]], np.ndarray]
         if observation.kind == "features":
             self._observation_size = FEATURE_SIZE
             self._observation = self._feature_observation
@@ -231,6 +289,7 @@ class EventTriggeredMPCEnv(gym.Env[np.ndarray, np.int64]):
         self._guard_max_steps = guard.max_steps_since_event
         self._guard_max_error = guard.max_tracking_error_m
         self._reward_scale = float(self.config.reward_scale) if training else 1.0
+        self._divergence_threshold_m2 = self.scenario.divergence_threshold_m2
         train_noise = self.scenario.train_initial_state_noise
         self._train_noise = (
             np.asarray(train_noise, dtype=float) if training and train_noise is not None else None
@@ -259,16 +318,9 @@ class EventTriggeredMPCEnv(gym.Env[np.ndarray, np.int64]):
         elif self._train_noise is not None and options.get("initial_state") is None:
             x0 = x0 + self.np_random.normal(0.0, 1.0, STATE_SIZE) * self._train_noise
         self._reset_state(x0)
-        return self._observation(), self._info(
-            action=0,
-            requested=0,
-            forced=False,
-            guard_forced=False,
-            status=SOLVER_STATUS_NO_SOLVE,
-            solve_time_s=0.0,
-            stage_cost=0.0,
-            iterations=0,
-            status_text="",
+        state, bar = self._x.tolist(), self._x_bar.tolist()
+        return self._observation(state, bar), self._info(
+            0, 0, False, False, SOLVER_STATUS_NO_SOLVE, 0.0, 0.0, 0, "", state
         )
 
     def step(self, action: int | np.int64) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
@@ -297,57 +349,64 @@ class EventTriggeredMPCEnv(gym.Env[np.ndarray, np.int64]):
             else:
                 self.solver_failures += 1
                 status = SOLVER_STATUS_FAILED
-        plan_index = min(self._steps_since_event, self.horizon - 1)
-        u = self._plan_U[plan_index]
-        x_next, x_bar_model, cost, error, plant_check, model_check = self._closed_loop_step(
-            self._x, u, self._x_bar
-        )
-        self._steps_since_event += 1
-        within_plan = self._steps_since_event <= self.horizon
-        stage = float(cost[0])
+        steps = self._steps_since_event
+        u = self._plan_U[steps if steps < self._last_plan_index else self._last_plan_index]
+        self._plant_x[:] = self._x
+        self._plant_u[:] = u
+        self._plant_evaluate()
+        stage, error, plant_check = self._plant_scalars.tolist()
+        steps += 1
+        self._steps_since_event = steps
+        within_plan = steps <= self.horizon
         terminated = False
         reward = -stage * self.dt_s - self.rho_c * executed
         rolled_forward = not within_plan and self._roll_stale_prediction
-        if not (
-            math.isfinite(plant_check[0]) and (not rolled_forward or math.isfinite(model_check[0]))
-        ):
+        finite = math.isfinite(plant_check)
+        if finite and rolled_forward:
+            self._model_x_bar[:] = self._x_bar
+            self._model_u[:] = u
+            self._model_evaluate()
+            finite = math.isfinite(self._model_check[0])
+        if not finite:
             # The plant left the model's domain (e.g. v_x -> 0): end the episode as diverged,
             # keeping the last finite state so that nothing non-finite is ever reported.
             stage = self.mpc_config.q_tracking * self.scenario.divergence_threshold_m2
             reward = -stage * self.dt_s - self.rho_c * executed - self.scenario.divergence_penalty
             terminated = True
         else:
-            self._x = x_next.copy()
+            self._x = self._plant_x_next.copy()
             if within_plan:
-                self._x_bar = self._plan_X[self._steps_since_event]
+                self._x_bar = self._plan_X[steps]
             elif rolled_forward:
-                self._x_bar = x_bar_model.copy()
+                self._x_bar = self._model_x_bar_next.copy()
             else:  # "freeze": the plan's last predicted state, so x_hat - x_bar grows
                 self._x_bar = self._plan_X[self.horizon]
-            self._error = float(error[0])
-            if self._error**2 > self.scenario.divergence_threshold_m2:
+            self._error = error
+            if error**2 > self._divergence_threshold_m2:
                 reward -= self.scenario.divergence_penalty
                 terminated = True
         self._u_prev = u
         self._step_index += 1
         truncated = not terminated and self._step_index >= self.steps_per_episode
         self._done = terminated or truncated
+        state, bar = self._x.tolist(), self._x_bar.tolist()
         info = self._info(
-            action=executed,
-            requested=requested,
-            forced=forced,
-            guard_forced=guard_forced,
-            status=status,
-            solve_time_s=solve_time_s,
-            stage_cost=stage,
-            iterations=iterations,
-            status_text=status_text,
+            executed,
+            requested,
+            forced,
+            guard_forced,
+            status,
+            solve_time_s,
+            stage,
+            iterations,
+            status_text,
+            state,
         )
         info["terminated_by_divergence"] = terminated
         if self._reward_scale != 1.0:
             info["unscaled_reward"] = float(reward)
             reward *= self._reward_scale
-        return self._observation(), float(reward), terminated, truncated, info
+        return self._observation(state, bar), float(reward), terminated, truncated, info
 
     # --- internals ----------------------------------------------------------------------------
 
@@ -383,20 +442,23 @@ class EventTriggeredMPCEnv(gym.Env[np.ndarray, np.int64]):
         max_error = self._guard_max_error
         return max_error is not None and abs(self._error) >= max_error
 
-    def _paper_observation(self) -> np.ndarray:
-        observation = np.empty(self._observation_size, dtype=np.float32)
-        observation[:STATE_SIZE] = self._x
-        observation[STATE_SIZE : 2 * STATE_SIZE] = self._x_bar
+    def _paper_observation(self, state: list[float], bar: list[float]) -> np.ndarray:
+        """``x_hat``, ``x_bar`` (and j) as float32, from the lists of the states' floats."""
+        values: list[float] = state + bar
         if self._observe_steps_since_event:
-            observation[2 * STATE_SIZE] = self._steps_since_event
-        # A safety net only: no non-diverged episode comes near the limit.
-        np.minimum(observation, OBSERVATION_LIMIT, out=observation)
-        np.maximum(observation, -OBSERVATION_LIMIT, out=observation)
+            values.append(self._steps_since_event)
+        observation = np.array(values, dtype=np.float32)
+        # A safety net only: no non-diverged episode comes near the limit. Clipping changes
+        # nothing when every |value| <= the limit, which the one cheap test proves (hypot is at
+        # least every |value|; nan or inf make it fail, and then clipping runs as always).
+        if not math.hypot(*values) <= OBSERVATION_LIMIT:
+            np.minimum(observation, OBSERVATION_LIMIT, out=observation)
+            np.maximum(observation, -OBSERVATION_LIMIT, out=observation)
         return observation
 
-    def _feature_observation(self) -> np.ndarray:
-        """The path-relative features of ``FEATURE_NAMES``, each divided by its fixed scale."""
-        x, x_bar = self._x.tolist(), self._x_bar.tolist()
+    def _feature_observation(self, x: list[float], x_bar: list[float]) -> np.ndarray:
+        """The path-relative features of ``FEATURE_NAMES``, each divided by its fixed scale
+        (``x``, ``x_bar``: the states' floats)."""
         amplitude, wavenumber = self._path_amplitude, self._path_wavenumber
         phase = wavenumber * x[L_X]
         cos_phase = math.cos(phase)
@@ -405,30 +467,29 @@ class EventTriggeredMPCEnv(gym.Env[np.ndarray, np.int64]):
         bar_error = x_bar[L_Y] - amplitude * math.sin(wavenumber * x_bar[L_X])
         k = self._steps_since_event
         p = self.horizon
-        observation = np.array(
-            (
-                math.sin(phase),
-                cos_phase,
-                self._error / FEATURE_LATERAL_ERROR_M,
-                math.remainder(psi - path_heading, _TWO_PI) / FEATURE_HEADING_ERROR_RAD,
-                x[V_X] / FEATURE_V_X_MPS,
-                x[V_Y] / FEATURE_V_Y_MPS,
-                x[YAW_RATE] / FEATURE_YAW_RATE_RADPS,
-                (self._error - bar_error) / FEATURE_PLAN_LATERAL_M,
-                math.remainder(psi - x_bar[PSI], _TWO_PI) / FEATURE_PLAN_HEADING_RAD,
-                k / p,
-                max(0, p - k) / p,
-            ),
-            dtype=np.float32,
+        values = (
+            math.sin(phase),
+            cos_phase,
+            self._error / FEATURE_LATERAL_ERROR_M,
+            math.remainder(psi - path_heading, _TWO_PI) / FEATURE_HEADING_ERROR_RAD,
+            x[V_X] / FEATURE_V_X_MPS,
+            x[V_Y] / FEATURE_V_Y_MPS,
+            x[YAW_RATE] / FEATURE_YAW_RATE_RADPS,
+            (self._error - bar_error) / FEATURE_PLAN_LATERAL_M,
+            math.remainder(psi - x_bar[PSI], _TWO_PI) / FEATURE_PLAN_HEADING_RAD,
+            k / p,
+            max(0, p - k) / p,
         )
-        # A safety net only: every feature is bounded while the episode runs.
-        np.minimum(observation, OBSERVATION_LIMIT, out=observation)
-        np.maximum(observation, -OBSERVATION_LIMIT, out=observation)
+        observation = np.array(values, dtype=np.float32)
+        # A safety net only: every feature is bounded while the episode runs (the test of
+        # ``_paper_observation``: clipping changes nothing when it passes).
+        if not math.hypot(*values) <= OBSERVATION_LIMIT:
+            np.minimum(observation, OBSERVATION_LIMIT, out=observation)
+            np.maximum(observation, -OBSERVATION_LIMIT, out=observation)
         return observation
 
     def _info(
         self,
-        *,
         action: int,
         requested: int,
         forced: bool,
@@ -438,35 +499,39 @@ class EventTriggeredMPCEnv(gym.Env[np.ndarray, np.int64]):
         stage_cost: float,
         iterations: int,
         status_text: str,
+        state: list[float],
     ) -> dict[str, Any]:
-        # Python floats from one tolist() each: the values of float(x[i]), cheaper per step.
-        state = self._x.tolist()
-        l_x, l_y = state[L_X], state[L_Y]
+        """The info dict; ``state``: ``self._x.tolist()`` (Python floats, the values of
+        ``float(x[i])``, computed once per step for the info and the observation)."""
+        # A copy of the template (the keys in their order, the no-solve entries) and the
+        # entries of this step: several times cheaper than a 24-entry dict literal.
+        info = _INFO_TEMPLATE.copy()
+        l_y = state[L_Y]
         applied = self._u_prev.tolist()
-        torque, steering = applied[TORQUE], applied[STEERING]
-        return {
-            "t": self._step_index * self.dt_s,
-            "l_x": l_x,
-            "l_y": l_y,
-            "l_y_ref": l_y - self._error,
-            "tracking_error": self._error,
-            "a": action,
-            "T_f": torque,
-            "beta_f": steering,
-            "stage_cost": stage_cost,
-            "solver_status": status,
-            "solve_time_s": solve_time_s,
-            "steps_since_event": self._steps_since_event,
-            "forced": 1 if guard_forced else 0,
-            "solver_failed": status == SOLVER_STATUS_FAILED,
-            "solver_message": status_text,
-            "solver_iterations": iterations,
-            "requested_action": requested,
-            "forced_trigger": forced,
-            "guard_forced": guard_forced,
-            "mpc_solves": self.mpc_solves,
-            "mpc_time_s": self.mpc_time_s,
-            "solver_failures": self.solver_failures,
-            "x_hat": self._x.copy(),
-            "x_bar": self._x_bar.copy(),
-        }
+        info["t"] = self._step_index * self.dt_s
+        info["l_x"] = state[L_X]
+        info["l_y"] = l_y
+        info["l_y_ref"] = l_y - self._error
+        info["tracking_error"] = self._error
+        info["a"] = action
+        info["T_f"] = applied[TORQUE]
+        info["beta_f"] = applied[STEERING]
+        info["stage_cost"] = stage_cost
+        info["steps_since_event"] = self._steps_since_event
+        info["requested_action"] = requested
+        info["mpc_solves"] = self.mpc_solves
+        info["mpc_time_s"] = self.mpc_time_s
+        info["solver_failures"] = self.solver_failures
+        info["x_hat"] = self._x.copy()
+        info["x_bar"] = self._x_bar.copy()
+        no_solve = status == SOLVER_STATUS_NO_SOLVE and not (forced or guard_forced)
+        if not no_solve or iterations or status_text or solve_time_s:
+            info["solver_status"] = status
+            info["solve_time_s"] = solve_time_s
+            info["forced"] = 1 if guard_forced else 0
+            info["solver_failed"] = status == SOLVER_STATUS_FAILED
+            info["solver_message"] = status_text
+            info["solver_iterations"] = iterations
+            info["forced_trigger"] = forced
+            info["guard_forced"] = guard_forced
+        return info
