@@ -506,7 +506,8 @@ def report(results: BenchResults, machine: str, load_after: str) -> str:
         f"{verdict(results.triggered.median, TRIGGERED_TARGET_STEPS_PER_S, at_most=False)}).",
         "- An untriggered step does no MPC work: its time is the plant's compiled RK4 (32 "
         "sub-steps) and the environment's Python bookkeeping (`worker/empc/env.py`: "
-        "observation, info dict), which the solver work left as it was.",
+        "observation, info dict; both written to avoid per-step allocations, "
+        "`tests/empc/test_env_fast_path.py` checks them bit for bit against the plain version).",
         f"- Building an NMPC: {results.cold_build_s:.2f} s with an empty compile cache "
         f"(code generation + gcc), {results.warm_build_s:.3f} s with the cache filled.",
         "",
