@@ -12,14 +12,31 @@
    ``--full-fraction f < 1`` only that fraction of the budget is run and the wall time is
    extrapolated linearly (said so in the output).
 
+3. Old vs new code (``--baseline-root DIR``, e.g. ``git worktree add /tmp/old-code b82cfb6``):
+   for each ``--compare`` algorithm the same training (the throughput setup, ``--compare-steps``
+   env steps, ``lstdq=50000`` style overrides per algorithm) runs in the baseline checkout and
+   in ``--new-root`` (default: this checkout) through ``bench/training_profile.py --root ...
+   --no-split --json`` subprocesses, alternating old/new (``--repeats`` pairs, the order flipped
+   every pair); the medians of steps/s and of CPU seconds give the ratios. The load average is
+   recorded before every run.
+4. Profile split (``--split``): where each learner's time goes (env/MPC, forward passes,
+   gradient steps, replay, driver/hooks), from ``bench/training_profile.py`` with its timers, for
+   the new code and (with ``--baseline-root``) the old.
+
 Writes docs/bench/training.md (unless ``--no-write``). One torch thread per process (as workers).
+
+    .venv/bin/python bench/training_bench.py --baseline-root /tmp/old-code \
+        --compare-steps 3000 lstdq=50000 --repeats 3 --split-steps 3000 --full-fraction 0.2
 """
 
 from __future__ import annotations
 
 import argparse
 import itertools
+import json
+import os
 import statistics
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -36,6 +53,11 @@ from worker.training import train
 
 ROOT = Path(__file__).resolve().parents[1]
 OUTPUT = ROOT / "docs" / "bench" / "training.md"
+PROFILE_SCRIPT = Path(__file__).resolve().parent / "training_profile.py"
+# Issue 20 ("Grids in an hour"): steps/s of the new code over the code before the speed-ups.
+SPEEDUP_TARGETS = {"sac": 2.0, "ppo_lstm": 1.5, "lstdq": 3.0}
+COMPARE_DEFAULT = ("sac", "ppo_lstm", "lstdq")
+SPLIT_DEFAULT = ("sac", "ppo_lstm", "lstdq", "ppo", "ddqn")
 LEARNED = tuple(name for name, spec in ALGORITHMS.items() if spec.learned)
 DDQN_TARGET_S = 150.0  # issue 6: a 50,000-step ddqn run <= 2.5 min
 PPO_LSTM_TARGET_S = 720.0  # issue 6: ppo_lstm for 1000 episodes <= 12 min
@@ -112,6 +134,150 @@ def full_run(algorithm: str, budget: int, fraction: float) -> dict[str, Any]:
     }
 
 
+def load_average() -> tuple[float, float, float]:
+    return os.getloadavg()
+
+
+def steps_for(algorithm: str, spec: list[str], default: int = 3000) -> int:
+    """``spec``: a default count and ``algorithm=count`` overrides, e.g. ``3000 lstdq=50000``."""
+    for item in spec:
+        name, _, value = item.rpartition("=")
+        if not name:
+            default = int(value)
+        elif name == algorithm:
+            return int(value)
+    return default
+
+
+def profile_run(root: Path, algorithm: str, steps: int, split: bool) -> dict[str, Any]:
+    """One training in a subprocess running ``root``'s worker package (training_profile.py)."""
+    command = [sys.executable, str(PROFILE_SCRIPT), "--algorithm", algorithm]
+    command += ["--steps", str(steps), "--root", str(root), "--json"]
+    if not split:
+        command.append("--no-split")
+    load = load_average()
+    done = subprocess.run(command, capture_output=True, text=True, check=False)
+    if done.returncode != 0:
+        raise SystemExit(f"{' '.join(command)} failed:\n{done.stderr[-3000:]}")
+    row: dict[str, Any] = json.loads(done.stdout.strip().splitlines()[-1])
+    row["load_before"] = load
+    return row
+
+
+def compare(algorithm: str, steps: int, baseline: Path, new: Path, repeats: int) -> dict[str, Any]:
+    """``repeats`` old/new pairs, alternating which goes first; medians and their ratios."""
+    runs: dict[str, list[dict[str, Any]]] = {"old": [], "new": []}
+    for repeat in range(repeats):
+        order = [("old", baseline), ("new", new)]
+        for side, root in order if repeat % 2 == 0 else order[::-1]:
+            row = profile_run(root, algorithm, steps, split=False)
+            runs[side].append(row)
+            print(
+                f"  {algorithm} {side}: {row['steps_per_s']:.0f} steps/s, "
+                f"{row['cpu_steps_per_s']:.0f} steps/CPU-s, load {row['load_before'][0]:.2f}",
+                flush=True,
+            )
+    out: dict[str, Any] = {"algorithm": algorithm, "steps": steps, "repeats": repeats}
+    for side, rows in runs.items():
+        out[f"{side}_steps_per_s"] = statistics.median(r["steps_per_s"] for r in rows)
+        out[f"{side}_cpu_steps_per_s"] = statistics.median(r["cpu_steps_per_s"] for r in rows)
+        out[f"{side}_cpu_s"] = statistics.median(r["cpu_s"] for r in rows)
+        out[f"{side}_wall_s"] = statistics.median(r["wall_s"] for r in rows)
+        out[f"{side}_return"] = [r["final_return"] for r in rows]
+    out["ratio"] = out["new_steps_per_s"] / out["old_steps_per_s"]
+    out["cpu_ratio"] = out["new_cpu_steps_per_s"] / out["old_cpu_steps_per_s"]
+    out["loads"] = [r["load_before"][0] for rows in runs.values() for r in rows]
+    return out
+
+
+def render_comparison(
+    comparisons: list[dict[str, Any]], baseline: Path, new: Path, baseline_label: str
+) -> list[str]:
+    lines = [
+        "## Old vs new code, side by side",
+        "",
+        f"Baseline: `{baseline_label}` (checked out at `{baseline}`); new: `{new}`. Both run the",
+        "same `bench/training_profile.py --no-split` training (the throughput setup above) in",
+        "subprocesses, alternating old/new and flipping the order every pair. steps/s is env steps",
+        "over all episodes after the first per second of wall time; steps/CPU-s the same steps per",
+        "second of the process's CPU time (less affected by other load on the machine). Ratios are",
+        "new over old, of the medians; targets from issue 20 (on steps/s).",
+        "",
+        "| algorithm | steps | pairs | old steps/s | new steps/s | ratio | old steps/CPU-s | new steps/CPU-s | CPU ratio | target | met | load avg (1 min) during runs |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for c in comparisons:
+        target = SPEEDUP_TARGETS.get(c["algorithm"])
+        met = "-" if target is None else ("yes" if c["ratio"] >= target else "no")
+        target_text = "-" if target is None else f"{target:.1f}x"
+        lines.append(
+            f"| {c['algorithm']} | {c['steps']} | {c['repeats']} | {c['old_steps_per_s']:.0f} | "
+            f"{c['new_steps_per_s']:.0f} | {c['ratio']:.2f}x | {c['old_cpu_steps_per_s']:.0f} | "
+            f"{c['new_cpu_steps_per_s']:.0f} | {c['cpu_ratio']:.2f}x | {target_text} | {met} | "
+            f"{min(c['loads']):.1f} to {max(c['loads']):.1f} |"
+        )
+    lines.append("")
+    for c in comparisons:
+        target = SPEEDUP_TARGETS.get(c["algorithm"])
+        if target is not None and c["ratio"] < target:
+            lines.append(
+                f"- {c['algorithm']}: {c['ratio']:.2f}x, short of the {target:.1f}x target by "
+                f"{target - c['ratio']:.2f} ({100 * (1 - c['ratio'] / target):.0f} %)."
+            )
+    returns = [
+        f"{c['algorithm']} old {', '.join(f'{r:.4f}' for r in c['old_return'])} / new "
+        f"{', '.join(f'{r:.4f}' for r in c['new_return'])}"
+        for c in comparisons
+    ]
+    lines += [
+        "",
+        "Final evaluation returns of the runs (same seed, so equal when the computation is):",
+        "",
+    ]
+    lines += [f"- {text}" for text in returns]
+    lines.append("")
+    return lines
+
+
+def render_splits(splits: list[dict[str, Any]]) -> list[str]:
+    lines = [
+        "## Where the step time goes",
+        "",
+        "From `bench/training_profile.py` (its timers on; buckets exclusive; `driver and hooks` is",
+        "the rest of `Agent.learn`: the episode driver or SB3's loop, callbacks, wrappers). Per env",
+        "step of the profiled run, in ms (wall time, so inflated by the machine's load).",
+        "",
+    ]
+    for split in splits:
+        sides = [side for side in ("old", "new") if side in split]
+        steps = split["steps"]
+        header = "| bucket | " + " | ".join(f"{side} (ms/step) | {side} share" for side in sides)
+        lines += [
+            f"### {split['algorithm']}, {steps} steps",
+            "",
+            header + " |",
+            "|---|" + "---|---|" * len(sides),
+        ]
+        buckets = list(split[sides[-1]]["buckets_s"])
+        for name in buckets:
+            cells = []
+            for side in sides:
+                values = split[side]["buckets_s"]
+                total = sum(values.values())
+                cells.append(
+                    f"{1000 * values[name] / steps:.3f} | {100 * values[name] / total:.1f} %"
+                )
+            lines.append(f"| {name} | " + " | ".join(cells) + " |")
+        cells = []
+        for side in sides:
+            values = split[side]["buckets_s"]
+            cells.append(f"{1000 * sum(values.values()) / steps:.3f} | 100 %")
+        lines.append("| **total (learn)** | " + " | ".join(cells) + " |")
+        loads = ", ".join(f"{side} {split[side]['load_before'][0]:.2f}" for side in sides)
+        lines += ["", f"Load average (1 min) before the runs: {loads}.", ""]
+    return lines
+
+
 def render(rows: list[dict[str, Any]], full: list[dict[str, Any]], info: str, note: str) -> str:
     lines = [
         "# Training benchmark",
@@ -184,10 +350,32 @@ def main() -> int:
         "--note", default="", help="Free text for the report (e.g. machine contention)."
     )
     parser.add_argument("--no-write", action="store_true")
+    parser.add_argument(
+        "--baseline-root",
+        type=Path,
+        default=None,
+        help="A checkout of the old code (git worktree) to compare against.",
+    )
+    parser.add_argument(
+        "--baseline-label", default="baseline", help="What the baseline is (e.g. a commit)."
+    )
+    parser.add_argument(
+        "--new-root", type=Path, default=ROOT, help="The new code's checkout (default: this one)."
+    )
+    parser.add_argument("--compare", nargs="*", default=list(COMPARE_DEFAULT))
+    parser.add_argument(
+        "--compare-steps", nargs="*", default=["3000"], help="e.g. 3000 lstdq=50000"
+    )
+    parser.add_argument(
+        "--repeats", nargs="*", default=["3"], help="Old/new pairs per algorithm, e.g. 3 lstdq=1"
+    )
+    parser.add_argument("--split", nargs="*", default=list(SPLIT_DEFAULT))
+    parser.add_argument("--split-steps", nargs="*", default=["3000"], help="e.g. 3000 lstdq=10000")
     args = parser.parse_args()
     import torch
 
     torch.set_num_threads(1)
+    start_load = load_average()
     info = machine_info()
     print(info, flush=True)
     rows = []
@@ -208,7 +396,50 @@ def main() -> int:
                 f"{run['full_s'] / 60:.2f} min for {run['budget']}",
                 flush=True,
             )
+    comparisons = []
+    new_root = args.new_root.resolve()
+    if args.baseline_root is not None:
+        for algorithm in args.compare:
+            steps = steps_for(algorithm, args.compare_steps)
+            print(f"comparing {algorithm} ({steps} steps)", flush=True)
+            comparisons.append(
+                compare(
+                    algorithm,
+                    steps,
+                    args.baseline_root.resolve(),
+                    new_root,
+                    steps_for(algorithm, args.repeats, 3),
+                )
+            )
+            c = comparisons[-1]
+            print(f"{algorithm}: ratio {c['ratio']:.2f}x (CPU {c['cpu_ratio']:.2f}x)", flush=True)
+    splits = []
+    for algorithm in args.split:
+        steps = steps_for(algorithm, args.split_steps)
+        split: dict[str, Any] = {"algorithm": algorithm, "steps": steps}
+        roots = [("new", new_root)]
+        if args.baseline_root is not None:
+            roots.insert(0, ("old", args.baseline_root.resolve()))
+        for side, root in roots:
+            split[side] = profile_run(root, algorithm, steps, split=True)
+            print(f"split {algorithm} {side}: {split[side]['buckets_s']}", flush=True)
+        splits.append(split)
+    end_load = load_average()
     text = render(rows, full, info, args.note)
+    extra = [
+        "",
+        f"Load average (1, 5, 15 min) at the start {', '.join(f'{v:.2f}' for v in start_load)}; "
+        f"at the end {', '.join(f'{v:.2f}' for v in end_load)} (`os.getloadavg()`; 2 cores, "
+        "shared with a background training grid and other work).",
+        "",
+    ]
+    if comparisons:
+        extra += render_comparison(
+            comparisons, args.baseline_root.resolve(), new_root, args.baseline_label
+        )
+    if splits:
+        extra += render_splits(splits)
+    text = text.rstrip("\n") + "\n" + "\n".join(extra)
     if not args.no_write:
         OUTPUT.parent.mkdir(parents=True, exist_ok=True)
         OUTPUT.write_text(text)

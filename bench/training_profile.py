@@ -15,11 +15,14 @@ through ``worker.training.train``, with thin timers around the functions that ma
   callbacks, step reports, info handling, wrappers).
 
 A timer costs about a microsecond per call (a handful of calls per env step). Buckets are
-exclusive: time in a nested timed function is charged to the inner bucket only. ``--root`` runs
+exclusive: time in a nested timed function is charged to the inner bucket only, and only calls
+made inside ``Agent.learn`` count (not model construction or the final evaluation). ``--root`` runs
 another checkout's ``worker`` package (e.g. a ``git worktree`` of an older commit) with this
 script, so old and new code are profiled the same way; functions a checkout lacks are skipped.
 ``--no-split`` runs without timers (for throughput comparisons). Prints a table, or one JSON
-object with ``--json`` (``bench/training_bench.py`` calls this script in subprocesses).
+object with ``--json`` (``bench/training_bench.py`` calls this script in subprocesses); the JSON
+also has the process CPU time of ``train`` (``cpu_s``), steadier than wall time on a loaded
+machine.
 """
 
 from __future__ import annotations
@@ -49,6 +52,7 @@ LEARNERS = {  # the Agent class whose learn() is the profiled window
     "lstdq": ("worker.agents.lstdq", "LSTDQ"),
     "ppo": ("worker.agents.sb3_agents", "PPOAgent"),
     "ppo_lstm": ("worker.agents.sb3_agents", "RecurrentPPOAgent"),
+    "ddqn": ("worker.agents.sb3_agents", "DDQNAgent"),
 }
 
 
@@ -60,9 +64,50 @@ def _targets(algorithm: str) -> list[tuple[str, str, str, str]]:
         ("worker.empc.env", "EventTriggeredMPCEnv", "reset", "env: rest"),
     ]
     if algorithm == "sac":
-        return [*env, ("worker.agents.discrete_sac", "DiscreteSAC", "_sample_action", "act: forward pass"), ("worker.agents.discrete_sac", "DiscreteSAC", "update", "learn: gradient steps"), ("worker.agents.discrete_sac", "DiscreteSAC", "_sample_batch", "learn: batch sampling + tensor conversion"), ("worker.agents.discrete_sac", "DiscreteSAC", "_record", "store: replay / rollout buffer")]
+        return [
+            *env,
+            ("worker.agents.discrete_sac", "DiscreteSAC", "_sample_action", "act: forward pass"),
+            ("worker.agents.discrete_sac", "DiscreteSAC", "update", "learn: gradient steps"),
+            # Since 8f03baa training calls _update directly (update() is the one with statistics).
+            ("worker.agents.discrete_sac", "DiscreteSAC", "_update", "learn: gradient steps"),
+            (
+                "worker.agents.discrete_sac",
+                "DiscreteSAC",
+                "_sample_batch",
+                "learn: batch sampling + tensor conversion",
+            ),
+            (
+                "worker.agents.discrete_sac",
+                "DiscreteSAC",
+                "_record",
+                "store: replay / rollout buffer",
+            ),
+        ]
     if algorithm == "lstdq":
-        return [*env, ("worker.agents.lstdq", "LSTDQ", "_choose", "act: forward pass"), ("worker.agents.lstdq", "LSTDQ", "solve", "learn: LSTD-Q solve"), ("worker.agents.lstdq", "LSTDQ", "_record", "store: replay / rollout buffer")]
+        return [
+            *env,
+            ("worker.agents.lstdq", "LSTDQ", "_choose", "act: forward pass"),
+            ("worker.agents.lstdq", "LSTDQ", "solve", "learn: LSTD-Q solve"),
+            ("worker.agents.lstdq", "LSTDQ", "_record", "store: replay / rollout buffer"),
+        ]
+    if algorithm == "ddqn":
+        return [
+            *env,
+            ("stable_baselines3.dqn.dqn", "DQN", "predict", "act: forward pass"),
+            ("worker.agents.ddqn", "DoubleDQN", "train", "learn: gradient steps"),
+            (
+                "stable_baselines3.common.buffers",
+                "ReplayBuffer",
+                "sample",
+                "learn: batch sampling + tensor conversion",
+            ),
+            (
+                "stable_baselines3.common.buffers",
+                "ReplayBuffer",
+                "add",
+                "store: replay / rollout buffer",
+            ),
+        ]
     if algorithm in ("ppo", "ppo_lstm"):
         module = (
             "sb3_contrib.ppo_recurrent.ppo_recurrent"
@@ -80,16 +125,34 @@ def _targets(algorithm: str) -> list[tuple[str, str, str, str]]:
             if algorithm == "ppo_lstm"
             else ("stable_baselines3.common.buffers", "RolloutBuffer")
         )
-        return env + [
-            # Rollout-time forward passes (train() runs its own under "gradient steps").
-            (*policies, "forward", "act: forward pass"),
-            (*policies, "predict_values", "act: forward pass"),
-            (module, cls, "train", "learn: gradient steps"),
-            (*buffers, "get", "learn: batch sampling + tensor conversion"),
-            (*buffers, "_get_samples", "learn: batch sampling + tensor conversion"),
-            (*buffers, "add", "store: replay / rollout buffer"),
-            (*buffers, "compute_returns_and_advantage", "store: replay / rollout buffer"),
-        ]
+        lean = (
+            [  # the lean rollout path of worker.agents.sb3_agents (absent in older checkouts)
+                ("worker.agents.sb3_agents", "LeanRolloutForward", "step", "act: forward pass"),
+                ("worker.agents.sb3_agents", "LeanRolloutForward", "values", "act: forward pass"),
+                (
+                    "worker.agents.sb3_agents",
+                    "",
+                    "_add_to_rollout_buffer",
+                    "store: replay / rollout buffer",
+                ),
+            ]
+            if algorithm == "ppo_lstm"
+            else []
+        )
+        return (
+            env
+            + lean
+            + [
+                # Rollout-time forward passes (train() runs its own under "gradient steps").
+                (*policies, "forward", "act: forward pass"),
+                (*policies, "predict_values", "act: forward pass"),
+                (module, cls, "train", "learn: gradient steps"),
+                (*buffers, "get", "learn: batch sampling + tensor conversion"),
+                (*buffers, "_get_samples", "learn: batch sampling + tensor conversion"),
+                (*buffers, "add", "store: replay / rollout buffer"),
+                (*buffers, "compute_returns_and_advantage", "store: replay / rollout buffer"),
+            ]
+        )
     raise SystemExit(f"no profile buckets for {algorithm!r}")
 
 
@@ -100,6 +163,8 @@ class Timers:
         self.seconds: dict[str, float] = defaultdict(float)
         self.calls: dict[str, int] = defaultdict(int)
         self._stack: list[list[Any]] = []  # [bucket, started, child seconds]
+        # Only calls inside Agent.learn count (not model construction or the final evaluation).
+        self.active = False
 
     def wrap(self, function: Callable[..., Any], bucket: str) -> Callable[..., Any]:
         timers = self
@@ -109,7 +174,9 @@ class Timers:
 
         @functools.wraps(function)
         def timed(*args: Any, **kwargs: Any) -> Any:
-            frame = [bucket, time.perf_counter(), 0.0]
+            if not timers.active:
+                return function(*args, **kwargs)
+            frame: list[Any] = [bucket, time.perf_counter(), 0.0]
             timers._stack.append(frame)
             try:
                 return function(*args, **kwargs)
@@ -129,7 +196,15 @@ class Timers:
 
         skipped = []
         for module_name, class_name, method, bucket in targets:
-            cls = getattr(importlib.import_module(module_name), class_name, None)
+            module = importlib.import_module(module_name)
+            if not class_name:  # a module-level function
+                function = getattr(module, method, None)
+                if function is None:
+                    skipped.append(f"{module_name}.{method}")
+                else:
+                    setattr(module, method, self.wrap(function, bucket))
+                continue
+            cls = getattr(module, class_name, None)
             original = None if cls is None else cls.__dict__.get(method)
             if original is None:
                 # Inherited (or absent): wrap what the class resolves to, on the class itself.
@@ -161,9 +236,11 @@ def run(algorithm: str, steps: int, split: bool) -> dict[str, Any]:
 
         def learn(self: Any, *args: Any, **kw: Any) -> Any:
             started = time.perf_counter()
+            timers.active = True
             try:
                 return original_learn(self, *args, **kw)
             finally:
+                timers.active = False
                 learn_seconds[0] += time.perf_counter() - started
 
         agent_class.learn = learn
@@ -172,27 +249,35 @@ def run(algorithm: str, steps: int, split: bool) -> dict[str, Any]:
         def __init__(self) -> None:
             super().__init__()
             self.ends: list[float] = [time.perf_counter()]
+            self.cpu_ends: list[float] = [time.process_time()]
 
         def episode_finished(self, record: EpisodeRecord) -> None:
             super().episode_finished(record)
             self.ends.append(time.perf_counter())
+            self.cpu_ends.append(time.process_time())
 
     config = RunConfig(
         algorithm=algorithm, total_steps=steps, rho_c=0.01, eval_every_episodes=100_000
     )
     sink = Sink()
-    started = time.perf_counter()
+    started, cpu_started = time.perf_counter(), time.process_time()
     result = train(config, sink)
     wall = time.perf_counter() - started
+    cpu = time.process_time() - cpu_started
     steps_after_first = sum(e.length for e in sink.episodes[1:])
     window = sink.ends[-1] - sink.ends[1]
+    cpu_window = sink.cpu_ends[-1] - sink.cpu_ends[1]
     out: dict[str, Any] = {
         "algorithm": algorithm,
         "steps": steps,
         "wall_s": wall,
+        # CPU time of this process over the whole train() (less sensitive to a loaded machine).
+        "cpu_s": cpu,
         "learn_s": learn_seconds[0],
         "window_s": window,
         "steps_per_s": steps_after_first / window,
+        # The same rate per second of this process's CPU time (steadier on a loaded machine).
+        "cpu_steps_per_s": steps_after_first / cpu_window,
         "final_return": result.summary["return"],
         "final_A_f": result.summary["A_f"],
         "train_returns": [e.train_return for e in sink.episodes],

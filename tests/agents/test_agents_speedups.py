@@ -8,17 +8,21 @@ PPO (same seeded actions, same parameters after training), and to float toleranc
 
 from __future__ import annotations
 
+import itertools
 from typing import Any
 
 import numpy as np
 import pytest
 import torch as th
 import torch.nn.functional as F
+from sb3_contrib import RecurrentPPO
 
 from tests.agents.standin_env import StandInTriggerEnv
-from worker.agents.base import AgentContext, StepReport
+from worker.agents.base import AgentContext, StepReport, Transition
 from worker.agents.discrete_sac import DiscreteSAC
+from worker.agents.lstdq import LSTDQ, IncrementalLSTDQ, greedy_actions, lstdq_solve
 from worker.agents.networks import FunctionalMLP, LeanFusedAdam, adam, mlp
+from worker.agents.sb3_agents import LeanRecurrentPPO, LeanRolloutForward, RecurrentPPOAgent
 from worker.hyperparams import validate_hyperparameters
 
 EPISODE_STEPS = 20
@@ -185,3 +189,193 @@ def test_lean_fused_adam_matches_torch_adam_bit_for_bit() -> None:
         [*network.parameters(), extra], [*copy.parameters(), extra_copy], strict=True
     ):
         assert th.equal(mine, theirs)
+
+
+# --- LSTD-Q ---------------------------------------------------------------------------------
+
+
+class ReferenceLSTDQ(LSTDQ):
+    """LSTD-Q as it was before the speed-up: samples in Python lists, every solve rebuilt from
+    all of them by the batch ``lstdq_solve``."""
+
+    def __init__(self, context: AgentContext) -> None:
+        super().__init__(context)
+        self.reference_samples: dict[str, list[Any]] = {
+            k: [] for k in ("obs", "action", "reward", "next_obs", "terminated")
+        }
+        self.weight_history: list[np.ndarray] = []
+
+    def _record(self, transition: Transition) -> None:
+        self.reference_samples["obs"].append(transition.observation)
+        self.reference_samples["action"].append(transition.action)
+        self.reference_samples["reward"].append(transition.reward)
+        self.reference_samples["next_obs"].append(transition.next_observation)
+        self.reference_samples["terminated"].append(transition.terminated)
+        self.steps += 1
+
+    def solve(self) -> None:
+        s = self.reference_samples
+        self.weights = lstdq_solve(
+            np.array(s["obs"]),
+            np.array(s["action"]),
+            np.array(s["reward"]),
+            np.array(s["next_obs"]),
+            np.array(s["terminated"], dtype=np.float64),
+            self.weights,
+            self.hp.gamma,
+            self.hp.ridge,
+        )
+        self.weight_history.append(self.weights.copy())
+        self.solves += 1
+
+
+class RecordingLSTDQ(LSTDQ):
+    def __init__(self, context: AgentContext) -> None:
+        super().__init__(context)
+        self.weight_history: list[np.ndarray] = []
+
+    def solve(self) -> None:
+        super().solve()
+        self.weight_history.append(self.weights.copy())
+
+
+class TerminatingStandIn(StandInTriggerEnv):
+    """The stand-in with true terminals (phi' = 0) when the error runs away."""
+
+    def step(self, action: int) -> tuple[np.ndarray, float, bool, bool, dict]:
+        observation, reward, terminated, truncated, info = super().step(action)
+        return observation, reward, terminated or abs(float(observation[2])) > 1.5, truncated, info
+
+
+@pytest.mark.parametrize(("seed", "terminals"), [(0, False), (1, True), (7, False)])
+def test_lstdq_learns_the_weights_of_the_batch_solves(seed: int, terminals: bool) -> None:
+    # Short epsilon decay and one-episode batches: many solves, greedy next actions that flip.
+    hp = {"batch_episodes": 1, "exploration_steps": 300, "exploration_final_eps": 0.1}
+    env = TerminatingStandIn if terminals else StandInTriggerEnv
+    contexts = [
+        AgentContext(
+            env(episode_steps=EPISODE_STEPS),
+            validate_hyperparameters("lstdq", hp),
+            seed,
+            EPISODE_STEPS,
+        )
+        for _ in range(2)
+    ]
+    fast, slow = RecordingLSTDQ(contexts[0]), ReferenceLSTDQ(contexts[1])
+    fast_reports = _collect(fast, 1000)
+    slow_reports = _collect(slow, 1000)
+    assert fast.solves == slow.solves >= 1000 // EPISODE_STEPS
+    assert [r.action for r in fast_reports] == [r.action for r in slow_reports]
+    assert [r.reward for r in fast_reports] == [r.reward for r in slow_reports]
+    for mine, theirs in zip(fast.weight_history, slow.weight_history, strict=True):
+        np.testing.assert_allclose(mine, theirs, rtol=1e-5, atol=1e-9)
+    stored = fast._samples
+    # The incremental next-action bookkeeping really was exercised: stored samples' greedy
+    # next actions changed from one solve's weights to the next.
+    greedy = [greedy_actions(w, stored["next_obs"]) for w in fast.weight_history]
+    assert sum(int(np.any(a != b)) for a, b in itertools.pairwise(greedy)) > 3
+    np.testing.assert_array_equal(stored["action"], slow.reference_samples["action"])
+    np.testing.assert_array_equal(stored["obs"], np.array(slow.reference_samples["obs"]))
+
+
+def test_lstdq_incremental_sums_equal_a_batch_solve_after_growing() -> None:
+    rng = np.random.default_rng(3)
+    sums = IncrementalLSTDQ(observation_size=3, capacity=2)  # forces several doublings
+    observations = rng.normal(size=(57, 3)).astype(np.float32)
+    next_observations = rng.normal(size=(57, 3)).astype(np.float32)
+    actions = rng.integers(2, size=57)
+    rewards = rng.normal(size=57)
+    terminated = rng.random(57) < 0.2
+    weights = np.zeros(8)
+    for stop in (10, 11, 30, 57, 57):
+        for i in range(sums.count, stop):
+            sums.add(
+                observations[i],
+                int(actions[i]),
+                float(rewards[i]),
+                next_observations[i],
+                bool(terminated[i]),
+            )
+        expected = lstdq_solve(
+            observations[:stop],
+            actions[:stop],
+            rewards[:stop],
+            next_observations[:stop],
+            terminated[:stop].astype(np.float64),
+            weights,
+            0.9,
+            1e-5,
+        )
+        weights = sums.solve(weights, 0.9, 1e-5)
+        np.testing.assert_allclose(weights, expected, rtol=1e-9, atol=1e-12)
+
+
+# --- recurrent PPO --------------------------------------------------------------------------
+
+
+class ReferenceRecurrentPPOAgent(RecurrentPPOAgent):
+    """The agent as it was before the speed-up: sb3-contrib's own ``RecurrentPPO`` (module
+    forwards under ``no_grad``, its rollout-buffer ``add``) behind SB3's ``DummyVecEnv`` (deep
+    copies of the info dicts)."""
+
+    model_class = RecurrentPPO
+    shallow_infos = False
+
+
+PPO_HYPERPARAMETERS = {
+    "n_steps": 50,  # rollouts end mid-episode: the stored LSTM states carry over
+    "batch_size": 25,
+    "n_epochs": 2,
+    "hidden_sizes": [16],
+    "lstm_hidden_size": 8,
+}
+
+
+def _ppo_context(seed: int, normalize: bool, **hyperparameters: Any) -> AgentContext:
+    hp = validate_hyperparameters("ppo_lstm", {**PPO_HYPERPARAMETERS, **hyperparameters})
+    return AgentContext(
+        StandInTriggerEnv(episode_steps=EPISODE_STEPS), hp, seed, EPISODE_STEPS, normalize
+    )
+
+
+def _ppo_state(agent: RecurrentPPOAgent) -> dict[str, np.ndarray]:
+    return {k: v.detach().numpy().copy() for k, v in agent.model.policy.state_dict().items()}
+
+
+@pytest.mark.parametrize(
+    ("seed", "normalize", "separate"), [(0, False, False), (1, True, False), (2, True, True)]
+)
+def test_recurrent_ppo_trains_bit_for_bit_like_the_reference(
+    seed: int, normalize: bool, separate: bool
+) -> None:
+    fast = RecurrentPPOAgent(_ppo_context(seed, normalize, separate_networks=separate))
+    assert isinstance(fast.model, LeanRecurrentPPO)
+    fast.model.policy.set_training_mode(False)
+    assert LeanRolloutForward.for_policy(fast.model.policy) is not None  # the lean path runs
+    fast_reports = _collect(fast, 200)
+    slow = ReferenceRecurrentPPOAgent(_ppo_context(seed, normalize, separate_networks=separate))
+    assert type(slow.model) is RecurrentPPO
+    slow_reports = _collect(slow, 200)
+    assert len(fast_reports) == len(slow_reports) == 200
+    assert [r.action for r in fast_reports] == [r.action for r in slow_reports]
+    assert [r.reward for r in fast_reports] == [r.reward for r in slow_reports]
+    assert [r.done for r in fast_reports] == [r.done for r in slow_reports]
+    assert fast_reports[-1].info.keys() == slow_reports[-1].info.keys()
+    fast_buffer, slow_buffer = fast.model.rollout_buffer, slow.model.rollout_buffer
+    for name in (
+        "observations", "actions", "rewards", "episode_starts", "values", "log_probs",
+        "advantages", "returns", "hidden_states_pi", "cell_states_pi", "hidden_states_vf",
+        "cell_states_vf",
+    ):  # fmt: skip
+        np.testing.assert_array_equal(
+            getattr(fast_buffer, name), getattr(slow_buffer, name), err_msg=name
+        )
+    slow_state = _ppo_state(slow)
+    for name, value in _ppo_state(fast).items():
+        np.testing.assert_array_equal(value, slow_state[name], err_msg=name)
+    # Acting after training (evaluation's path) agrees too.
+    observation = np.linspace(-1.0, 1.0, 12, dtype=np.float32)
+    np.testing.assert_array_equal(
+        fast.action_probabilities(observation, None)[0],
+        slow.action_probabilities(observation, None)[0],
+    )

@@ -13,26 +13,33 @@ the rollout's policy (values and advantages do not depend on the action).
 
 from __future__ import annotations
 
+from copy import deepcopy
 from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import torch as th
+import torch.nn.functional as F
+from gymnasium import spaces
 from sb3_contrib import RecurrentPPO
+from sb3_contrib.common.recurrent.buffers import RecurrentRolloutBuffer
 from sb3_contrib.common.recurrent.policies import RecurrentActorCriticPolicy
+from sb3_contrib.common.recurrent.type_aliases import RNNStates
 from stable_baselines3 import PPO
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.distributions import CategoricalDistribution
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
-from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecNormalize
+from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 from torch import nn
 
 from worker.agents.base import Agent, AgentContext, StepHook, StepReport
 from worker.agents.ddqn import DoubleDQN
-from worker.agents.networks import ADAM_OPTIONS, mlp, mlp_output_size
+from worker.agents.networks import ADAM_OPTIONS, FunctionalMLP, mlp, mlp_output_size
 from worker.agents.normalization import (
     CLIP_OBSERVATION,
     EPSILON,
@@ -55,16 +62,17 @@ class _StepHookCallback(BaseCallback):
         self._hook = hook
 
     def _on_step(self) -> bool:
-        action = int(np.asarray(self.locals["actions"]).reshape(-1)[0])
-        info = self.locals["infos"][0]
-        reward = np.asarray(self.locals["rewards"]).reshape(-1)[0]
+        step = self.locals
+        action = int(np.asarray(step["actions"]).reshape(-1)[0])
+        info = step["infos"][0]
+        reward = np.asarray(step["rewards"]).reshape(-1)[0]
         if "unscaled_reward" in info:  # at the vec env's float32, as the reward itself
             reward = np.asarray(info["unscaled_reward"], dtype=reward.dtype)
         return self._hook(
             StepReport(
                 action=action,
                 reward=float(reward),
-                done=bool(np.asarray(self.locals["dones"]).reshape(-1)[0]),
+                done=bool(np.asarray(step["dones"]).reshape(-1)[0]),
                 info=info,
             )
         )
@@ -166,11 +174,281 @@ class SequenceStartLstmPolicy(RecurrentActorCriticPolicy):
         return th.flatten(output.transpose(0, 1), start_dim=0, end_dim=1), new_states
 
 
-def normalized_vec_env(env: gym.Env, gamma: float) -> VecNormalize:
-    """``env`` as SB3 would wrap it (Monitor, DummyVecEnv), inside VecNormalize(norm_obs)."""
+def _lstm_step(
+    lstm: nn.LSTM,
+    features: th.Tensor,
+    lstm_states: tuple[th.Tensor, ...],
+    episode_starts: th.Tensor,
+) -> tuple[th.Tensor, tuple[th.Tensor, th.Tensor]]:
+    """``SequenceStartLstmPolicy._process_sequence`` for one step per sequence (rollouts), with
+    the ``torch.lstm`` call ``nn.LSTM.forward`` makes, without the module's checks."""
+    n_seq = lstm_states[0].shape[1]
+    keep = (1.0 - episode_starts.reshape((n_seq, -1))[:, 0]).view(1, n_seq, 1)
+    sequences = features.reshape((n_seq, -1, lstm.input_size)).swapaxes(0, 1)
+    output, hidden, cell = th.lstm(
+        sequences,
+        (keep * lstm_states[0], keep * lstm_states[1]),
+        lstm._flat_weights,  # type: ignore[arg-type]
+        lstm.bias,
+        lstm.num_layers,
+        float(lstm.dropout),
+        lstm.training,
+        lstm.bidirectional,
+        lstm.batch_first,
+    )
+    return th.flatten(output.transpose(0, 1), start_dim=0, end_dim=1), (hidden, cell)
+
+
+class LeanRolloutForward:
+    """The rollout-time forward passes of a ``SequenceStartLstmPolicy`` (``forward`` and
+    ``predict_values`` for single steps) as the same torch kernels on the policy's own
+    tensors, without module calls, distribution objects or argument validation.
+
+    ``step`` samples the action as ``torch.distributions.Categorical(logits=...).sample()``
+    does (``torch.multinomial`` on the softmax of the normalised logits, same generator), so
+    actions, values, log-probabilities and LSTM states are bit for bit those of the policy.
+    Built per rollout (``for_policy``): ``None`` for configurations it does not cover (no
+    critic LSTM, MLP layers after the LSTMs, another features extractor).
+    """
+
+    def __init__(self, policy: SequenceStartLstmPolicy) -> None:
+        if policy.share_features_extractor:
+            extractor = policy.features_extractor
+            assert isinstance(extractor, FullyConnectedExtractor)
+            self.pi_features = self.vf_features = FunctionalMLP(extractor.layers)
+        else:
+            pi_extractor, vf_extractor = policy.pi_features_extractor, policy.vf_features_extractor
+            assert isinstance(pi_extractor, FullyConnectedExtractor)
+            assert isinstance(vf_extractor, FullyConnectedExtractor)
+            self.pi_features = FunctionalMLP(pi_extractor.layers)
+            self.vf_features = FunctionalMLP(vf_extractor.layers)
+        self.share = policy.share_features_extractor
+        assert policy.lstm_critic is not None
+        self.lstm_actor, self.lstm_critic = policy.lstm_actor, policy.lstm_critic
+        action_net, value_net = policy.action_net, policy.value_net
+        assert isinstance(action_net, nn.Linear) and isinstance(value_net, nn.Linear)
+        self.action_net, self.value_net = action_net, value_net
+
+    @classmethod
+    def for_policy(cls, policy: Any) -> LeanRolloutForward | None:
+        if not isinstance(policy, SequenceStartLstmPolicy) or policy.training:
+            return None
+        extractors = (
+            [policy.features_extractor]
+            if policy.share_features_extractor
+            else [policy.pi_features_extractor, policy.vf_features_extractor]
+        )
+        mlp_extractor = policy.mlp_extractor
+        if (
+            policy.lstm_critic is None
+            or not all(isinstance(e, FullyConnectedExtractor) for e in extractors)
+            or not isinstance(policy.action_dist, CategoricalDistribution)
+            or not isinstance(policy.action_net, nn.Linear)
+            or not isinstance(policy.value_net, nn.Linear)
+            or len(list(mlp_extractor.policy_net)) != 0
+            or len(list(mlp_extractor.value_net)) != 0
+        ):
+            return None
+        return cls(policy)
+
+    def _features(self, obs: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        flat = th.flatten(obs.float(), start_dim=1)  # preprocess_obs of a Box, then the extractor
+        pi_features = self.pi_features(flat)
+        return pi_features, pi_features if self.share else self.vf_features(flat)
+
+    def step(
+        self, obs: th.Tensor, lstm_states: RNNStates, episode_starts: th.Tensor
+    ) -> tuple[th.Tensor, th.Tensor, th.Tensor, RNNStates]:
+        """``policy(obs, lstm_states, episode_starts)``: actions, values, log-probs, states."""
+        pi_features, vf_features = self._features(obs)
+        latent_pi, states_pi = _lstm_step(
+            self.lstm_actor, pi_features, lstm_states.pi, episode_starts
+        )
+        latent_vf, states_vf = _lstm_step(
+            self.lstm_critic, vf_features, lstm_states.vf, episode_starts
+        )
+        values = F.linear(latent_vf, self.value_net.weight, self.value_net.bias)
+        logits = F.linear(latent_pi, self.action_net.weight, self.action_net.bias)
+        logits = logits - logits.logsumexp(dim=-1, keepdim=True)  # Categorical(logits=...)
+        probabilities = F.softmax(logits, dim=-1)
+        actions = th.multinomial(probabilities.reshape(-1, logits.shape[-1]), 1, True).T
+        actions = actions.reshape(logits.shape[:-1])
+        log_probs = logits.gather(-1, actions.long().unsqueeze(-1)).squeeze(-1)
+        return actions, values, log_probs, RNNStates(states_pi, states_vf)
+
+    def values(
+        self, obs: Any, lstm_states: tuple[th.Tensor, ...], episode_starts: th.Tensor
+    ) -> th.Tensor:
+        """``policy.predict_values(obs, lstm_states, episode_starts)``."""
+        _, vf_features = self._features(obs)
+        latent_vf, _ = _lstm_step(self.lstm_critic, vf_features, lstm_states, episode_starts)
+        return F.linear(latent_vf, self.value_net.weight, self.value_net.bias)
+
+
+def _add_to_rollout_buffer(
+    buffer: RecurrentRolloutBuffer,
+    obs: np.ndarray,
+    action: np.ndarray,
+    reward: np.ndarray,
+    episode_start: np.ndarray,
+    value: th.Tensor,
+    log_prob: th.Tensor,
+    lstm_states: RNNStates,
+) -> None:
+    """``RecurrentRolloutBuffer.add`` for a Box observation space, without its intermediate
+    copies (the assignments copy): the same values in the same arrays."""
+    pos = buffer.pos
+    buffer.hidden_states_pi[pos] = lstm_states.pi[0].numpy()
+    buffer.cell_states_pi[pos] = lstm_states.pi[1].numpy()
+    buffer.hidden_states_vf[pos] = lstm_states.vf[0].numpy()
+    buffer.cell_states_vf[pos] = lstm_states.vf[1].numpy()
+    if len(log_prob.shape) == 0:
+        log_prob = log_prob.reshape(-1, 1)
+    buffer.observations[pos] = obs
+    buffer.actions[pos] = action.reshape((buffer.n_envs, buffer.action_dim))
+    buffer.rewards[pos] = reward
+    buffer.episode_starts[pos] = episode_start
+    buffer.values[pos] = value.numpy().flatten()
+    buffer.log_probs[pos] = log_prob.numpy()
+    buffer.pos += 1
+    if buffer.pos == buffer.buffer_size:
+        buffer.full = True
+
+
+class LeanRecurrentPPO(RecurrentPPO):
+    """sb3-contrib's RecurrentPPO with a leaner rollout collection: the same computation
+    (same actions, values, log-probabilities, LSTM states, buffer contents and random draws, so
+    the same training, bit for bit: ``tests/agents/test_agents_speedups.py``) with less
+    overhead per env step: forward passes under ``torch.inference_mode`` through
+    ``LeanRolloutForward`` and a direct rollout-buffer write. Configurations the lean path does
+    not cover (gSDE, non-discrete actions, other policies or buffers) run sb3-contrib's own
+    ``collect_rollouts``. ``train`` is sb3-contrib's.
+    """
+
+    def collect_rollouts(  # type: ignore[override]
+        self,
+        env: VecEnv,
+        callback: BaseCallback,
+        rollout_buffer: RecurrentRolloutBuffer,
+        n_rollout_steps: int,
+    ) -> bool:
+        self.policy.set_training_mode(False)
+        lean = LeanRolloutForward.for_policy(self.policy)
+        if (
+            lean is None
+            or self.use_sde
+            or not isinstance(self.action_space, spaces.Discrete)
+            or not isinstance(self.observation_space, spaces.Box)
+            or type(rollout_buffer) is not RecurrentRolloutBuffer
+        ):
+            return super().collect_rollouts(env, callback, rollout_buffer, n_rollout_steps)
+        # From here on sb3-contrib's collect_rollouts (2.x) for a Discrete action space.
+        assert self._last_obs is not None, "No previous observation was provided"
+        n_steps = 0
+        rollout_buffer.reset()
+        callback.on_rollout_start()
+        lstm_states: Any = deepcopy(self._last_lstm_states)
+        actions: Any
+        rewards: Any
+        while n_steps < n_rollout_steps:
+            with th.inference_mode():
+                obs_tensor = th.as_tensor(self._last_obs, device=self.device)
+                episode_starts = th.tensor(
+                    self._last_episode_starts, dtype=th.float32, device=self.device
+                )
+                actions, values, log_probs, lstm_states = lean.step(
+                    obs_tensor, lstm_states, episode_starts
+                )
+            actions = actions.numpy()
+            clipped_actions = actions
+            new_obs, rewards, dones, infos = env.step(clipped_actions)
+            self.num_timesteps += env.num_envs
+            callback.update_locals(locals())
+            if not callback.on_step():
+                return False
+            self._update_info_buffer(infos, dones)
+            n_steps += 1
+            actions = actions.reshape(-1, 1)
+            for idx, done_ in enumerate(dones):
+                if (
+                    done_
+                    and infos[idx].get("terminal_observation") is not None
+                    and infos[idx].get("TimeLimit.truncated", False)
+                ):
+                    terminal_obs = self.policy.obs_to_tensor(infos[idx]["terminal_observation"])[0]
+                    with th.inference_mode():
+                        terminal_lstm_state = (
+                            lstm_states.vf[0][:, idx : idx + 1, :].contiguous(),
+                            lstm_states.vf[1][:, idx : idx + 1, :].contiguous(),
+                        )
+                        episode_starts = th.tensor([False], dtype=th.float32, device=self.device)
+                        terminal_value = lean.values(
+                            terminal_obs, terminal_lstm_state, episode_starts
+                        )[0]
+                    rewards[idx] += self.gamma * terminal_value
+            _add_to_rollout_buffer(
+                rollout_buffer,
+                self._last_obs,  # type: ignore[arg-type]
+                actions,
+                rewards,
+                self._last_episode_starts,  # type: ignore[arg-type]
+                values,
+                log_probs,
+                self._last_lstm_states,  # type: ignore[arg-type]
+            )
+            self._last_obs = new_obs  # type: ignore[assignment]
+            self._last_episode_starts = dones
+            self._last_lstm_states = lstm_states
+        with th.inference_mode():
+            episode_starts = th.tensor(dones, dtype=th.float32, device=self.device)
+            values = lean.values(
+                th.as_tensor(new_obs, device=self.device), lstm_states.vf, episode_starts
+            )
+        rollout_buffer.compute_returns_and_advantage(last_values=values, dones=dones)
+        callback.on_rollout_end()
+        return True
+
+
+class ShallowInfoDummyVecEnv(DummyVecEnv):
+    """SB3's ``DummyVecEnv`` returning shallow copies of the info dicts instead of deep copies.
+
+    The eMPC env builds a new info dict (with its own arrays) on every step and nothing changes
+    the values afterwards, so copying the dicts (VecNormalize replaces their
+    ``terminal_observation``) keeps everything the deep copy kept; it was a third of the
+    wrapper overhead per step.
+    """
+
+    def step_wait(self) -> VecEnvStepReturn:
+        infos = self.buf_infos
+        for env_idx in range(self.num_envs):
+            obs, self.buf_rews[env_idx], terminated, truncated, infos[env_idx] = self.envs[
+                env_idx
+            ].step(self.actions[env_idx])
+            self.buf_dones[env_idx] = terminated or truncated
+            infos[env_idx]["TimeLimit.truncated"] = truncated and not terminated
+            if self.buf_dones[env_idx]:
+                infos[env_idx]["terminal_observation"] = obs
+                obs, self.reset_infos[env_idx] = self.envs[env_idx].reset()
+            self._save_obs(env_idx, obs)
+        return (
+            self._obs_from_buf(),
+            np.copy(self.buf_rews),
+            np.copy(self.buf_dones),
+            [dict(info) for info in infos],
+        )
+
+
+def monitored_vec_env(env: gym.Env, shallow_infos: bool = False) -> DummyVecEnv:
+    """``env`` as SB3 would wrap it: Monitor, then DummyVecEnv (or ``ShallowInfoDummyVecEnv``)."""
     monitored = Monitor(env)
+    vec_class = ShallowInfoDummyVecEnv if shallow_infos else DummyVecEnv
+    return vec_class([lambda: monitored])
+
+
+def normalized_vec_env(env: gym.Env, gamma: float, shallow_infos: bool = False) -> VecNormalize:
+    """``env`` as SB3 would wrap it (Monitor, DummyVecEnv), inside VecNormalize(norm_obs)."""
     return VecNormalize(
-        DummyVecEnv([lambda: monitored]),
+        monitored_vec_env(env, shallow_infos),
         norm_obs=True,
         norm_reward=False,
         clip_obs=CLIP_OBSERVATION,
@@ -184,6 +462,7 @@ class SB3Agent(Agent):
     model_class: type[BaseAlgorithm]
     recurrent = False
     on_policy = False
+    shallow_infos = False  # wrap the env in ShallowInfoDummyVecEnv (same values, less copying)
 
     def __init__(
         self,
@@ -197,10 +476,10 @@ class SB3Agent(Agent):
             self.model = model
             self.normalizer = normalizer
             return
-        env: gym.Env | VecNormalize = context.env
+        env: gym.Env | VecEnv = context.env
         if context.normalize_observations:
             self.vec_normalize = env = normalized_vec_env(
-                context.env, context.hyperparameters.gamma
+                context.env, context.hyperparameters.gamma, self.shallow_infos
             )
             # The live statistics: VecNormalize updates its obs_rms in place while training.
             self.normalizer = ObservationNormalizer(
@@ -209,9 +488,11 @@ class SB3Agent(Agent):
                 epsilon=self.vec_normalize.epsilon,
                 rms=self.vec_normalize.obs_rms,  # type: ignore[arg-type]
             )
+        elif self.shallow_infos:
+            env = monitored_vec_env(context.env, shallow_infos=True)
         self.model = self.build_model(context, env)
 
-    def build_model(self, context: AgentContext, env: gym.Env | VecNormalize) -> BaseAlgorithm:
+    def build_model(self, context: AgentContext, env: gym.Env | VecEnv) -> BaseAlgorithm:
         raise NotImplementedError
 
     def learn(self, total_steps: int, on_step: StepHook) -> None:
@@ -273,7 +554,7 @@ class DDQNAgent(SB3Agent):
     def replay_options(self, context: AgentContext) -> dict[str, Any]:
         return {}
 
-    def build_model(self, context: AgentContext, env: gym.Env | VecNormalize) -> BaseAlgorithm:
+    def build_model(self, context: AgentContext, env: gym.Env | VecEnv) -> BaseAlgorithm:
         hp = context.hyperparameters
         return DoubleDQN(
             "MlpPolicy",
@@ -355,7 +636,7 @@ class PPOAgent(SB3Agent):
     model_class = PPO
     on_policy = True
 
-    def build_model(self, context: AgentContext, env: gym.Env | VecNormalize) -> BaseAlgorithm:
+    def build_model(self, context: AgentContext, env: gym.Env | VecEnv) -> BaseAlgorithm:
         hp = context.hyperparameters
         sizes = list(hp.hidden_sizes)
         return PPO(
@@ -376,11 +657,12 @@ class PPOAgent(SB3Agent):
 
 class RecurrentPPOAgent(SB3Agent):
     algorithm = "ppo_lstm"
-    model_class = RecurrentPPO
+    model_class: type[RecurrentPPO] = LeanRecurrentPPO
     recurrent = True
     on_policy = True
+    shallow_infos = True
 
-    def build_model(self, context: AgentContext, env: gym.Env | VecNormalize) -> BaseAlgorithm:
+    def build_model(self, context: AgentContext, env: gym.Env | VecEnv) -> BaseAlgorithm:
         hp = context.hyperparameters
         separate: dict[str, Any] = {}
         if hp.separate_networks:
@@ -391,7 +673,8 @@ class RecurrentPPOAgent(SB3Agent):
                 "shared_lstm": False,
                 "enable_critic_lstm": True,
             }
-        return RecurrentPPO(
+        model_class: Any = self.model_class  # LeanRecurrentPPO (a RecurrentPPO)
+        return model_class(
             SequenceStartLstmPolicy,
             env,
             policy_kwargs={
