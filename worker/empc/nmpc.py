@@ -249,15 +249,7 @@ class NMPC:
             return self._failure(x0, ";".join(statuses) or "no_start", iterations, elapsed, outcome)
         self._previous = outcome.iterate
         self._active_set = outcome.active_set
-        return MPCSolution(
-            U=self._within_bounds(outcome.iterate.U.reshape(self.horizon, INPUT_SIZE), u_prev),
-            X=np.vstack([x0, outcome.iterate.X.reshape(self.horizon, STATE_SIZE)]),
-            cost=outcome.cost,
-            success=True,
-            status=statuses[0] if len(statuses) == 1 else "recovered:" + ";".join(statuses),
-            iterations=iterations,
-            solve_time_s=elapsed,
-        )
+        return self._success(x0, u_prev, outcome, statuses, iterations, elapsed)
 
     # --- the compiled solve -------------------------------------------------------------------
 
@@ -343,6 +335,19 @@ class NMPC:
         if outcome is None or not outcome.converged:
             return self._failure(x0, ";".join(statuses) or "no_start", iterations, elapsed, outcome)
         compiled.store_previous(outcome.iterate.U, outcome.iterate.X)
+        return self._success(x0, u_prev, outcome, statuses, iterations, elapsed)
+
+    def _success(
+        self,
+        x0: np.ndarray,
+        u_prev: np.ndarray,
+        outcome: Any,
+        statuses: list[str],
+        iterations: int,
+        elapsed: float,
+    ) -> MPCSolution:
+        """The solution of a converged attempt (either solver path); ``statuses`` of every
+        attempt, so that a solve that needed a second start says "recovered:"."""
         return MPCSolution(
             U=self._within_bounds(outcome.iterate.U.reshape(self.horizon, INPUT_SIZE), u_prev),
             X=np.vstack([x0, outcome.iterate.X.reshape(self.horizon, STATE_SIZE)]),
