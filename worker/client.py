@@ -1,5 +1,6 @@
-"""A Python client of the REST API (``docs/api.md``): submit runs and sweeps, wait for them, read
-their results as pandas DataFrames and download their checkpoints (``docs/client.md``).
+"""A Python client of the REST API (``docs/api.md``): submit, clone, retry and re-evaluate runs
+and sweeps, wait for them, curate them, read their results and CSV exports as pandas DataFrames,
+download their checkpoints and move them between servers as bundles (``docs/client.md``).
 
     from worker.client import Client
 
@@ -15,6 +16,7 @@ imports the rest of the project: the module works against any server of the same
 
 from __future__ import annotations
 
+import io
 import time
 from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
@@ -187,6 +189,77 @@ class Client:
     def cancel(self, run_id: int) -> dict[str, Any]:
         """``POST /api/runs/{id}/cancel``."""
         result: dict[str, Any] = self._json("POST", f"/api/runs/{int(run_id)}/cancel")
+        return result
+
+    def retry(self, run_id: int) -> dict[str, Any]:
+        """``POST /api/runs/{id}/retry``: queue a failed or cancelled run again (a new attempt of
+        the same run and id); returns it ``queued``. Any other status is a 409."""
+        result: dict[str, Any] = self._json("POST", f"/api/runs/{int(run_id)}/retry")
+        return result
+
+    def clone(
+        self,
+        run_id: int,
+        overrides: Mapping[str, Any] | None = None,
+        *,
+        name: str | None = None,
+        tags: Iterable[str] | None = None,
+        priority: int | None = None,
+    ) -> dict[str, Any]:
+        """``POST /api/runs/{id}/clone``: queue a new run with the source's config and
+        ``overrides`` (RunConfig fields; nested objects merge) applied; returns the new Run.
+
+        Tags and priority default to the source's, the name to a generated one. Overrides that
+        do not fit the source (hyperparameters of another algorithm) are a 409 naming
+        ``overrides.<field>``.
+        """
+        body: dict[str, Any] = {}
+        if overrides is not None:
+            body["overrides"] = dict(overrides)
+        if name is not None:
+            body["name"] = name
+        if tags is not None:
+            body["tags"] = list(tags)
+        if priority is not None:
+            body["priority"] = priority
+        result: dict[str, Any] = self._json("POST", f"/api/runs/{int(run_id)}/clone", json=body)
+        return result
+
+    def reevaluate(self, run_id: int, overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+        """``POST /api/runs/{id}/evaluations``: queue a run that scores this run's stored
+        checkpoints again; returns that re-evaluation run (``source_run_id`` = ``run_id``).
+
+        ``overrides``: dotted evaluation settings -> values (``{"evaluation.test_starts": 20}``;
+        only ``evaluation.*``, ``eval_episodes`` and ``eval_random_episodes``). Only a succeeded
+        learned run with a final checkpoint can be re-evaluated (else 409).
+        """
+        body: dict[str, Any] = {} if overrides is None else {"overrides": dict(overrides)}
+        result: dict[str, Any] = self._json(
+            "POST", f"/api/runs/{int(run_id)}/evaluations", json=body
+        )
+        return result
+
+    # --- curating -------------------------------------------------------------------------
+
+    def update_run(
+        self,
+        run_id: int,
+        *,
+        name: str | None = None,
+        tags: Iterable[str] | None = None,
+        notes: str | None = None,
+    ) -> dict[str, Any]:
+        """``PATCH /api/runs/{id}``: change the name, tags (replaced, not added) and/or notes
+        (Markdown; ``""`` clears them) of a run in any status; returns the Run. Only the
+        arguments given are sent: the others keep their values."""
+        body: dict[str, Any] = {}
+        if name is not None:
+            body["name"] = name
+        if tags is not None:
+            body["tags"] = list(tags)
+        if notes is not None:
+            body["notes"] = notes
+        result: dict[str, Any] = self._json("PATCH", f"/api/runs/{int(run_id)}", json=body)
         return result
 
     # --- reading runs ---------------------------------------------------------------------
@@ -389,17 +462,180 @@ class Client:
                 continue
             url = str(artifact["url"])
             partial = target / f"run-{int(run_id)}-{kind}.partial"
-            with self._http.stream("GET", url) as response:
-                if response.status_code >= 400:
-                    response.read()
-                    raise ApiError("GET", url, response.status_code, _detail(response))
-                suffix = _attachment_suffix(response.headers.get("content-disposition", ""))
-                with partial.open("wb") as handle:
-                    for chunk in response.iter_bytes():
-                        handle.write(chunk)
+            headers = self._stream_to_file(url, partial)
+            suffix = _attachment_suffix(headers.get("content-disposition", ""))
             path = partial.replace(target / f"run-{int(run_id)}-{kind}{suffix}")
             saved[kind] = path
         return saved
+
+    def _stream_to_file(
+        self, url: str, partial: Path, params: Mapping[str, Any] | None = None
+    ) -> httpx.Headers:
+        """GET ``url`` into ``partial`` chunk by chunk; the response headers (an error status
+        raises ``ApiError`` before anything is written)."""
+        with self._http.stream("GET", url, params=params) as response:
+            if response.status_code >= 400:
+                response.read()
+                raise ApiError("GET", url, response.status_code, _detail(response))
+            try:
+                with partial.open("wb") as handle:
+                    for chunk in response.iter_bytes():
+                        handle.write(chunk)
+            except BaseException:
+                partial.unlink(missing_ok=True)
+                raise
+            return response.headers
+
+    # --- CSV exports ----------------------------------------------------------------------
+
+    def read_csv(
+        self,
+        api_path: str,
+        params: Mapping[str, Any] | None = None,
+        *,
+        save_to: str | Path | None = None,
+    ) -> pd.DataFrame:
+        """Any CSV export of the API (``"/api/runs.csv"``) as a DataFrame (``pd.read_csv`` of the
+        body); ``save_to``: also write the body, as sent, to this file.
+
+        Text cells the server neutralised against spreadsheet formulas keep their leading
+        ``'`` (a name ``-x`` reads ``'-x``); lists (tags, run_ids) are one ``;``-joined cell.
+        """
+        query = {key: value for key, value in (params or {}).items() if value is not None}
+        content = self._request("GET", api_path, params=query).content
+        if save_to is not None:
+            target = Path(save_to)
+            target.parent.mkdir(parents=True, exist_ok=True)
+            target.write_bytes(content)
+        return pd.read_csv(io.BytesIO(content))
+
+    def runs_csv(
+        self,
+        *,
+        status: str | Iterable[str] | None = None,
+        algorithm: str | Iterable[str] | None = None,
+        sweep_id: int | None = None,
+        tag: str | None = None,
+        rho_c: float | None = None,
+        q: str | None = None,
+        notes: str | None = None,
+        sort: str | None = None,
+        limit: int | None = None,
+        offset: int | None = None,
+        save_to: str | Path | None = None,
+    ) -> pd.DataFrame:
+        """``GET /api/runs.csv``: one row per run matching the filters of ``GET /api/runs``
+        (``notes``: text in the notes), at most ``limit`` (the server's cap: 100000) from
+        ``offset``; columns ``id, name, algorithm, method, ..., notes, uuid``."""
+        params: dict[str, Any] = {
+            "status": _comma_list(status),
+            "algorithm": _comma_list(algorithm),
+            "sweep_id": sweep_id,
+            "tag": tag,
+            "rho_c": rho_c,
+            "q": q,
+            "notes": notes,
+            "sort": sort,
+            "limit": limit,
+            "offset": offset,
+        }
+        return self.read_csv("/api/runs.csv", params, save_to=save_to)
+
+    def compare_csv(
+        self, run_ids: Iterable[int], *, save_to: str | Path | None = None
+    ) -> pd.DataFrame:
+        """``GET /api/compare.csv``: the comparison matrix, one row per method x rho_c cell
+        (``n``, ``run_ids``, ``<key>_mean``, ``<key>_std``, ``outcome_*_sum``)."""
+        params = {"ids": _id_list(run_ids, "run_ids")}
+        return self.read_csv("/api/compare.csv", params, save_to=save_to)
+
+    def compare_config_csv(
+        self, run_ids: Iterable[int], *, save_to: str | Path | None = None
+    ) -> pd.DataFrame:
+        """``GET /api/compare/config.csv``: the config keys whose values differ among the runs,
+        one row per key (``key``, then ``run_<id>`` per run; keys equal everywhere are left
+        out)."""
+        params = {"ids": _id_list(run_ids, "run_ids")}
+        return self.read_csv("/api/compare/config.csv", params, save_to=save_to)
+
+    def episodes_csv(self, run_id: int, *, save_to: str | Path | None = None) -> pd.DataFrame:
+        """``GET /api/runs/{id}/episodes.csv``: the training episodes with their evaluation
+        columns (``eval_return, cost, eval_A_f, ...``; empty where an episode had none)."""
+        return self.read_csv(f"/api/runs/{int(run_id)}/episodes.csv", save_to=save_to)
+
+    def evaluation_episodes_csv(
+        self,
+        run_id: int | None = None,
+        *,
+        run_ids: Iterable[int] | None = None,
+        sweep_id: int | None = None,
+        save_to: str | Path | None = None,
+    ) -> pd.DataFrame:
+        """Every episode of the final evaluation (current attempt): of one run (``run_id``:
+        ``GET /api/runs/{id}/evaluation_episodes.csv``) or of many (``run_ids`` or ``sweep_id``:
+        ``GET /api/evaluation_episodes.csv``, for paired statistics). Give exactly one.
+
+        Columns ``run_id, attempt, model, set, index, return, cost, A_f, E_mpc, mpc_solves,
+        mpc_time_s, length, outcome``.
+        """
+        if run_id is not None:
+            if run_ids is not None or sweep_id is not None:
+                raise ValueError("run_id: give run_id, run_ids or sweep_id, only one of them")
+            path = f"/api/runs/{int(run_id)}/evaluation_episodes.csv"
+            return self.read_csv(path, save_to=save_to)
+        params = _selection(run_ids, sweep_id)
+        return self.read_csv("/api/evaluation_episodes.csv", params, save_to=save_to)
+
+    def trace_csv(
+        self, run_id: int, episode: int | str = "last", *, save_to: str | Path | None = None
+    ) -> pd.DataFrame:
+        """``GET /api/runs/{id}/trace.csv``: the whole trace of one evaluation episode ("last"
+        or an index), never downsampled, one row per step and one column per field."""
+        params = {"episode": episode}
+        return self.read_csv(f"/api/runs/{int(run_id)}/trace.csv", params, save_to=save_to)
+
+    # --- bundles --------------------------------------------------------------------------
+
+    def export_bundle(
+        self,
+        path: str | Path,
+        *,
+        run_ids: Iterable[int] | None = None,
+        sweep_id: int | None = None,
+        without_files: bool = False,
+        skip_unfinished: bool = False,
+    ) -> Path:
+        """``GET /api/export``: download a bundle (``.tar.gz``) of the listed runs or of a
+        sweep's (exactly one of ``run_ids``, ``sweep_id``) to the file ``path``; returns it.
+
+        ``without_files``: leave the checkpoint files out; ``skip_unfinished``: leave queued
+        and running runs out (else they are a 409). Written to ``<path>.partial`` first and
+        renamed once complete.
+        """
+        params = _selection(run_ids, sweep_id)
+        if without_files:
+            params["without_files"] = "true"
+        if skip_unfinished:
+            params["skip_unfinished"] = "true"
+        target = Path(path)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        partial = target.with_name(target.name + ".partial")
+        self._stream_to_file("/api/export", partial, params)
+        return partial.replace(target)
+
+    def import_bundle(self, path: str | Path) -> dict[str, Any]:
+        """``POST /api/import``: upload the bundle file ``path`` (streamed); returns the summary
+        (``runs_imported``, ``runs_present``: runs this server held already, ``run_ids``: the
+        bundle's id -> this server's, ``sweeps_created``, ``files_written``, ...). Importing a
+        bundle twice adds nothing."""
+        with Path(path).open("rb") as handle:
+            result: dict[str, Any] = self._json(
+                "POST",
+                "/api/import",
+                content=handle,
+                headers={"Content-Type": "application/gzip"},
+            )
+        return result
 
 
 _EPISODE_COLUMNS = ["episode", "env_step", "train_return", "A_f", "E_mpc", "length"]
@@ -421,6 +657,23 @@ def _comma_list(value: str | Iterable[str] | None) -> str | None:
     if value is None or isinstance(value, str):
         return value
     return ",".join(value)
+
+
+def _id_list(ids: Iterable[int], argument: str) -> str:
+    """Run ids as the API's comma list; none at all is a ``ValueError`` naming ``argument``."""
+    listed = ",".join(str(int(i)) for i in ids)
+    if not listed:
+        raise ValueError(f"{argument}: give at least one run id")
+    return listed
+
+
+def _selection(run_ids: Iterable[int] | None, sweep_id: int | None) -> dict[str, Any]:
+    """The query of a selection of runs: ``ids=1,2,3`` or ``sweep_id=N``, exactly one."""
+    if run_ids is not None and sweep_id is None:
+        return {"ids": _id_list(run_ids, "run_ids")}
+    if sweep_id is not None and run_ids is None:
+        return {"sweep_id": int(sweep_id)}
+    raise ValueError("run_ids, sweep_id: give exactly one of them")
 
 
 def _detail(response: httpx.Response) -> Any:
