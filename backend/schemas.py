@@ -516,6 +516,11 @@ class FormField(BaseModel):
     max_items: int | None
     nullable: bool
     description: str
+    variants: list[str] | None = Field(
+        None,
+        description="Fields of a discriminated union (scenario.path): the values of its "
+        "selector (<union>.kind) this field belongs to; null: the field always applies.",
+    )
 
 
 class ModelForm(BaseModel):

@@ -41,6 +41,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from machine import machine_info
 
 from worker.config import PAPER_INITIAL_STATE, RunConfig
+from worker.config.paths import SinePath
 from worker.empc import codegen
 from worker.empc.env import EventTriggeredMPCEnv
 from worker.empc.nmpc import (
@@ -123,8 +124,9 @@ class EpisodeRun:
 
 
 def stage_cost(config: RunConfig, x: np.ndarray, u: np.ndarray) -> float:
-    s, m = config.scenario, config.mpc
-    error = x[2] - s.path_amplitude_m * np.sin(2 * np.pi * x[0] / s.path_period_m)
+    path, m = config.scenario.path, config.mpc
+    assert isinstance(path, SinePath), "the benchmark follows the paper's sine path"
+    error = x[2] - path.amplitude_m * np.sin(2 * np.pi * x[0] / path.period_m)
     return float(m.q_tracking * error**2 + m.q_torque * u[0] ** 2 + m.q_steering * u[1] ** 2)
 
 

@@ -62,7 +62,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="Training budget in env steps (baselines ignore it).",
     )
     parser.add_argument(
-        "--path-period-m", type=float, default=None, help="Reference path period P (50 or 100 m)."
+        "--path-period-m",
+        type=float,
+        default=None,
+        help="Period P of the sine path (50 or 100 m); the same as --set scenario.path.period_m=P.",
     )
     parser.add_argument(
         "--observe-steps-since-event",
@@ -104,11 +107,8 @@ def build_config(args: argparse.Namespace) -> RunConfig:
         "total_steps": args.steps,
     }
     values.update({key: value for key, value in optional.items() if value is not None})
-    scenario: dict[str, Any] = {}
     if args.path_period_m is not None:
-        scenario["path_period_m"] = args.path_period_m
-    if scenario:
-        values["scenario"] = {**(values.get("scenario") or {}), **scenario}
+        values = apply_overrides(values, {"scenario.path.period_m": args.path_period_m})
     if args.observe_steps_since_event:
         values["observation"] = {**(values.get("observation") or {}), "steps_since_event": True}
     if args.hyperparameters:

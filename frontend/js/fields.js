@@ -1,6 +1,7 @@
 // Form inputs generated from the API's field descriptions (GET /api/algorithms):
 // {name, type, default, minimum, maximum, exclusive_minimum, exclusive_maximum, enum,
-//  items_type, min_items, max_items, nullable, description}.
+//  items_type, min_items, max_items, nullable, description, variants}. An array of arrays
+// (items_type "array": waypoints [[l_x, l_y], ...]) is a textarea of one "x, y" pair per line.
 import { h } from "./dom.js";
 import { parseNumberList } from "./stats.js";
 
@@ -10,6 +11,7 @@ const UNIT_SUFFIXES = [
   ["_m", "m"],
   ["_nm", "N·m"],
   ["_rad", "rad"],
+  ["_deg", "°"],
 ];
 
 function sentenceCase(text) {
@@ -40,8 +42,56 @@ function boundsText(field) {
 
 function formatDefault(value) {
   if (value === null || value === undefined) return "";
-  if (Array.isArray(value)) return value.join(", ");
+  if (Array.isArray(value)) {
+    if (value.some(Array.isArray))
+      return value.map((row) => (Array.isArray(row) ? row.join(", ") : String(row))).join("\n");
+    return value.join(", ");
+  }
   return String(value);
+}
+
+function isPairList(field) {
+  return field.type === "array" && field.items_type === "array";
+}
+
+/**
+ * Waypoints as typed: one "x, y" pair per line (commas, spaces or tabs between; blank lines
+ * and lines starting with # are skipped), or JSON [[x, y], ...]. Returns [[x, y], ...]; throws
+ * an Error naming the line (or the JSON entry) that is not a pair of numbers.
+ */
+export function parsePairs(text) {
+  const raw = String(text).trim();
+  if (raw.startsWith("[")) {
+    let parsed;
+    try {
+      parsed = JSON.parse(raw);
+    } catch (jsonError) {
+      throw new Error(`not valid JSON: ${jsonError.message}`);
+    }
+    if (!Array.isArray(parsed)) throw new Error("JSON must be a list of [x, y] pairs");
+    parsed.forEach((pair, index) => {
+      const ok =
+        Array.isArray(pair)
+        && pair.length === 2
+        && pair.every((v) => typeof v === "number" && Number.isFinite(v));
+      if (!ok) throw new Error(`entry ${index + 1}: expected [x, y] with two numbers`);
+    });
+    return parsed;
+  }
+  const pairs = [];
+  raw.split(/\r?\n/).forEach((line, index) => {
+    const content = line.trim();
+    if (!content || content.startsWith("#")) return;
+    const tokens = content
+      .replace(/^[[(]|[\])]$/g, "")
+      .split(/[\s,;]+/)
+      .filter(Boolean);
+    const values = tokens.map(Number);
+    if (tokens.length !== 2 || !values.every(Number.isFinite))
+      throw new Error(`line ${index + 1}: expected "x, y", got "${content}"`);
+    pairs.push(values);
+  });
+  return pairs;
 }
 
 /**
@@ -64,6 +114,15 @@ export function buildField(field, path, { label, value } = {}) {
         h("option", { value: option, selected: option === initial }, option),
       ),
     );
+  } else if (isPairList(field)) {
+    input = h("textarea", {
+      id,
+      name: path,
+      rows: 6,
+      spellcheck: "false",
+      placeholder: "one pair per line: 0, 0\n50, 2\n100, 0   (or JSON [[0, 0], [50, 2], …])",
+    });
+    input.value = formatDefault(initial);
   } else if (field.type === "integer" || field.type === "number") {
     input = h("input", {
       type: "number",
@@ -108,7 +167,7 @@ export function buildField(field, path, { label, value } = {}) {
         )
       : h(
           "div",
-          { class: "field", "data-field": path },
+          { class: isPairList(field) ? "field field-wide" : "field", "data-field": path },
           h("label", { for: id }, labelNode),
           input,
           helpParts.length ? h("span", { class: "field-help" }, helpParts.join(" · ")) : null,
@@ -124,6 +183,14 @@ export function buildField(field, path, { label, value } = {}) {
       const number = Number(raw);
       // Sent as typed so the API's own validation (and its message) applies to bad values.
       return { value: Number.isFinite(number) ? number : raw };
+    }
+    if (isPairList(field)) {
+      try {
+        const pairs = parsePairs(raw);
+        return pairs.length ? { value: pairs } : { value: field.nullable ? null : undefined };
+      } catch (parseError) {
+        return { error: parseError.message };
+      }
     }
     if (field.type === "array") {
       try {

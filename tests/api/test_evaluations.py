@@ -268,7 +268,7 @@ def test_reevaluation_is_queued_with_the_checkpoints(
 @pytest.mark.parametrize(
     ("overrides", "status", "field"),
     [
-        ({"scenario.path_period_m": 60}, 422, "overrides.scenario.path_period_m"),
+        ({"scenario.path.period_m": 60}, 422, "overrides.scenario.path.period_m"),
         ({"rho_c": 0.1}, 422, "overrides.rho_c"),
         ({"hyperparameters.gamma": 0.5}, 422, "overrides.hyperparameters.gamma"),
         ({"evaluation.test_starts": -1}, 422, "overrides.evaluation.test_starts"),

@@ -310,7 +310,7 @@ def test_algorithms_describe_every_form_field(client: TestClient) -> None:
         "name": "gamma", "type": "number", "default": 0.99, "minimum": 0.0, "maximum": 1.0,
         "exclusive_minimum": None, "exclusive_maximum": None, "enum": None, "items_type": None,
         "min_items": None, "max_items": None, "nullable": False,
-        "description": "Discount factor (paper 0.99).",
+        "description": "Discount factor (paper 0.99).", "variants": None,
     }  # fmt: skip
     assert ddqn["hyperparameters"]["schema"]["properties"]["gamma"]["maximum"] == 1.0
     run_fields = {f["name"] for f in body["run_config"]["fields"]}

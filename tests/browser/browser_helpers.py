@@ -78,3 +78,12 @@ def column_texts(page: Any, table_selector: str, column_index: int) -> list[str]
             f"{table_selector} tbody tr td:nth-child({column_index})"
         ).all_inner_texts()
     ]
+
+
+def click_submit_run(page: Any) -> Any:
+    """Click the New run form's submit button; the response of its ``POST /api/runs``."""
+    with page.expect_response(
+        lambda r: r.url.endswith("/api/runs") and r.request.method == "POST"
+    ) as response:
+        page.click("#submit-run")
+    return response.value

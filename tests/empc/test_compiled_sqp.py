@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from worker.config import RunConfig
+from worker.config.paths import SinePath
 from worker.empc import codegen
 from worker.empc.compiled_sqp import CompiledSQP
 from worker.empc.dense_qp import solve_box_qp, solve_inequality_qp
@@ -45,7 +46,9 @@ def _episode_cost(config: RunConfig, nmpc: NMPC, x0: np.ndarray, steps: int) -> 
         failures += not solution.success
         u = solution.U[0]
         x = plant.step(x, u)
-        error = x[2] - scenario.path_amplitude_m * np.sin(2 * np.pi * x[0] / scenario.path_period_m)
+        path = scenario.path
+        assert isinstance(path, SinePath)
+        error = x[2] - path.amplitude_m * np.sin(2 * np.pi * x[0] / path.period_m)
         stage = mpc.q_tracking * error**2 + mpc.q_torque * u[0] ** 2 + mpc.q_steering * u[1] ** 2
         total += stage * scenario.dt_s
     return total, failures

@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 from worker.config import RunConfig
+from worker.config.paths import SinePath
 from worker.empc.codegen import NumericFunction, compile_functions
 from worker.empc.cost import stage_cost, tracking_error
 from worker.empc.env import (
@@ -189,6 +190,13 @@ class _ReferenceEnv(EventTriggeredMPCEnv):
             reward *= self._reward_scale
         return self._reference_observation(), float(reward), terminated, truncated, info
 
+    def _guard_fires(self) -> bool:
+        max_steps = self._guard_max_steps
+        if max_steps is not None and self._steps_since_event >= max_steps:
+            return True
+        max_error = self._guard_max_error
+        return max_error is not None and abs(self._error) >= max_error
+
     def _reference_reset_state(self, x0: np.ndarray) -> None:
         self.nmpc.reset()
         self._x = np.asarray(x0, dtype=float).copy()
@@ -196,10 +204,11 @@ class _ReferenceEnv(EventTriggeredMPCEnv):
         self._plan_U = np.zeros((self.horizon, INPUT_SIZE))
         self._plan_X = self.nmpc.rollout(self._x, self._plan_U)
         self._x_bar = self._x.copy()
+        path = self.scenario.path
+        assert isinstance(path, SinePath)
         self._error = float(
             self._x[L_Y]
-            - self.scenario.path_amplitude_m
-            * math.sin(2.0 * math.pi * float(self._x[L_X]) / self.scenario.path_period_m)
+            - path.amplitude_m * math.sin(2.0 * math.pi * float(self._x[L_X]) / path.period_m)
         )
         self._steps_since_event = 0
         self._step_index = 0

@@ -10,6 +10,7 @@ import pytest
 
 from worker import run_command
 from worker.config import RunConfig
+from worker.config.paths import SinePath
 
 
 def _config(*argv: str) -> RunConfig:
@@ -21,7 +22,8 @@ def _config(*argv: str) -> RunConfig:
 def test_scenario_options_combine() -> None:
     config = _config("--algorithm", "ddqn", "--observe-steps-since-event", "--path-period-m", "100")
     assert config.observation.steps_since_event is True
-    assert config.scenario.path_period_m == 100.0
+    assert isinstance(config.scenario.path, SinePath)
+    assert config.scenario.path.period_m == 100.0
 
 
 def test_observe_option_combines_with_a_config_file_and_set_items(tmp_path: Path) -> None:

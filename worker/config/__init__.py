@@ -15,6 +15,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 # Not ALGORITHM_NAMES and the like: reading those discovers the plugins, and a plugin's spec
 # module may import this package (worker.config.plugins), so discovery waits for first use.
+from worker.config.paths import PathConfig, SinePath, migrate_sine_fields
 from worker.hyperparams import (
     ALGORITHMS,
     BUILTIN_ALGORITHM_NAMES,
@@ -33,6 +34,11 @@ PAPER_INITIAL_STATE: tuple[float, float, float, float, float, float] = (
     0.2343,  # psi, rad
     -0.0123,  # r, rad/s
 )
+
+# Named parameter sets (worker/empc/vehicle.py holds their values): the MPC's vehicle, and how the
+# simulated plant departs from it. The defaults are the paper's two sets.
+VehiclePreset = Literal["paper", "light", "heavy"]
+PlantMismatch = Literal["paper", "none", "low_friction"]
 
 MAX_ABS_VALUE = 1e9  # anything larger is a typo or an attack, never a physical setting
 # Seeds of randomised-start evaluation episodes: config.seed + this + i, apart from training seeds.
@@ -64,7 +70,7 @@ def _non_finite_entries(value: Any, loc: Location = ()) -> list[tuple[Location, 
 
 def _non_negative_noise_schema(schema: dict[str, Any]) -> None:
     """The noise validator's rule in the JSON schema: every standard deviation is >= 0."""
-    for name in ("initial_state_noise", "train_initial_state_noise"):
+    for name in ("initial_state_noise", "train_initial_state_noise", "measurement_noise_std"):
         prop = schema.get("properties", {}).get(name, {})
         for node in [prop, *prop.get("anyOf", [])]:
             for item in node.get("prefixItems", []):
@@ -76,14 +82,10 @@ class ScenarioConfig(StrictModel):
 
     model_config = ConfigDict(json_schema_extra=_non_negative_noise_schema)
 
-    path_amplitude_m: float = Field(
-        4.0, gt=0.0, le=100.0, description="Amplitude of the sine path."
-    )
-    path_period_m: float = Field(
-        50.0,
-        gt=0.0,
-        le=10_000.0,
-        description="Spatial period P of the path; 50 m reproduces Table I, the paper's text says 100 m.",
+    path: PathConfig = Field(
+        default_factory=SinePath,
+        description="The reference path, chosen by kind: sine (the paper's), double_lane_change "
+        "(ISO 3888-1), constant_radius or waypoints; the tracking error is l_y - l_y_ref(l_x).",
     )
     dt_s: float = Field(0.2, gt=0.0, le=10.0, description="Sampling time of the controller.")
     episode_duration_s: float = Field(20.0, gt=0.0, le=3600.0, description="Episode length T.")
@@ -105,6 +107,26 @@ class ScenarioConfig(StrictModel):
         "forward under the held input.",
     )
 
+    vehicle: VehiclePreset = Field(
+        "paper",
+        description="Parameter set of the vehicle the MPC predicts with: paper (1500 kg, the "
+        "paper's values), light (1100 kg) or heavy (2200 kg); docs/scenarios.md lists them.",
+    )
+    plant_mismatch: PlantMismatch = Field(
+        "paper",
+        description="How the simulated plant differs from the MPC's vehicle: paper (the paper's "
+        "mismatch: 10% lighter, CG 0.1 m forward, friction -5%, inertia and cornering +10%), "
+        "none (the plant is the model) or low_friction (the paper's mismatch on a wet road, "
+        "friction 60% of the model's).",
+    )
+    measurement_noise_std: tuple[float, float, float, float, float, float] | None = Field(
+        None,
+        description="Std of Gaussian noise added to the measured state x_hat (what the MPC "
+        "solves from, the policy observes and the guard reads) at every step, drawn from the "
+        "env's seeded generator; null: exact measurements (the paper). Costs, errors and traces "
+        "stay those of the true state.",
+    )
+
     @property
     def steps_per_episode(self) -> int:
         return round(self.episode_duration_s / self.dt_s)
@@ -116,7 +138,7 @@ class ScenarioConfig(StrictModel):
         "x0 (the paper). Evaluation starts never change.",
     )
 
-    @field_validator("initial_state_noise", "train_initial_state_noise")
+    @field_validator("initial_state_noise", "train_initial_state_noise", "measurement_noise_std")
     @classmethod
     def _noise_non_negative(cls, value: tuple[float, ...] | None) -> tuple[float, ...] | None:
         if value is not None and any(v < 0 for v in value):
@@ -345,9 +367,16 @@ class RunConfig(StrictModel):
     @classmethod
     def _migrate_stored_configs(cls, data: Any) -> Any:
         """Configs stored before ``observation`` existed: ``scenario.observe_steps_since_event``
-        moves to ``observation.steps_since_event`` (a true flag wins over the new field)."""
+        moves to ``observation.steps_since_event`` (a true flag wins over the new field).
+        Scenarios stored before ``scenario.path`` existed: ``migrate_sine_fields``.
+
+        Here and not on ``ScenarioConfig``: the API checks submissions in strict JSON mode
+        through models that nest ``ScenarioConfig``, and a model-level before-validator there
+        would switch pydantic to Python mode, where a strict tuple refuses a JSON array."""
         if not isinstance(data, dict):
             return data
+        if isinstance(data.get("scenario"), dict):
+            data = {**data, "scenario": migrate_sine_fields(data["scenario"])}
         scenario = data.get("scenario")
         if not isinstance(scenario, dict) or "observe_steps_since_event" not in scenario:
             return data

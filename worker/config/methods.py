@@ -23,6 +23,25 @@ GUARD_MARKER_PREFIX = "guard="  # guard=k4, guard=e0.05, guard=k4+e0.05
 REWARD_SCALE_MARKER_PREFIX = "rs="  # reward_scale != 1
 TRAIN_NOISE_MARKER = "train-noise"  # randomised training starts (=<stds> unless the eval noise)
 SEPARATE_NETWORKS_MARKER = "sep"  # PPO family with separate actor and critic networks
+PATH_MARKER_PREFIX = "path="  # scenario.path.kind other than the paper's sine
+VEHICLE_MARKER_PREFIX = "vehicle="  # scenario.vehicle other than the paper's
+PLANT_MARKER_PREFIX = "plant="  # scenario.plant_mismatch other than the paper's
+MEASUREMENT_NOISE_MARKER = "meas-noise"  # noisy measurements of the state
+
+
+def _scenario_markers(scenario: dict[str, Any]) -> list[str]:
+    """The task's departures from the paper's: another path kind, vehicle, plant, noise."""
+    markers = []
+    path = scenario.get("path") or {}
+    if path.get("kind", "sine") != "sine":
+        markers.append(PATH_MARKER_PREFIX + str(path["kind"]))
+    if scenario.get("vehicle", "paper") != "paper":
+        markers.append(VEHICLE_MARKER_PREFIX + str(scenario["vehicle"]))
+    if scenario.get("plant_mismatch", "paper") != "paper":
+        markers.append(PLANT_MARKER_PREFIX + str(scenario["plant_mismatch"]))
+    if scenario.get("measurement_noise_std") is not None:
+        markers.append(MEASUREMENT_NOISE_MARKER)
+    return markers
 
 
 def _guard_marker(guard: dict[str, Any]) -> str | None:
@@ -59,6 +78,8 @@ def method_label(algorithm: str, config: dict[str, Any] | None) -> str:
     ``sep`` for PPO with separate actor and critic networks,
     ``rand<N>`` when its final evaluation adds N randomised starts,
     ``v<V>t<N>`` with validation and test starts (the summary is then over the test starts),
+    ``path=<kind>``, ``vehicle=<preset>``, ``plant=<preset>`` and ``meas-noise`` when the
+    scenario's path, vehicle, plant mismatch or measurements are not the paper's,
     ``greedy``/``sample`` when the action selection is not ``auto``, ``re-eval`` for a
     re-evaluation of stored checkpoints (never averaged with the run it re-evaluates). Runs of one method differ only in seed, so only they may be
     averaged; the planned grids name their runs "<method label> rho_c=<rho_c> seed=<seed>".
@@ -75,6 +96,7 @@ def method_label(algorithm: str, config: dict[str, Any] | None) -> str:
     elif algorithm == "random" and "trigger_probability" in hyper:
         parts.append(f"p={float(hyper['trigger_probability']):g}")
     scenario = config.get("scenario") or {}
+    parts.extend(_scenario_markers(scenario))
     observation = config.get("observation") or {}
     # Stored configs from before ``observation`` keep the flag in the scenario (same label).
     if observation.get("steps_since_event") or scenario.get("observe_steps_since_event"):

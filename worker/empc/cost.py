@@ -5,14 +5,13 @@ from __future__ import annotations
 import casadi as ca
 
 from worker.config import MPCConfig, ScenarioConfig
-from worker.empc.vehicle import L_X, L_Y, STEERING, TORQUE, reference_lateral_position
+from worker.empc.paths import reference_expression
+from worker.empc.vehicle import L_X, L_Y, STEERING, TORQUE
 
 
 def tracking_error(x: ca.SX, scenario: ScenarioConfig) -> ca.SX:
-    """Lateral error ``l_y - l_y_ref(l_x)`` (m)."""
-    return x[L_Y] - reference_lateral_position(
-        x[L_X], scenario.path_amplitude_m, scenario.path_period_m
-    )
+    """Lateral error ``l_y - l_y_ref(l_x)`` (m) to the scenario's path."""
+    return x[L_Y] - reference_expression(scenario.path, x[L_X])
 
 
 def stage_cost(x: ca.SX, u: ca.SX, scenario: ScenarioConfig, mpc: MPCConfig) -> ca.SX:

@@ -12,16 +12,16 @@ import numpy as np
 from gymnasium import spaces
 
 from worker.config import RunConfig
+from worker.config.paths import SinePath
 from worker.empc.codegen import NumericFunction, compile_functions
 from worker.empc.cost import stage_cost, tracking_error
 from worker.empc.nmpc import NMPC
+from worker.empc.paths import ReferencePath
 from worker.empc.plant import PLANT_RK4_SUBSTEPS, plant_step_expression
 from worker.empc.vehicle import (
     INPUT_SIZE,
     L_X,
     L_Y,
-    MPC_MODEL_PARAMETERS,
-    PLANT_PARAMETERS,
     PSI,
     STATE_SIZE,
     STEERING,
@@ -29,6 +29,8 @@ from worker.empc.vehicle import (
     V_X,
     V_Y,
     YAW_RATE,
+    model_parameters,
+    plant_parameters,
     rk4_step,
     vehicle_rhs_function,
 )
@@ -44,9 +46,9 @@ OBSERVATION_LIMIT = 1e6
 # the randomised starts stays within [-10, 10] (tested; measured maxima 1.75 for always and 6.4
 # for periodic 5 over 100 starts; steps_since_event grows without bound while no solve succeeds).
 FEATURE_NAMES: tuple[str, ...] = (
-    "sin_phase",  # sin(2 pi l_x / P)
-    "cos_phase",  # cos(2 pi l_x / P)
-    "lateral_error",  # (l_y - A sin(2 pi l_x / P)) / FEATURE_LATERAL_ERROR_M
+    "sin_phase",  # sin(2 pi l_x / P); other paths: sin of the path tangent's direction
+    "cos_phase",  # cos(2 pi l_x / P); other paths: cos of the path tangent's direction
+    "lateral_error",  # (l_y - l_y_ref(l_x)) / FEATURE_LATERAL_ERROR_M
     "heading_error",  # wrap(psi - atan(path slope at l_x)) / FEATURE_HEADING_ERROR_RAD
     "v_x",  # v_x / FEATURE_V_X_MPS
     "v_y",  # v_y / FEATURE_V_Y_MPS
@@ -117,7 +119,8 @@ def _plant_step_function(config: RunConfig) -> ca.Function:
     scenario, mpc = config.scenario, config.mpc
     x = ca.SX.sym("x", STATE_SIZE)
     u = ca.SX.sym("u", INPUT_SIZE)
-    x_next = plant_step_expression(x, u, scenario.dt_s, PLANT_PARAMETERS, PLANT_RK4_SUBSTEPS)
+    plant = plant_parameters(scenario.vehicle, scenario.plant_mismatch)
+    x_next = plant_step_expression(x, u, scenario.dt_s, plant, PLANT_RK4_SUBSTEPS)
     cost = stage_cost(x_next, u, scenario, mpc)
     error = tracking_error(x_next, scenario)
     return ca.Function(
@@ -135,7 +138,7 @@ def _model_step_function(config: RunConfig) -> ca.Function:
     scenario, mpc = config.scenario, config.mpc
     x_bar = ca.SX.sym("x_bar", STATE_SIZE)
     u = ca.SX.sym("u", INPUT_SIZE)
-    model = vehicle_rhs_function(MPC_MODEL_PARAMETERS, "model_rhs")
+    model = vehicle_rhs_function(model_parameters(scenario.vehicle), "model_rhs")
     x_bar_next = rk4_step(model, x_bar, u, scenario.dt_s, mpc.rk4_substeps)
     return ca.Function(
         "empc_env_model_step",
@@ -278,8 +281,13 @@ class EventTriggeredMPCEnv(gym.Env[np.ndarray, np.int64]):
         else:
             self._observation_size = 2 * STATE_SIZE + int(self._observe_steps_since_event)
             self._observation = self._paper_observation
-        self._path_amplitude = float(self.scenario.path_amplitude_m)
-        self._path_wavenumber = _TWO_PI / float(self.scenario.path_period_m)
+        path = self.scenario.path
+        self._reference_path = ReferencePath(path)
+        self._sine_path = isinstance(path, SinePath)
+        self._path_amplitude = float(path.amplitude_m) if isinstance(path, SinePath) else 0.0
+        self._path_wavenumber = (
+            _TWO_PI / float(path.period_m) if isinstance(path, SinePath) else 0.0
+        )
         self.observation_space = spaces.Box(
             -OBSERVATION_LIMIT, OBSERVATION_LIMIT, shape=(self._observation_size,), dtype=np.float32
         )
@@ -296,6 +304,10 @@ class EventTriggeredMPCEnv(gym.Env[np.ndarray, np.int64]):
         )
         self._initial_state = np.asarray(self.scenario.initial_state, dtype=float)
         self._noise = np.asarray(self.scenario.initial_state_noise, dtype=float)
+        measurement_noise = self.scenario.measurement_noise_std
+        self._measurement_noise = (
+            np.asarray(measurement_noise, dtype=float) if measurement_noise is not None else None
+        )
         self._reset_state(self._initial_state)
 
     # --- gymnasium API ------------------------------------------------------------------------
@@ -319,7 +331,8 @@ class EventTriggeredMPCEnv(gym.Env[np.ndarray, np.int64]):
             x0 = x0 + self.np_random.normal(0.0, 1.0, STATE_SIZE) * self._train_noise
         self._reset_state(x0)
         state, bar = self._x.tolist(), self._x_bar.tolist()
-        return self._observation(state, bar), self._info(
+        measured = state if self._measurement_noise is None else self._x_hat.tolist()
+        return self._observation(measured, bar), self._info(
             0, 0, False, False, SOLVER_STATUS_NO_SOLVE, 0.0, 0.0, 0, "", state
         )
 
@@ -337,7 +350,7 @@ class EventTriggeredMPCEnv(gym.Env[np.ndarray, np.int64]):
             executed = int(guard_forced)
         status, solve_time_s, iterations, status_text = SOLVER_STATUS_NO_SOLVE, 0.0, 0, ""
         if executed:
-            solution = self.nmpc.solve(self._x, self._u_prev, shift=self._steps_since_event)
+            solution = self.nmpc.solve(self._x_hat, self._u_prev, shift=self._steps_since_event)
             solve_time_s = solution.solve_time_s if self.record_solve_time else 0.0
             iterations, status_text = solution.iterations, solution.status
             self.mpc_solves += 1
@@ -382,6 +395,7 @@ class EventTriggeredMPCEnv(gym.Env[np.ndarray, np.int64]):
             else:  # "freeze": the plan's last predicted state, so x_hat - x_bar grows
                 self._x_bar = self._plan_X[self.horizon]
             self._error = error
+            self._measure()
             if error**2 > self._divergence_threshold_m2:
                 reward -= self.scenario.divergence_penalty
                 terminated = True
@@ -406,7 +420,8 @@ class EventTriggeredMPCEnv(gym.Env[np.ndarray, np.int64]):
         if self._reward_scale != 1.0:
             info["unscaled_reward"] = float(reward)
             reward *= self._reward_scale
-        return self._observation(state, bar), float(reward), terminated, truncated, info
+        measured = state if self._measurement_noise is None else self._x_hat.tolist()
+        return self._observation(measured, bar), float(reward), terminated, truncated, info
 
     # --- internals ----------------------------------------------------------------------------
 
@@ -419,6 +434,7 @@ class EventTriggeredMPCEnv(gym.Env[np.ndarray, np.int64]):
         self._plan_X = self.nmpc.rollout(self._x, self._plan_U)
         self._x_bar = self._x.copy()
         self._error = self._tracking_error()
+        self._measure()
         self._steps_since_event = 0
         self._step_index = 0
         self._done = False
@@ -427,12 +443,21 @@ class EventTriggeredMPCEnv(gym.Env[np.ndarray, np.int64]):
         self.solver_failures = 0
 
     def _reference(self, l_x: float) -> float:
-        return self.scenario.path_amplitude_m * math.sin(
-            2.0 * math.pi * l_x / self.scenario.path_period_m
-        )
+        return self._reference_path.value(l_x)
 
     def _tracking_error(self) -> float:
         return float(self._x[L_Y] - self._reference(float(self._x[L_X])))
+
+    def _measure(self) -> None:
+        """The measured state ``x_hat`` (what the MPC, the policy and the guard see) and its
+        tracking error: the true state, or it plus ``scenario.measurement_noise_std`` noise."""
+        if self._measurement_noise is None:
+            self._x_hat = self._x
+            self._measured_error = self._error
+            return
+        noise = self.np_random.normal(0.0, 1.0, STATE_SIZE) * self._measurement_noise
+        self._x_hat = self._x + noise
+        self._measured_error = float(self._x_hat[L_Y] - self._reference(float(self._x_hat[L_X])))
 
     def _guard_fires(self) -> bool:
         """A guard bound is reached at the current (decision) state."""
@@ -440,7 +465,7 @@ class EventTriggeredMPCEnv(gym.Env[np.ndarray, np.int64]):
         if max_steps is not None and self._steps_since_event >= max_steps:
             return True
         max_error = self._guard_max_error
-        return max_error is not None and abs(self._error) >= max_error
+        return max_error is not None and abs(self._measured_error) >= max_error
 
     def _paper_observation(self, state: list[float], bar: list[float]) -> np.ndarray:
         """``x_hat``, ``x_bar`` (and j) as float32, from the lists of the states' floats."""
@@ -459,23 +484,32 @@ class EventTriggeredMPCEnv(gym.Env[np.ndarray, np.int64]):
     def _feature_observation(self, x: list[float], x_bar: list[float]) -> np.ndarray:
         """The path-relative features of ``FEATURE_NAMES``, each divided by its fixed scale
         (``x``, ``x_bar``: the states' floats)."""
-        amplitude, wavenumber = self._path_amplitude, self._path_wavenumber
-        phase = wavenumber * x[L_X]
-        cos_phase = math.cos(phase)
+        error = self._measured_error
         psi = x[PSI]
-        path_heading = math.atan(amplitude * wavenumber * cos_phase)
-        bar_error = x_bar[L_Y] - amplitude * math.sin(wavenumber * x_bar[L_X])
+        if self._sine_path:
+            amplitude, wavenumber = self._path_amplitude, self._path_wavenumber
+            phase = wavenumber * x[L_X]
+            sin_phase, cos_phase = math.sin(phase), math.cos(phase)
+            path_heading = math.atan(amplitude * wavenumber * cos_phase)
+            bar_error = x_bar[L_Y] - amplitude * math.sin(wavenumber * x_bar[L_X])
+        else:
+            # No period to take a phase of: the first two features are the sine and cosine of
+            # the path tangent's direction, which say where the path turns just as well.
+            reference = self._reference_path
+            path_heading = reference.heading(x[L_X])
+            sin_phase, cos_phase = math.sin(path_heading), math.cos(path_heading)
+            bar_error = x_bar[L_Y] - reference.value(x_bar[L_X])
         k = self._steps_since_event
         p = self.horizon
         values = (
-            math.sin(phase),
+            sin_phase,
             cos_phase,
-            self._error / FEATURE_LATERAL_ERROR_M,
+            error / FEATURE_LATERAL_ERROR_M,
             math.remainder(psi - path_heading, _TWO_PI) / FEATURE_HEADING_ERROR_RAD,
             x[V_X] / FEATURE_V_X_MPS,
             x[V_Y] / FEATURE_V_Y_MPS,
             x[YAW_RATE] / FEATURE_YAW_RATE_RADPS,
-            (self._error - bar_error) / FEATURE_PLAN_LATERAL_M,
+            (error - bar_error) / FEATURE_PLAN_LATERAL_M,
             math.remainder(psi - x_bar[PSI], _TWO_PI) / FEATURE_PLAN_HEADING_RAD,
             k / p,
             max(0, p - k) / p,
@@ -522,7 +556,10 @@ class EventTriggeredMPCEnv(gym.Env[np.ndarray, np.int64]):
         info["mpc_solves"] = self.mpc_solves
         info["mpc_time_s"] = self.mpc_time_s
         info["solver_failures"] = self.solver_failures
-        info["x_hat"] = self._x.copy()
+        info["x_hat"] = self._x_hat.copy()
+        if self._measurement_noise is not None:
+            # What a trigger rule may read (the true error in "tracking_error" is for scoring).
+            info["measured_tracking_error"] = self._measured_error
         info["x_bar"] = self._x_bar.copy()
         no_solve = status == SOLVER_STATUS_NO_SOLVE and not (forced or guard_forced)
         if not no_solve or iterations or status_text or solve_time_s:

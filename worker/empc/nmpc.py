@@ -58,12 +58,12 @@ from worker.empc.cost import tracking_error
 from worker.empc.dense_qp import solve_box_qp, solve_inequality_qp
 from worker.empc.vehicle import (
     INPUT_SIZE,
-    MPC_MODEL_PARAMETERS,
     STATE_SIZE,
     VehicleParameters,
     rk4_step,
     vehicle_rhs_function,
 )
+from worker.empc.vehicle import model_parameters as vehicle_model_parameters
 
 SolverMethod = Literal["sqp", "ipopt"]
 SQPBackend = Literal["auto", "compiled", "python"]
@@ -152,7 +152,7 @@ class NMPC:
         *,
         method: SolverMethod = "sqp",
         ipopt_fallback: bool = True,
-        model_parameters: VehicleParameters = MPC_MODEL_PARAMETERS,
+        model_parameters: VehicleParameters | None = None,
         backend: SQPBackend = "auto",
         ipopt_options: dict[str, Any] | None = None,
     ) -> None:
@@ -160,7 +160,9 @@ class NMPC:
         is set and a C compiler works, else the Python SQP (``backend``/``backend_note`` say
         which and why); ``compiled`` requires the compiled solve (raises
         ``CompilationUnavailable``); ``python`` is the reference implementation.
-        ``ipopt_options`` are passed to IPOPT (e.g. a tighter ``ipopt.tol`` for a reference)."""
+        ``ipopt_options`` are passed to IPOPT (e.g. a tighter ``ipopt.tol`` for a reference).
+        ``model_parameters``: the vehicle the MPC predicts with; default: the preset named by
+        ``scenario.vehicle``."""
         if method not in ("sqp", "ipopt"):
             raise ValueError(f"method: unknown solver method {method!r} (sqp or ipopt)")
         if backend not in ("auto", "compiled", "python"):
@@ -183,6 +185,8 @@ class NMPC:
             ]
         )
         self._has_rate_bounds = bool(np.isfinite(self._rate_bound).any())
+        if model_parameters is None:
+            model_parameters = vehicle_model_parameters(scenario.vehicle)
         functions = _build_functions(scenario, mpc, model_parameters)
         self._compiled: CompiledSQP | None = None
         self.backend, self.backend_note = self._choose_backend(backend, model_parameters)

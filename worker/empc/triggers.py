@@ -59,6 +59,12 @@ class PeriodicTrigger:
         return action
 
 
+def _measured_error(info: dict[str, Any]) -> float:
+    """The tracking error a rule may act on: the measured state's (with measurement noise the
+    env reports it apart; the true error is for scoring only)."""
+    return float(info.get("measured_tracking_error", info["tracking_error"]))
+
+
 class ThresholdTrigger:
     """Trigger when the squared tracking error, or ||x_hat - x_bar||, exceeds ``threshold``.
 
@@ -86,11 +92,11 @@ class ThresholdTrigger:
 
     def act(self, observation: np.ndarray, info: dict[str, Any]) -> int:
         if self.variant == "tracking_error":
-            return int(float(info["tracking_error"]) ** 2 > self.threshold)
+            return int(_measured_error(info) ** 2 > self.threshold)
         if self.variant == "tracking_error_or_steps":
             assert self.max_steps is not None
             return int(
-                float(info["tracking_error"]) ** 2 > self.threshold
+                _measured_error(info) ** 2 > self.threshold
                 or int(info["steps_since_event"]) >= self.max_steps
             )
         # x_hat and x_bar from the info (whatever the observation kind), at the float32

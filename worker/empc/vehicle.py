@@ -51,16 +51,71 @@ class VehicleParameters:
 
 MPC_MODEL_PARAMETERS = VehicleParameters()
 
+
+def paper_mismatch(model: VehicleParameters) -> VehicleParameters:
+    """The paper's plant: the model 10% lighter, its CG 0.1 m further forward, 5% less road
+    friction, 10% more yaw inertia and cornering stiffness, so that open-loop plans drift."""
+    return replace(
+        model,
+        mass=0.9 * model.mass,
+        cg_to_front_axle=model.cg_to_front_axle + 0.1,
+        cg_to_rear_axle=model.cg_to_rear_axle - 0.1,
+        road_friction=0.95 * model.road_friction,
+        yaw_inertia=1.1 * model.yaw_inertia,
+        cornering_coefficient=1.1 * model.cornering_coefficient,
+    )
+
+
 # The plant differs from the MPC's model so that open-loop plans drift (model mismatch).
-PLANT_PARAMETERS = replace(
-    MPC_MODEL_PARAMETERS,
-    mass=0.9 * MPC_MODEL_PARAMETERS.mass,
-    cg_to_front_axle=MPC_MODEL_PARAMETERS.cg_to_front_axle + 0.1,
-    cg_to_rear_axle=MPC_MODEL_PARAMETERS.cg_to_rear_axle - 0.1,
-    road_friction=0.95 * MPC_MODEL_PARAMETERS.road_friction,
-    yaw_inertia=1.1 * MPC_MODEL_PARAMETERS.yaw_inertia,
-    cornering_coefficient=1.1 * MPC_MODEL_PARAMETERS.cornering_coefficient,
-)
+PLANT_PARAMETERS = paper_mismatch(MPC_MODEL_PARAMETERS)
+
+# ``scenario.vehicle``: the vehicle the MPC predicts with. "light" and "heavy" are a small car
+# and a large SUV of plausible proportions (mass, axle distances, yaw inertia, frontal area);
+# tyre and aerodynamic coefficients stay the paper's.
+VEHICLE_PRESETS: dict[str, VehicleParameters] = {
+    "paper": MPC_MODEL_PARAMETERS,
+    "light": replace(
+        MPC_MODEL_PARAMETERS,
+        mass=1100.0,  # kg
+        cg_to_front_axle=1.0,  # m
+        cg_to_rear_axle=1.3,  # m
+        yaw_inertia=2300.0,  # kg*m^2
+        frontal_area=2.9,  # m^2
+    ),
+    "heavy": replace(
+        MPC_MODEL_PARAMETERS,
+        mass=2200.0,  # kg
+        cg_to_front_axle=1.4,  # m
+        cg_to_rear_axle=1.6,  # m
+        yaw_inertia=6000.0,  # kg*m^2
+        frontal_area=4.5,  # m^2
+    ),
+}
+
+LOW_FRICTION_FACTOR = 0.6  # wet asphalt against dry: mu about 0.6 of the model's
+
+
+def _low_friction(model: VehicleParameters) -> VehicleParameters:
+    mismatched = paper_mismatch(model)
+    return replace(mismatched, road_friction=LOW_FRICTION_FACTOR * model.road_friction)
+
+
+# ``scenario.plant_mismatch``: the simulated plant as a function of the MPC's vehicle.
+PLANT_MISMATCH_PRESETS = {
+    "paper": paper_mismatch,
+    "none": lambda model: model,
+    "low_friction": _low_friction,
+}
+
+
+def model_parameters(vehicle: str) -> VehicleParameters:
+    """The MPC's vehicle of the preset named ``vehicle`` (``scenario.vehicle``)."""
+    return VEHICLE_PRESETS[vehicle]
+
+
+def plant_parameters(vehicle: str, mismatch: str) -> VehicleParameters:
+    """The simulated plant: ``scenario.plant_mismatch`` applied to ``scenario.vehicle``."""
+    return PLANT_MISMATCH_PRESETS[mismatch](VEHICLE_PRESETS[vehicle])
 
 
 def _rotate(angle: ca.SX | float, a: ca.SX | float, b: ca.SX | float) -> tuple[ca.SX, ca.SX]:
@@ -128,8 +183,3 @@ def rk4_step(rhs: ca.Function, x: ca.SX, u: ca.SX, duration_s: float, substeps: 
         k4 = rhs(x + h * k3, u)
         x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
     return x
-
-
-def reference_lateral_position(l_x: ca.SX | float, amplitude_m: float, period_m: float) -> ca.SX:
-    """Reference path ``l_y = A sin(2 pi l_x / P)`` (paper eq. 5 with A = 4)."""
-    return amplitude_m * ca.sin(2.0 * math.pi * l_x / period_m)

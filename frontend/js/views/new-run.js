@@ -1,7 +1,9 @@
 // New run / sweep form, generated from GET /api/algorithms. Sweep mode takes lists
 // (algorithms × rho_c × seeds) and shows the run count; "Reproduce Table I" swaps the form for
 // the panel of reproduce-panel.js (POST /api/reproduce, the sweep `empc reproduce` queues).
-// Validation errors from the API appear beside the field they name.
+// Validation errors from the API appear beside the field they name. A discriminated union of
+// run_config.fields (scenario.path: sine, double lane change, ...) shows its selector and only
+// the selected kind's fields, and is sent as one object of the kind and its fields.
 import { ApiError, api, ServerUnreachable } from "../api.js";
 import { h, replaceChildren, toast } from "../dom.js";
 import { buildField, getPath, setFieldError, setPath } from "../fields.js";
@@ -30,6 +32,25 @@ const SECTION_OF_PREFIX = {
   observation: "Safety",
   guard: "Safety",
 };
+
+function parentPath(name) {
+  return name.slice(0, Math.max(0, name.lastIndexOf(".")));
+}
+
+function lastPart(name) {
+  return name.slice(name.lastIndexOf(".") + 1);
+}
+
+/** scenario.path of a config stored before paths had kinds (path_amplitude_m, path_period_m). */
+function legacySinePath(scenario) {
+  if (!scenario || typeof scenario !== "object") return undefined;
+  if (scenario.path_amplitude_m === undefined && scenario.path_period_m === undefined)
+    return undefined;
+  const path = { kind: "sine" };
+  if (scenario.path_amplitude_m !== undefined) path.amplitude_m = scenario.path_amplitude_m;
+  if (scenario.path_period_m !== undefined) path.period_m = scenario.path_period_m;
+  return path;
+}
 
 function parseTags(text) {
   return String(text || "")
@@ -279,16 +300,51 @@ function renderForm(root, catalog, params, source) {
   );
 
   // --- budget, scenario, MPC sections from run_config.fields ---------------------------
+  // A discriminated union (backend/form_schema.py): its fields are tagged with `variants`, the
+  // kinds they belong to; its selector is the one field under the same parent without tags.
+  // Union fields are kept apart from `controls`: collectUnion sends the selected kind's only.
+  const unionPrefixes = new Set(
+    configFields.filter((f) => Array.isArray(f.variants)).map((f) => parentPath(f.name)),
+  );
+  const nameCounts = {};
+  for (const field of configFields) nameCounts[field.name] = (nameCounts[field.name] || 0) + 1;
+  const unions = new Map(); // union path -> {prefix, selector, selectorField, entries}
   const sections = { Budget: [], Scenario: [], MPC: [], Safety: [] };
   for (const field of configFields) {
     if (field.name === "rho_c" || field.name === "seed") continue;
     const prefix = field.name.includes(".") ? field.name.split(".")[0] : "";
     const section = SECTION_OF_PREFIX[prefix] || (prefix ? null : "Budget");
     if (!section) continue;
+    const unionPrefix = unionPrefixes.has(parentPath(field.name)) ? parentPath(field.name) : null;
+    if (unionPrefix) {
+      if (!unions.has(unionPrefix))
+        unions.set(unionPrefix, { prefix: unionPrefix, selector: null, entries: [] });
+      const union = unions.get(unionPrefix);
+      const tagged = Array.isArray(field.variants);
+      // A name two kinds declare differently is listed once per kind: distinct controls.
+      const path =
+        tagged && nameCounts[field.name] > 1
+          ? `${field.name}@${field.variants.join("+")}`
+          : field.name;
+      // The selector is labelled after its union: "Path kind", not "Kind".
+      const label = tagged ? undefined : `${lastPart(unionPrefix)}_${lastPart(field.name)}`;
+      const control = buildField(field, path, { label });
+      if (tagged) {
+        control.element.dataset.variants = field.variants.join(" ");
+        union.entries.push({ field, control, key: lastPart(field.name) });
+      } else {
+        union.selector = control;
+        union.selectorField = field;
+        control.input.addEventListener("change", () => showUnionKind(union));
+      }
+      sections[section].push(control.element);
+      continue;
+    }
     const control = buildField(field, field.name);
     controls.set(field.name, control);
     sections[section].push(control.element);
   }
+  for (const union of unions.values()) showUnionKind(union);
   const totalSteps = controls.get("total_steps");
 
   const hyperHost = h("div", { id: "hyperparameters" });
@@ -330,7 +386,7 @@ function renderForm(root, catalog, params, source) {
         h(
           "details",
           { class: "advanced", id: "advanced-scenario" },
-          h("summary", {}, "Scenario (episode length, path, timing)"),
+          h("summary", {}, "Scenario (path, episode length, timing, vehicle)"),
           h("div", { class: "form-grid" }, sections.Scenario),
         ),
       ),
@@ -369,6 +425,51 @@ function renderForm(root, catalog, params, source) {
   replaceChildren(root, head, form);
 
   // --- behaviour ----------------------------------------------------------------------
+  function unionKind(union) {
+    return union.selector ? union.selector.read().value : undefined;
+  }
+
+  /** Show the selected kind's fields of `union`, hide the other kinds'. */
+  function showUnionKind(union) {
+    const kind = unionKind(union);
+    for (const { field, control } of union.entries)
+      control.element.hidden = union.selector ? !field.variants.includes(kind) : false;
+  }
+
+  /** `union` into `target` as {kind, ...that kind's fields}; left out while all at defaults. */
+  function collectUnion(union, target, errors) {
+    if (!union.selector) return;
+    const kind = unionKind(union);
+    const active = union.entries.filter(({ field }) => field.variants.includes(kind));
+    if (union.selector.isDefault() && active.every(({ control }) => control.isDefault())) return;
+    const value = { [lastPart(union.selectorField.name)]: kind };
+    for (const { field, control, key } of active) {
+      const result = control.read();
+      if (result.error) errors[control.path] = result.error;
+      else if (result.value !== undefined) value[key] = result.value;
+      else if (field.default === null && !field.nullable) errors[control.path] = "required";
+    }
+    setPath(target, union.prefix, value);
+  }
+
+  /** The container of a union's field an API error names: `scenario.path.waypoints.points.3`
+   * (pydantic puts the kind in the location) or `scenario.path.points`. */
+  function unionContainer(key) {
+    for (const union of unions.values()) {
+      if (!union.selector) continue;
+      if (key === union.prefix) return union.selector.element;
+      if (!key.startsWith(`${union.prefix}.`)) continue;
+      const rest = key.slice(union.prefix.length + 1).split(".");
+      const kinds = union.selectorField.enum || [];
+      const kind = kinds.includes(rest[0]) ? rest.shift() : unionKind(union);
+      const entry = union.entries.find(
+        ({ field, key: name }) => name === rest[0] && field.variants.includes(kind),
+      );
+      return entry ? entry.control.element : union.selector.element;
+    }
+    return null;
+  }
+
   function selectedSweepAlgorithms() {
     return [...algorithmChecks.querySelectorAll("input:checked")].map((i) => i.value);
   }
@@ -529,7 +630,7 @@ function renderForm(root, catalog, params, source) {
     if (firstInvalid) {
       const details = firstInvalid.closest("details");
       if (details) details.open = true;
-      const input = firstInvalid.querySelector("input, select");
+      const input = firstInvalid.querySelector("input, select, textarea");
       if (input) input.focus({ preventScroll: true });
       firstInvalid.scrollIntoView({ block: "center" });
     } else {
@@ -552,7 +653,8 @@ function renderForm(root, catalog, params, source) {
     if (key.startsWith("tags")) candidates.unshift("tags");
     if (key.startsWith("scenario.initial_state")) candidates.unshift(parts.slice(0, 2).join("."));
     for (const candidate of candidates) {
-      const container = form.querySelector(`[data-field="${CSS.escape(candidate)}"]`);
+      const container =
+        unionContainer(candidate) || form.querySelector(`[data-field="${CSS.escape(candidate)}"]`);
       if (container) return container;
     }
     return null;
@@ -571,6 +673,7 @@ function renderForm(root, catalog, params, source) {
       if (result.value === undefined || (control.isDefault() && path !== "total_steps")) continue;
       setPath(target, path, result.value);
     }
+    for (const union of unions.values()) collectUnion(union, target, errors);
     return errors;
   }
 
@@ -687,6 +790,18 @@ function renderForm(root, catalog, params, source) {
     for (const [path, control] of controls) {
       const value = getPath(config, path);
       if (value !== undefined) control.write(value);
+    }
+    for (const union of unions.values()) {
+      let value = getPath(config, union.prefix);
+      if (value === undefined && union.prefix === "scenario.path")
+        value = legacySinePath(config.scenario);
+      if (!union.selector || !value || typeof value !== "object") continue;
+      const selectorKey = lastPart(union.selectorField.name);
+      if (value[selectorKey] !== undefined) union.selector.write(value[selectorKey]);
+      const kind = unionKind(union);
+      for (const { field, control, key } of union.entries)
+        if (field.variants.includes(kind) && value[key] !== undefined) control.write(value[key]);
+      showUnionKind(union);
     }
     for (const [name, control] of hyperControls.get(config.algorithm) || []) {
       if (config.hyperparameters && name in config.hyperparameters)

@@ -45,6 +45,69 @@ function describeEvaluationSettings(config) {
   return `${parts.join(" + ")}${every}; actions ${evaluation.action_selection || "auto"}`;
 }
 
+/** The run's scenario.path: configs stored before paths had kinds hold the sine's
+ * path_amplitude_m / path_period_m instead (the API returns stored runs as stored). */
+function scenarioPath(scenario) {
+  if (scenario.path && typeof scenario.path === "object") return scenario.path;
+  if (scenario.path_amplitude_m === undefined && scenario.path_period_m === undefined)
+    return undefined;
+  return { kind: "sine", amplitude_m: scenario.path_amplitude_m, period_m: scenario.path_period_m };
+}
+
+// Each kind's defaults (worker/config/paths.py), for a stored path that leaves one out.
+const PATH_DEFAULTS = {
+  sine: { amplitude_m: 4, period_m: 50 },
+  double_lane_change: { start_m: 20, lateral_offset_m: 3.5 },
+  constant_radius: { radius_m: 100, turn_angle_deg: 45, start_m: 20, direction: "left" },
+};
+
+/** "l_y = 4 sin(2π l_x / 50)", "double lane change (ISO 3888-1), offset 3.5 m from l_x = 20 m",
+ * "constant radius 100 m, 45° left from l_x = 20 m", "waypoints: 60 points, l_x 0 to 300 m". */
+export function describePath(scenario) {
+  const stored = scenarioPath(scenario || {});
+  if (!stored) return undefined;
+  const path = { ...stored };
+  for (const [key, value] of Object.entries(PATH_DEFAULTS[stored.kind] || {}))
+    if (path[key] === undefined || path[key] === null) path[key] = value;
+  switch (path.kind) {
+    case "sine":
+      return `l_y = ${path.amplitude_m} sin(2π l_x / ${path.period_m})`;
+    case "double_lane_change":
+      return `double lane change (ISO 3888-1), offset ${path.lateral_offset_m} m from l_x = ${path.start_m} m`;
+    case "constant_radius":
+      return `constant radius ${path.radius_m} m, ${path.turn_angle_deg}° ${path.direction} from l_x = ${path.start_m} m`;
+    case "waypoints": {
+      const points = Array.isArray(path.points) ? path.points : [];
+      if (!points.length) return "waypoints: none";
+      const xs = points.map((point) => (Array.isArray(point) ? point[0] : Number.NaN));
+      return `waypoints: ${points.length} point${points.length === 1 ? "" : "s"}, l_x ${formatNumber(xs[0])} to ${formatNumber(xs[xs.length - 1])} m`;
+    }
+    default:
+      return describeValue(path);
+  }
+}
+
+// The scenario's vehicle, plant and measurement settings where they differ from the paper's.
+function scenarioExtras(scenario) {
+  const noise = scenario.measurement_noise_std;
+  return [
+    [
+      "Vehicle (MPC model)",
+      scenario.vehicle && scenario.vehicle !== "paper" ? scenario.vehicle : undefined,
+    ],
+    [
+      "Plant mismatch",
+      scenario.plant_mismatch && scenario.plant_mismatch !== "paper"
+        ? scenario.plant_mismatch
+        : undefined,
+    ],
+    [
+      "Measurement noise",
+      Array.isArray(noise) ? `std ${noise.join(", ")} (l_x, v_x, l_y, v_y, ψ, r)` : undefined,
+    ],
+  ];
+}
+
 // {"torch": "2.13.0", "numpy": "2.4.6"} -> "torch 2.13.0, numpy 2.4.6" (readable, wraps).
 function describeValue(value) {
   if (value === null || value === undefined) return "–";
@@ -370,12 +433,8 @@ export function mount(root, { id }) {
           ? `${scenario.episode_duration_s} s at dt = ${scenario.dt_s} s`
           : undefined,
       ],
-      [
-        "Path",
-        scenario.path_period_m !== undefined
-          ? `l_y = ${scenario.path_amplitude_m} sin(2π l_x / ${scenario.path_period_m})`
-          : undefined,
-      ],
+      ["Path", describePath(scenario)],
+      ...scenarioExtras(scenario),
       [
         "MPC",
         mpc.horizon !== undefined
