@@ -1,15 +1,19 @@
 """Trigger-policy plugins (``docs/plugins.md``) picked up with no change to this repository:
 the template plugin through ``empc run``, a queued run of ``empc worker``, ``/api/algorithms``
-and ``/api/compare``; a learned plugin; and broken plugins reported by name while the rest
-keeps working."""
+and ``/api/compare``; a learned plugin, through ``empc run`` and through the queue (its
+checkpoints stored as artifacts and re-evaluated); and broken plugins reported by name while the
+rest keeps working."""
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
+import httpx
 import pytest
 
 from tests.browser.server_process import ServerProcess
@@ -20,6 +24,7 @@ from tests.plugins.conftest import (
     plugin_env,
 )
 from worker.client import ApiError, Client
+from worker.sink import MODEL_BEST, MODEL_FINAL
 
 SHORT = ("--set", "scenario.episode_duration_s=4.0")  # 20 steps
 BUILTIN_BASELINES = ["always", "periodic", "threshold", "random"]
@@ -168,6 +173,142 @@ def test_a_learned_plugin_trains_saves_and_reloads_its_checkpoints(
     evaluation = summary["evaluation"]
     assert isinstance(evaluation, dict)
     assert set(evaluation["models"]) == {"final", "best"}
+
+
+# The columns of an evaluation episode a deterministic policy reproduces exactly (not the
+# timings: mpc_time_s, nor run_id and attempt).
+REPRODUCED_COLUMNS = ["return", "cost", "A_f", "E_mpc", "mpc_solves", "length", "outcome"]
+
+
+@pytest.fixture
+def idle_test_plugins_server(tmp_path: Path, test_plugins_path: Path) -> Iterator[ServerProcess]:
+    """A server that finds the test plugins (count_learner among them), with no worker."""
+    env = {"PYTHONPATH": plugin_env(test_plugins_path)["PYTHONPATH"]}
+    process = ServerProcess(tmp_path / "data", tmp_path / "server.log", env, workers=0)
+    try:
+        process.wait_ready()
+        yield process
+    finally:
+        process.stop()
+
+
+def _run_worker(test_plugins_path: Path, data_dir: Path, server: ServerProcess) -> None:
+    env = plugin_env(test_plugins_path, EMPC_DATA_DIR=str(data_dir))
+    done = empc("worker", "--exit-when-idle", env=env)
+    assert done.returncode == 0, (
+        f"empc worker exited {done.returncode}:\n{done.stderr[-3000:]}\n"
+        f"server log:\n{server.log_tail()}"
+    )
+
+
+def _get(server: ServerProcess, path: str) -> Any:
+    response = httpx.get(f"{server.base_url}{path}", timeout=30)
+    assert response.status_code == 200, response.text
+    return response.json()
+
+
+def _run_log(server: ServerProcess, run_id: int) -> str:
+    """The tail of what the run logged (``GET /api/runs/{id}/log``)."""
+    return str(_get(server, f"/api/runs/{run_id}/log")["log"])[-3000:]
+
+
+def _wait_succeeded(client: Client, server: ServerProcess, run_id: int) -> dict[str, Any]:
+    run = client.wait(run_id, timeout_s=30, progress=False, raise_on_failure=False)
+    assert run["status"] == "succeeded", (
+        f"run {run_id} ({run['name']}) is {run['status']}: {run.get('error')}\n"
+        f"log:\n{_run_log(server, run_id)}"
+    )
+    return run
+
+
+def _evaluation_rows(client: Client, run_id: int) -> dict[tuple[str, str, int], list[object]]:
+    """(model, set, index) -> the reproducible columns of each final-evaluation episode."""
+    frame = client.evaluation_episodes_csv(run_id)
+    return {
+        (str(row["model"]), str(row["set"]), int(row["index"])): [
+            row[column] for column in REPRODUCED_COLUMNS
+        ]
+        for _, row in frame.iterrows()
+    }
+
+
+@pytest.mark.timeout(300)
+def test_a_queued_learned_plugin_run_stores_its_checkpoints_and_is_reevaluated(
+    idle_test_plugins_server: ServerProcess, test_plugins_path: Path, tmp_path: Path
+) -> None:
+    server = idle_test_plugins_server
+    data_dir = tmp_path / "data"
+    with Client(server.base_url) as client:
+        listed = {item["name"]: item for item in client.algorithms()["items"]}
+        assert listed["count_learner"]["learned"] is True
+
+        # 2 training episodes of 20 steps, a periodic evaluation after the first (one validation
+        # start: "best" is chosen), then final and best scored on 1 x0, 1 validation and 2 test
+        # starts. period_steps=3 is not the default, so the checkpoint carries the setting.
+        config = {
+            "seed": 4,
+            "total_steps": 40,
+            "eval_every_episodes": 1,
+            "scenario": {"episode_duration_s": 4.0},
+            "evaluation": {"validation_starts": 1, "test_starts": 2},
+        }
+        queued = client.submit_run(
+            config, algorithm="count_learner", hyperparameters={"period_steps": 3}
+        )
+        assert queued["status"] == "queued"
+        _run_worker(test_plugins_path, data_dir, server)
+        trained = _wait_succeeded(client, server, queued["id"])
+        summary = trained["summary"]
+        assert isinstance(summary, dict) and _finite(summary)
+        assert trained["method"] == "count_learner[v1t2]"  # its name and evaluation markers
+        outcomes = ("outcome_ok", "outcome_off_path", "outcome_left_band")
+        assert sum(summary[key] for key in outcomes) == 2  # the 2 test starts
+        assert summary["A_f"] == pytest.approx(7 / 20)  # period 3 over 20 steps
+        own = _evaluation_rows(client, queued["id"])
+        test_keys = {(m, "test", i) for m in (MODEL_FINAL, MODEL_BEST) for i in (0, 1)}
+        assert test_keys <= set(own), sorted(own)
+
+        # The final and best checkpoints are artifacts of the run, downloadable, and are the
+        # files CountLearner.save wrote (JSON with the trained period).
+        artifacts = client.artifacts(queued["id"])
+        assert {a["kind"] for a in artifacts} == {MODEL_FINAL, MODEL_BEST}, (
+            f"a learned plugin's checkpoints were not recorded as artifacts: {artifacts}\n"
+            f"log:\n{_run_log(server, queued['id'])}"
+        )
+        downloaded = client.download_checkpoints(queued["id"], tmp_path / "downloads")
+        assert set(downloaded) == {MODEL_FINAL, MODEL_BEST}
+        for artifact in artifacts:
+            path = downloaded[artifact["kind"]]
+            data = path.read_bytes()
+            assert path.suffix == ".json", path  # CountLearner.checkpoint_suffix
+            assert len(data) == artifact["size_bytes"]
+            assert hashlib.sha256(data).hexdigest() == artifact["sha256"]
+            assert json.loads(data) == {"period_steps": 3}
+
+        # A re-evaluation with the run's own settings, executed by the worker, loads the plugin's
+        # checkpoints (CountLearner.load) and reproduces every episode of the run's own final
+        # evaluation: the same starts, a deterministic policy.
+        reevaluable = _get(server, f"/api/runs/{queued['id']}/evaluations")
+        assert reevaluable["reevaluable"] is True, reevaluable
+        reevaluation = client.reevaluate(queued["id"])
+        assert reevaluation["status"] == "queued"
+        assert reevaluation["source_run_id"] == queued["id"]
+        assert set(reevaluation["config"]["reevaluation"]["checkpoints"]) == {
+            MODEL_FINAL,
+            MODEL_BEST,
+        }
+        _run_worker(test_plugins_path, data_dir, server)
+        rescored = _wait_succeeded(client, server, reevaluation["id"])
+        assert isinstance(rescored["summary"], dict) and _finite(rescored["summary"])
+        log = _run_log(server, reevaluation["id"])
+        assert f"re-evaluating run {queued['id']} (final, best" in log, log
+        again = _evaluation_rows(client, reevaluation["id"])
+        assert set(again) == set(own)
+        for key in sorted(own):
+            assert again[key] == pytest.approx(own[key]), key
+        assert rescored["summary"]["cost"] == pytest.approx(summary["cost"])
+        assert rescored["summary"]["A_f"] == pytest.approx(summary["A_f"])
+        assert client.artifacts(reevaluation["id"]) == []  # a re-evaluation saves no checkpoint
 
 
 @pytest.mark.timeout(300)
