@@ -132,6 +132,7 @@ class RunOut(MethodParts):
     )
     evaluation: dict[str, Any] | None = Field(
         description="The final evaluation: action_selection, stale_prediction, summary_sets, "
+        "mpc_backend (compiled or python) and mpc_backend_note, "
         "models -> set -> aggregates (n, cost, cost_std, cost_median, ..., outcome counts)."
     )
     error: str | None

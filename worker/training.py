@@ -81,7 +81,12 @@ def evaluate_baseline(config: RunConfig, sink: TrainingSink) -> RunResult:
                 break
         if stopped:
             break
-    evaluation = FinalEvaluation(config, {MODEL_FINAL: by_set})
+    evaluation = FinalEvaluation(
+        config,
+        {MODEL_FINAL: by_set},
+        mpc_backend=env.nmpc.backend,
+        mpc_backend_note=env.nmpc.backend_note,
+    )
     summary = evaluation.summary()
     summary["wall_time_s"] = time.perf_counter() - started
     return RunResult(

@@ -145,6 +145,11 @@ def test_baseline_summary_is_over_the_test_starts_with_validation_cost() -> None
     assert sum(result.summary[f"outcome_{o}"] for o in ("ok", "off_path", "left_band")) == 4
     assert "best_cost" not in result.summary
     assert result.evaluation["action_selection"] == "greedy"
+    # The MPC solve that produced the numbers is part of the stored evaluation.
+    expected = EventTriggeredMPCEnv(config).nmpc.backend
+    assert result.evaluation["mpc_backend"] == expected
+    assert result.evaluation["mpc_backend"] in ("compiled", "python")
+    assert isinstance(result.evaluation["mpc_backend_note"], str)
 
 
 def _tiny_ppo(**evaluation: Any) -> RunConfig:

@@ -295,6 +295,11 @@ class FinalEvaluation:
 
     config: RunConfig
     episodes: dict[str, dict[str, list[EpisodeEvaluation]]]  # model -> set -> episodes
+    # Which MPC solve produced the episodes (``NMPC.backend``: compiled or python, and why):
+    # the two agree to rounding, but a trained policy can amplify last-digit differences, so
+    # runs to be compared should say which one they used.
+    mpc_backend: str = ""
+    mpc_backend_note: str = ""
 
     def scored(self, model: str = MODEL_FINAL) -> list[EpisodeEvaluation]:
         sets = self.episodes.get(model, {})
@@ -321,6 +326,8 @@ class FinalEvaluation:
             "guard": self.config.guard.model_dump(mode="json"),
             "summary_sets": list(scored_sets(self.config)),
             "starts_seed": self.config.evaluation.starts_seed,
+            "mpc_backend": self.mpc_backend,
+            "mpc_backend_note": self.mpc_backend_note,
             "models": {
                 model: {name: aggregate(episodes) for name, episodes in sets.items()}
                 for model, sets in self.episodes.items()
@@ -352,4 +359,6 @@ def run_final_evaluation(
             }
             for model, policy in policies.items()
         },
+        mpc_backend=env.nmpc.backend,
+        mpc_backend_note=env.nmpc.backend_note,
     )

@@ -374,6 +374,12 @@ export function mount(root, { id }) {
       ["Episodes", String(episodes.length)],
       ["Action selection", run.action_selection || "–", "How the final evaluation chose actions"],
       [
+        "MPC solve",
+        (run.evaluation && run.evaluation.mpc_backend) || "–",
+        (run.evaluation && run.evaluation.mpc_backend_note) ||
+          "Which SQP implementation solved the MPC (compiled C or the Python reference)",
+      ],
+      [
         "Outcomes",
         describeOutcomes(summary),
         sets.length
