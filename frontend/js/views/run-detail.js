@@ -375,9 +375,9 @@ export function mount(root, { id }) {
       ["Action selection", run.action_selection || "–", "How the final evaluation chose actions"],
       [
         "MPC solve",
-        (run.evaluation && run.evaluation.mpc_backend) || "–",
-        (run.evaluation && run.evaluation.mpc_backend_note) ||
-          "Which SQP implementation solved the MPC (compiled C or the Python reference)",
+        run.evaluation?.mpc_backend || "–",
+        run.evaluation?.mpc_backend_note
+          || "Which SQP implementation solved the MPC (compiled C or the Python reference)",
       ],
       [
         "Outcomes",
