@@ -59,7 +59,7 @@ SPEEDUP_TARGETS = {"sac": 2.0, "ppo_lstm": 1.5, "lstdq": 3.0}
 COMPARE_DEFAULT = ("sac", "ppo_lstm", "lstdq")
 SPLIT_DEFAULT = ("sac", "ppo_lstm", "lstdq", "ppo", "ddqn")
 LEARNED = tuple(name for name, spec in ALGORITHMS.items() if spec.learned)
-DDQN_TARGET_S = 150.0  # issue 6: a 50,000-step ddqn run <= 2.5 min
+DDQN_TARGET_S = 90.0  # issue 18: a 50,000-step ddqn run <= 1.5 min (issue 6 asked 2.5)
 PPO_LSTM_TARGET_S = 720.0  # issue 6: ppo_lstm for 1000 episodes <= 12 min
 FULL_RUNS: tuple[tuple[str, int, float | None], ...] = (
     ("ddqn_per", 50_000, None),
@@ -310,7 +310,8 @@ def render(rows: list[dict[str, Any]], full: list[dict[str, Any]], info: str, no
         lines += [
             "",
             f"ddqn, 50,000 steps (from its throughput, without periodic evaluations): "
-            f"{ddqn_s / 60:.2f} min; target 2.5 min; ratio to target {ddqn_s / DDQN_TARGET_S:.2f}.",
+            f"{ddqn_s / 60:.2f} min; target {DDQN_TARGET_S / 60:g} min; ratio to target "
+            f"{ddqn_s / DDQN_TARGET_S:.2f}.",
         ]
     lines += ["", "## Full paper-budget runs", ""]
     lines += [
