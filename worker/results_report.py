@@ -1166,12 +1166,15 @@ class Verdict:
     met: bool | None
     detail: str  # the numbers, or why it is not measured
     by: str = ""
+    # " — provisional (...)" when the line's own runs are incomplete (the trade-off curve's
+    # points with fewer than GOAL_SEEDS seeds), whatever the configuration's seed count
+    provisional: str = ""
 
     def line(self, provisional: str = "") -> str:
         if self.met is None:
             return f"- {self.goal}: not measured: {self.detail}"
         status = "met" if self.met else f"not met: by {self.by}"
-        return f"- {self.goal}: {status} ({self.detail}){provisional}"
+        return f"- {self.goal}: {status} ({self.detail}){provisional}{self.provisional}"
 
 
 def band_verdict(stats: CellStats) -> Verdict:
@@ -1270,17 +1273,25 @@ def tradeoff_verdict(data: ReportData, method: str) -> Verdict:
         for rho_c, row in points.iterrows()
     }
     worst = max(excess, key=lambda r: excess[r])
+    seeds = {float(rho_c): int(n) for rho_c, n in runs.groupby("rho_c")["seed"].nunique().items()}
     detail = "; ".join(
         f"rho_c={rho_c:g}: A_f {points.loc[rho_c, 'best_A_f']:.3f}, "
-        f"E_mpc {points.loc[rho_c, 'best_E_mpc']:.4f} ({value:+.4f} from the front)"
+        f"E_mpc {points.loc[rho_c, 'best_E_mpc']:.4f} ({value:+.4f} from the front, "
+        f"{_count(seeds.get(rho_c, 0), 'seed')})"
         for rho_c, value in excess.items()
     )
+    short = [f"rho_c={r:g}: {n} of {GOAL_SEEDS}" for r, n in seeds.items() if n < GOAL_SEEDS]
     return Verdict(
         TRADEOFF_GOAL,
         excess[worst] <= 0.0,
         detail,
         f"{excess[worst]:+.4f} E_mpc above the front at rho_c={worst:g}",
+        f" — provisional (seeds {', '.join(short)})" if short else "",
     )
+
+
+def _count(n: int, noun: str) -> str:
+    return f"{n} {noun}" + ("" if n == 1 else "s")
 
 
 @dataclass(frozen=True)
@@ -1573,6 +1584,12 @@ def _robust_in_short_line(data: ReportData, result: RobustResult) -> str | None:
     )
     if missed:
         text += "; not met: " + "; ".join(missed)
+    # Only the trade-off line has runs of its own (the trade-off sweep's seeds).
+    pending = [v for v in measured if v.provisional and v.goal == TRADEOFF_GOAL]
+    if pending and not provisional:
+        text += "; the trade-off curve is provisional" + pending[0].provisional.removeprefix(
+            " — provisional"
+        )
     unmeasured = len(verdicts) - len(measured)
     if unmeasured:
         text += f"; {unmeasured} not measured yet (see the robust grid section)"
@@ -1807,7 +1824,7 @@ def render(
         *robust_table(data, calibrations),
         *paired_section(found),
         *robust_grid_section(data, robust, written, output),
-        *figure_section(data, rhos, figure, f"{RESULTS_SUBDIR}/{FIGURE}"),
+        *figure_section(data, sorted(rhos), figure, f"{RESULTS_SUBDIR}/{FIGURE}"),
         *timing(data.runs),
         *other_runs(data),
         *regenerate(data.runs),

@@ -929,6 +929,10 @@ def test_tradeoff_verdict_against_the_periodic_front(tmp_path: Path) -> None:
     )
     assert below.met is True and "rho_c=0.001: A_f 0.500, E_mpc 0.0900 (-0.0100" in below.detail
     assert "rho_c=0.0001" not in below.detail
+    # one seed per point: said per point, and the line is provisional until every point has 5
+    assert "from the front, 1 seed)" in below.detail
+    assert below.provisional.startswith(" — provisional (seeds rho_c=0.001: 1 of 5")
+    assert below.line().endswith(below.provisional)
     # at A_f 0.375 the front is (0.1 + 0.3) / 2 = 0.2: 0.25 is 0.05 above it
     above = report.tradeoff_verdict(
         data([(r, 0.5, 0.09) for r in curve if r != 0.01] + [(0.01, 0.375, 0.25)]), SAFE["ppo"]
