@@ -291,16 +291,7 @@ class Client:
         ``status`` and ``algorithm`` take one name or several; ``q`` is text in the name;
         ``sort`` a column or summary key, ``-`` prefix for descending (default ``-id``).
         """
-        params: dict[str, Any] = {
-            "status": _comma_list(status),
-            "algorithm": _comma_list(algorithm),
-            "sweep_id": sweep_id,
-            "tag": tag,
-            "rho_c": rho_c,
-            "q": q,
-            "sort": sort,
-        }
-        params = {key: value for key, value in params.items() if value is not None}
+        params = _run_filters(status, algorithm, sweep_id, tag, rho_c, q, sort=sort)
         if limit is not None and limit < 1:
             raise ValueError("limit: must be >= 1 (or None for every run)")
         returned = offset = 0
@@ -527,18 +518,8 @@ class Client:
         """``GET /api/runs.csv``: one row per run matching the filters of ``GET /api/runs``
         (``notes``: text in the notes), at most ``limit`` (the server's cap: 100000) from
         ``offset``; columns ``id, name, algorithm, method, ..., notes, uuid``."""
-        params: dict[str, Any] = {
-            "status": _comma_list(status),
-            "algorithm": _comma_list(algorithm),
-            "sweep_id": sweep_id,
-            "tag": tag,
-            "rho_c": rho_c,
-            "q": q,
-            "notes": notes,
-            "sort": sort,
-            "limit": limit,
-            "offset": offset,
-        }
+        params = _run_filters(status, algorithm, sweep_id, tag, rho_c, q, sort=sort, notes=notes)
+        params.update({k: v for k, v in (("limit", limit), ("offset", offset)) if v is not None})
         return self.read_csv("/api/runs.csv", params, save_to=save_to)
 
     def compare_csv(
@@ -651,6 +632,31 @@ _EVALUATION_COLUMNS = [
     "validation_cost",
     "has_trace",
 ]
+
+
+def _run_filters(
+    status: str | Iterable[str] | None,
+    algorithm: str | Iterable[str] | None,
+    sweep_id: int | None,
+    tag: str | None,
+    rho_c: float | None,
+    q: str | None,
+    *,
+    sort: str | None = None,
+    notes: str | None = None,
+) -> dict[str, Any]:
+    """The query of ``GET /api/runs`` (and ``runs.csv``) from the given filters only."""
+    params: dict[str, Any] = {
+        "status": _comma_list(status),
+        "algorithm": _comma_list(algorithm),
+        "sweep_id": sweep_id,
+        "tag": tag,
+        "rho_c": rho_c,
+        "q": q,
+        "notes": notes,
+        "sort": sort,
+    }
+    return {key: value for key, value in params.items() if value is not None}
 
 
 def _comma_list(value: str | Iterable[str] | None) -> str | None:

@@ -77,7 +77,12 @@ def test_empc_run_runs_the_template_plugin_with_its_hyperparameters(
 def idle_plugin_server(tmp_path: Path, template_plugin_path: Path) -> Iterator[ServerProcess]:
     """A server that finds the template plugin, with no worker: runs stay queued until the
     test starts ``empc worker`` on the same data directory."""
-    env = {"PYTHONPATH": plugin_env(template_plugin_path)["PYTHONPATH"]}
+    yield from _idle_server(tmp_path, template_plugin_path)
+
+
+def _idle_server(tmp_path: Path, plugin_path: Path) -> Iterator[ServerProcess]:
+    """``empc serve --workers 0`` on ``tmp_path/data`` with ``plugin_path`` importable."""
+    env = {"PYTHONPATH": plugin_env(plugin_path)["PYTHONPATH"]}
     process = ServerProcess(tmp_path / "data", tmp_path / "server.log", env, workers=0)
     try:
         process.wait_ready()
@@ -183,13 +188,7 @@ REPRODUCED_COLUMNS = ["return", "cost", "A_f", "E_mpc", "mpc_solves", "length", 
 @pytest.fixture
 def idle_test_plugins_server(tmp_path: Path, test_plugins_path: Path) -> Iterator[ServerProcess]:
     """A server that finds the test plugins (count_learner among them), with no worker."""
-    env = {"PYTHONPATH": plugin_env(test_plugins_path)["PYTHONPATH"]}
-    process = ServerProcess(tmp_path / "data", tmp_path / "server.log", env, workers=0)
-    try:
-        process.wait_ready()
-        yield process
-    finally:
-        process.stop()
+    yield from _idle_server(tmp_path, test_plugins_path)
 
 
 def _run_worker(test_plugins_path: Path, data_dir: Path, server: ServerProcess) -> None:
