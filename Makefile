@@ -28,9 +28,12 @@ system-deps:
 serve: install
 	$(BIN)/empc serve
 
-# pytest exit 5 means no test was collected: a failure here, never a pass.
+# pytest exit 5 means no test was collected: a failure here, never a pass. The suite runs in
+# TEST_PROCESSES pytest-xdist processes (2: this project's CI machines have 2 cores), one test
+# file per process at a time (--dist loadfile: a file's module fixtures start once).
+TEST_PROCESSES ?= 2
 test: install system-deps
-	$(BIN)/python -m pytest; status=$$?; \
+	$(BIN)/python -m pytest -n $(TEST_PROCESSES) --dist loadfile; status=$$?; \
 	if [ $$status -eq 5 ]; then echo 'pytest collected no tests' >&2; exit 1; fi; exit $$status
 
 # Refresh the README's screenshots (docs/screenshots/*.png) on purpose: runs only the browser

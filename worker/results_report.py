@@ -849,17 +849,27 @@ def _duplicate_sentence(data: ReportData) -> list[str]:
     return [f"{DEDUPLICATION_RULE} Left out as duplicates: {dropped} succeeded runs.", ""]
 
 
-def protocol() -> list[str]:
+def start_count(data: ReportData, set_name: str) -> int:
+    """Starts per episode set in the exported episodes (the short budget evaluates fewer); the
+    grid's planned count where none are exported."""
+    planned = GRID_VALIDATION_STARTS if set_name == SET_VALIDATION else GRID_TEST_STARTS
+    indices = data.episodes.loc[data.episodes["set"] == set_name, "index"]
+    return int(indices.max()) + 1 if len(indices) else planned
+
+
+def protocol(data: ReportData) -> list[str]:
+    validation_starts = start_count(data, SET_VALIDATION)
+    test_starts = start_count(data, SET_TEST)
     return [
         "## Protocol",
         "",
         f"Every run of the Table I grid is scored on three sets of initial states. **x0**: the "
         f"paper's initial state, Table I as the authors evaluate it (the final model's x0 "
-        f"episode). **Validation starts**: {GRID_VALIDATION_STARTS} starts, x0 plus Gaussian "
+        f"episode). **Validation starts**: {validation_starts} starts, x0 plus Gaussian "
         "noise; they select the learners' checkpoint during training (the *selected* model) and "
         "calibrate the baselines (the period and the threshold setting are chosen per rho_c by "
         "the lowest mean validation cost, `validation_cost`). **Test starts**: "
-        f"{GRID_TEST_STARTS} further starts from a separate seeded stream, only scored, never "
+        f"{test_starts} further starts from a separate seeded stream, only scored, never "
         "used for a choice. Every run sees the same starts (test start i is the same state for "
         "every run), so costs pair across runs by start.",
         "",
@@ -945,9 +955,9 @@ def robust_table(data: ReportData, calibrations: Sequence[Calibration]) -> list[
     head = [
         "## Robust protocol: validation and test starts",
         "",
-        f"Pooled over seeds x {GRID_TEST_STARTS} test starts: mean ± std, median [IQR] and "
+        f"Pooled over seeds x {start_count(data, SET_TEST)} test starts: mean ± std, median [IQR] and "
         "outcomes over every test episode; validation cost: the mean over seeds x "
-        f"{GRID_VALIDATION_STARTS} validation starts (— where not exported). *final*: the model at the end of training; "
+        f"{start_count(data, SET_VALIDATION)} validation starts (— where not exported). *final*: the model at the end of training; "
         "*selected*: the checkpoint with the lowest validation cost during training, scored on "
         "the same test starts. Baselines at the settings chosen on validation starts (below).",
         "",
@@ -1504,9 +1514,11 @@ def robust_grid_section(
         "",
         "Per learner x arm and model (*selected*: the checkpoint chosen on validation starts "
         f"during training; *final*: the last weights): seeds; validation cost, the mean over "
-        f"seeds x {GRID_VALIDATION_STARTS} validation starts of that model's cost; test cost mean "
+        f"seeds x {start_count(data, SET_VALIDATION)} validation starts of that model's cost; "
+        "test cost mean "
         "± std over the seeds' means and median [IQR] over every episode of seeds x "
-        f"{GRID_TEST_STARTS} test starts; outcomes ok/off_path/left_band over those episodes; "
+        f"{start_count(data, SET_TEST)} test starts; outcomes ok/off_path/left_band over those "
+        "episodes; "
         "mean A_f, E_mpc and guard-forced solves per test episode (— where not exported).",
         "",
         "The best learned configuration of each rho_c is the cell whose selected model has the "
@@ -1818,7 +1830,7 @@ def render(
         f"Report generated on: {machine}",
         "",
         *completeness(data),
-        *protocol(),
+        *protocol(data),
         *in_short(data, calibrations, found, robust),
         *table_one(data, calibrations),
         *robust_table(data, calibrations),

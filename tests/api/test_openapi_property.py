@@ -39,6 +39,9 @@ def _run(
         {
             "seed": 1,
             "cache": {"enabled": False},  # every run from scratch, and no .schemathesis/ dir
+            # Planning a grid (POST /api/reproduce) takes seconds on a busy 2-core machine; the
+            # default 10 s would report a slow machine as an error of the API.
+            "request-timeout": 60,
             "generation": {"max-examples": examples, "deterministic": True},
             "phases": phases,
             # No schema says "a gzip tar with a valid manifest": a schema-valid body (any bytes)

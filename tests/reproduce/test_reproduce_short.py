@@ -26,7 +26,7 @@ from worker.config.grids import TABLE_ONE_LEARNERS, TABLE_ONE_RHO_C, table_one_r
 
 ROOT = Path(__file__).resolve().parents[2]
 
-pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(1500)]
 
 
 def _free_port() -> int:
@@ -82,13 +82,13 @@ def _reproduce(env: dict[str, str]) -> tuple[dict[str, Any], str]:
             "--workers",
             "2",
             "--timeout-s",
-            "720",
+            "1200",  # far above its few minutes: it shares 2 cores with another test process
         ],
         cwd=ROOT,
         env=env,
         capture_output=True,
         text=True,
-        timeout=800,
+        timeout=1300,
     )
     assert done.returncode == 0, done.stderr[-4000:]
     return json.loads(done.stdout.strip().splitlines()[-1]), done.stderr

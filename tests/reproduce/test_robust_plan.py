@@ -16,6 +16,7 @@ from worker.config.grids import (
     ROBUST_GUARD,
     ROBUST_RHO_C,
     SAFE_ARM_TAG,
+    SHORT_GRID_EVALUATION,
     TABLE_ONE_LEARNERS,
     TABLE_ONE_LEARNERS_LONGEST_FIRST,
     TRADEOFF_RHO_C,
@@ -164,8 +165,13 @@ def test_tradeoff_grid_sweeps_one_configuration_over_the_missing_rho() -> None:
     assert renamed <= at_robust
     baselines = {p.config.rho_c for p in planned if "baseline" in p.tags}
     assert baselines == set(TRADEOFF_RHO_C)
-    short = _learners(tradeoff_runs(base, "short", 1))
-    assert all(p.config.total_steps <= 1000 for p in short)
+    short = tradeoff_runs(base, "short", 1)
+    assert all(p.config.total_steps <= 1000 for p in _learners(short))
+    # the short budget scores every run (learners and baselines) on its smaller start sets
+    starts = {
+        (p.config.evaluation.validation_starts, p.config.evaluation.test_starts) for p in short
+    }
+    assert starts == {(SHORT_GRID_EVALUATION.validation_starts, SHORT_GRID_EVALUATION.test_starts)}
 
 
 def test_tradeoff_grid_needs_a_learned_config_and_is_cli_only() -> None:

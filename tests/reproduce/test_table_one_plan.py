@@ -15,12 +15,15 @@ from worker.config import RunConfig
 from worker.config.grids import (
     BASELINE_SECONDS,
     BUDGETS,
+    GRID_EVALUATION,
     PAPER_BUDGET_SECONDS,
+    SHORT_GRID_EVALUATION,
     TABLE_ONE_LEARNERS,
     TABLE_ONE_RHO_C,
     PlannedRun,
     expected_priority,
     planned_priority,
+    robust_runs,
     table_one_runs,
 )
 from worker.reproduce import plan_table_one
@@ -40,6 +43,23 @@ def test_paper_budget_uses_paper_steps_and_short_is_small() -> None:
     assert paper["ddqn"] == 50_000 and paper["ppo_lstm"] == 100_000
     short = {p.config.algorithm: p.config.total_steps for p in table_one_runs("short", 1)}
     assert max(short[a] for a in TABLE_ONE_LEARNERS) <= 1000
+
+
+def test_short_budget_scores_fewer_starts_and_paper_the_protocols_sets() -> None:
+    for plan in (table_one_runs, robust_runs):
+        paper = {
+            (p.config.evaluation.validation_starts, p.config.evaluation.test_starts)
+            for p in plan("paper", 1)
+        }
+        short = {
+            (p.config.evaluation.validation_starts, p.config.evaluation.test_starts)
+            for p in plan("short", 1)
+        }
+        assert paper == {(GRID_EVALUATION.validation_starts, GRID_EVALUATION.test_starts)}
+        assert short == {
+            (SHORT_GRID_EVALUATION.validation_starts, SHORT_GRID_EVALUATION.test_starts)
+        }
+    assert SHORT_GRID_EVALUATION.test_starts < GRID_EVALUATION.test_starts
 
 
 def test_threshold_is_calibrated_over_several_values_per_rho() -> None:

@@ -33,8 +33,14 @@ def _niceness_seen_by_run(engine: Engine, workers: WorkerPool, env: dict[str, st
 
 @pytest.mark.parametrize(("setting", "wanted"), [("7", 7), (None, 10), ("0", 0)])
 def test_run_processes_run_at_the_configured_niceness(
-    engine: Engine, workers: WorkerPool, setting: str | None, wanted: int
+    engine: Engine,
+    workers: WorkerPool,
+    setting: str | None,
+    wanted: int,
+    monkeypatch: pytest.MonkeyPatch,
 ) -> None:
+    # tests/conftest.py sets 0 for the suite; the default case needs it unset.
+    monkeypatch.delenv("EMPC_WORKER_RUN_NICE", raising=False)
     env = {"EMPC_WORKER_RUN_NICE": setting} if setting is not None else {}
     # The workers inherit this process's niceness; a run is never given a higher priority.
     expected = max(wanted, os.nice(0))

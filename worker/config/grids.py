@@ -71,9 +71,17 @@ GRID_TEST_STARTS = 50
 GRID_EVALUATION = EvaluationConfig(
     validation_starts=GRID_VALIDATION_STARTS, test_starts=GRID_TEST_STARTS
 )
+# The short budget's protocol: the same three sets, fewer starts (a smoke run checks that every
+# part works, not what it measures; its baselines then take about 1 s instead of 7 s).
+SHORT_GRID_VALIDATION_STARTS = 4
+SHORT_GRID_TEST_STARTS = 8
+SHORT_GRID_EVALUATION = EvaluationConfig(
+    validation_starts=SHORT_GRID_VALIDATION_STARTS, test_starts=SHORT_GRID_TEST_STARTS
+)
 DEFAULT_GRID_SEEDS = 5
 TABLE_ONE_TAG = "table-i"  # tag of every run of the Table I grid
-# "short" is a smoke version of the grid (CI runs it): a few training episodes per learner.
+# "short" is a smoke version of the grid (CI runs it): a few training episodes per learner,
+# evaluated on ``SHORT_GRID_EVALUATION``.
 SHORT_BUDGET_STEPS = 300
 SHORT_BUDGET_HYPERPARAMETERS: dict[str, dict[str, Any]] = {
     "ppo": {"n_steps": 100, "batch_size": 50},
@@ -174,7 +182,7 @@ def table_one_runs(budget: str = "paper", seeds: int = DEFAULT_GRID_SEEDS) -> li
     _check_budget_and_seeds(budget, seeds)
     planned: list[PlannedRun] = []
     for rho_c in TABLE_ONE_RHO_C:
-        planned.extend(_calibrated_baselines(rho_c, TABLE_ONE_TAG))
+        planned.extend(_calibrated_baselines(rho_c, TABLE_ONE_TAG, budget))
     # Seed-major, longest learners first within a seed: the order of creation, and the claim
     # order too (``planned_priority``: seed rounds, longest first within a round), so a grid
     # stopped part-way has every cell at the same number of seeds.
@@ -206,6 +214,7 @@ def _seed_major_learners(
                         tags,
                         total_steps=steps,
                         grid_tag=grid_tag,
+                        budget=budget,
                         **settings,
                     )
                 )
@@ -224,6 +233,12 @@ def _check_budget_and_seeds(budget: str, seeds: int) -> None:
 
 
 GRID_EVAL_EVERY_EPISODES = 25  # periodic evaluations of grid runs (every 2,500 steps)
+
+
+def grid_evaluation(budget: str) -> EvaluationConfig:
+    """The robust protocol's start sets under a budget (``GRID_EVALUATION``; the short budget's
+    smoke runs ``SHORT_GRID_EVALUATION``)."""
+    return SHORT_GRID_EVALUATION if budget == "short" else GRID_EVALUATION
 
 
 def _learner_budget(algorithm: str, budget: str) -> tuple[dict[str, Any], int]:
@@ -260,27 +275,35 @@ def _planned(
     tags: tuple[str, ...],
     total_steps: int = 100,
     grid_tag: str = TABLE_ONE_TAG,
+    budget: str = "paper",
     **settings: Any,
 ) -> PlannedRun:
     """A run under the robust protocol (x0 + validation + test starts), tagged with its grid."""
+    evaluation = grid_evaluation(budget)
     config = _grid_config(
-        algorithm, rho_c, seed, hyperparameters, total_steps, evaluation=GRID_EVALUATION, **settings
+        algorithm, rho_c, seed, hyperparameters, total_steps, evaluation=evaluation, **settings
     )
     return PlannedRun(name=run_name(config), config=config, tags=(grid_tag, *tags))
 
 
-def _calibrated_baselines(rho_c: float, grid_tag: str) -> list[PlannedRun]:
+def _calibrated_baselines(rho_c: float, grid_tag: str, budget: str) -> list[PlannedRun]:
     """always, every period, every threshold setting and every guarded threshold at ``rho_c``.
 
     Deterministic, so one seed each; the report picks each baseline's setting on validation
     starts (tag ``threshold-calibration`` for the thresholds).
     """
     calibration = ("baseline", "threshold-calibration")
-    planned = [_planned("always", rho_c, 0, {}, ("baseline",), grid_tag=grid_tag)]
+    planned = [_planned("always", rho_c, 0, {}, ("baseline",), grid_tag=grid_tag, budget=budget)]
     for period in TABLE_ONE_PERIODS:
         planned.append(
             _planned(
-                "periodic", rho_c, 0, {"period_steps": period}, ("baseline",), grid_tag=grid_tag
+                "periodic",
+                rho_c,
+                0,
+                {"period_steps": period},
+                ("baseline",),
+                grid_tag=grid_tag,
+                budget=budget,
             )
         )
     settings: list[dict[str, Any]] = [
@@ -294,7 +317,9 @@ def _calibrated_baselines(rho_c: float, grid_tag: str) -> list[PlannedRun]:
         for max_steps in TABLE_ONE_GUARDED_MAX_STEPS
     ]
     for hyper in settings:
-        planned.append(_planned("threshold", rho_c, 0, hyper, calibration, grid_tag=grid_tag))
+        planned.append(
+            _planned("threshold", rho_c, 0, hyper, calibration, grid_tag=grid_tag, budget=budget)
+        )
     return planned
 
 
@@ -435,7 +460,7 @@ def robust_runs(budget: str = "paper", seeds: int = DEFAULT_GRID_SEEDS) -> list[
     _check_budget_and_seeds(budget, seeds)
     planned: list[PlannedRun] = []
     for rho_c in ROBUST_RHO_C:
-        planned.extend(_calibrated_baselines(rho_c, ROBUST_TAG))
+        planned.extend(_calibrated_baselines(rho_c, ROBUST_TAG, budget))
     planned += _seed_major_learners(
         ROBUST_RHO_C, budget, seeds, ROBUST_TAG, ("learner", SAFE_ARM_TAG), **safe_arm_settings()
     )
@@ -459,8 +484,8 @@ def tradeoff_runs(
     ``config`` at every ``TRADEOFF_RHO_C`` x seeds, beside the calibrated baselines there.
 
     The configuration keeps everything but ``rho_c`` and ``seed`` (and, with the short budget,
-    its training length). Its points at the robust grid's rho_c are that grid's runs (same
-    names), so the report reads both sweeps for the whole curve.
+    its training length and the number of evaluation starts). Its points at the robust grid's
+    rho_c are that grid's runs (same names), so the report reads both sweeps for the whole curve.
     """
     _check_budget_and_seeds(budget, seeds)
     if not config.is_learned:
@@ -469,12 +494,18 @@ def tradeoff_runs(
         raise ValueError("config.reevaluation: give a training configuration")
     planned: list[PlannedRun] = []
     for rho_c in TRADEOFF_RHO_C:
-        planned.extend(_calibrated_baselines(rho_c, TRADEOFF_TAG))
+        planned.extend(_calibrated_baselines(rho_c, TRADEOFF_TAG, budget))
     hyper, steps = _learner_budget(config.algorithm, budget)
     fields = config.model_dump(mode="json")
     if budget == "short":
         fields["hyperparameters"] = {**fields["hyperparameters"], **hyper}
         fields["total_steps"] = steps
+        short = grid_evaluation(budget)
+        fields["evaluation"] = {
+            **fields["evaluation"],
+            "validation_starts": short.validation_starts,
+            "test_starts": short.test_starts,
+        }
     for seed in range(seeds):
         for rho_c in TRADEOFF_RHO_C:
             run = RunConfig.model_validate({**fields, "rho_c": rho_c, "seed": seed})
