@@ -30,10 +30,13 @@ serve: install
 
 # pytest exit 5 means no test was collected: a failure here, never a pass. The suite runs in
 # TEST_PROCESSES pytest-xdist processes (2: this project's CI machines have 2 cores), one test
-# file per process at a time (--dist loadfile: a file's module fixtures start once).
+# file per process at a time (--dist loadfile: a file's module fixtures start once), in the
+# collection order tests/conftest.py sets (longest files first; xdist would otherwise hand out
+# the files with the most tests first).
 TEST_PROCESSES ?= 2
 test: install system-deps
-	$(BIN)/python -m pytest -n $(TEST_PROCESSES) --dist loadfile; status=$$?; \
+	$(BIN)/python -m pytest -n $(TEST_PROCESSES) --dist loadfile --no-loadscope-reorder; \
+	status=$$?; \
 	if [ $$status -eq 5 ]; then echo 'pytest collected no tests' >&2; exit 1; fi; exit $$status
 
 # Refresh the README's screenshots (docs/screenshots/*.png) on purpose: runs only the browser

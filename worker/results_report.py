@@ -188,10 +188,11 @@ class GridMethod:
         return f"{shown} (= always)" if self.same_as_always else shown
 
 
-def grid_methods() -> dict[str, GridMethod]:
-    """label -> method, for every method ``table_one_runs`` and ``robust_runs`` plan."""
+def grid_methods(budget: str = "paper") -> dict[str, GridMethod]:
+    """label -> method, for every method ``table_one_runs`` and ``robust_runs`` plan under
+    ``budget`` (the short budget's labels differ: they name its smaller start sets)."""
     methods: dict[str, GridMethod] = {}
-    for planned in (*table_one_runs("paper", 1), *robust_runs("paper", 1)):
+    for planned in (*table_one_runs(budget, 1), *robust_runs(budget, 1)):
         config = planned.config
         parts = method_parts(config.algorithm, config.model_dump(mode="json"))
         label = parts["method"] or config.algorithm
@@ -248,11 +249,21 @@ def export_csvs(client: httpx.Client, sweeps: Sequence[int], directory: Path) ->
     return paths
 
 
+def methods_of(runs: pd.DataFrame) -> dict[str, GridMethod]:
+    """The grid methods of the paper budget; those of the short budget for an export of a short
+    (smoke) grid, whose runs carry none of the paper budget's labels."""
+    paper = grid_methods()
+    if runs.empty or runs["method"].isin(paper).any():
+        return paper
+    short = grid_methods("short")
+    return short if runs["method"].isin(short).any() else paper
+
+
 def config_run_ids(runs: pd.DataFrame) -> list[int]:
     """The runs whose configs the report needs: with a safe-arm run among ``runs``, every
     succeeded learner run (either arm) at ``ROBUST_RHO_C``, one of which may be the best learned
     configuration; none otherwise."""
-    methods = grid_methods()
+    methods = methods_of(runs)
     arms = runs["method"].map(lambda m: methods[m].arm if m in methods else "")
     done = runs["status"] == SUCCEEDED
     if not (done & (arms == ARM_SAFE)).any():
@@ -373,7 +384,7 @@ class ReportData:
 def prepare(
     runs: pd.DataFrame, episodes: pd.DataFrame, configs: Mapping[int, dict[str, Any]] | None = None
 ) -> ReportData:
-    methods = grid_methods()
+    methods = methods_of(runs)
     done = deduplicate(runs)
     grid = done[done["method"].isin(methods)].copy()
     grid["setting"] = [methods[m].setting for m in grid["method"]]

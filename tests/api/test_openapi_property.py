@@ -94,7 +94,7 @@ def stored_runs(engine: Engine, data_dir: Path) -> None:
     trained_run(engine, data_dir, seed=7)
 
 
-@pytest.mark.timeout(480)
+@pytest.mark.timeout(1200)  # a hang guard: beside the other test process it takes minutes
 @pytest.mark.usefixtures("stored_runs")
 def test_schemathesis_finds_nothing(data_dir: Path, engine: Engine) -> None:
     app = create_app(make_settings(data_dir), engine)

@@ -91,6 +91,9 @@ def page(browser: Browser) -> Iterator[Page]:
     """A fresh browser context per test (its own localStorage), with page errors collected."""
     context = browser.new_context(viewport=VIEWPORT, accept_downloads=True)
     context.set_default_timeout(15_000)
+    # A first page load parses plotly.js (4 MB); beside the other test process on 2 cores it can
+    # take longer than the 15 s an action gets.
+    context.set_default_navigation_timeout(60_000)
     new_page = context.new_page()
     errors: list[str] = []
     new_page.on("pageerror", lambda error: errors.append(str(error)))

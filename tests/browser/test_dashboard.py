@@ -293,7 +293,9 @@ def test_model_checkpoints_are_listed_and_download(
     assert hashlib.sha256(saved.read_bytes()).hexdigest() == final["sha256"]
     assert saved.stat().st_size == final["size_bytes"]
     assert download.value.suggested_filename.startswith(f"run-{run['id']}-final")
-    page.locator("#artifacts").scroll_into_view_if_needed()
+    # In the page, in one step: the card may be re-rendered (live refresh) between a locator's
+    # lookup and its scroll.
+    page.evaluate("document.getElementById('artifacts')?.scrollIntoView()")
     screenshot(page, "run-detail-checkpoints.png")
 
 

@@ -1199,3 +1199,23 @@ def test_tradeoff_figure_shows_both_arms_and_the_guarded_rule(tmp_path: Path) ->
     assert len(labels) == len(set(labels)), "a setting chosen twice is drawn once"
     assert report.tradeoff_figure(data, [0.01], tmp_path / "figure.png")
     assert (tmp_path / "figure.png").stat().st_size > 0
+
+
+def test_a_short_grid_export_is_read_with_the_short_budgets_methods() -> None:
+    """The short budget's labels name its smaller start sets (``[v4t8]``); an export of a short
+    grid alone is reported with them, anything else with the paper budget's."""
+
+    def labels(budget: str) -> list[str]:
+        return [
+            method_label(p.config.algorithm, p.config.model_dump(mode="json"))
+            for p in table_one_runs(budget, 1)
+        ]
+
+    short, paper = labels("short"), labels("paper")
+    assert set(short).isdisjoint(paper)
+    assert set(report.methods_of(pd.DataFrame({"method": short}))) == set(
+        report.grid_methods("short")
+    )
+    mixed = pd.DataFrame({"method": [*short, paper[0]]})
+    assert set(report.methods_of(mixed)) == set(report.grid_methods())
+    assert set(report.methods_of(pd.DataFrame({"method": ["ppo"]}))) == set(report.grid_methods())
