@@ -32,10 +32,12 @@ serve: install
 # TEST_PROCESSES pytest-xdist processes (2: this project's CI machines have 2 cores), one test
 # file per process at a time (--dist loadfile: a file's module fixtures start once), in the
 # collection order tests/conftest.py sets (longest files first; xdist would otherwise hand out
-# the files with the most tests first).
+# the files with the most tests first). The 30 slowest tests are listed at the end (budget: the
+# whole suite well under 20 minutes).
 TEST_PROCESSES ?= 2
 test: install system-deps
-	$(BIN)/python -m pytest -n $(TEST_PROCESSES) --dist loadfile --no-loadscope-reorder; \
+	$(BIN)/python -m pytest -n $(TEST_PROCESSES) --dist loadfile --no-loadscope-reorder \
+		--durations=30; \
 	status=$$?; \
 	if [ $$status -eq 5 ]; then echo 'pytest collected no tests' >&2; exit 1; fi; exit $$status
 

@@ -32,6 +32,7 @@ from backend.routers import (
     run_data,
     run_files,
     runs,
+    studies,
     sweeps,
 )
 from backend.settings import ServerSettings, get_server_settings
@@ -80,8 +81,8 @@ def create_app(settings: ServerSettings | None = None, engine: Engine | None = N
 
     # CSV routes first: "/api/runs.csv" must not be taken for a run id.
     for module in (
-        exports, runs, run_data, run_files, evaluations, sweeps, reproduce, compare, algorithms,
-        paper, health, bundles,
+        exports, runs, run_data, run_files, evaluations, sweeps, studies, reproduce, compare,
+        algorithms, paper, health, bundles,
     ):  # fmt: skip
         app.include_router(module.router)
     install_openapi(app, token_required=bool(settings.api_token))

@@ -339,3 +339,110 @@ SUMMARY_COLUMNS: dict[str, InstrumentedAttribute[float | None]] = {
     "best_E_mpc": Run.best_E_mpc,
     "guard_solves": Run.guard_solves,
 }
+
+
+# --- hyperparameter studies (db/studies.py, docs/studies.md; migration 0007) -----------------
+
+
+class StudyStatus(enum.StrEnum):
+    RUNNING = "running"  # asking and running trials
+    STOPPED = "stopped"  # stopped by the user: no new trials
+    COMPLETED = "completed"  # every trial asked and finished
+
+
+class TrialState(enum.StrEnum):
+    RUNNING = "running"  # its runs are queued or running
+    COMPLETE = "complete"  # every run succeeded: value is the mean objective
+    PRUNED = "pruned"  # stopped early by the pruner (its runs kept what they reported)
+    FAILED = "failed"  # a run failed or was cancelled, or the sampled config was refused
+
+
+class Study(Base):
+    """An Optuna search over one learner's hyperparameters; its trials are ordinary runs."""
+
+    __tablename__ = "studies"
+    __table_args__ = (
+        CheckConstraint("status IN ('running', 'stopped', 'completed')", name="status"),
+    )
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    uuid: Mapped[str] = mapped_column(String(UUID_CHARS), default=new_uuid, unique=True)
+    name: Mapped[str] = mapped_column(String(NAME_MAX_CHARS))
+    algorithm: Mapped[str] = mapped_column(String(ALGORITHM_MAX_CHARS))
+    rho_c: Mapped[float] = mapped_column(Float)
+    # The request's fixed parts, as given ({"config": ..., "hyperparameters": ...}).
+    overrides: Mapped[dict[str, Any]] = mapped_column(JSON)
+    # Full RunConfig JSON every trial starts from (first seed; searched values replaced).
+    base_config: Mapped[dict[str, Any]] = mapped_column(JSON)
+    # [{"name", "type": "float"|"int"|"categorical", "low", "high", "log" | "choices"}]
+    search_space: Mapped[list[dict[str, Any]]] = mapped_column(JSON)
+    objective: Mapped[str] = mapped_column(String(32))  # "validation_cost" or "cost"
+    n_trials: Mapped[int] = mapped_column(Integer)
+    parallel_trials: Mapped[int] = mapped_column(Integer)
+    seeds_per_trial: Mapped[int] = mapped_column(Integer)
+    sampler: Mapped[str] = mapped_column(String(16))
+    sampler_seed: Mapped[int | None] = mapped_column(Integer, default=None)
+    pruner: Mapped[str] = mapped_column(String(16))
+    pruner_startup_trials: Mapped[int] = mapped_column(Integer)
+    pruner_warmup_steps: Mapped[int] = mapped_column(Integer)
+    tags: Mapped[list[str]] = mapped_column(JSON, default=list)
+    status: Mapped[str] = mapped_column(String(16), default=StudyStatus.RUNNING.value)
+    optuna_study_name: Mapped[str] = mapped_column(String(NAME_MAX_CHARS), unique=True)
+    trials_asked: Mapped[int] = mapped_column(Integer, default=0)  # the ask counter
+    # {param: importance} once enough trials completed (optuna.importance); NULL before.
+    importances: Mapped[dict[str, float] | None] = mapped_column(JSON, default=None)
+    error: Mapped[str | None] = mapped_column(Text, default=None)
+    created_at: Mapped[datetime] = mapped_column(DateTime, default=utc_now)
+    finished_at: Mapped[datetime | None] = mapped_column(DateTime, default=None)
+
+    trials: Mapped[list[StudyTrial]] = relationship(
+        back_populates="study", passive_deletes=True, order_by="StudyTrial.number"
+    )
+
+
+class StudyTrial(Base):
+    """One Optuna trial of a study: its parameters, state and value, mirrored from Optuna."""
+
+    __tablename__ = "study_trials"
+    __table_args__ = (
+        UniqueConstraint("study_id", "number", name="uq_study_trials_study_number"),
+        CheckConstraint("state IN ('running', 'complete', 'pruned', 'failed')", name="state"),
+    )
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    study_id: Mapped[int] = mapped_column(ForeignKey("studies.id", ondelete="CASCADE"))
+    number: Mapped[int] = mapped_column(Integer)  # Optuna's trial number
+    optuna_trial_id: Mapped[int] = mapped_column(Integer)
+    params: Mapped[dict[str, Any]] = mapped_column(JSON)
+    state: Mapped[str] = mapped_column(String(16), default=TrialState.RUNNING.value)
+    value: Mapped[float | None] = mapped_column(Float, default=None)
+    # {"<step>": mean over the trial's runs} of the periodic evaluations (step = episode).
+    intermediate: Mapped[dict[str, float]] = mapped_column(JSON, default=dict)
+    pruned_step: Mapped[int | None] = mapped_column(Integer, default=None)
+    error: Mapped[str | None] = mapped_column(Text, default=None)
+    created_at: Mapped[datetime] = mapped_column(DateTime, default=utc_now)
+    finished_at: Mapped[datetime | None] = mapped_column(DateTime, default=None)
+
+    study: Mapped[Study] = relationship(back_populates="trials")
+    runs: Mapped[list[StudyTrialRun]] = relationship(
+        back_populates="trial", passive_deletes=True, order_by="StudyTrialRun.seed_index"
+    )
+
+
+class StudyTrialRun(Base):
+    """A run of a trial (one per seed). ``run_id`` is NULL once the run was deleted."""
+
+    __tablename__ = "study_trial_runs"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    trial_id: Mapped[int] = mapped_column(
+        ForeignKey("study_trials.id", ondelete="CASCADE"), index=True
+    )
+    run_id: Mapped[int | None] = mapped_column(
+        ForeignKey("runs.id", ondelete="SET NULL"), unique=True, default=None
+    )
+    seed_index: Mapped[int] = mapped_column(Integer)
+    # {"<step>": value} this run reported at its periodic evaluations.
+    intermediate: Mapped[dict[str, float]] = mapped_column(JSON, default=dict)
+
+    trial: Mapped[StudyTrial] = relationship(back_populates="runs")

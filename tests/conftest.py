@@ -28,6 +28,7 @@ LONGEST_FILES = (
     "tests/plugins/test_trigger_plugins.py",
     "tests/agents/test_agents_slow_learning.py",
     "tests/browser/test_console_quiet.py",
+    "tests/studies/test_workers.py",
 )
 
 

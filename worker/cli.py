@@ -23,6 +23,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
         "Re-evaluate a finished learned run's checkpoints under changed evaluation settings.",
     ),
     "reproduce": ("worker.reproduce", "Queue the paper's Table I grid as one sweep."),
+    "study": ("worker.study_command", "Hyperparameter studies (Optuna): create, show, list, stop."),
     "migrate": ("db.migrate_command", "Upgrade the database schema to the newest revision."),
     "report": ("worker.results_report", "Render docs/results.md from a sweep's exported CSVs."),
     "export": ("worker.bundle_command", "Write finished runs (a sweep, or ids) as one bundle."),

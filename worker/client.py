@@ -1,6 +1,7 @@
 """A Python client of the REST API (``docs/api.md``): submit, clone, retry and re-evaluate runs
-and sweeps, wait for them, curate them, read their results and CSV exports as pandas DataFrames,
-download their checkpoints and move them between servers as bundles (``docs/client.md``).
+and sweeps, start hyperparameter studies, wait for them, curate them, read their results and
+CSV exports as pandas DataFrames, download their checkpoints and move them between servers as
+bundles (``docs/client.md``).
 
     from worker.client import Client
 
@@ -364,6 +365,109 @@ class Client:
             raise RunFailedError(run)
         return run
 
+    # --- hyperparameter studies (docs/studies.md) --------------------------------------------
+
+    def submit_study(
+        self,
+        algorithm: str,
+        *,
+        rho_c: float | None = None,
+        n_trials: int | None = None,
+        config: Mapping[str, Any] | None = None,
+        hyperparameters: Mapping[str, Any] | None = None,
+        search_space: Mapping[str, Mapping[str, Any]] | None = None,
+        **fields: Any,
+    ) -> dict[str, Any]:
+        """``POST /api/studies``: start an Optuna search over ``algorithm``'s hyperparameters;
+        returns the study with its first trials (their runs are queued at once).
+
+        ``config``: RunConfig fields every trial's runs share; ``hyperparameters``: fixed ones;
+        ``search_space``: hyperparameter -> ``{"low", "high", "log"}`` or ``{"choices"}`` (None:
+        every searchable one over the algorithm's bounds). Keyword ``fields`` are the study's
+        other fields (``parallel_trials``, ``seeds_per_trial``, ``sampler``, ``pruner``, ...).
+        """
+        body: dict[str, Any] = {"algorithm": algorithm, **fields}
+        given = {
+            "rho_c": rho_c,
+            "n_trials": n_trials,
+            "config": None if config is None else dict(config),
+            "hyperparameters": None if hyperparameters is None else dict(hyperparameters),
+            "search_space": None
+            if search_space is None
+            else {name: dict(bounds) for name, bounds in search_space.items()},
+        }
+        body.update({key: value for key, value in given.items() if value is not None})
+        result: dict[str, Any] = self._json("POST", "/api/studies", json=body)
+        return result
+
+    def study(self, study_id: int) -> dict[str, Any]:
+        """``GET /api/studies/{id}``: the study with its trials, best parameters and best run."""
+        result: dict[str, Any] = self._json("GET", f"/api/studies/{int(study_id)}")
+        return result
+
+    def studies(self) -> pd.DataFrame:
+        """``GET /api/studies``, every page: one row per study, indexed by ``id``, with its
+        status, trial counts by state (``trials_<state>``) and best value."""
+        rows: list[dict[str, Any]] = []
+        offset = 0
+        while True:
+            page = self._json(
+                "GET", "/api/studies", params={"limit": RUNS_PAGE_SIZE, "offset": offset}
+            )
+            for study in page["items"]:
+                counts = {f"trials_{state}": n for state, n in study["trial_counts"].items()}
+                rows.append({**_without(study, "trial_counts", "search_space"), **counts})
+            offset += len(page["items"])
+            if not page["items"] or offset >= page["total"]:
+                break
+        if not rows:
+            return pd.DataFrame(columns=["id"]).set_index("id")
+        return pd.DataFrame(rows).set_index("id")
+
+    def stop_study(self, study_id: int) -> dict[str, Any]:
+        """``POST /api/studies/{id}/stop``: ask no more trials, cancel the unfinished ones."""
+        result: dict[str, Any] = self._json("POST", f"/api/studies/{int(study_id)}/stop")
+        return result
+
+    def study_trials(self, study_id: int, *, save_to: str | Path | None = None) -> pd.DataFrame:
+        """``GET /api/studies/{id}/trials.csv``: one row per trial (``number, state, value,
+        pruned_step, param_<name>..., run_ids, error``)."""
+        return self.read_csv(f"/api/studies/{int(study_id)}/trials.csv", save_to=save_to)
+
+    def wait_study(
+        self,
+        study_id: int,
+        *,
+        timeout_s: float | None = None,
+        poll_interval_s: float = 2.0,
+        progress: bool = True,
+    ) -> dict[str, Any]:
+        """Poll ``GET /api/studies/{id}`` until the study is no longer running (completed, or
+        stopped with every trial ended); return it. A tqdm bar counts the ended trials
+        (``progress=False``: none); ``TimeoutError`` after ``timeout_s``."""
+        if poll_interval_s <= 0:
+            raise ValueError("poll_interval_s: must be > 0")
+        deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        study = self.study(study_id)
+        with tqdm(
+            total=int(study["n_trials"]),
+            unit="trial",
+            desc=f"study {study['id']} {study['algorithm']}",
+            disable=not progress,
+        ) as bar:
+            while True:
+                ended = sum(n for state, n in study["trial_counts"].items() if state != "running")
+                bar.update(max(0, ended - bar.n))
+                bar.set_postfix_str(f"{study['status']}, best {study['best_value']}")
+                if _study_ended(study):
+                    return study
+                if deadline is not None and time.monotonic() >= deadline:
+                    raise TimeoutError(
+                        f"study {study_id} is still {study['status']} after {timeout_s:g} s"
+                    )
+                time.sleep(poll_interval_s)
+                study = self.study(study_id)
+
     # --- results as DataFrames ------------------------------------------------------------
 
     def _episode_pages(self, run_id: int) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
@@ -695,3 +799,13 @@ def _attachment_suffix(disposition: str) -> str:
     """The suffix of the file name the server gives an artifact (``.zip``, ``.pt``, ``.npz``)."""
     name = disposition.rpartition("filename=")[2].strip('"; ')
     return Path(name).suffix if name else ""
+
+
+def _without(row: Mapping[str, Any], *keys: str) -> dict[str, Any]:
+    return {key: value for key, value in row.items() if key not in keys}
+
+
+def _study_ended(study: Mapping[str, Any]) -> bool:
+    """Completed, or stopped with no trial still running (its runs all ended)."""
+    running = int(study["trial_counts"].get("running", 0))
+    return study["status"] == "completed" or (study["status"] == "stopped" and not running)

@@ -27,6 +27,7 @@ class StopReason(StrEnum):
     CANCEL = "cancel"  # a cancel request was seen at a write
     SHUTDOWN = "shutdown"  # the worker is shutting down
     FAILURE = "failure"  # the run already failed (NaN guard, time limit): killed
+    PRUNE = "prune"  # its study's pruner stopped it: it completes with what it reported
 
 
 SHUTDOWN_RELEASE_REASON = "worker shut down before the run finished"

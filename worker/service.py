@@ -61,7 +61,7 @@ from db.queue import (
 )
 from db.settings import Settings
 from worker.artifacts import MissingCheckpoint, artifact_rows, resolve_checkpoints
-from worker.db_sink import STOP, RunRecorder
+from worker.db_sink import STOP, EvaluationMessage, RunRecorder
 from worker.outcome import (
     Abandoned,
     Cancelled,
@@ -74,6 +74,7 @@ from worker.outcome import (
 )
 from worker.provenance import environment_info
 from worker.run_process import DEFAULT_RUN_FUNCTION, TEST_RUN_FUNCTION_ENV, run_child
+from worker.study_hooks import StudyHooks
 
 log = logging.getLogger("empc.worker")
 
@@ -140,6 +141,7 @@ class Worker:
         self.runs_finished = 0
         self.run_ids: frozenset[int] | None = None if run_ids is None else frozenset(run_ids)
         self._unclaimed: set[int] = set(self.run_ids or ())
+        self.studies = StudyHooks(engine)  # hyperparameter studies: pruning, ask and tell
 
     # --- signals --------------------------------------------------------------------------
 
@@ -248,6 +250,7 @@ class Worker:
                 )
         except SQLAlchemyError as error:
             log.error("stalled-run sweep failed: %s", error)
+        self.studies.sweep()
 
     def _claim_if_free(self) -> None:
         while len(self.slots) < self.concurrency and time.monotonic() >= self._next_claim_at:
@@ -382,6 +385,8 @@ class Worker:
                 message = slot.connection.recv()
                 had_pending = slot.recorder.has_pending()
                 slot.recorder.add(message)
+                if isinstance(message, EvaluationMessage):
+                    self._report_to_study(slot, message)
                 if not had_pending and slot.recorder.has_pending():
                     slot.next_write_at = min(
                         slot.next_write_at, time.monotonic() + self.settings.worker_flush_interval_s
@@ -412,6 +417,16 @@ class Worker:
         if result.cancel_requested and slot.stop_reason is None:
             log.info("run %d: cancel requested", slot.lease.run_id)
             self._ask_to_stop(slot, StopReason.CANCEL, self.settings.worker_cancel_grace_s)
+
+    def _report_to_study(self, slot: RunSlot, message: EvaluationMessage) -> None:
+        """A study run's periodic evaluation goes to its trial; a pruned one stops early and
+        completes with what it reports (no kill deadline: its final evaluation runs)."""
+        if slot.stop_reason is not None or slot.recorder.failure is not None:
+            return
+        if self.studies.evaluation(slot.lease.run_id, message.record):
+            log.info("run %d: pruned by its study; stopping it early", slot.lease.run_id)
+            self._ask_to_stop(slot, StopReason.PRUNE, 0.0)
+            slot.kill_at = None
 
     def _ask_to_stop(self, slot: RunSlot, reason: StopReason, grace_s: float) -> None:
         slot.stop_reason = reason
@@ -466,6 +481,7 @@ class Worker:
         self.runs_finished += 1
         self._next_claim_at = 0.0  # a slot is free: claim at once
         del recorder
+        self.studies.run_finished(lease.run_id)  # a study's trial may be told, the next asked
 
     def _write_outcome(self, lease: Lease, outcome: Outcome, batch: MetricBatch) -> str:
         """Write ``outcome`` with the attempt's last records; what happened, for the log."""

@@ -8,6 +8,8 @@ import * as compareView from "./views/compare.js";
 import * as newRunView from "./views/new-run.js";
 import * as runDetailView from "./views/run-detail.js";
 import * as runsView from "./views/runs.js";
+import * as studiesView from "./views/studies.js";
+import * as studyView from "./views/study.js";
 
 const RETRY_INITIAL_S = 2;
 const RETRY_MAX_S = 30;
@@ -25,6 +27,11 @@ function resolve(route) {
   if (first === "new" && second === undefined) return { view: newRunView, nav: "new", args: {} };
   if (first === "compare" && second === undefined)
     return { view: compareView, nav: "compare", args: {} };
+  if (first === "studies") {
+    if (second === undefined) return { view: studiesView, nav: "studies", args: {} };
+    if (/^\d+$/.test(second))
+      return { view: studyView, nav: "studies", args: { id: Number(second) } };
+  }
   return null;
 }
 

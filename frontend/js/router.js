@@ -1,4 +1,4 @@
-// Hash routes (#/runs, #/runs/12, #/compare?ids=1,2, #/new): every view has a shareable URL.
+// Hash routes (#/runs, #/runs/12, #/compare?ids=1,2, #/new, #/studies, #/studies/3): every view has a shareable URL.
 
 export function currentRoute() {
   const hash = window.location.hash.replace(/^#/, "") || "/runs";

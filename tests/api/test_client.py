@@ -1,7 +1,7 @@
 """``worker.client.Client`` against a live ``empc serve`` (one embedded worker, SQLite in a
 temporary directory): submit, wait, read results as DataFrames, errors with field names; clone,
-retry, re-evaluate and curate runs, CSV exports and bundles. The bearer token is checked against
-a mock transport (the live server has none)."""
+retry, re-evaluate and curate runs, CSV exports and bundles, a hyperparameter study. The bearer
+token is checked against a mock transport (the live server has none)."""
 
 from __future__ import annotations
 
@@ -178,6 +178,53 @@ def test_a_sweep_is_submitted_and_its_runs_listed_by_sweep(client: Client) -> No
     assert client.sweep(sweep_id)["status_counts"]["succeeded"] == 2
     compared = client.compare(listed.index)
     assert compared["matrix"]["algorithms"] == ["always", "periodic"]
+
+
+@pytest.mark.timeout(300)
+def test_a_study_is_submitted_waited_for_and_read_as_dataframes(client: Client) -> None:
+    created = client.submit_study(
+        "lstdq",
+        rho_c=0.01,
+        n_trials=2,
+        config=_without_keys(SHORT_LEARNED, "algorithm", "hyperparameters"),
+        hyperparameters={"batch_episodes": 1},
+        search_space={"gamma": {"low": 0.9, "high": 0.99}},
+        parallel_trials=1,
+        sampler="random",
+        sampler_seed=3,
+        tags=["client-study"],
+    )
+    assert created["status"] == "running" and created["trials_asked"] == 1
+    study_id = created["id"]
+    done = client.wait_study(study_id, timeout_s=240, poll_interval_s=0.3, progress=False)
+    assert done["status"] == "completed" and done["trial_counts"]["complete"] == 2
+    values = [trial["value"] for trial in done["trials"]]
+    assert done["best_value"] == min(values) and all(math.isfinite(v) for v in values)
+    assert all(0.9 <= trial["params"]["gamma"] <= 0.99 for trial in done["trials"])
+    # The best configuration is the best run's config: it queues as an ordinary run.
+    assert done["best_config"]["hyperparameters"]["gamma"] == done["best_params"]["gamma"]
+    assert client.run(done["best_run_id"])["summary"]["validation_cost"] == done["best_value"]
+    trials = client.study_trials(study_id)
+    assert trials["number"].tolist() == [0, 1]
+    assert trials["state"].tolist() == ["complete", "complete"]
+    assert trials["value"].tolist() == pytest.approx(values)
+    assert trials["param_gamma"].tolist() == pytest.approx(
+        [trial["params"]["gamma"] for trial in done["trials"]]
+    )
+    listed = client.studies()
+    assert listed.loc[study_id, "status"] == "completed"
+    assert listed.loc[study_id, "trials_complete"] == 2
+    assert client.stop_study(study_id)["status"] == "completed"  # a finished study is left
+    study_runs = client.runs(tag=f"study:{study_id}")
+    assert len(study_runs) == 2 and set(study_runs["status"]) == {"succeeded"}
+    with pytest.raises(ApiError) as refused:
+        client.submit_study("lstdq", search_space={"not_a_parameter": {}})
+    assert refused.value.status_code == 422
+    assert refused.value.fields == ["search_space.not_a_parameter"]
+
+
+def _without_keys(mapping: dict[str, Any], *keys: str) -> dict[str, Any]:
+    return {key: value for key, value in mapping.items() if key not in keys}
 
 
 @pytest.mark.timeout(300)
@@ -500,6 +547,8 @@ def test_every_mutating_call_sends_the_token_and_only_the_given_fields(tmp_path:
         c.update_run(3, notes="n")
         c.import_bundle(bundle)
         c.export_bundle(tmp_path / "e.tar.gz", run_ids=[3, 4], skip_unfinished=True)
+        c.submit_study("ddqn", n_trials=6, config={"total_steps": 600})
+        c.stop_study(7)
 
     assert [(r.method, r.url.path) for r in seen] == [
         ("POST", "/api/runs/3/retry"),
@@ -509,6 +558,8 @@ def test_every_mutating_call_sends_the_token_and_only_the_given_fields(tmp_path:
         ("PATCH", "/api/runs/3"),
         ("POST", "/api/import"),
         ("GET", "/api/export"),
+        ("POST", "/api/studies"),
+        ("POST", "/api/studies/7/stop"),
     ]
     assert {r.headers["authorization"] for r in seen} == {"Bearer s3cret"}
     bodies = [json.loads(r.content) for r in seen[1:5]]
@@ -522,3 +573,9 @@ def test_every_mutating_call_sends_the_token_and_only_the_given_fields(tmp_path:
     assert seen[5].headers["content-type"] == "application/gzip"
     assert dict(seen[6].url.params) == {"ids": "3,4", "skip_unfinished": "true"}
     assert (tmp_path / "e.tar.gz").read_bytes() == b"bundle bytes"
+    # The issue's body: every other field at the server's default.
+    assert json.loads(seen[7].content) == {
+        "algorithm": "ddqn",
+        "n_trials": 6,
+        "config": {"total_steps": 600},
+    }

@@ -51,7 +51,15 @@ def _run(
                     "include-path": "/api/import",
                     "include-method": "POST",
                     "checks": {"positive_data_acceptance": {"enabled": False}},
-                }
+                },
+                # A study's search space is checked against its algorithm's hyperparameters
+                # (names, own bounds, low <= high): rules of one algorithm's model that the
+                # schema of the body does not state; tests/studies covers valid studies.
+                {
+                    "include-path": "/api/studies",
+                    "include-method": "POST",
+                    "checks": {"positive_data_acceptance": {"enabled": False}},
+                },
             ],
             **({"headers": headers} if headers else {}),
         }
