@@ -22,7 +22,7 @@ class ServerSettings(Settings):
         DEFAULT_FRONTEND_DIR, description="Folder of the dashboard's static files, served at /."
     )
     max_sweep_runs: int = Field(
-        500, ge=1, description="Largest grid one POST /api/sweeps may create."
+        500, ge=1, description="Largest grid one POST /api/sweeps or POST /api/reproduce may plan."
     )
     api_busy_timeout_ms: int = Field(
         5000,

@@ -1261,12 +1261,23 @@ def tradeoff_verdict(data: ReportData, method: str) -> Verdict:
     point, the selected model's mean test-start A_f and E_mpc over its seeds (``best_A_f``,
     ``best_E_mpc``). A point is on or below the periodic front (periods k1..k8, linear between
     neighbouring periods, the end values beyond them) when its E_mpc is at most the front's at
-    its A_f. Without the trade-off sweep, or with a point missing: not measured.
+    its A_f. Without the trade-off sweep, or with a point missing: not measured; for a
+    configuration the sweep was not run for, the verdict names the one it was run for.
     """
     done = data.done
     tagged = done["tags"].map(lambda tags: TRADEOFF_TAG in str(tags).split(TAG_SEPARATOR))
     of_method = done[(done["method"] == method) & done["rho_c"].isin(TRADEOFF_CURVE_RHO_C)]
     if not (tagged & (done["method"] == method)).any():
+        swept = sorted(set(done.loc[tagged, "method"]))
+        if swept:
+            # One curve answers the goal line: the sweep of the configuration it was run for.
+            return Verdict(
+                TRADEOFF_GOAL,
+                None,
+                "this configuration has no trade-off sweep of its own; the sweep was run for "
+                + ", ".join(f"`{other}`" for other in swept)
+                + ", whose verdict on this line is given with its rho_c",
+            )
         return Verdict(
             TRADEOFF_GOAL,
             None,

@@ -12,10 +12,11 @@ from typing import TYPE_CHECKING, Annotated, Literal
 from fastapi import APIRouter, Query, Response
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from backend.dependencies import TOKEN_REQUIRED, EngineDep
+from backend.dependencies import TOKEN_REQUIRED, EngineDep, SettingsDep
+from backend.errors import OverLimit
 from backend.responses import sweep_out
 from backend.run_models import strict_body
-from backend.schemas import SweepOut
+from backend.schemas import SweepOut, error_responses
 from backend.values import LEARNED_ALGORITHMS, LearnedAlgorithmName, unique_list
 from db import queries
 from db.engine import read_session
@@ -103,11 +104,13 @@ class ReproducePreview(BaseModel):
         200: {
             "description": "The sweep existed (missing or failed runs were queued), or the "
             "dry run's counts."
-        }
+        },
+        **error_responses(403),
     },
 )
 def reproduce(
     engine: EngineDep,
+    settings: SettingsDep,
     response: Response,
     request: ReproduceBody | None = None,
     dry_run: Annotated[bool, Query(description="Only count what a submit would do.")] = False,
@@ -116,6 +119,13 @@ def reproduce(
     learners = tuple(request.learners)
     planned = plan_sweep(request.grid, request.budget, request.seeds, learners)
     name, grid, cells = planned.name, planned.description, cells_of(planned.runs)
+    if not dry_run and len(cells) > settings.max_sweep_runs:
+        # The same limit as POST /api/sweeps: one request queues at most this many runs.
+        raise OverLimit(
+            f"the grid plans {len(cells)} runs; this server takes at most "
+            f"{settings.max_sweep_runs} from one request (EMPC_MAX_SWEEP_RUNS); "
+            "`empc reproduce` has no such limit"
+        )
     if dry_run:
         response.status_code = 200
         preview = ensure_sweep(engine, name, grid, cells, dry_run=True)

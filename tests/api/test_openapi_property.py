@@ -28,6 +28,11 @@ from tests.api.conftest import make_settings, store_finished_run
 from tests.api.test_evaluations import trained_run
 
 TOKEN = "property-token"
+# Grids above this many runs are refused (403, a documented answer; the sweep and reproduce tests
+# of tests/api cover accepted ones). At the default 500 the stateful phase submits the
+# same valid 108-run sweep hundreds of times (83,000 runs, a 370 MB database that every later
+# list and CSV request reads): minutes of this test's time spent inserting rows.
+MAX_SWEEP_RUNS = 4
 SKIPPED_PATHS = ("/api/runs/{run_id}/events",)
 
 
@@ -105,7 +110,7 @@ def stored_runs(engine: Engine, data_dir: Path) -> None:
 @pytest.mark.timeout(1200)  # a hang guard: beside the other test process it takes minutes
 @pytest.mark.usefixtures("stored_runs")
 def test_schemathesis_finds_nothing(data_dir: Path, engine: Engine) -> None:
-    app = create_app(make_settings(data_dir), engine)
+    app = create_app(make_settings(data_dir, max_sweep_runs=MAX_SWEEP_RUNS), engine)
     schema = _run(app, examples=10).exclude(path=list(SKIPPED_PATHS))
     failures, scenarios = _findings(schema)
     assert failures == [], "\n\n".join(failures)
@@ -115,7 +120,9 @@ def test_schemathesis_finds_nothing(data_dir: Path, engine: Engine) -> None:
 @pytest.mark.timeout(480)
 @pytest.mark.usefixtures("stored_runs")
 def test_with_a_token_mutations_require_it(data_dir: Path, engine: Engine) -> None:
-    settings = make_settings(data_dir).model_copy(update={"api_token": TOKEN})
+    settings = make_settings(data_dir, max_sweep_runs=MAX_SWEEP_RUNS).model_copy(
+        update={"api_token": TOKEN}
+    )
     app = create_app(settings, engine)
     document = app.openapi()
     mutating = [

@@ -1,9 +1,13 @@
-"""``POST /api/reproduce?dry_run=true``: the counts a submit would produce, nothing written."""
+"""``POST /api/reproduce?dry_run=true``: the counts a submit would produce, nothing written; a
+grid larger than the server's sweep limit is refused (403) before anything is written."""
 
 from __future__ import annotations
 
 from fastapi.testclient import TestClient
+from sqlalchemy import Engine
 
+from backend.app import create_app
+from backend.settings import ServerSettings
 from worker.config.grids import (
     API_GRID_NAMES,
     DEFAULT_GRID_SEEDS,
@@ -48,6 +52,26 @@ def test_dry_run_after_submit_counts_kept_and_requeued_runs(client: TestClient) 
 
     resumed = client.post("/api/reproduce", json=SHORT_ONE_SEED).json()
     assert resumed["requeued"] == [cancelled_id] and len(resumed["kept"]) == planned - 1
+
+
+def test_a_grid_over_the_sweep_limit_is_refused_and_writes_nothing(
+    settings: ServerSettings, engine: Engine
+) -> None:
+    planned = len(table_one_runs("short", 1))
+    limited = settings.model_copy(update={"max_sweep_runs": planned - 1})
+    with TestClient(create_app(limited, engine)) as client:
+        refused = client.post("/api/reproduce", json=SHORT_ONE_SEED)
+        assert refused.status_code == 403
+        assert f"plans {planned} runs" in refused.json()["detail"]
+        assert "EMPC_MAX_SWEEP_RUNS" in refused.json()["detail"]
+        assert client.get("/api/sweeps").json()["total"] == 0
+        # Counting writes nothing, so a dry run of the same grid is answered.
+        preview = client.post("/api/reproduce?dry_run=true", json=SHORT_ONE_SEED)
+        assert preview.status_code == 200 and preview.json()["planned"] == planned
+    at_limit = settings.model_copy(update={"max_sweep_runs": planned})
+    with TestClient(create_app(at_limit, engine)) as client:
+        created = client.post("/api/reproduce", json=SHORT_ONE_SEED)
+        assert created.status_code == 201 and len(created.json()["created"]) == planned
 
 
 def test_dry_run_validates_the_body_like_a_submit(client: TestClient) -> None:

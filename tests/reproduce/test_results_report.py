@@ -942,6 +942,11 @@ def test_tradeoff_verdict_against_the_periodic_front(tmp_path: Path) -> None:
     partial = report.tradeoff_verdict(data([(r, 0.5, 0.09) for r in curve[:-1]]), SAFE["ppo"])
     assert partial.met is None and f"lacks rho_c {curve[-1]:g}" in partial.detail
     assert report.tradeoff_verdict(data([]), SAFE["ppo"]).met is None
+    # another configuration (the sweep was run for ppo's): not measured, naming the swept one
+    elsewhere = report.tradeoff_verdict(data([(r, 0.5, 0.09) for r in curve]), SAFE["ddqn"])
+    assert elsewhere.met is None
+    assert "has no trade-off sweep of its own" in elsewhere.detail
+    assert f"the sweep was run for `{SAFE['ppo']}`" in elsewhere.detail
 
 
 def test_baselines_of_two_sweeps_are_counted_once(robust_rendered: tuple[str, Path]) -> None:

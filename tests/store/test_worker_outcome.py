@@ -93,5 +93,5 @@ def test_a_silent_death_fails_the_run_saying_how_it_died(exitcode: int | None, h
 
 
 def test_stop_reasons_keep_their_strings() -> None:
-    assert [reason.value for reason in StopReason] == ["cancel", "shutdown", "failure"]
+    assert [reason.value for reason in StopReason] == ["cancel", "shutdown", "failure", "prune"]
     assert StopReason.CANCEL == "cancel" and StopReason("shutdown") is StopReason.SHUTDOWN
