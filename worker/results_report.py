@@ -1268,7 +1268,8 @@ def tradeoff_verdict(data: ReportData, method: str) -> Verdict:
     tagged = done["tags"].map(lambda tags: TRADEOFF_TAG in str(tags).split(TAG_SEPARATOR))
     of_method = done[(done["method"] == method) & done["rho_c"].isin(TRADEOFF_CURVE_RHO_C)]
     if not (tagged & (done["method"] == method)).any():
-        swept = sorted(set(done.loc[tagged, "method"]))
+        learned = done["algorithm"].isin(TABLE_ONE_LEARNERS)  # its baselines are tagged too
+        swept = sorted(set(done.loc[tagged & learned, "method"]))
         if swept:
             # One curve answers the goal line: the sweep of the configuration it was run for.
             return Verdict(
@@ -1276,7 +1277,7 @@ def tradeoff_verdict(data: ReportData, method: str) -> Verdict:
                 None,
                 "this configuration has no trade-off sweep of its own; the sweep was run for "
                 + ", ".join(f"`{other}`" for other in swept)
-                + ", whose verdict on this line is given with its rho_c",
+                + "; that configuration's section gives this line's verdict",
             )
         return Verdict(
             TRADEOFF_GOAL,

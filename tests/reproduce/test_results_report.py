@@ -909,6 +909,7 @@ def test_tradeoff_verdict_against_the_periodic_front(tmp_path: Path) -> None:
         grid = Grid()
         for period, a_f, e_mpc in ((1, 1.0, 0.05), (2, 0.5, 0.1), (4, 0.25, 0.3)):
             grid.run("periodic", 0.01, setting=f"k{period}", summary={"A_f": a_f, "E_mpc": e_mpc})
+        grid.run("always", 0.1, tags="tradeoff;baseline")  # the sweep's baselines carry its tag
         for seed, (rho_c, a_f, e_mpc) in enumerate(points):
             grid.run(
                 "ppo",
@@ -946,7 +947,7 @@ def test_tradeoff_verdict_against_the_periodic_front(tmp_path: Path) -> None:
     elsewhere = report.tradeoff_verdict(data([(r, 0.5, 0.09) for r in curve]), SAFE["ddqn"])
     assert elsewhere.met is None
     assert "has no trade-off sweep of its own" in elsewhere.detail
-    assert f"the sweep was run for `{SAFE['ppo']}`" in elsewhere.detail
+    assert f"the sweep was run for `{SAFE['ppo']}`; that configuration's" in elsewhere.detail
 
 
 def test_baselines_of_two_sweeps_are_counted_once(robust_rendered: tuple[str, Path]) -> None:
