@@ -1,5 +1,8 @@
 # Scale-out deployment: PostgreSQL, the API (no embedded workers) and N workers sharing one
 # artifact volume.  docker compose up --scale worker=4
+# On Ray instead (profile "ray"): a Ray head, N Ray worker nodes and one dispatcher that runs
+# each queued run as a Ray task (docs/deploy.md).
+#   docker compose --profile ray up --scale worker=0 --scale ray-worker=4
 # Settings reach every process through EMPC_* variables (db/settings.py).
 x-empc-environment: &empc-environment
   EMPC_DATABASE_URL: postgresql+psycopg://empc:${EMPC_DB_PASSWORD:-empc}@db:5432/empc
@@ -55,6 +58,60 @@ services:
       db:
         condition: service_healthy
       api:
+        condition: service_healthy
+    stop_grace_period: 60s
+    restart: unless-stopped
+
+  # --- profile "ray" -------------------------------------------------------------------------
+  # The head schedules and holds no CPUs for runs; every ray-worker offers EMPC_RAY_NODE_CPUS.
+  # All Ray nodes and the dispatcher run the same image: Ray needs one version on every node.
+  ray-head:
+    profiles: ["ray"]
+    build: .
+    image: empc-dashboard:latest
+    command: ["ray", "start", "--head", "--block", "--port", "6379", "--num-cpus", "0", "--include-dashboard", "false", "--disable-usage-stats"]
+    environment:
+      <<: *empc-environment
+    volumes:
+      - artifacts:/data
+    shm_size: 2gb
+    healthcheck:
+      test: ["CMD", "ray", "health-check", "--address", "ray-head:6379"]
+      interval: 5s
+      timeout: 10s
+      retries: 12
+    restart: unless-stopped
+
+  ray-worker:
+    profiles: ["ray"]
+    build: .
+    image: empc-dashboard:latest
+    command: ["ray", "start", "--address", "ray-head:6379", "--block", "--num-cpus", "${EMPC_RAY_NODE_CPUS:-2}", "--disable-usage-stats"]
+    environment:
+      <<: *empc-environment
+    volumes:
+      - artifacts:/data
+    shm_size: 2gb
+    depends_on:
+      ray-head:
+        condition: service_healthy
+    restart: unless-stopped
+
+  ray-dispatcher:
+    profiles: ["ray"]
+    build: .
+    image: empc-dashboard:latest
+    command: ["empc", "worker", "--executor", "ray", "--ray-address", "ray-head:6379", "--cpus-per-run", "1"]
+    environment:
+      <<: *empc-environment
+    volumes:
+      - artifacts:/data
+    depends_on:
+      db:
+        condition: service_healthy
+      api:
+        condition: service_healthy
+      ray-head:
         condition: service_healthy
     stop_grace_period: 60s
     restart: unless-stopped

@@ -12,6 +12,10 @@
    ``worker.training`` and the simulation core, from the fork server (preloaded) and with a fresh
    "spawn" interpreter (what a naive worker would pay per run).
 3. The real ``always`` baseline on a 5-step scenario through one worker: per-run latency.
+4. The Ray executor against local workers, side by side in one run: 50 short ``always`` runs
+   drained by 2 local ``empc worker`` processes and by one ``empc worker --executor ray``
+   dispatcher on a local Ray cluster of 2 nodes x 1 CPU (loopback only); the overhead per run is
+   the difference of the per-run latency medians (claim to completion).
 
 Targets: 200 short jobs drain in < 30 s with 4 workers on either database; the fork server starts
 a run at least 10x faster than spawn.
@@ -60,7 +64,9 @@ def percentile(values: list[float], fraction: float) -> float:
     return ordered[min(len(ordered) - 1, round(fraction * (len(ordered) - 1)))]
 
 
-def start_workers(url: str, data_dir: Path, count: int, env: dict[str, str]) -> list[Any]:
+def start_workers(
+    url: str, data_dir: Path, count: int, env: dict[str, str], args: tuple[str, ...] = ()
+) -> list[Any]:
     environment = {
         **os.environ,
         **WORKER_ENV,
@@ -69,7 +75,7 @@ def start_workers(url: str, data_dir: Path, count: int, env: dict[str, str]) -> 
         "PYTHONPATH": str(ROOT),
         **env,
     }
-    command = [sys.executable, "-m", "worker.cli", "worker", "--exit-when-idle"]
+    command = [sys.executable, "-m", "worker.cli", "worker", "--exit-when-idle", *args]
     return [
         subprocess.Popen(
             command, cwd=ROOT, env=environment, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
@@ -79,13 +85,18 @@ def start_workers(url: str, data_dir: Path, count: int, env: dict[str, str]) -> 
 
 
 def drain(
-    url: str, workers: int, jobs: int, config: RunConfig, env: dict[str, str]
+    url: str,
+    workers: int,
+    jobs: int,
+    config: RunConfig,
+    env: dict[str, str],
+    args: tuple[str, ...] = (),
 ) -> dict[str, float]:
     engine = make_engine(url)
     upgrade_to_head(engine)
     run_ids = [queue.enqueue(engine, config.model_dump(mode="json")) for _ in range(jobs)]
     with tempfile.TemporaryDirectory() as data_dir:
-        processes = start_workers(url, Path(data_dir), workers, env)
+        processes = start_workers(url, Path(data_dir), workers, env, args)
         for process in processes:
             process.wait(600)
     with read_session(engine) as session:
@@ -108,6 +119,41 @@ def drain(
         "latency_median_s": statistics.median(latencies),
         "latency_p95_s": percentile(latencies, 0.95),
     }
+
+
+RAY_RUNS = 50
+RAY_NODES = 2
+RAY_LOOPBACK_ENV = {"RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0"}  # Ray advertises 127.0.0.1
+REAL_PRELOAD = '["worker.training", "worker.empc.evaluation", "worker.empc.triggers"]'
+
+
+def ray_against_local(config: RunConfig) -> dict[str, dict[str, float]]:
+    """Drain ``RAY_RUNS`` runs by 2 local workers, then by a Ray dispatcher on 2 nodes x 1 CPU."""
+    os.environ.update(RAY_LOOPBACK_ENV)
+    from ray.cluster_utils import Cluster
+
+    env = {"EMPC_WORKER_PRELOAD_MODULES": REAL_PRELOAD, **RAY_LOOPBACK_ENV}
+    results: dict[str, dict[str, float]] = {}
+    with tempfile.TemporaryDirectory() as folder:
+        results["local"] = drain(
+            f"sqlite:///{folder}/local.sqlite3", RAY_NODES, RAY_RUNS, config, env
+        )
+    cluster = Cluster(
+        initialize_head=True,
+        head_node_args={"num_cpus": 0, "include_dashboard": False, "node_ip_address": "127.0.0.1"},
+    )
+    try:
+        for _ in range(RAY_NODES):
+            cluster.add_node(num_cpus=1, node_ip_address="127.0.0.1")
+        cluster.wait_for_nodes()
+        ray_args = ("--executor", "ray", "--ray-address", cluster.address, "--max-concurrent", "2")
+        with tempfile.TemporaryDirectory() as folder:
+            results["ray"] = drain(
+                f"sqlite:///{folder}/ray.sqlite3", 1, RAY_RUNS, config, env, ray_args
+            )
+    finally:
+        cluster.shutdown()
+    return results
 
 
 def start_latency(method: str) -> list[float]:
@@ -175,6 +221,8 @@ def main() -> int:
                 },
             )
         print(f"real always: {real}")
+        ray_rows = ray_against_local(always)
+        print(f"ray against local: {ray_rows}")
     finally:
         if stop is not None:
             stop()
@@ -221,6 +269,29 @@ def main() -> int:
         "",
         f"Per-run latency (claim to completion) median {real['latency_median_s'] * 1e3:.0f} ms, "
         f"p95 {real['latency_p95_s'] * 1e3:.0f} ms; {real['jobs_per_s']:.1f} runs/s.",
+        "",
+        f"## Ray executor against local workers ({RAY_RUNS} `always` runs of 5 steps, SQLite)",
+        "",
+        f"Measured side by side in one run: {RAY_NODES} local `empc worker` processes, then one "
+        "`empc worker --executor ray` dispatcher",
+        f"(`--max-concurrent 2`) on a local Ray cluster of {RAY_NODES} nodes x 1 CPU. Per-run "
+        "latency is claim to completion;",
+        "the Ray drain includes each Ray worker process's first start (a new dispatcher is a new "
+        "Ray job, whose worker",
+        "processes import the run's modules once).",
+        "",
+        "| executor | drain time (s) | runs/s | per-run latency median (ms) | p95 (ms) |",
+        "|---|---|---|---|---|",
+        *[
+            f"| {name} | {r['span_s']:.2f} | {r['jobs_per_s']:.1f} | "
+            f"{r['latency_median_s'] * 1e3:.0f} | {r['latency_p95_s'] * 1e3:.0f} |"
+            for name, r in ray_rows.items()
+        ],
+        "",
+        "Overhead of the Ray executor per run (difference of the latency medians): "
+        f"{(ray_rows['ray']['latency_median_s'] - ray_rows['local']['latency_median_s']) * 1e3:.0f}"
+        " ms; drain time ratio Ray / local: "
+        f"{ray_rows['ray']['span_s'] / ray_rows['local']['span_s']:.1f}x.",
         "",
         "## Starting a run's process",
         "",

@@ -6,6 +6,7 @@ call is atomic. The lifecycle (see docs/architecture.md)::
     queued --claim--> running --finish--> succeeded | failed | cancelled
     queued --cancel--> cancelled               running --lease expired--> queued (or failed)
     running --release (worker shutdown)--> queued
+    running --hand_back (its executor lost the task: node gone, killed)--> queued (or failed)
 
 Fencing: ``claim`` increments ``attempt``; every later write of that worker carries a ``Lease``
 (run id, attempt) and changes the database only if the run is still ``running`` with that same
@@ -82,8 +83,10 @@ __all__ = [
     "enqueue_sweep",
     "fail",
     "finish",
+    "hand_back",
     "heartbeat",
     "new_run",
+    "record_placement",
     "release",
     "requeue_stalled",
     "retry",
@@ -748,6 +751,82 @@ def release(
             .execution_options(synchronize_session=False)
         )
     return status
+
+
+def hand_back(engine: Engine, lease: Lease, reason: str) -> RunStatus:
+    """The attempt's executor lost it (a Ray node removed, its task killed): fenced, the run goes
+    back to ``queued`` at once under the rules of an expired lease, without waiting for it to
+    expire. The attempt counts against ``max_attempts`` (a run that kills its node every time
+    must not loop forever); out of attempts it fails, and a run whose cancel was requested ends
+    ``cancelled``. Raises ``LeaseLost`` when the attempt is no longer current (its task wrote
+    the outcome itself before it went away, or a sweep already requeued it)."""
+    now = utc_now()
+    with write_session(engine) as session:
+        row = session.execute(
+            select(Run.max_attempts, Run.cancel_requested, Run.log)
+            .where(
+                Run.id == lease.run_id,
+                Run.attempt == lease.attempt,
+                Run.status == RunStatus.RUNNING.value,
+            )
+            .with_for_update()
+        ).first()
+        if row is None:
+            raise LeaseLost(lease)
+        if row.cancel_requested:
+            status, error = RunStatus.CANCELLED, None
+            note = f"attempt {lease.attempt}: {reason}; cancelled (a cancel was requested)"
+        elif lease.attempt >= row.max_attempts:
+            status = RunStatus.FAILED
+            error = f"attempt {lease.attempt} of {row.max_attempts} lost: {reason}; giving up"
+            note = error
+        else:
+            status, error = RunStatus.QUEUED, None
+            note = f"attempt {lease.attempt}: {reason}; requeued"
+        session.execute(
+            update(Run)
+            .where(Run.id == lease.run_id, Run.attempt == lease.attempt)
+            .values(
+                status=status.value,
+                worker_id=None,
+                lease_expires_at=None,
+                finished_at=None if status == RunStatus.QUEUED else now,
+                error=error,
+                log=_append_log(row.log or "", [note]),
+            )
+            .execution_options(synchronize_session=False)
+        )
+    return status
+
+
+def record_placement(
+    engine: Engine,
+    lease: Lease,
+    environment: Mapping[str, Any],
+    placement: Mapping[str, Any],
+) -> None:
+    """Where an attempt executes, fenced: the run's ``environment`` becomes ``environment`` (the
+    software of the machine that runs it) with ``placement`` under ``"placement"`` and appended
+    to ``"placements"``, the list of every attempt's placement (kept across attempts: the
+    executor's claim leaves the environment alone). Raises ``LeaseLost``."""
+    entry = {"attempt": lease.attempt, **placement}
+    with write_session(engine) as session:
+        current = session.execute(
+            select(Run.environment).where(
+                Run.id == lease.run_id,
+                Run.attempt == lease.attempt,
+                Run.status == RunStatus.RUNNING.value,
+            )
+        ).first()
+        if current is None:
+            raise LeaseLost(lease)
+        earlier = (current.environment or {}).get("placements") or []
+        kept = [item for item in earlier if isinstance(item, dict)]
+        values = {
+            "environment": {**environment, "placement": entry, "placements": [*kept, entry]},
+            "heartbeat_at": utc_now(),
+        }
+        _fenced_update(session, lease, values)
 
 
 def requeue_stalled(

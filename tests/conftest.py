@@ -20,6 +20,7 @@ LONGEST_FILES = (
     "tests/reproduce/test_reproduce_short.py",
     "tests/api/test_openapi_property.py",
     "tests/browser/test_dashboard.py",
+    "tests/store/test_ray_executor.py",
     "tests/empc/test_scenarios.py",
     "tests/test_code_quality.py",
     "tests/agents/test_queued_learned_runs.py",

@@ -9,7 +9,9 @@ requeued, missing ones are added (``db.sweeps.ensure_sweep``, the planner ``POST
 /api/reproduce`` uses too); ``--dry-run`` prints what it would do and writes nothing. With
 ``--workers N`` (default 2) the command starts N local worker processes for the duration; with
 ``--workers 0`` it relies on workers already running against the same database (``empc serve``
-or ``empc worker``).
+or ``empc worker``). With ``--executor ray --ray-address ADDR`` it starts one Ray dispatcher
+(``empc worker --executor ray``) instead, and the grid's runs execute as tasks across that
+cluster.
 """
 
 from __future__ import annotations
@@ -99,6 +101,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=int,
         default=2,
         help="Local worker processes to start for the grid (0: use workers already running).",
+    )
+    parser.add_argument(
+        "--executor",
+        choices=("local", "ray"),
+        default="local",
+        help="local: --workers local worker processes (default); ray: one Ray dispatcher that "
+        "runs the grid on the cluster at --ray-address.",
+    )
+    parser.add_argument(
+        "--ray-address",
+        default=None,
+        metavar="ADDR",
+        help="--executor ray: the cluster (host:port or 'auto'; default RAY_ADDRESS, else a "
+        "local Ray instance).",
+    )
+    parser.add_argument(
+        "--max-concurrent",
+        type=int,
+        default=None,
+        metavar="N",
+        help="--executor ray: runs at once (default: the cluster's CPUs).",
     )
     parser.add_argument("--no-wait", action="store_true", help="Queue the sweep and return.")
     parser.add_argument(
@@ -215,6 +238,15 @@ def _start_workers(count: int) -> list[subprocess.Popen[bytes]]:
     ]
 
 
+def _start_ray_dispatcher(args: argparse.Namespace) -> list[subprocess.Popen[bytes]]:
+    command = [sys.executable, "-m", "worker.cli", "worker", "--executor", "ray"]
+    if args.ray_address:
+        command += ["--ray-address", args.ray_address]
+    if args.max_concurrent is not None:
+        command += ["--max-concurrent", str(args.max_concurrent)]
+    return [subprocess.Popen(command)]
+
+
 def _stop_workers(workers: Sequence[subprocess.Popen[bytes]]) -> None:
     for process in workers:
         if process.poll() is None:
@@ -253,6 +285,12 @@ def _summary_rows(engine: Engine, run_ids: Sequence[int]) -> list[dict[str, obje
 
 
 def main(args: argparse.Namespace) -> int:
+    if args.executor == "local" and (args.ray_address or args.max_concurrent is not None):
+        print("reproduce: --ray-address and --max-concurrent need --executor ray", file=sys.stderr)
+        return 2
+    if args.max_concurrent is not None and args.max_concurrent < 1:
+        print("reproduce: --max-concurrent must be >= 1", file=sys.stderr)
+        return 2
     settings = get_settings()
     settings.data_dir.mkdir(parents=True, exist_ok=True)
     engine = make_engine(settings.resolved_database_url)
@@ -300,7 +338,10 @@ def main(args: argparse.Namespace) -> int:
         return 0
     # SIGTERM ends the wait like Ctrl-C, so the local workers are stopped and hand runs back.
     signal.signal(signal.SIGTERM, signal.default_int_handler)
-    workers = _start_workers(args.workers) if args.workers > 0 else []
+    if args.executor == "ray":
+        workers = _start_ray_dispatcher(args)
+    else:
+        workers = _start_workers(args.workers) if args.workers > 0 else []
     started = time.monotonic()
     try:
         while True:
@@ -312,7 +353,7 @@ def main(args: argparse.Namespace) -> int:
                 print("\nreproduce: timed out; re-run the same command to resume", file=sys.stderr)
                 return 3
             if workers and all(w.poll() is not None for w in workers):
-                print("\nreproduce: every local worker exited", file=sys.stderr)
+                print("\nreproduce: every worker it started exited", file=sys.stderr)
                 return 4
             time.sleep(POLL_INTERVAL_S)
     except KeyboardInterrupt:

@@ -19,7 +19,9 @@ process itself does all database work, in one single-threaded loop:
 A re-evaluation (``config.reevaluation``) names the checkpoints it scores relative to the data
 directory; the worker hands the run's process a config with them resolved, and fails the run
 without starting it when one is missing. ``run_ids`` restricts a worker to given runs (``empc
-evaluate`` runs one re-evaluation in-process that way).
+evaluate`` runs one re-evaluation in-process that way). ``Worker.execute`` runs one run that was
+claimed elsewhere to its end (the Ray executor's task, ``worker.ray_executor``, does that on a
+cluster node).
 """
 
 from __future__ import annotations
@@ -114,10 +116,12 @@ class Worker:
         run_function: str = DEFAULT_RUN_FUNCTION,
         exit_when_idle: bool = False,
         run_ids: Iterable[int] | None = None,
+        environment: dict[str, Any] | None = None,
     ) -> None:
         """``run_ids``: claim only these runs (each once, oldest first); an id that is not
         queued when the worker tries it is dropped. With ``exit_when_idle`` the worker then
-        exits once none of them is left to claim and its runs have finished."""
+        exits once none of them is left to claim and its runs have finished. ``environment``:
+        what claims record (default ``environment_info()``, computed here)."""
         if concurrency < 1:
             raise ValueError("--concurrency: must be >= 1")
         self.engine = engine
@@ -129,7 +133,7 @@ class Worker:
         self.slots: list[RunSlot] = []
         self.shutting_down = False
         self.shutdown_signals = 0
-        self.environment = environment_info()
+        self.environment = environment if environment is not None else environment_info()
         self.context = multiprocessing.get_context("forkserver")
         self.context.set_forkserver_preload(["worker.run_preload"])
         self._wakeup_read, self._wakeup_write = os.pipe()
@@ -142,6 +146,8 @@ class Worker:
         self.run_ids: frozenset[int] | None = None if run_ids is None else frozenset(run_ids)
         self._unclaimed: set[int] = set(self.run_ids or ())
         self.studies = StudyHooks(engine)  # hyperparameter studies: pruning, ask and tell
+        self.cancel_requested = False  # execute(): the run is to stop as cancelled
+        self.last_outcome = ""  # how the last finished run ended (for the log)
 
     # --- signals --------------------------------------------------------------------------
 
@@ -157,6 +163,12 @@ class Worker:
         self.shutting_down = True
         self.shutdown_signals += 1
         with contextlib.suppress(OSError):  # a full pipe already wakes the loop
+            os.write(self._wakeup_write, b"x")
+
+    def request_cancel(self) -> None:
+        """``execute``: stop the run as cancelled (async-signal-safe: a flag and a pipe byte)."""
+        self.cancel_requested = True
+        with contextlib.suppress(OSError):
             os.write(self._wakeup_write, b"x")
 
     # --- main loop ------------------------------------------------------------------------
@@ -182,15 +194,50 @@ class Worker:
                     self.shutting_down or (self.exit_when_idle and self._queue_empty)
                 ):
                     break
-                self._wait()
-                for slot in list(self.slots):
-                    self._service(slot)
+                self._step()
         finally:
-            self._kill_all()
-            os.close(self._wakeup_read)
-            os.close(self._wakeup_write)
+            self._close()
         log.info("worker %s: stopped after %d runs", self.worker_id, self.runs_finished)
         return 0
+
+    def execute(self, lease: Lease, *, warm_up: bool = True) -> str:
+        """Run one run claimed elsewhere (``lease``) to its end: its process, heartbeats, cancel
+        requests, time limit and fenced outcome, exactly as a claimed run; no claiming and no
+        sweeping. ``request_cancel`` (the Ray task's SIGINT handler: ``ray.cancel``) stops it
+        as cancelled. ``warm_up=False``: this process's fork server already runs. Returns how
+        it ended, as the log says it."""
+        self.last_outcome = "lease lost"
+        if warm_up:
+            self._warm_up_fork_server()
+        self._start(lease, claimed_at=time.monotonic())
+        if not self.slots:
+            return "failed before it started"
+        cancelling = False
+        try:
+            while self.slots:
+                if self.cancel_requested and not cancelling:
+                    cancelling = True
+                    for slot in self.slots:
+                        if slot.stop_reason is None:
+                            log.info("run %d: cancelled by its executor", slot.lease.run_id)
+                            self._ask_to_stop(
+                                slot, StopReason.CANCEL, self.settings.worker_cancel_grace_s
+                            )
+                self._step()
+        finally:
+            self._close()
+        return self.last_outcome
+
+    def _step(self) -> None:
+        """Wait for a child's message, an exit or a deadline; then serve every run."""
+        self._wait()
+        for slot in list(self.slots):
+            self._service(slot)
+
+    def _close(self) -> None:
+        self._kill_all()
+        os.close(self._wakeup_read)
+        os.close(self._wakeup_write)
 
     def _warm_up_fork_server(self) -> None:
         """Start the fork server and wait for its preloads before holding any lease.
@@ -238,18 +285,9 @@ class Worker:
         if now < self._next_sweep_at:
             return
         self._next_sweep_at = now + self.settings.worker_sweep_interval_s
-        try:
-            held = [(slot.lease.run_id, slot.lease.attempt) for slot in self.slots]
-            for stalled in requeue_stalled(self.engine, exclude=held):
-                log.warning(
-                    "run %d attempt %d (worker %s): lease expired -> %s",
-                    stalled.run_id,
-                    stalled.attempt,
-                    stalled.worker_id,
-                    stalled.new_status.value,
-                )
-        except SQLAlchemyError as error:
-            log.error("stalled-run sweep failed: %s", error)
+        sweep_stalled_runs(
+            self.engine, [(slot.lease.run_id, slot.lease.attempt) for slot in self.slots]
+        )
         self.studies.sweep()
 
     def _claim_if_free(self) -> None:
@@ -269,26 +307,13 @@ class Worker:
 
     def _claim_one(self) -> Lease | None:
         """The next run: the oldest queued one, or with ``run_ids`` the oldest of those left."""
-        if self.run_ids is None:
-            return claim(
-                self.engine,
-                self.worker_id,
-                lease_s=self.settings.worker_lease_s,
-                environment=self.environment,
-            )
-        for run_id in sorted(self._unclaimed):
-            lease = claim(
-                self.engine,
-                self.worker_id,
-                lease_s=self.settings.worker_lease_s,
-                environment=self.environment,
-                run_id=run_id,
-            )
-            self._unclaimed.discard(run_id)
-            if lease is not None:
-                return lease
-            log.warning("run %d: not queued (taken, finished or deleted); skipped", run_id)
-        return None
+        return claim_next(
+            self.engine,
+            self.worker_id,
+            self.settings.worker_lease_s,
+            environment=self.environment,
+            unclaimed=None if self.run_ids is None else self._unclaimed,
+        )
 
     def _start(self, lease: Lease, claimed_at: float) -> None:
         output_dir = (
@@ -475,6 +500,7 @@ class Worker:
             written,
             time.monotonic() - slot.started_monotonic,
         )
+        self.last_outcome = written
         slot.connection.close()
         slot.process.close()
         self.slots.remove(slot)
@@ -558,6 +584,43 @@ class Worker:
             slot.process.join(REAP_TIMEOUT_S)
 
 
+def sweep_stalled_runs(engine: Engine, held: list[tuple[int, int]]) -> None:
+    """Requeue (or end) the runs whose lease expired, but the ``held`` (run id, attempt) pairs
+    the caller knows to be alive; a database error is logged (the next sweep tries again)."""
+    try:
+        for stalled in requeue_stalled(engine, exclude=held):
+            log.warning(
+                "run %d attempt %d (worker %s): lease expired -> %s",
+                stalled.run_id,
+                stalled.attempt,
+                stalled.worker_id,
+                stalled.new_status.value,
+            )
+    except SQLAlchemyError as error:
+        log.error("stalled-run sweep failed: %s", error)
+
+
+def claim_next(
+    engine: Engine,
+    worker_id: str,
+    lease_s: float,
+    *,
+    environment: dict[str, Any] | None,
+    unclaimed: set[int] | None,
+) -> Lease | None:
+    """Claim the next queued run, or with ``unclaimed`` (a worker's ``run_ids`` not tried yet;
+    each tried id is removed) the oldest of those that is still queued."""
+    if unclaimed is None:
+        return claim(engine, worker_id, lease_s=lease_s, environment=environment)
+    for run_id in sorted(unclaimed):
+        unclaimed.discard(run_id)
+        lease = claim(engine, worker_id, lease_s=lease_s, environment=environment, run_id=run_id)
+        if lease is not None:
+            return lease
+        log.warning("run %d: not queued (taken, finished or deleted); skipped", run_id)
+    return None
+
+
 def _fork_server_probe() -> None:
     """Target of the warm-up process: nothing (its start proves the fork server is ready)."""
 
@@ -589,6 +652,35 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="ID",
         help="Claim only this run (repeatable); one that is not queued is skipped.",
     )
+    parser.add_argument(
+        "--executor",
+        choices=("local", "ray"),
+        default="local",
+        help="local: child processes of this worker (default); ray: each run a Ray task on "
+        "any node of a Ray cluster (docs/deploy.md).",
+    )
+    parser.add_argument(
+        "--ray-address",
+        default=None,
+        metavar="ADDR",
+        help="--executor ray: the cluster to join (host:port, or 'auto'; default: RAY_ADDRESS, "
+        "else a local Ray instance started for this worker).",
+    )
+    parser.add_argument(
+        "--max-concurrent",
+        type=int,
+        default=None,
+        metavar="N",
+        help="--executor ray: runs submitted at once (default: the cluster's CPUs / "
+        "--cpus-per-run).",
+    )
+    parser.add_argument(
+        "--cpus-per-run",
+        type=float,
+        default=1.0,
+        metavar="C",
+        help="--executor ray: CPUs Ray reserves for each run's task (default 1).",
+    )
 
 
 def main(args: argparse.Namespace) -> int:
@@ -610,10 +702,26 @@ def main(args: argparse.Namespace) -> int:
             TEST_RUN_FUNCTION_ENV,
             run_function,
         )
+    executor = getattr(args, "executor", "local")
+    if executor == "local" and (args.ray_address or args.max_concurrent is not None):
+        print(
+            "empc worker: --ray-address and --max-concurrent need --executor ray", file=sys.stderr
+        )
+        return 2
+    if executor == "ray" and args.max_concurrent is not None and args.max_concurrent < 1:
+        print("empc worker: --max-concurrent must be >= 1", file=sys.stderr)
+        return 2
+    if executor == "ray" and not args.cpus_per_run > 0:
+        print("empc worker: --cpus-per-run must be > 0", file=sys.stderr)
+        return 2
     engine = make_engine(url)
     try:
         upgrade_to_head(engine)
         log.info("database %s at head", database_url_for_display(url))
+        if executor == "ray":
+            from worker.ray_executor import run_dispatcher
+
+            return run_dispatcher(engine, settings, url, args, run_function)
         worker = Worker(
             engine,
             settings,

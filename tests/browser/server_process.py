@@ -47,6 +47,7 @@ class ServerProcess:
         workers: int = 1,
     ) -> None:
         self.port = _free_port()
+        self.data_dir = data_dir
         self.base_url = f"http://127.0.0.1:{self.port}"
         self.log_path = log_path
         env = dict(os.environ)

@@ -25,8 +25,49 @@ def _environment(service: dict[str, Any]) -> dict[str, str]:
     return {str(k): str(v) for k, v in env.items()}
 
 
+RAY_SERVICES = {"ray-head", "ray-worker", "ray-dispatcher"}
+
+
 def test_services_present(compose: dict[str, Any]) -> None:
-    assert set(compose["services"]) == {"db", "api", "worker"}
+    assert set(compose["services"]) == {"db", "api", "worker"} | RAY_SERVICES
+    # The Ray services start only with `--profile ray`; the default stack is unchanged.
+    for name, service in compose["services"].items():
+        assert (service.get("profiles") == ["ray"]) == (name in RAY_SERVICES), name
+
+
+def test_ray_profile_head_workers_and_dispatcher(compose: dict[str, Any]) -> None:
+    services = compose["services"]
+    head, node, dispatcher = (services[n] for n in ("ray-head", "ray-worker", "ray-dispatcher"))
+    assert head["command"][:3] == ["ray", "start", "--head"]
+    port = head["command"][head["command"].index("--port") + 1]
+    assert head["command"][head["command"].index("--num-cpus") + 1] == "0"  # schedules only
+    assert "--block" in head["command"] and "--block" in node["command"]
+    address = f"ray-head:{port}"
+    assert node["command"][node["command"].index("--address") + 1] == address
+    assert dispatcher["command"][dispatcher["command"].index("--ray-address") + 1] == address
+    assert "ray-head" in " ".join(head["healthcheck"]["test"])
+    assert node["depends_on"]["ray-head"]["condition"] == "service_healthy"
+    assert dispatcher["depends_on"]["ray-head"]["condition"] == "service_healthy"
+    # --scale ray-worker=N: no fixed name or host port on the nodes.
+    assert "container_name" not in node and "ports" not in node
+    # One image (one Ray version) and the dispatcher's database and data volume everywhere.
+    images = {services[n]["image"] for n in RAY_SERVICES} | {services["worker"]["image"]}
+    assert len(images) == 1
+    for service in (head, node, dispatcher):
+        env = _environment(service)
+        assert "@db:5432/" in env["EMPC_DATABASE_URL"] and env["EMPC_DATA_DIR"] == "/data"
+        assert service["volumes"] == services["worker"]["volumes"]
+
+
+def test_ray_start_commands_parse_with_the_installed_ray(compose: dict[str, Any]) -> None:
+    from click.testing import CliRunner
+    from ray.scripts.scripts import start
+
+    for name in ("ray-head", "ray-worker"):
+        arguments = ["2" if "${" in a else a for a in compose["services"][name]["command"][2:]]
+        # --help after the arguments: click parses them all (unknown options fail), starts nothing.
+        result = CliRunner().invoke(start, [*arguments, "--help"])
+        assert result.exit_code == 0, (name, result.output)
 
 
 def test_db_is_postgres_with_volume_and_healthcheck(compose: dict[str, Any]) -> None:
@@ -70,7 +111,7 @@ def test_api_and_worker_share_database_and_artifacts(compose: dict[str, Any]) ->
 def test_every_service_command_is_a_real_cli_subcommand(compose: dict[str, Any]) -> None:
     from worker.cli import SUBCOMMANDS, build_parser
 
-    for name in ("api", "worker"):
+    for name in ("api", "worker", "ray-dispatcher"):
         command = compose["services"][name]["command"]
         assert command[0] == "empc" and command[1] in SUBCOMMANDS
         # The arguments parse with the real parser of that subcommand.

@@ -5,7 +5,8 @@ that behave differently:
 
 - ``seed % 100`` picks the behaviour (``BEHAVIOURS``);
 - ``eval_episodes`` is the number of episodes it reports;
-- ``scenario.episode_duration_s / 100`` is how long each episode sleeps (1.0 -> 10 ms).
+- ``scenario.episode_duration_s / 100`` is how long each episode sleeps (1.0 -> 10 ms), times
+  ``EMPC_TEST_PAUSE_SCALE`` when set (0: no sleep, for real grids' configs run as doubles).
 
 Its result carries an evaluation JSON and one evaluated (final model, x0 set) episode per
 reported episode. A re-evaluation config (``config.reevaluation``) first reads each checkpoint
@@ -59,6 +60,7 @@ BEHAVIOURS = {
     NAN_EVALUATION: "nan_evaluation",
 }
 HANG_S = 3600.0
+PAUSE_SCALE = float(os.environ.get("EMPC_TEST_PAUSE_SCALE") or 1.0)
 TRACE_STEPS = 5
 
 
@@ -93,7 +95,7 @@ def scripted(config: RunConfig, sink: TrainingSink, *, output_dir: Path | None =
             if not Path(path).is_absolute():
                 raise RuntimeError(f"checkpoint {kind}: {path} was not resolved")
             sink.log(f"checkpoint {kind}: {path} ({len(Path(path).read_bytes())} bytes)")
-    pause_s = config.scenario.episode_duration_s / 100
+    pause_s = config.scenario.episode_duration_s / 100 * PAUSE_SCALE
     if behaviour == RAISE:
         raise RuntimeError("scripted failure: the MPC solver diverged")
     env_step = completed = 0

@@ -195,6 +195,11 @@ def queries_get(engine: Engine, run_id: int) -> Run:
         return queries.get_run(session, run_id)
 
 
+def run_log(engine: Engine, run_id: int) -> str:
+    with read_session(engine) as session:
+        return session.execute(select(Run.log).where(Run.id == run_id)).scalar_one() or ""
+
+
 def test_concurrent_claims_never_share_a_run(engine: Engine) -> None:
     run_ids = {queue.enqueue(engine, config(i)) for i in range(40)}
     claimed: list[int] = []
@@ -425,6 +430,64 @@ def test_release_requeues_without_using_an_attempt(engine: Engine) -> None:
     assert (run.status, run.max_attempts, run.worker_id) == ("queued", 2, None)
     again = queue.claim(engine, "w2", lease_s=LEASE_S)
     assert again is not None and again.attempt == 2
+
+
+def test_hand_back_requeues_a_lost_attempt_at_once_and_counts_it(engine: Engine) -> None:
+    run_id = queue.enqueue(engine, config(), max_attempts=2)
+    lease = queue.claim(engine, "ray:d", lease_s=LEASE_S)
+    assert lease is not None
+    assert queue.hand_back(engine, lease, "its Ray task was lost (NodeDiedError)") == (
+        RunStatus.QUEUED
+    )
+    run = queries_get(engine, run_id)
+    assert (run.status, run.max_attempts, run.worker_id, run.lease_expires_at) == (
+        "queued",
+        2,
+        None,
+        None,
+    )
+    assert "attempt 1: its Ray task was lost (NodeDiedError); requeued" in run_log(engine, run_id)
+    with pytest.raises(queue.LeaseLost):  # once only: the attempt is no longer current
+        queue.hand_back(engine, lease, "again")
+    second = queue.claim(engine, "ray:d", lease_s=LEASE_S)
+    assert second is not None and second.attempt == 2
+    assert queue.hand_back(engine, second, "lost again") == RunStatus.FAILED
+    run = queries_get(engine, run_id)
+    assert run.status == "failed" and "attempt 2 of 2 lost: lost again" in (run.error or "")
+    assert run.finished_at is not None
+
+
+def test_hand_back_after_a_cancel_request_ends_cancelled(engine: Engine) -> None:
+    run_id = queue.enqueue(engine, config())
+    lease = queue.claim(engine, "ray:d", lease_s=LEASE_S)
+    assert lease is not None
+    queue.cancel(engine, run_id)
+    assert queue.hand_back(engine, lease, "its Ray task was cancelled") == RunStatus.CANCELLED
+    assert queries_get(engine, run_id).status == "cancelled"
+
+
+def test_record_placement_keeps_every_attempts_node(engine: Engine) -> None:
+    run_id = queue.enqueue(engine, config(), max_attempts=3)
+    nodes = [("n1", "10.0.0.1"), ("n2", "10.0.0.2")]
+    for attempt, (node_id, address) in enumerate(nodes, start=1):
+        lease = queue.claim(engine, "ray:d", lease_s=LEASE_S)  # no environment: kept as it is
+        assert lease is not None and lease.attempt == attempt
+        placement = {"executor": "ray", "node_id": node_id, "node_address": address}
+        queue.record_placement(engine, lease, {"hostname": f"host-{attempt}"}, placement)
+        if attempt == 1:
+            queue.hand_back(engine, lease, "lost")
+    environment = queries_get(engine, run_id).environment
+    assert environment["hostname"] == "host-2"  # the machine of the current attempt
+    assert environment["placement"] == {"attempt": 2, **placement}
+    assert [(p["attempt"], p["node_id"], p["node_address"]) for p in environment["placements"]] == [
+        (1, "n1", "10.0.0.1"),
+        (2, "n2", "10.0.0.2"),
+    ]
+    # Fenced: a stale attempt records nothing.
+    stale = queue.Lease(run_id, 1, "ray:d", {}, utc_now())
+    with pytest.raises(queue.LeaseLost):
+        queue.record_placement(engine, stale, {}, {"node_id": "n9"})
+    assert len(queries_get(engine, run_id).environment["placements"]) == 2
 
 
 def test_retry_and_delete(engine: Engine, tmp_path) -> None:

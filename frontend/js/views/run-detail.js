@@ -119,6 +119,42 @@ function describeValue(value) {
   return String(value);
 }
 
+// Where each attempt ran (the Ray executor records it): attempt, executor, node id, address.
+function placementTable(placements) {
+  return h(
+    "table",
+    { class: "data placements", "data-testid": "placements" },
+    h("caption", { class: "muted" }, "Where each attempt ran"),
+    h(
+      "thead",
+      {},
+      h(
+        "tr",
+        {},
+        ["Attempt", "Executor", "Node id", "Node address"].map((t) => h("th", {}, t)),
+      ),
+    ),
+    h(
+      "tbody",
+      {},
+      placements.map((p) =>
+        h(
+          "tr",
+          {},
+          h("td", {}, String(p.attempt ?? "–")),
+          h("td", {}, String(p.executor ?? "–")),
+          h(
+            "td",
+            { class: "mono", title: String(p.node_id ?? "") },
+            String(p.node_id ?? "–").slice(0, 12),
+          ),
+          h("td", { class: "mono" }, String(p.node_address ?? "–")),
+        ),
+      ),
+    ),
+  );
+}
+
 function kvTable(rows) {
   return h(
     "table",
@@ -494,9 +530,11 @@ export function mount(root, { id }) {
       );
       return;
     }
+    const { placement: _current, placements, ...software } = environment;
     replaceChildren(
       environmentNode,
-      kvTable(Object.entries(environment).map(([k, v]) => [k, describeValue(v)])),
+      kvTable(Object.entries(software).map(([k, v]) => [k, describeValue(v)])),
+      Array.isArray(placements) && placements.length ? placementTable(placements) : null,
     );
   }
 
