@@ -476,7 +476,7 @@ def test_record_placement_keeps_every_attempts_node(engine: Engine) -> None:
         queue.record_placement(engine, lease, {"hostname": f"host-{attempt}"}, placement)
         if attempt == 1:
             queue.hand_back(engine, lease, "lost")
-    environment = queries_get(engine, run_id).environment
+    environment = queries_get(engine, run_id).environment or {}
     assert environment["hostname"] == "host-2"  # the machine of the current attempt
     assert environment["placement"] == {"attempt": 2, **placement}
     assert [(p["attempt"], p["node_id"], p["node_address"]) for p in environment["placements"]] == [
@@ -487,7 +487,7 @@ def test_record_placement_keeps_every_attempts_node(engine: Engine) -> None:
     stale = queue.Lease(run_id, 1, "ray:d", {}, utc_now())
     with pytest.raises(queue.LeaseLost):
         queue.record_placement(engine, stale, {}, {"node_id": "n9"})
-    assert len(queries_get(engine, run_id).environment["placements"]) == 2
+    assert len((queries_get(engine, run_id).environment or {})["placements"]) == 2
 
 
 def test_retry_and_delete(engine: Engine, tmp_path) -> None:

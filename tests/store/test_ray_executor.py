@@ -124,10 +124,10 @@ def test_eight_runs_drained_exactly_once_on_both_nodes(
     assert sorted(counts) == sorted(run_ids)
     assert set(counts.values()) == {1}, counts
     node_ids = {node.node_id for node in cluster.worker_nodes}
-    used = collections.Counter()
+    used: collections.Counter[str] = collections.Counter()
     for run_id in run_ids:
         run = run_row(engine, run_id)
-        assert run.attempt == 1
+        assert run.attempt == 1 and run.environment is not None
         assert current_episodes(engine, run_id) == [0, 1, 2]
         placement = run.environment["placement"]
         assert placement["executor"] == "ray"
@@ -360,7 +360,7 @@ def test_reproduce_runs_a_grid_on_the_cluster(
     summary = json.loads(done.stdout.strip().splitlines()[-1])
     with read_session(engine) as session:
         runs = session.execute(select(Run).where(Run.sweep_id == summary["sweep_id"])).scalars()
-        placed = [run.environment["placement"] for run in runs if run.status == "succeeded"]
+        placed = [(run.environment or {})["placement"] for run in runs if run.status == "succeeded"]
     assert summary["failed"] == 0 and summary["runs"] == len(placed) > 0
     assert {p["executor"] for p in placed} == {"ray"}
     assert {p["node_id"] for p in placed} == {node.node_id for node in cluster.worker_nodes}
