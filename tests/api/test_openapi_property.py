@@ -132,7 +132,9 @@ def test_with_a_token_mutations_require_it(data_dir: Path, engine: Engine) -> No
     assert mutating and all(op["security"] == [{"bearer": []}] for op in mutating)
     assert all("401" in op["responses"] for op in mutating)
     schema = _run(app, examples=5, headers={"Authorization": f"Bearer {TOKEN}"}, every_phase=False)
-    schema = schema.include(method=["POST", "PATCH", "DELETE"])
+    # The event stream stays open until its request times out (60 s per call): excluded here
+    # as in the test above (it was reached through the links of the mutations' responses).
+    schema = schema.include(method=["POST", "PATCH", "DELETE"]).exclude(path=list(SKIPPED_PATHS))
     failures, _ = _findings(schema)
     assert failures == [], "\n\n".join(failures)
 
