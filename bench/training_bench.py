@@ -430,8 +430,8 @@ def main() -> int:
     extra = [
         "",
         f"Load average (1, 5, 15 min) at the start {', '.join(f'{v:.2f}' for v in start_load)}; "
-        f"at the end {', '.join(f'{v:.2f}' for v in end_load)} (`os.getloadavg()`; 2 cores, "
-        "shared with a background training grid and other work).",
+        f"at the end {', '.join(f'{v:.2f}' for v in end_load)} (`os.getloadavg()`; on this "
+        "machine's cores the benchmark's own process counts 1.0; more is other work).",
         "",
     ]
     if comparisons:
