@@ -265,6 +265,9 @@ class RayDispatcher:
             log_to_driver=False,
             configure_logging=False,
         )
+        # After ray.init: Ray's core worker installs its own SIGTERM handler (it logs and exits),
+        # which would take the runs down without giving them back.
+        self.install_signal_handlers()
         self._task = ray.remote(execute_on_node).options(
             num_cpus=self.cpus_per_run,
             max_retries=0,  # the database decides about another attempt, not Ray
@@ -518,7 +521,6 @@ def run_dispatcher(
         exit_when_idle=args.exit_when_idle,
         run_ids=getattr(args, "run_ids", None),
     )
-    dispatcher.install_signal_handlers()
     return dispatcher.run()
 
 

@@ -382,3 +382,45 @@ def test_reproduce_checks_the_executor_options(db_url: str, tmp_path: Path) -> N
     )
     assert done.returncode == 2
     assert "--ray-address and --max-concurrent need --executor ray" in done.stderr
+
+
+@SQLITE_ONLY
+@pytest.mark.timeout(240)
+def test_a_tasks_process_killed_like_an_oom_kill_hands_the_run_back(
+    engine: Engine, workers: WorkerPool, cluster: Cluster
+) -> None:
+    episodes = 10
+    run_id = enqueue_scripted(engine, episodes=episodes, episode_s=0.4)
+    start_dispatcher(workers, cluster)
+    wait_until(lambda: len(current_episodes(engine, run_id)) >= 2, 90, "2 episodes on Ray")
+    first = placement_of_attempt(engine, run_id, 1)
+    assert first is not None
+    os.kill(first["pid"], signal.SIGKILL)  # the Ray worker process running the task
+    wait_until(lambda: run_row(engine, run_id).status in FINISHED, 150, "the run to finish")
+    final = run_row(engine, run_id)
+    assert final.status == "succeeded", final.error
+    assert final.attempt == 2
+    assert "its Ray task was lost" in (final.log or "")
+    assert current_episodes(engine, run_id) == list(range(episodes))
+    rows = episode_rows(engine, run_id)
+    assert len(rows) == len(set(rows))
+
+
+@SQLITE_ONLY
+@pytest.mark.timeout(180)
+def test_sigterm_gives_the_runs_back_after_the_grace_period(
+    engine: Engine, workers: WorkerPool, cluster: Cluster
+) -> None:
+    run_id = enqueue_scripted(engine, episodes=200, episode_s=0.5, max_attempts=1)
+    dispatcher = start_dispatcher(workers, cluster)
+    wait_until(lambda: len(current_episodes(engine, run_id)) >= 1, 90, "the run on Ray")
+    dispatcher.send_signal(signal.SIGTERM)
+    assert dispatcher.wait(60) == 0, workers.log_text(dispatcher)
+    run = run_row(engine, run_id)
+    # Released, not failed: a shutdown does not use up the run's only attempt.
+    assert run.status == "queued", (run.status, run.error)
+    assert run.max_attempts == 2
+    assert "the Ray dispatcher shut down before the run finished" in (run.log or "")
+    written = len(episode_rows(engine, run_id))
+    time.sleep(2)
+    assert len(episode_rows(engine, run_id)) == written  # its task is gone
