@@ -43,7 +43,7 @@ import signal
 import sys
 import time
 from collections.abc import Iterable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from types import FrameType
 from typing import Any
 
@@ -187,8 +187,7 @@ class InFlight:
     ref: Any  # ray.ObjectRef
     next_heartbeat_at: float
     cancel_sent_at: float | None = None  # ray.cancel (graceful) sent
-    forced: str | None = None  # why it was killed: "cancel", "shutdown", "lease lost"
-    submitted_at: float = field(default_factory=time.monotonic)
+    forced: str | None = None  # why the dispatcher killed it: "cancel" or "shutdown"
 
 
 def forwarded_environment(environ: dict[str, str] | None = None) -> dict[str, str]:
@@ -517,7 +516,7 @@ def run_dispatcher(
         run_function=run_function,
         address=args.ray_address or os.environ.get("RAY_ADDRESS") or None,
         max_concurrent=args.max_concurrent,
-        cpus_per_run=args.cpus_per_run,
+        cpus_per_run=args.cpus_per_run or DEFAULT_CPUS_PER_RUN,
         exit_when_idle=args.exit_when_idle,
         run_ids=getattr(args, "run_ids", None),
     )

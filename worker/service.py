@@ -677,7 +677,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--cpus-per-run",
         type=float,
-        default=1.0,
+        default=None,
         metavar="C",
         help="--executor ray: CPUs Ray reserves for each run's task (default 1).",
     )
@@ -703,15 +703,17 @@ def main(args: argparse.Namespace) -> int:
             run_function,
         )
     executor = getattr(args, "executor", "local")
-    if executor == "local" and (args.ray_address or args.max_concurrent is not None):
+    ray_options = (args.ray_address, args.max_concurrent, args.cpus_per_run)
+    if executor == "local" and any(option is not None for option in ray_options):
         print(
-            "empc worker: --ray-address and --max-concurrent need --executor ray", file=sys.stderr
+            "empc worker: --ray-address, --max-concurrent and --cpus-per-run need --executor ray",
+            file=sys.stderr,
         )
         return 2
     if executor == "ray" and args.max_concurrent is not None and args.max_concurrent < 1:
         print("empc worker: --max-concurrent must be >= 1", file=sys.stderr)
         return 2
-    if executor == "ray" and not args.cpus_per_run > 0:
+    if executor == "ray" and args.cpus_per_run is not None and not args.cpus_per_run > 0:
         print("empc worker: --cpus-per-run must be > 0", file=sys.stderr)
         return 2
     engine = make_engine(url)

@@ -111,6 +111,20 @@ def worker_node_with_id(cluster: Cluster, node_id: str) -> Any:
     return next(node for node in cluster.worker_nodes if node.node_id == node_id)
 
 
+def assert_finished_on_attempt_2_without_duplicates(
+    engine: Engine, run_id: int, episodes: int
+) -> None:
+    """The run succeeded on its second attempt with every episode once, all of that attempt."""
+    final = run_row(engine, run_id)
+    assert final.status == "succeeded", final.error
+    assert final.attempt == 2
+    assert "its Ray task was lost" in (final.log or "")
+    assert current_episodes(engine, run_id) == list(range(episodes))
+    rows = episode_rows(engine, run_id)
+    assert len(rows) == len(set(rows))  # unique (attempt, episode)
+    assert sorted(e for a, e in rows if a == 2) == list(range(episodes))
+
+
 @pytest.mark.timeout(240)
 def test_eight_runs_drained_exactly_once_on_both_nodes(
     engine: Engine, workers: WorkerPool, cluster: Cluster
@@ -153,17 +167,11 @@ def test_a_node_removed_mid_run_hands_the_run_back_and_it_finishes_on_the_other(
     assert first is not None
     cluster.remove_node(worker_node_with_id(cluster, first["node_id"]))
     wait_until(lambda: run_row(engine, run_id).status in FINISHED, 150, "the run to finish")
-    final = run_row(engine, run_id)
-    assert final.status == "succeeded", final.error
-    assert final.attempt == 2
+    assert_finished_on_attempt_2_without_duplicates(engine, run_id, episodes)
     second = placement_of_attempt(engine, run_id, 2)
     assert second is not None and second["node_id"] != first["node_id"]
     assert [p["attempt"] for p in placements(engine, run_id)] == [1, 2]
-    assert "its Ray task was lost (NodeDiedError" in (final.log or "")
-    assert current_episodes(engine, run_id) == list(range(episodes))
-    rows = episode_rows(engine, run_id)
-    assert len(rows) == len(set(rows))  # unique (attempt, episode)
-    assert sorted(e for a, e in rows if a == 2) == list(range(episodes))
+    assert "its Ray task was lost (NodeDiedError" in (run_row(engine, run_id).log or "")
 
 
 @SQLITE_ONLY
@@ -311,9 +319,10 @@ def listening_addresses(pids: set[int]) -> set[str]:
 
 @SQLITE_ONLY
 def test_the_executor_options_are_checked(workers: WorkerPool) -> None:
-    bad = workers.start(args=["--ray-address", "127.0.0.1:1"])
-    assert bad.wait(60) == 2
-    assert "need --executor ray" in workers.log_text(bad)
+    for option in (["--ray-address", "127.0.0.1:1"], ["--cpus-per-run", "2"]):
+        bad = workers.start(args=option)
+        assert bad.wait(60) == 2
+        assert "need --executor ray" in workers.log_text(bad)
     bad = workers.start(args=["--executor", "ray", "--max-concurrent", "0"])
     assert bad.wait(60) == 2
     assert "--max-concurrent must be >= 1" in workers.log_text(bad)
@@ -397,13 +406,7 @@ def test_a_tasks_process_killed_like_an_oom_kill_hands_the_run_back(
     assert first is not None
     os.kill(first["pid"], signal.SIGKILL)  # the Ray worker process running the task
     wait_until(lambda: run_row(engine, run_id).status in FINISHED, 150, "the run to finish")
-    final = run_row(engine, run_id)
-    assert final.status == "succeeded", final.error
-    assert final.attempt == 2
-    assert "its Ray task was lost" in (final.log or "")
-    assert current_episodes(engine, run_id) == list(range(episodes))
-    rows = episode_rows(engine, run_id)
-    assert len(rows) == len(set(rows))
+    assert_finished_on_attempt_2_without_duplicates(engine, run_id, episodes)
 
 
 @SQLITE_ONLY
