@@ -123,6 +123,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="N",
         help="--executor ray: runs at once (default: the cluster's CPUs).",
     )
+    parser.add_argument(
+        "--rerun",
+        default=None,
+        metavar="LABEL",
+        help="Run the grid again from scratch in a sweep of its own, named after the grid's sweep "
+        "and LABEL (e.g. to time a code change against the grid's earlier sweep); the same "
+        "LABEL resumes it. Its runs carry the grid's run names, so a report that is given both "
+        "sweeps counts each cell once, from the lower sweep id.",
+    )
     parser.add_argument("--no-wait", action="store_true", help="Queue the sweep and return.")
     parser.add_argument(
         "--dry-run",
@@ -142,6 +151,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "ran in is gone: summaries and evaluation episodes, no traces or checkpoints.",
     )
     parser.add_argument(
+        "--restore-sweep",
+        type=int,
+        default=None,
+        metavar="ID",
+        help="With --restore-from: take only the export's rows of this sweep id (as the export "
+        "numbers them), e.g. to restore a grid and its --rerun, whose runs share names, each "
+        "into its own sweep.",
+    )
+    parser.add_argument(
         "--restore-only",
         action="store_true",
         help="With --restore-from: restore, and queue nothing (to look at the results).",
@@ -152,16 +170,24 @@ def sweep_name(budget: str) -> str:
     return reproduce_sweep_name("table1", budget)
 
 
+def rerun_sweep_name(name: str, rerun: str | None) -> str:
+    """The sweep a ``--rerun LABEL`` plans: the grid's own sweep name plus the label."""
+    return name if rerun is None else f"{name}, rerun {rerun}"
+
+
 def _sweep(
     grid: str,
     budget: str,
     seeds: int,
     learners: tuple[str, ...],
     config: RunConfig | None = None,
+    rerun: str | None = None,
 ) -> tuple[str, dict[str, Any], list[PlannedCell]]:
-    """(name, description, cells) of a named grid's sweep, as ``POST /api/reproduce`` plans it."""
+    """(name, description, cells) of a named grid's sweep, as ``POST /api/reproduce`` plans it;
+    ``rerun``: the same cells in a sweep of their own (see ``--rerun``)."""
     planned = plan_sweep(grid, budget, seeds, learners, config)
-    return planned.name, planned.description, cells_of(planned.runs)
+    description = planned.description if rerun is None else {**planned.description, "rerun": rerun}
+    return rerun_sweep_name(planned.name, rerun), description, cells_of(planned.runs)
 
 
 def plan_grid(
@@ -171,9 +197,10 @@ def plan_grid(
     seeds: int,
     learners: tuple[str, ...] = EXTENDED_DEFAULT_LEARNERS,
     config: RunConfig | None = None,
+    rerun: str | None = None,
 ) -> SweepPlan:
     """Plan the named grid as its sweep: create it, or resume and grow it."""
-    return ensure_sweep(engine, *_sweep(grid, budget, seeds, learners, config))
+    return ensure_sweep(engine, *_sweep(grid, budget, seeds, learners, config, rerun))
 
 
 def preview_grid(
@@ -183,9 +210,10 @@ def preview_grid(
     seeds: int,
     learners: tuple[str, ...] = EXTENDED_DEFAULT_LEARNERS,
     config: RunConfig | None = None,
+    rerun: str | None = None,
 ) -> SweepPreview:
     """What ``plan_grid`` would do, written nowhere (``--dry-run``)."""
-    return ensure_sweep(engine, *_sweep(grid, budget, seeds, learners, config), dry_run=True)
+    return ensure_sweep(engine, *_sweep(grid, budget, seeds, learners, config, rerun), dry_run=True)
 
 
 def _config_file(text: str) -> RunConfig:
@@ -206,19 +234,21 @@ def _config_file(text: str) -> RunConfig:
 def _restore(engine: Engine, args: argparse.Namespace) -> dict[str, Any]:
     """Restore the grid's runs that the export in ``args.restore_from`` holds (``--dry-run``:
     count them, write nothing); what was done, for printing."""
-    planned = plan_sweep(args.grid, args.budget, args.seeds, args.learners, args.config)
-    selection = select_restorable(cells_of(planned.runs), args.restore_from)
+    name, description, cells = _sweep(
+        args.grid, args.budget, args.seeds, args.learners, args.config, args.rerun
+    )
+    selection = select_restorable(cells, args.restore_from, args.restore_sweep)
     summary: dict[str, Any] = {
         "restore_from": str(args.restore_from),
-        "sweep": planned.name,
-        "planned": len(planned.runs),
+        "sweep": name,
+        "planned": len(cells),
         "in_export": len(selection.runs),
         "not_in_export": len(selection.not_exported),
         "exported_twice": len(selection.duplicates),
     }
     if args.dry_run:
         return {"dry_run": True, **summary}
-    result = restore_runs(engine, planned.name, planned.description, selection.runs)
+    result = restore_runs(engine, name, description, selection.runs)
     return {
         **summary,
         "sweep_id": result.sweep_id,
@@ -300,6 +330,12 @@ def main(args: argparse.Namespace) -> int:
     except ValueError as error:
         print(f"reproduce: {error}", file=sys.stderr)
         return 2
+    if args.rerun is not None and not args.rerun.strip():
+        print("reproduce: --rerun: give a non-empty LABEL", file=sys.stderr)
+        return 2
+    if args.restore_sweep is not None and args.restore_from is None:
+        print("reproduce: --restore-sweep: give --restore-from DIR", file=sys.stderr)
+        return 2
     if args.restore_from is not None:
         try:
             restored = _restore(engine, args)
@@ -314,7 +350,7 @@ def main(args: argparse.Namespace) -> int:
         return 2
     if args.dry_run:
         preview = preview_grid(
-            engine, args.grid, args.budget, args.seeds, args.learners, args.config
+            engine, args.grid, args.budget, args.seeds, args.learners, args.config, args.rerun
         )
         summary = {
             "dry_run": True,
@@ -327,7 +363,9 @@ def main(args: argparse.Namespace) -> int:
         }
         print(json.dumps(summary))
         return 0
-    plan = plan_grid(engine, args.grid, args.budget, args.seeds, args.learners, args.config)
+    plan = plan_grid(
+        engine, args.grid, args.budget, args.seeds, args.learners, args.config, args.rerun
+    )
     print(
         f"sweep {plan.sweep_id}: {len(plan.run_ids)} runs ({len(plan.created)} new, "
         f"{len(plan.requeued)} requeued, {len(plan.kept)} kept)",

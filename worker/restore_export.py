@@ -147,13 +147,21 @@ def _load_configs(directory: Path) -> dict[str, Any]:
     return raw if isinstance(raw, dict) else {}
 
 
-def select_restorable(cells: Sequence[PlannedCell], directory: Path) -> RestoreSelection:
-    """The planned ``cells`` that the export in ``directory`` holds as finished runs."""
+def select_restorable(
+    cells: Sequence[PlannedCell], directory: Path, sweep_id: int | None = None
+) -> RestoreSelection:
+    """The planned ``cells`` that the export in ``directory`` holds as finished runs;
+    ``sweep_id``: only the export's rows of that (old) sweep id, e.g. one of two sweeps of the
+    same grid (a ``--rerun``), whose runs carry the same names."""
     runs = _read(directory / RUNS_CSV)
     episodes = _read(directory / EPISODES_CSV)
     configs = _load_configs(directory)
     by_run = {run_id: frame for run_id, frame in episodes.groupby("run_id")}
     finished = runs[runs["status"].isin(RESTORABLE_STATUSES)]
+    if sweep_id is not None:
+        finished = finished[finished["sweep_id"] == str(sweep_id)]
+        if finished.empty:
+            raise ValueError(f"{directory / RUNS_CSV} has no finished run of sweep {sweep_id}")
     candidates: dict[tuple[str, tuple[str, ...]], list[dict[str, str]]] = {}
     for row in finished.to_dict("records"):
         candidates.setdefault((_text(row["name"]), _tags(row["tags"])), []).append(row)

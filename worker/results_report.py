@@ -80,6 +80,9 @@ FIGURE = "tradeoff.png"
 RESULTS_SUBDIR = "results"  # beside the output: exported CSVs and the figure
 DEFAULT_OUTPUT = Path("docs/results.md")
 REPORT_WORKERS = 2  # the wall-time estimate's worker count (the project's machines: 2 cores)
+TABLE_ONE_GOAL_MINUTES = 60.0  # goal: the Table I grid's wall clock on REPORT_WORKERS workers
+TABLE_ONE_GOAL_SEEDS = 3  # ... at this many seeds per learner cell
+LEARNER_TAG = "learner"  # tag of every learner run a grid plans
 BOOTSTRAP_RESAMPLES = 10_000
 BOOTSTRAP_SEED = 20_240_601  # fixed: the same CSVs always give the same intervals
 CONFIDENCE = 0.95
@@ -1747,27 +1750,121 @@ def sweep_grid(rows: pd.DataFrame) -> str:
     return ", ".join(found) or "—"
 
 
+@dataclass(frozen=True)
+class SweepTiming:
+    """What one sweep's runs took (``timing``): succeeded runs' wall_time_s, the wall-clock span."""
+
+    sweep: str
+    grid: str  # ``sweep_grid``'s label
+    worker_s: float  # sum of the succeeded runs' wall_time_s
+    span_s: float  # first created_at to last finished_at (NaN: no finished run)
+    per_algorithm_s: pd.Series  # algorithm -> summed wall_time_s of its succeeded runs
+    runs_per_algorithm: pd.Series  # algorithm -> succeeded runs
+    seeds: int  # distinct seeds of the sweep's learner runs (any status)
+    complete: bool  # every run of the sweep succeeded
+
+    @property
+    def minutes_on_workers(self) -> float:
+        return self.worker_s / 60.0 / REPORT_WORKERS
+
+    def minutes_per_run(self, algorithm: str) -> float:
+        seconds = float(self.per_algorithm_s[algorithm])
+        return seconds / 60.0 / float(self.runs_per_algorithm[algorithm])
+
+
+def sweep_timing(sweep: str, rows: pd.DataFrame) -> SweepTiming:
+    done = rows[rows["status"] == SUCCEEDED]
+    created = pd.to_datetime(rows["created_at"], utc=True, errors="coerce")
+    finished = pd.to_datetime(rows["finished_at"], utc=True, errors="coerce")
+    span = float("nan")
+    if finished.notna().any() and created.notna().any():
+        span = (finished.max() - created.min()).total_seconds()
+    wall = done["wall_time_s"].fillna(0)
+    learners = rows[[LEARNER_TAG in str(t).split(TAG_SEPARATOR) for t in rows["tags"]]]
+    return SweepTiming(
+        sweep=sweep,
+        grid=sweep_grid(rows),
+        worker_s=float(wall.sum()),
+        span_s=span,
+        per_algorithm_s=wall.groupby(done["algorithm"]).sum(),
+        runs_per_algorithm=done.groupby("algorithm").size(),
+        seeds=int(learners["seed"].nunique()),
+        complete=bool(len(rows)) and bool((rows["status"] == SUCCEEDED).all()),
+    )
+
+
+def _timing_row(t: SweepTiming) -> str:
+    algorithms = ", ".join(f"{a} {_minutes(float(s))}" for a, s in t.per_algorithm_s.items())
+    return (
+        f"| {t.sweep} | {t.grid} | {_minutes(t.worker_s)} | "
+        f"{_minutes(t.span_s) if math.isfinite(t.span_s) else '—'} | "
+        f"{_minutes(t.worker_s / REPORT_WORKERS)} | {algorithms or '—'} |"
+    )
+
+
+def rerun_comparison(earlier: SweepTiming, later: SweepTiming) -> list[str]:
+    """Minutes per run of each algorithm in two sweeps of one grid, and the later sweep's runs
+    timed at the earlier sweep's minutes per run (so sweeps of different seed counts compare)."""
+    shared = [a for a in later.runs_per_algorithm.index if a in earlier.runs_per_algorithm.index]
+    lines = [
+        f"Sweep {later.sweep} against sweep {earlier.sweep} ({later.grid}): mean minutes per "
+        "succeeded run.",
+        "",
+        f"| algorithm | runs, sweep {earlier.sweep} | minutes per run, sweep {earlier.sweep} | "
+        f"runs, sweep {later.sweep} | minutes per run, sweep {later.sweep} | ratio |",
+        "|---|---|---|---|---|---|",
+    ]
+    for algorithm in shared:
+        before, after = earlier.minutes_per_run(algorithm), later.minutes_per_run(algorithm)
+        lines.append(
+            f"| {algorithm} | {int(earlier.runs_per_algorithm[algorithm])} | {before:.2f} | "
+            f"{int(later.runs_per_algorithm[algorithm])} | {after:.2f} | "
+            f"{before / after:.2f}x |"
+        )
+    at_earlier = sum(
+        earlier.minutes_per_run(a) * float(later.runs_per_algorithm[a]) for a in shared
+    )
+    at_later = sum(float(later.per_algorithm_s[a]) / 60.0 for a in shared)
+    if at_later > 0:
+        lines += [
+            "",
+            f"Sweep {later.sweep}'s runs of these algorithms at sweep {earlier.sweep}'s minutes "
+            f"per run: {at_earlier:.1f} worker-minutes ({at_earlier / REPORT_WORKERS:.1f} on "
+            f"{REPORT_WORKERS} workers); sweep {later.sweep} took {at_later:.1f} "
+            f"({at_later / REPORT_WORKERS:.1f}): {at_earlier / at_later:.2f}x faster "
+            "(both include whatever else their machine ran meanwhile).",
+        ]
+    return [*lines, ""]
+
+
+def table_one_timing_goal(t: SweepTiming) -> str:
+    """The goal line of the latest Table I grid sweep: 3 seeds in at most an hour on 2 workers."""
+    goal = (
+        f"Goal: the Table I grid at {TABLE_ONE_GOAL_SEEDS} seeds in at most "
+        f"{TABLE_ONE_GOAL_MINUTES:g} minutes of wall clock on {REPORT_WORKERS} workers, by its "
+        f"worker-minutes / {REPORT_WORKERS}. Sweep {t.sweep}"
+    )
+    if t.seeds != TABLE_ONE_GOAL_SEEDS or not t.complete:
+        state = "complete" if t.complete else "partial"
+        return f"{goal} ({t.seeds} seeds, {state}): not measured."
+    minutes = t.minutes_on_workers
+    wall = f"; wall clock measured {_minutes(t.span_s)}" if math.isfinite(t.span_s) else ""
+    verdict = (
+        "**met**"
+        if minutes <= TABLE_ONE_GOAL_MINUTES
+        else f"**not met, by {minutes - TABLE_ONE_GOAL_MINUTES:.1f} minutes**"
+    )
+    return f"{goal}: {minutes:.1f} minutes{wall}: {verdict}."
+
+
 def timing(runs: pd.DataFrame) -> list[str]:
+    timings = [sweep_timing(sweep, rows) for sweep, rows in _per_sweep(runs)]
     lines = [
         "| sweep | grid | worker-minutes | wall minutes | worker-minutes / "
         f"{REPORT_WORKERS} workers | worker-minutes per algorithm |",
         "|---|---|---|---|---|---|",
+        *(_timing_row(t) for t in timings),
     ]
-    for sweep, rows in _per_sweep(runs):
-        done = rows[rows["status"] == SUCCEEDED]
-        created = pd.to_datetime(rows["created_at"], utc=True, errors="coerce")
-        finished = pd.to_datetime(rows["finished_at"], utc=True, errors="coerce")
-        span = float("nan")
-        if finished.notna().any() and created.notna().any():
-            span = (finished.max() - created.min()).total_seconds()
-        per_algorithm = done.groupby("algorithm")["wall_time_s"].sum()
-        algorithms = ", ".join(f"{a} {_minutes(float(s))}" for a, s in per_algorithm.items())
-        worker_seconds = float(done["wall_time_s"].fillna(0).sum())
-        lines.append(
-            f"| {sweep} | {sweep_grid(rows)} | {_minutes(worker_seconds)} | "
-            f"{_minutes(span) if math.isfinite(span) else '—'} | "
-            f"{_minutes(worker_seconds / REPORT_WORKERS)} | {algorithms or '—'} |"
-        )
     head = [
         "## Timing",
         "",
@@ -1779,7 +1876,20 @@ def timing(runs: pd.DataFrame) -> list[str]:
         f"{REPORT_WORKERS} workers with nothing else on the machine.",
         "",
     ]
-    return [*head, *(lines if len(lines) > 2 else ["No runs."]), ""]
+    if not timings:
+        return [*head, "No runs.", ""]
+    by_grid: dict[str, list[SweepTiming]] = {}
+    for t in timings:
+        by_grid.setdefault(t.grid, []).append(t)
+    reruns = [
+        line
+        for same in by_grid.values()
+        if len(same) > 1
+        for line in rerun_comparison(same[-2], same[-1])
+    ]
+    table_one = by_grid.get(GRID_LABELS[TABLE_ONE_TAG], [])
+    goal = [table_one_timing_goal(table_one[-1]), ""] if table_one else []
+    return [*head, *lines, "", *reruns, *goal]
 
 
 def other_runs(data: ReportData) -> list[str]:
@@ -1807,6 +1917,9 @@ def regenerate(runs: pd.DataFrame) -> list[str]:
         "```sh",
         "# the Table I grid (re-running resumes without redoing finished runs)",
         f".venv/bin/empc reproduce --grid table1 --seeds {DEFAULT_GRID_SEEDS} --workers 2",
+        "# the Table I grid again from scratch in a sweep of its own (timing a code change)",
+        f".venv/bin/empc reproduce --grid table1 --seeds {TABLE_ONE_GOAL_SEEDS} --rerun LABEL "
+        "--workers 2",
         "# the robust grid (its safe arm; the paper arm is the Table I grid's learners)",
         f".venv/bin/empc reproduce --grid robust --seeds {DEFAULT_GRID_SEEDS} --workers 2",
         "# the trade-off curve of the best configuration (its other rho_c values)",

@@ -75,13 +75,17 @@ def _source_export(
         )
         for i, cell in enumerate(cells)
     ]
+    _export(client, _into_sweep(engine, ids, SWEEP), directory)
+
+
+def _into_sweep(engine: Engine, run_ids: Sequence[int], name: str) -> int:
+    """Put the runs into a new sweep ``name``; its id."""
     with write_session(engine) as session:
-        sweep = Sweep(name=SWEEP, grid={})
+        sweep = Sweep(name=name, grid={})
         session.add(sweep)
         session.flush()
-        session.execute(update(Run).where(Run.id.in_(ids)).values(sweep_id=sweep.id))
-        sweep_id = sweep.id
-    _export(client, sweep_id, directory)
+        session.execute(update(Run).where(Run.id.in_(run_ids)).values(sweep_id=sweep.id))
+        return sweep.id
 
 
 def _export(client: TestClient, sweep_id: int, directory: Path) -> None:
@@ -280,3 +284,81 @@ def test_a_cancelled_run_is_restored_cancelled_and_replanning_requeues_it(
     assert len(replanned.requeued) == 1 and replanned.new == []
     with read_session(target) as session:
         assert session.query(Run).filter(Run.name == CELLS[2].name).one().status == "queued"
+
+
+def _sweep_export(
+    engine: Engine, client: TestClient, directory: Path, name: str, cells: Sequence[PlannedCell]
+) -> int:
+    """Finish ``cells``' runs in a new sweep ``name``; export it into ``directory``; its id."""
+    ids = [_finish(engine, cell, summary=_summary(i)) for i, cell in enumerate(cells)]
+    sweep_id = _into_sweep(engine, ids, name)
+    _export(client, sweep_id, directory)
+    return sweep_id
+
+
+def _sweeps_by_name(engine: Engine) -> dict[str, list[str]]:
+    with read_session(engine) as session:
+        return {
+            sweep.name: sorted(f"{run.name}: {run.status}" for run in sweep.runs)
+            for sweep in session.query(Sweep).all()
+        }
+
+
+def test_rerun_plans_the_grid_again_in_its_own_sweep(
+    capsys: pytest.CaptureFixture[str], data_dir_env: Path
+) -> None:
+    planned = plan_sweep("table1", "short", 1)
+    args = ("--budget", "short", "--seeds", "1", "--no-wait")
+    assert _reproduce(*args) == 0
+    assert _reproduce(*args, "--rerun", "after-the-speed-ups") == 0
+    assert _reproduce(*args, "--rerun", "after-the-speed-ups") == 0  # resumes: adds nothing
+    target = make_engine(f"sqlite:///{data_dir_env / 'empc.sqlite3'}")
+    sweeps = _sweeps_by_name(target)
+    rerun = f"{planned.name}, rerun after-the-speed-ups"
+    assert list(sweeps) == [planned.name, rerun]
+    assert sweeps[rerun] == sweeps[planned.name]  # the same run names, each queued once
+    assert len(sweeps[rerun]) == len(planned.runs)
+    with read_session(target) as session:
+        stored = session.query(Sweep).filter(Sweep.name == rerun).one().grid
+    assert stored["rerun"] == "after-the-speed-ups" and stored["kind"] == "table-i"
+    target.dispose()
+    capsys.readouterr()
+    assert _reproduce(*args, "--rerun", " ") == 2
+    assert "--rerun: give a non-empty LABEL" in capsys.readouterr().err
+
+
+def test_restore_sweep_takes_one_of_two_sweeps_that_share_run_names(
+    engine: Engine, client: TestClient, tmp_path: Path, data_dir_env: Path,
+    capsys: pytest.CaptureFixture[str],
+) -> None:  # fmt: skip
+    """A grid and its rerun, exported together, restore each into its own sweep: the first
+    sweep's cancelled run stays cancelled (not filled by the rerun's succeeded run)."""
+    planned = plan_sweep("table1", "short", 1)
+    cells = cells_of(planned.runs)[:2]
+    first, second, both = tmp_path / "first", tmp_path / "second", tmp_path / "both"
+    first_id = _sweep_export(engine, client, first, planned.name, cells[:1])
+    cancelled = queue.enqueue(engine, cells[1].config, name=cells[1].name, tags=cells[1].tags)
+    queue.cancel(engine, cancelled)
+    with write_session(engine) as session:
+        session.execute(update(Run).where(Run.id == cancelled).values(sweep_id=first_id))
+    _export(client, first_id, first)
+    second_id = _sweep_export(engine, client, second, f"{planned.name}, rerun x", cells)
+    both.mkdir()
+    for name in ("runs.csv", "evaluation_episodes.csv"):
+        frames = [pd.read_csv(d / name, dtype=str, keep_default_na=False) for d in (first, second)]
+        pd.concat(frames).to_csv(both / name, index=False)
+
+    restore = ("--budget", "short", "--seeds", "1", "--restore-from", str(both), "--restore-only")
+    assert _reproduce(*restore, "--restore-sweep", str(first_id)) == 0
+    assert _reproduce(*restore, "--restore-sweep", str(second_id), "--rerun", "x") == 0
+    target = make_engine(f"sqlite:///{data_dir_env / 'empc.sqlite3'}")
+    assert _sweeps_by_name(target) == {
+        planned.name: sorted([f"{cells[0].name}: succeeded", f"{cells[1].name}: cancelled"]),
+        f"{planned.name}, rerun x": sorted(f"{cell.name}: succeeded" for cell in cells),
+    }
+    target.dispose()
+    capsys.readouterr()
+    assert _reproduce(*restore, "--restore-sweep", "99") == 2
+    assert "has no finished run of sweep 99" in capsys.readouterr().err
+    assert _reproduce("--budget", "short", "--restore-sweep", "1") == 2
+    assert "--restore-sweep: give --restore-from DIR" in capsys.readouterr().err

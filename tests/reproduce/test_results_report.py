@@ -1225,3 +1225,54 @@ def test_a_short_grid_export_is_read_with_the_short_budgets_methods() -> None:
     mixed = pd.DataFrame({"method": [*short, paper[0]]})
     assert set(report.methods_of(mixed)) == set(report.grid_methods())
     assert set(report.methods_of(pd.DataFrame({"method": ["ppo"]}))) == set(report.grid_methods())
+
+
+def _timing_of(grid: Grid, tmp_path: Path) -> str:
+    runs, _ = grid.write(tmp_path / "csv")
+    return "\n".join(report.timing(report.load_runs(runs)))
+
+
+def _table_one_sweep(
+    grid: Grid, sweep: int, seeds: int, learner_s: float, baseline_s: float
+) -> None:
+    for seed in range(seeds):
+        grid.run("ppo", 0.01, seed=seed, sweep=sweep, wall_time_s=learner_s, tags="table-i;learner")
+    grid.run("always", 0.01, sweep=sweep, wall_time_s=baseline_s, method="always")
+
+
+def test_a_rerun_of_a_grid_is_compared_per_run_with_the_sweep_before(tmp_path: Path) -> None:
+    grid = Grid()
+    _table_one_sweep(grid, sweep=1, seeds=2, learner_s=600.0, baseline_s=60.0)
+    _table_one_sweep(grid, sweep=2, seeds=3, learner_s=300.0, baseline_s=30.0)
+    timing = _timing_of(grid, tmp_path)
+    assert "Sweep 2 against sweep 1 (Table I grid)" in timing
+    assert _row(timing, "ppo") == "| ppo | 2 | 10.00 | 3 | 5.00 | 2.00x |"
+    assert _row(timing, "always") == "| always | 1 | 1.00 | 1 | 0.50 | 2.00x |"
+    # sweep 2's 3 ppo runs and 1 always run at sweep 1's minutes per run: 3 x 10 + 1 = 31
+    assert "per run: 31.0 worker-minutes (15.5 on 2 workers); sweep 2 took 15.5 (7.8)" in timing
+    assert "2.00x faster" in timing
+    assert timing.rstrip().endswith("Sweep 2: 7.8 minutes; wall clock measured 60.0: **met**."), (
+        timing
+    )
+
+
+def test_the_table_one_timing_goal_says_by_how_much_it_is_missed(tmp_path: Path) -> None:
+    grid = Grid()
+    _table_one_sweep(grid, sweep=1, seeds=3, learner_s=3000.0, baseline_s=60.0)  # 151 worker-min
+    timing = _timing_of(grid, tmp_path)
+    assert "against sweep" not in timing  # one sweep of the grid: nothing to compare
+    assert "Sweep 1: 75.5 minutes; wall clock measured 60.0: **not met, by 15.5 minutes**." in (
+        timing
+    )
+
+
+@pytest.mark.parametrize(("seeds", "status"), [(2, "succeeded"), (3, "failed")])
+def test_the_timing_goal_is_not_measured_on_another_seed_count_or_a_partial_sweep(
+    tmp_path: Path, seeds: int, status: str
+) -> None:
+    grid = Grid()
+    _table_one_sweep(grid, sweep=1, seeds=seeds, learner_s=60.0, baseline_s=60.0)
+    grid.run("ddqn", 0.0, sweep=1, status=status, tags="table-i;learner")
+    timing = _timing_of(grid, tmp_path)
+    state = "complete" if status == "succeeded" else "partial"
+    assert f"Sweep 1 ({seeds} seeds, {state}): not measured." in timing
