@@ -7,8 +7,9 @@ Trains ``--algorithm`` with its default (paper) hyperparameters on the paper sce
 0.01, P = 50 m, 100-step episodes, no periodic evaluation; the training benchmark's setup)
 through ``worker.training.train``, with thin timers around the functions that make up a step:
 
-- ``env: MPC solve`` (``NMPC.solve``) and ``env: rest`` (the rest of ``EventTriggeredMPCEnv.step``
-  and ``reset``: plant, prediction, reward, info dict);
+- ``env: MPC solve`` (``NMPC.solve`` but its IPOPT fallback), ``env: IPOPT fallback``
+  (``NMPC._solve_ipopt``: IPOPT after both SQP attempts failed) and ``env: rest`` (the rest of
+  ``EventTriggeredMPCEnv.step`` and ``reset``: plant, prediction, reward, info dict);
 - learner buckets per algorithm (acting forward passes, gradient steps, replay/rollout storage,
   batch sampling and tensor conversion, LSTD-Q solves);
 - ``driver and hooks``: everything else inside ``Agent.learn`` (the episode driver or SB3's loop,
@@ -38,7 +39,7 @@ from pathlib import Path
 from typing import Any
 
 # Every bucket a learner may report, in display order (absent ones are reported as 0).
-ENV_BUCKETS = ("env: MPC solve", "env: rest")
+ENV_BUCKETS = ("env: MPC solve", "env: IPOPT fallback", "env: rest")
 LEARNER_BUCKETS = (
     "act: forward pass",
     "learn: gradient steps",
@@ -60,6 +61,8 @@ def _targets(algorithm: str) -> list[tuple[str, str, str, str]]:
     """(module, class, method, bucket) of the timed functions of ``algorithm``."""
     env = [
         ("worker.empc.nmpc", "NMPC", "solve", "env: MPC solve"),
+        # Inside a solve: the IPOPT fallback after both SQP attempts failed (exclusive buckets).
+        ("worker.empc.nmpc", "NMPC", "_solve_ipopt", "env: IPOPT fallback"),
         ("worker.empc.env", "EventTriggeredMPCEnv", "step", "env: rest"),
         ("worker.empc.env", "EventTriggeredMPCEnv", "reset", "env: rest"),
     ]

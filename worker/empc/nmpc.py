@@ -47,6 +47,7 @@ from worker.empc.codegen import (
     NumericFunction,
     compile_functions,
 )
+from worker.empc.compiled_ipopt import CompiledIpopt
 from worker.empc.compiled_sqp import (
     NON_FINITE_INPUT,
     SOLVED,
@@ -206,6 +207,8 @@ class NMPC:
             ]
         )
         self._ipopt: ca.Function | None = None
+        self._compiled_ipopt: CompiledIpopt | None = None
+        self.ipopt_backend: Literal["casadi", "compiled"] = "casadi"  # of the IPOPT in use
         self._ipopt_max_iterations = mpc.max_iterations
         self._ipopt_functions = functions
         self._ipopt_options = dict(ipopt_options or {})
@@ -529,6 +532,8 @@ class NMPC:
     # --- IPOPT (reference and fallback) ------------------------------------------------------
 
     def _ipopt_solver(self) -> ca.Function:
+        """IPOPT: on compiled NLP functions once their library is built (``compiled_ipopt``:
+        the same solves, faster), until then (and with ``mpc.compile`` off) uncompiled."""
         if self._ipopt is None or self._ipopt_max_iterations != self.mpc.max_iterations:
             self._ipopt = build_ipopt_solver(
                 self._ipopt_functions,
@@ -538,6 +543,19 @@ class NMPC:
                 self._ipopt_options,
             )
             self._ipopt_max_iterations = self.mpc.max_iterations
+            self.ipopt_backend = "casadi"
+            self._compiled_ipopt = (
+                CompiledIpopt(
+                    self._ipopt, ipopt_options(self.mpc.max_iterations, self._ipopt_options)
+                )
+                if self.mpc.compile
+                else None
+            )
+        if self._compiled_ipopt is not None:
+            compiled = self._compiled_ipopt.solver()
+            if compiled is not None:
+                self._ipopt, self._compiled_ipopt = compiled, None
+                self.ipopt_backend = "compiled"
         return self._ipopt
 
     def _solve_ipopt(self, x0: np.ndarray, u_prev: np.ndarray, start: _Iterate) -> _SolveOutcome:
@@ -794,6 +812,13 @@ def build_ipopt_solver(
         "f": functions["empc_objective"](x0, X_vec, U_vec),
         "g": ca.vertcat(*constraints),
     }
+    return ca.nlpsol("empc_ipopt", "ipopt", problem, ipopt_options(max_iterations, extra_options))
+
+
+def ipopt_options(
+    max_iterations: int, extra_options: dict[str, Any] | None = None
+) -> dict[str, Any]:
+    """The nlpsol options of ``build_ipopt_solver`` (and of its compiled counterpart)."""
     options: dict[str, Any] = {
         "expand": True,
         "print_time": False,
@@ -805,4 +830,4 @@ def build_ipopt_solver(
         "show_eval_warnings": False,
     }
     options.update(extra_options or {})
-    return ca.nlpsol("empc_ipopt", "ipopt", problem, options)
+    return options
