@@ -13,10 +13,10 @@ from worker.config import PAPER_INITIAL_STATE, MPCConfig, RunConfig
 from worker.empc.codegen import find_compiler, library_path
 from worker.empc.compiled_ipopt import (
     FAILED_SUFFIX,
-    LOCK_SUFFIX,
     MODULE_NAME,
     build,
     build_in_progress,
+    build_lock,
     problem_source,
 )
 from worker.empc.nmpc import NMPC, MPCSolution
@@ -161,13 +161,29 @@ def test_a_builder_leaves_a_library_to_the_one_holding_its_lock(tmp_path: Path) 
     source = tmp_path / "nlp.c"
     source.write_text(source_text)
     library.parent.mkdir(parents=True, exist_ok=True)
-    with open(library.with_name(library.name + LOCK_SUFFIX), "a") as lock:
+    with open(build_lock(library), "a") as lock:  # a build (of any library) is running
         fcntl.flock(lock, fcntl.LOCK_EX)
         assert build_in_progress(library)
         assert build(source, library) == 0 and not library.exists()  # left to the lock holder
     assert not build_in_progress(library)
     assert build(source, library) == 0 and library.exists()
     assert not source.exists()  # the builder removes the source it compiled
+
+
+def test_a_build_waits_while_another_librarys_build_holds_the_lock() -> None:
+    nmpc = _nmpc()
+    library = _library()
+    library.parent.mkdir(parents=True, exist_ok=True)
+    x, u = _states()[1]
+    with open(build_lock(library), "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        nmpc.solve(x, u)
+        pending = nmpc._compiled_ipopt
+        assert pending is not None and pending.builder is None  # not started while busy
+    pending._next_check = 0.0
+    nmpc.solve(x, u)
+    assert pending.builder is not None and pending.builder.wait(timeout=BUILD_TIMEOUT_S) == 0
+    assert library.exists()
 
 
 def test_without_compile_no_build_is_started(cache: Path) -> None:

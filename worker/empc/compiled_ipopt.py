@@ -14,7 +14,9 @@ about a minute. A run must not wait for it: the first process that needs IPOPT a
 library starts a detached builder (``python -m worker.empc.compiled_ipopt SOURCE LIBRARY``, at
 ``BUILD_NICENESS``) and goes on with the uncompiled solver; it looks for the library again every
 ``RECHECK_INTERVAL_S`` and switches once it is there (the solves are the same either way). One
-builder per library and machine at a time (a lock file beside it); the library is published
+builder per machine at a time, whatever library it builds (a lock file in the cache: each build
+takes a core and a gigabyte, and a machine may run problems of several horizons); a process whose
+library is still missing when the lock is free starts the next one. The library is published
 atomically by ``codegen.compile_source`` into the same on-disk cache as the compiled SQP, keyed
 by a hash of the source. A build that fails leaves a ``.failed`` file with the compiler's message,
 and nobody tries that library again.
@@ -69,9 +71,14 @@ def _marker(library: Path, suffix: str) -> Path:
     return library.with_name(library.name + suffix)
 
 
+def build_lock(library: Path) -> Path:
+    """The lock file that a builder of any library in ``library``'s cache holds while compiling."""
+    return library.parent / f"{MODULE_NAME}{LOCK_SUFFIX}"
+
+
 def build_in_progress(library: Path) -> bool:
-    """Whether a builder holds the library's lock now."""
-    lock = _marker(library, LOCK_SUFFIX)
+    """Whether a builder (of this library or another) holds the cache's build lock now."""
+    lock = build_lock(library)
     if not lock.exists():
         return False
     with open(lock, "a") as handle:
@@ -103,14 +110,14 @@ def start_build(source: str, library: Path) -> subprocess.Popen[bytes]:
 
 
 def build(source_path: Path, library: Path) -> int:
-    """The builder: compile the source into ``library`` unless another builder holds the lock
-    or the library exists. 0 when the library exists afterwards (or another builder is on it)."""
+    """The builder: compile the source into ``library`` unless another builder holds the
+    cache's lock (0: asked again later) or the library exists (0). 1 when the build failed."""
     library.parent.mkdir(parents=True, exist_ok=True)
-    with open(_marker(library, LOCK_SUFFIX), "a") as lock:
+    with open(build_lock(library), "a") as lock:
         try:
             fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            return 0  # another builder is compiling it
+            return 0  # another builder is compiling (this library or another)
         if library.exists():
             return 0
         if _marker(library, FAILED_SUFFIX).exists() or not source_path.exists():
@@ -169,11 +176,9 @@ class CompiledIpopt:
             self._next_check = math.inf
             self.note = f"build failed: {failed.read_text()[:500]}"
             return None
-        if (
-            self.builder is None
-            and self._source is not None
-            and not build_in_progress(self._library)
-        ):
+        idle = self.builder is None or self.builder.poll() is not None
+        if idle and self._source is not None and not build_in_progress(self._library):
+            # (Again when the last builder found the lock taken by another library's build.)
             self.builder = start_build(self._source, self._library)
             self.note = "building"
         return None
