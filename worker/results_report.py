@@ -849,9 +849,9 @@ def completeness(data: ReportData) -> list[str]:
 
 DEDUPLICATION_RULE = (
     "A run name that several sweeps plan (the calibrated baselines, which the Table I and the "
-    "robust grid both plan at rho_c 0.001 and 0.01 with the same config; deterministic) is one "
-    "cell: the tables count one succeeded run of it, the one of the lowest sweep id (then the "
-    "lowest run id)."
+    "robust grid both plan at rho_c 0.001 and 0.01 with the same config; deterministic; and "
+    "every run of a grid run again with `empc reproduce --rerun`) is one cell: the tables count "
+    "one succeeded run of it, the one of the lowest sweep id (then the lowest run id)."
 )
 
 
@@ -860,7 +860,29 @@ def _duplicate_sentence(data: ReportData) -> list[str]:
     dropped = len(succeeded) - int(succeeded["name"].nunique())
     if dropped == 0:
         return []
-    return [f"{DEDUPLICATION_RULE} Left out as duplicates: {dropped} succeeded runs.", ""]
+    return [
+        f"{DEDUPLICATION_RULE} Left out as duplicates: {dropped} succeeded runs.",
+        "",
+        *_later_sweep_sentence(data),
+    ]
+
+
+def _later_sweep_sentence(data: ReportData) -> list[str]:
+    """Counted runs of a later sweep whose name an earlier sweep planned but never finished
+    (a rerun filling a cell the first sweep left open), per sweep."""
+    named = data.runs[data.runs["name"] != ""]
+    first_sweep = named["sweep_id"].fillna(math.inf).groupby(named["name"]).min()
+    kept = data.done[data.done["name"] != ""]
+    later = kept[kept["sweep_id"].fillna(math.inf) > kept["name"].map(first_sweep)]
+    if later.empty:
+        return []
+    counts = later.groupby("sweep_id").size()
+    parts = ", ".join(f"{int(n)} from sweep {int(sweep)}" for sweep, n in counts.items())
+    return [
+        "Counted from a later sweep, because the sweep that first planned their names has no "
+        f"succeeded run of them: {parts}.",
+        "",
+    ]
 
 
 def start_count(data: ReportData, set_name: str) -> int:

@@ -1256,6 +1256,23 @@ def test_a_rerun_of_a_grid_is_compared_per_run_with_the_sweep_before(tmp_path: P
     )
 
 
+def test_a_rerun_fills_only_the_cells_the_earlier_sweep_left_open(tmp_path: Path) -> None:
+    grid = Grid()
+    _table_one_sweep(grid, sweep=1, seeds=2, learner_s=600.0, baseline_s=60.0)
+    grid.run("ppo", 0.01, seed=2, sweep=1, status="failed", tags="table-i;learner")
+    _table_one_sweep(grid, sweep=2, seeds=3, learner_s=300.0, baseline_s=30.0)
+    runs, episodes = grid.write(tmp_path / "csv")
+    data = report.prepare(report.load_runs(runs), report.load_episodes(episodes))
+    counted = data.done.sort_values("name")
+    assert list(zip(counted["seed"], counted["sweep_id"], strict=True)) == [
+        (0, 1), (0, 1), (1, 1), (2, 2)  # always, ppo seeds 0 and 1 from sweep 1; seed 2 from 2
+    ]  # fmt: skip
+    text = "\n".join(report._duplicate_sentence(data))
+    assert "Left out as duplicates: 3 succeeded runs." in text  # sweep 2's always, seeds 0, 1
+    assert "from a later sweep, because the sweep that first planned their names has no " in text
+    assert text.rstrip().endswith("succeeded run of them: 1 from sweep 2.")
+
+
 def test_the_table_one_timing_goal_says_by_how_much_it_is_missed(tmp_path: Path) -> None:
     grid = Grid()
     _table_one_sweep(grid, sweep=1, seeds=3, learner_s=3000.0, baseline_s=60.0)  # 151 worker-min
