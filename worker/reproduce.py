@@ -43,9 +43,11 @@ from worker.config.grids import (
     EXTENDED_DEFAULT_LEARNERS,
     GRID_NAMES,
     GRIDS,
+    check_rerun_label,
     grid_runs,
     plan_sweep,
     reproduce_sweep_name,
+    rerun_sweep,
 )
 from worker.restore_export import select_restorable
 
@@ -60,6 +62,13 @@ def _learner_list(text: str) -> tuple[str, ...]:
     except ValueError as error:
         raise argparse.ArgumentTypeError(str(error).removeprefix("learners: ")) from None
     return learners
+
+
+def _rerun_label(text: str) -> str:
+    try:
+        return check_rerun_label(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -125,6 +134,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--rerun",
+        type=_rerun_label,
         default=None,
         metavar="LABEL",
         help="Run the grid again from scratch in a sweep of its own, named after the grid's sweep "
@@ -170,11 +180,6 @@ def sweep_name(budget: str) -> str:
     return reproduce_sweep_name("table1", budget)
 
 
-def rerun_sweep_name(name: str, rerun: str | None) -> str:
-    """The sweep a ``--rerun LABEL`` plans: the grid's own sweep name plus the label."""
-    return name if rerun is None else f"{name}, rerun {rerun}"
-
-
 def _sweep(
     grid: str,
     budget: str,
@@ -185,9 +190,8 @@ def _sweep(
 ) -> tuple[str, dict[str, Any], list[PlannedCell]]:
     """(name, description, cells) of a named grid's sweep, as ``POST /api/reproduce`` plans it;
     ``rerun``: the same cells in a sweep of their own (see ``--rerun``)."""
-    planned = plan_sweep(grid, budget, seeds, learners, config)
-    description = planned.description if rerun is None else {**planned.description, "rerun": rerun}
-    return rerun_sweep_name(planned.name, rerun), description, cells_of(planned.runs)
+    planned = rerun_sweep(plan_sweep(grid, budget, seeds, learners, config), rerun)
+    return planned.name, planned.description, cells_of(planned.runs)
 
 
 def plan_grid(
@@ -329,9 +333,6 @@ def main(args: argparse.Namespace) -> int:
         plan_sweep(args.grid, args.budget, args.seeds, args.learners, args.config)
     except ValueError as error:
         print(f"reproduce: {error}", file=sys.stderr)
-        return 2
-    if args.rerun is not None and not args.rerun.strip():
-        print("reproduce: --rerun: give a non-empty LABEL", file=sys.stderr)
         return 2
     if args.restore_sweep is not None and args.restore_from is None:
         print("reproduce: --restore-sweep: give --restore-from DIR", file=sys.stderr)

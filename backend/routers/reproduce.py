@@ -28,8 +28,11 @@ from worker.config.grids import (
     EXTENDED_DEFAULT_LEARNERS,
     GRIDS,
     MAX_GRID_SEEDS,
+    RERUN_LABEL_MAX_CHARS,
     GridRequest,
+    check_rerun_label,
     plan_sweep,
+    rerun_sweep,
 )
 
 router = APIRouter(tags=["sweeps"])
@@ -58,6 +61,20 @@ class ReproduceRequest(BaseModel):
         description=f"Learners of the grid (used by {LEARNER_GRIDS}; the other grids plan every "
         "learner).",
     )
+
+    rerun: str | None = Field(
+        None,
+        min_length=1,
+        max_length=RERUN_LABEL_MAX_CHARS,
+        description="Plan the grid again from scratch in a sweep of its own, named after the "
+        "grid's sweep and this label (`empc reproduce --rerun LABEL`; the same label resumes "
+        "it); null: the grid's own sweep.",
+    )
+
+    @field_validator("rerun")
+    @classmethod
+    def _rerun_label(cls, value: str | None) -> str | None:
+        return None if value is None else check_rerun_label(value)
 
     @field_validator("learners", mode="before")
     @classmethod
@@ -117,7 +134,9 @@ def reproduce(
 ) -> ReproduceOut | ReproducePreview:
     request = request or ReproduceRequest()
     learners = tuple(request.learners)
-    planned = plan_sweep(request.grid, request.budget, request.seeds, learners)
+    planned = rerun_sweep(
+        plan_sweep(request.grid, request.budget, request.seeds, learners), request.rerun
+    )
     name, grid, cells = planned.name, planned.description, cells_of(planned.runs)
     if not dry_run and len(cells) > settings.max_sweep_runs:
         # The same limit as POST /api/sweeps: one request queues at most this many runs.

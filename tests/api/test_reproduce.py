@@ -126,6 +126,45 @@ def test_bad_grid_or_learner_is_a_422_naming_the_field(client: TestClient) -> No
     assert client.get("/api/sweeps").json()["total"] == 0
 
 
+def _run_names(client: TestClient, sweep_id: int) -> list[str]:
+    listed = client.get("/api/runs", params={"sweep_id": sweep_id, "limit": 500}).json()
+    return sorted(run["name"] for run in listed["items"])
+
+
+def test_a_rerun_is_a_sweep_of_its_own_with_the_same_run_names(client: TestClient) -> None:
+    first = client.post("/api/reproduce", json=SHORT_ONE_SEED).json()
+    body = {**SHORT_ONE_SEED, "rerun": " after the speed-ups "}
+    preview = client.post("/api/reproduce?dry_run=true", json=body).json()
+    planned = len(first["created"])
+    assert preview["name"] == "Reproduce Table I (short budget), rerun after the speed-ups"
+    assert (preview["sweep_id"], preview["new"], preview["kept"]) == (None, planned, 0)
+
+    rerun = client.post("/api/reproduce", json=body)
+    assert rerun.status_code == 201
+    sweep = rerun.json()["sweep"]
+    assert sweep["name"] == preview["name"] and sweep["grid"]["rerun"] == "after the speed-ups"
+    assert sweep["id"] != first["sweep"]["id"]
+    assert _run_names(client, sweep["id"]) == _run_names(client, first["sweep"]["id"])
+    again = client.post("/api/reproduce", json=body)  # the same label resumes it
+    assert again.status_code == 200 and again.json()["created"] == []
+    assert len(again.json()["kept"]) == planned
+
+
+def test_a_blank_long_or_unprintable_rerun_label_is_a_422_naming_the_field(
+    client: TestClient,
+) -> None:
+    for label, message in (
+        ("   ", "non-empty"),
+        ("x" * 61, "at most 60"),
+        ("a\nb", "printable"),
+    ):
+        response = client.post("/api/reproduce", json={**SHORT_ONE_SEED, "rerun": label})
+        assert response.status_code == 422, label
+        detail = response.json()["detail"][0]
+        assert detail["field"] == "rerun" and message in detail["msg"], detail
+    assert client.get("/api/sweeps").json()["total"] == 0
+
+
 def test_grids_lists_the_registry_with_sweep_names(client: TestClient) -> None:
     response = client.get("/api/grids")
     assert response.status_code == 200

@@ -322,9 +322,10 @@ def test_rerun_plans_the_grid_again_in_its_own_sweep(
         stored = session.query(Sweep).filter(Sweep.name == rerun).one().grid
     assert stored["rerun"] == "after-the-speed-ups" and stored["kind"] == "table-i"
     target.dispose()
-    capsys.readouterr()
-    assert _reproduce(*args, "--rerun", " ") == 2
-    assert "--rerun: give a non-empty LABEL" in capsys.readouterr().err
+    for label, message in ((" ", "give a non-empty label"), ("x" * 61, "at most 60 characters")):
+        with pytest.raises(SystemExit):
+            _reproduce(*args, "--rerun", label)
+        assert f"argument --rerun: {message}" in capsys.readouterr().err
 
 
 def test_restore_sweep_takes_one_of_two_sweeps_that_share_run_names(

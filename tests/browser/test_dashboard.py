@@ -756,6 +756,23 @@ def test_reproduce_table_one_queues_then_resumes_the_sweep(page, idle_server, sc
         expect(page.locator(".toast").last).to_have_text(
             f"Sweep #{sweep_id} resumed: 0 new, 0 requeued, {planned} kept"
         )
+
+        # A rerun label: the same grid from scratch in a sweep of its own (counted, not queued).
+        page.goto(f"{server.base_url}/#/new?preset=table1")
+        page.click('#reproduce-budget [data-budget="short"]')
+        page.fill("#reproduce-seeds", "1")
+        with page.expect_response(
+            lambda r: "dry_run=true" in r.url and "rerun" in (r.request.post_data or "")
+        ) as counted:
+            page.fill("#reproduce-rerun", " timing ")
+        assert counted.value.request.post_data_json["rerun"] == "timing"
+        expect(page.locator("#reproduce-sweep-name")).to_have_text(
+            f"{reproduce_sweep_name('table1', 'short')}, rerun timing"
+        )
+        expect(page.locator("#reproduce-count")).to_have_text(
+            f"{planned} runs will be queued (new sweep)."
+        )
+        expect(page.locator("#submit-reproduce")).to_have_text(f"Queue {planned} runs")
     finally:
         # Nothing runs them here; cancelled, they are not left queued either.
         for run_id in created["created"]:

@@ -700,6 +700,34 @@ def plan_sweep(
     return PlannedSweep(chosen.sweep_name(request), chosen.describe(request), chosen.plan(request))
 
 
+RERUN_LABEL_MAX_CHARS = 60
+
+
+def check_rerun_label(label: str) -> str:
+    """A ``--rerun`` label, stripped; ValueError when it is blank, too long or has control
+    characters (it becomes part of the sweep's name)."""
+    text = label.strip()
+    if not text:
+        raise ValueError("give a non-empty label")
+    if len(text) > RERUN_LABEL_MAX_CHARS:
+        raise ValueError(f"at most {RERUN_LABEL_MAX_CHARS} characters")
+    if any(not character.isprintable() for character in text):
+        raise ValueError("printable characters only")
+    return text
+
+
+def rerun_sweep(planned: PlannedSweep, label: str | None) -> PlannedSweep:
+    """The grid planned again from scratch in a sweep of its own (``label``; None: the grid's
+    own sweep): the same runs under the same names, the sweep named after the grid's sweep and
+    the label, which the description keeps as ``rerun``. Planning it again with the same label
+    resumes it, as the grid's own sweep resumes."""
+    if label is None:
+        return planned
+    return PlannedSweep(
+        f"{planned.name}, rerun {label}", {**planned.description, "rerun": label}, planned.runs
+    )
+
+
 def grid_runs(
     grid: str,
     budget: str = "paper",

@@ -3,7 +3,9 @@
 // whether the named sweep already exists (then a submit resumes it: finished runs are kept,
 // failed and cancelled ones queued again). After the submit the runs table shows the sweep.
 // The grids (Table I by default, and those beyond the paper) come from GET /api/grids, the
-// registry `empc reproduce --grid` uses: each is its own named sweep.
+// registry `empc reproduce --grid` uses: each is its own named sweep. A rerun label plans the grid
+// again from scratch in a sweep of its own (`empc reproduce --rerun LABEL`), e.g. to time a code
+// change against the grid's earlier sweep.
 import { ApiError, api, ServerUnreachable } from "../api.js";
 import { debounce, h, replaceChildren, toast } from "../dom.js";
 import { navigate } from "../router.js";
@@ -11,6 +13,7 @@ import { navigate } from "../router.js";
 const FALLBACK_SEEDS = 5; // until GET /api/grids says the server's default
 const MAX_SEEDS = 100;
 const PREVIEW_DELAY_MS = 250; // typing "12" asks for one preview, not two
+const MAX_RERUN_CHARS = 60; // the server's limit (worker.config.grids.RERUN_LABEL_MAX_CHARS)
 
 const RESUME_TEXT =
   " Submitting again resumes the sweep: queued, running and finished runs are kept, failed and cancelled ones are queued again.";
@@ -30,6 +33,14 @@ function parseSeeds(text) {
   const seeds = Number(value);
   if (seeds < 1 || seeds > MAX_SEEDS) return { error: `between 1 and ${MAX_SEEDS}` };
   return { seeds };
+}
+
+/** The rerun label: null for none (the grid's own sweep), or an error to show. */
+export function parseRerun(text) {
+  const value = String(text).trim();
+  if (!value) return { rerun: null };
+  if (value.length > MAX_RERUN_CHARS) return { error: `at most ${MAX_RERUN_CHARS} characters` };
+  return { rerun: value };
 }
 
 export function buildReproducePanel() {
@@ -116,6 +127,28 @@ export function buildReproducePanel() {
     seedsError,
   );
 
+  const rerunInput = h("input", {
+    type: "text",
+    id: "reproduce-rerun",
+    name: "rerun",
+    maxlength: MAX_RERUN_CHARS,
+    placeholder: "none: the grid's own sweep",
+    oninput: onRerunInput,
+  });
+  const rerunError = h("span", { class: "field-error", hidden: true });
+  const rerunField = h(
+    "div",
+    { class: "field", "data-field": "rerun" },
+    h("label", { for: "reproduce-rerun" }, h("span", { class: "field-label" }, "Rerun label")),
+    rerunInput,
+    h(
+      "span",
+      { class: "field-help" },
+      "Optional: run the grid again from scratch in a sweep of its own (to time a code change); the same label resumes it.",
+    ),
+    rerunError,
+  );
+
   const sweepNameNode = h("div", { class: "mono", id: "reproduce-sweep-name" });
   const planNode = h("span", { class: "summary", id: "reproduce-count" }, "Counting runs…");
   const formError = h("div", {
@@ -150,6 +183,7 @@ export function buildReproducePanel() {
         gridField,
         budgetField,
         seedsField,
+        rerunField,
         h(
           "div",
           { class: "field", style: { gridColumn: "span 2" } },
@@ -240,16 +274,35 @@ export function buildReproducePanel() {
     requestPreviewSoon();
   }
 
+  function onRerunInput() {
+    const parsed = parseRerun(rerunInput.value);
+    showFieldError(rerunInput, rerunError, parsed.error || null);
+    if (parsed.error) {
+      state.preview = null;
+      planNode.textContent = "Shorten the rerun label.";
+      submitButton.disabled = true;
+      return;
+    }
+    requestPreviewSoon();
+  }
+
+  function showFieldError(input, node, message) {
+    node.hidden = !message;
+    node.textContent = message || "";
+    if (message) input.setAttribute("aria-invalid", "true");
+    else input.removeAttribute("aria-invalid");
+  }
+
   function showSeedsError(message) {
-    seedsError.hidden = !message;
-    seedsError.textContent = message || "";
-    if (message) seedsInput.setAttribute("aria-invalid", "true");
-    else seedsInput.removeAttribute("aria-invalid");
+    showFieldError(seedsInput, seedsError, message);
   }
 
   function currentBody() {
     const parsed = parseSeeds(seedsInput.value);
-    return parsed.error ? null : { grid: state.grid, budget: state.budget, seeds: parsed.seeds };
+    const rerun = parseRerun(rerunInput.value);
+    if (parsed.error || rerun.error) return null;
+    const body = { grid: state.grid, budget: state.budget, seeds: parsed.seeds };
+    return rerun.rerun === null ? body : { ...body, rerun: rerun.rerun };
   }
 
   async function requestPreview() {
@@ -327,6 +380,8 @@ export function buildReproducePanel() {
             : error.message;
       if (error instanceof ApiError && error.fieldErrors.seeds)
         showSeedsError(error.fieldErrors.seeds);
+      if (error instanceof ApiError && error.fieldErrors.rerun)
+        showFieldError(rerunInput, rerunError, error.fieldErrors.rerun);
       formError.hidden = false;
       replaceChildren(formError, h("strong", {}, "The server rejected the request. "), message);
     }
