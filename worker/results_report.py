@@ -786,8 +786,16 @@ def _seed_range(data: ReportData) -> tuple[int, int]:
 
 
 def _learner_minutes_per_seed(data: ReportData) -> tuple[float, list[str]]:
-    """Worker-minutes of one seed of every learner cell, and the learners never measured."""
-    learners = _paper_learners(data)
+    """Worker-minutes of one seed of every learner cell, and the learners never measured: each
+    learner's mean wall_time_s over its succeeded runs in the latest Table I sweep that ran it
+    (a rerun measures the current code)."""
+    runs = data.runs
+    tagged = np.array([TABLE_ONE_TAG in str(tags).split(TAG_SEPARATOR) for tags in runs["tags"]])
+    learners = runs[
+        tagged & (runs["status"] == SUCCEEDED) & runs["algorithm"].isin(TABLE_ONE_LEARNERS)
+    ]
+    latest = learners.groupby("algorithm")["sweep_id"].transform("max")
+    learners = learners[learners["sweep_id"] == latest]
     per_run = learners.groupby("algorithm")["wall_time_s"].mean()
     measured = [a for a in TABLE_ONE_LEARNERS if a in per_run.index and math.isfinite(per_run[a])]
     seconds = sum(float(per_run[a]) * len(TABLE_ONE_RHO_C) for a in measured)
@@ -811,8 +819,8 @@ def _seed_sentence(data: ReportData) -> list[str]:
     sentence = (
         f"Fewer than {DEFAULT_GRID_SEEDS} seeds in some learner cells, so the spreads over seeds "
         f"rest on few values. Measured: one seed of every learner cell takes {per_seed:.0f} "
-        f"worker-minutes (mean wall_time_s per learner run x {len(TABLE_ONE_RHO_C)} rho_c values, "
-        f"summed over the learners); {DEFAULT_GRID_SEEDS} seeds plus the baselines "
+        f"worker-minutes (mean wall_time_s per learner run in the latest Table I sweep that ran "
+        f"it x {len(TABLE_ONE_RHO_C)} rho_c values, summed over the learners); {DEFAULT_GRID_SEEDS} seeds plus the baselines "
         f"({baseline_minutes:.0f} worker-minutes) would need about "
         f"{total / REPORT_WORKERS / 60:.1f} h of wall clock on {REPORT_WORKERS} workers."
     )

@@ -1273,6 +1273,21 @@ def test_a_rerun_fills_only_the_cells_the_earlier_sweep_left_open(tmp_path: Path
     assert text.rstrip().endswith("succeeded run of them: 1 from sweep 2.")
 
 
+def test_the_seed_estimate_uses_the_latest_table_one_sweep_of_each_learner(
+    tmp_path: Path,
+) -> None:
+    grid = Grid()
+    _table_one_sweep(grid, sweep=1, seeds=2, learner_s=600.0, baseline_s=60.0)
+    grid.run("ddqn", 0.01, sweep=1, wall_time_s=120.0, tags="table-i;learner")
+    _table_one_sweep(grid, sweep=2, seeds=1, learner_s=300.0, baseline_s=30.0)
+    runs, episodes = grid.write(tmp_path / "csv")
+    data = report.prepare(report.load_runs(runs), report.load_episodes(episodes))
+    minutes, unmeasured = report._learner_minutes_per_seed(data)
+    # ppo from sweep 2 (300 s), ddqn only in sweep 1 (120 s); x 3 rho_c values
+    assert minutes == pytest.approx((300.0 + 120.0) * 3 / 60.0)
+    assert "PPO" not in unmeasured and "DDQN" not in unmeasured
+
+
 def test_the_table_one_timing_goal_says_by_how_much_it_is_missed(tmp_path: Path) -> None:
     grid = Grid()
     _table_one_sweep(grid, sweep=1, seeds=3, learner_s=3000.0, baseline_s=60.0)  # 151 worker-min
