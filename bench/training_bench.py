@@ -335,6 +335,20 @@ def render(rows: list[dict[str, Any]], full: list[dict[str, Any]], info: str, no
     return "\n".join(lines)
 
 
+def prepare_compiled_ipopt() -> str:
+    """Build the paper problem's compiled IPOPT library first (once per machine), so that no
+    measurement runs the uncompiled fallback while a background builder compiles it."""
+    from worker.empc.env import EventTriggeredMPCEnv
+
+    started = time.perf_counter()
+    nmpc = EventTriggeredMPCEnv(RunConfig(algorithm="always", rho_c=0.01)).nmpc
+    library = nmpc.compile_ipopt_now()
+    took = time.perf_counter() - started
+    if library is None:
+        return "compiled IPOPT: unavailable (the IPOPT fallback runs uncompiled)"
+    return f"compiled IPOPT: {library.name} ready before the measurements ({took:.1f} s)"
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
@@ -376,6 +390,8 @@ def main() -> int:
     import torch
 
     torch.set_num_threads(1)
+    ipopt_note = prepare_compiled_ipopt()
+    print(ipopt_note, flush=True)
     start_load = load_average()
     info = machine_info()
     print(info, flush=True)
@@ -432,6 +448,9 @@ def main() -> int:
         f"Load average (1, 5, 15 min) at the start {', '.join(f'{v:.2f}' for v in start_load)}; "
         f"at the end {', '.join(f'{v:.2f}' for v in end_load)} (`os.getloadavg()`; on this "
         "machine's cores the benchmark's own process counts 1.0; more is other work).",
+        "",
+        f"{ipopt_note} (`worker/empc/compiled_ipopt.py`: IPOPT, the fallback when both SQP "
+        "attempts fail, on compiled NLP functions; the old code has no such library).",
         "",
     ]
     if comparisons:

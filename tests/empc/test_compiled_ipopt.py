@@ -17,6 +17,7 @@ from worker.empc.compiled_ipopt import (
     build,
     build_in_progress,
     build_lock,
+    compile_now,
     problem_source,
 )
 from worker.empc.nmpc import NMPC, MPCSolution
@@ -184,6 +185,19 @@ def test_a_build_waits_while_another_librarys_build_holds_the_lock() -> None:
     nmpc.solve(x, u)
     assert pending.builder is not None and pending.builder.wait(timeout=BUILD_TIMEOUT_S) == 0
     assert library.exists()
+
+
+def test_compile_now_builds_in_this_process_and_then_finds_the_library() -> None:
+    solver = _nmpc(compile=False)._ipopt_solver()
+    library = compile_now(solver)
+    assert library == _library() and library.exists()
+    assert not library.with_name(library.name + ".c").exists()
+    modified = library.stat().st_mtime_ns
+    assert compile_now(solver) == library and library.stat().st_mtime_ns == modified
+    nmpc = _nmpc()  # through the solver: found at once, used by the next IPOPT solve
+    assert nmpc.compile_ipopt_now() == library
+    nmpc.solve(*_states()[1])
+    assert nmpc.ipopt_backend == "compiled"
 
 
 def test_without_compile_no_build_is_started(cache: Path) -> None:

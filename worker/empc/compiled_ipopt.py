@@ -136,6 +136,26 @@ def build(source_path: Path, library: Path) -> int:
     return 0
 
 
+def compile_now(solver: ca.Function) -> Path | None:
+    """Build the library of ``solver``'s NLP in this process and wait for it (benchmarks, which
+    must not time the uncompiled fallback while a builder runs); its path, or None without a
+    compiler or when the build failed (``.failed`` beside it then says why)."""
+    compiler = find_compiler()
+    if compiler is None:
+        return None
+    source = problem_source(solver)
+    library = library_path(source, MODULE_NAME, compiler)
+    if library.exists():
+        return library
+    source_path = _marker(library, SOURCE_SUFFIX)
+    library.parent.mkdir(parents=True, exist_ok=True)
+    source_path.write_text(source)
+    with open(build_lock(library), "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # wait for a builder that is on it (or on another)
+    build(source_path, library)
+    return library if library.exists() else None
+
+
 class CompiledIpopt:
     """The compiled counterpart of one uncompiled IPOPT solver, once its library exists.
 

@@ -34,6 +34,7 @@ import time
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Literal, NamedTuple
 
 import casadi as ca
@@ -47,7 +48,7 @@ from worker.empc.codegen import (
     NumericFunction,
     compile_functions,
 )
-from worker.empc.compiled_ipopt import CompiledIpopt
+from worker.empc.compiled_ipopt import CompiledIpopt, compile_now
 from worker.empc.compiled_sqp import (
     NON_FINITE_INPUT,
     SOLVED,
@@ -557,6 +558,21 @@ class NMPC:
                 self._ipopt, self._compiled_ipopt = compiled, None
                 self.ipopt_backend = "compiled"
         return self._ipopt
+
+    def compile_ipopt_now(self) -> Path | None:
+        """Build the compiled IPOPT library in this process and wait for it (benchmarks, which
+        must not time the uncompiled fallback while a builder runs); the next IPOPT solve uses
+        it. Its path, or None without a compiler or when the build failed."""
+        plain = build_ipopt_solver(
+            self._ipopt_functions,
+            self.horizon,
+            self._rate_bound,
+            self.mpc.max_iterations,
+            self._ipopt_options,
+        )
+        library = compile_now(plain)
+        self._ipopt = None  # rebuilt at the next IPOPT solve, which then finds the library
+        return library
 
     def _solve_ipopt(self, x0: np.ndarray, u_prev: np.ndarray, start: _Iterate) -> _SolveOutcome:
         solver = self._ipopt_solver()
