@@ -536,13 +536,7 @@ class NMPC:
         """IPOPT: on compiled NLP functions once their library is built (``compiled_ipopt``:
         the same solves, faster), until then (and with ``mpc.compile`` off) uncompiled."""
         if self._ipopt is None or self._ipopt_max_iterations != self.mpc.max_iterations:
-            self._ipopt = build_ipopt_solver(
-                self._ipopt_functions,
-                self.horizon,
-                self._rate_bound,
-                self.mpc.max_iterations,
-                self._ipopt_options,
-            )
+            self._ipopt = self._uncompiled_ipopt()
             self._ipopt_max_iterations = self.mpc.max_iterations
             self.ipopt_backend = "casadi"
             self._compiled_ipopt = (
@@ -559,18 +553,20 @@ class NMPC:
                 self.ipopt_backend = "compiled"
         return self._ipopt
 
-    def compile_ipopt_now(self) -> Path | None:
-        """Build the compiled IPOPT library in this process and wait for it (benchmarks, which
-        must not time the uncompiled fallback while a builder runs); the next IPOPT solve uses
-        it. Its path, or None without a compiler or when the build failed."""
-        plain = build_ipopt_solver(
+    def _uncompiled_ipopt(self) -> ca.Function:
+        return build_ipopt_solver(
             self._ipopt_functions,
             self.horizon,
             self._rate_bound,
             self.mpc.max_iterations,
             self._ipopt_options,
         )
-        library = compile_now(plain)
+
+    def compile_ipopt_now(self) -> Path | None:
+        """Build the compiled IPOPT library in this process and wait for it (benchmarks, which
+        must not time the uncompiled fallback while a builder runs); the next IPOPT solve uses
+        it. Its path, or None without a compiler or when the build failed."""
+        library = compile_now(self._uncompiled_ipopt())
         self._ipopt = None  # rebuilt at the next IPOPT solve, which then finds the library
         return library
 
