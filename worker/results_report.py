@@ -43,6 +43,7 @@ from worker.config.grids import (
     DEFAULT_GRID_SEEDS,
     GRID_TEST_STARTS,
     GRID_VALIDATION_STARTS,
+    LEARNER_TAG,
     ROBUST_GUARD,
     ROBUST_RHO_C,
     ROBUST_TAG,
@@ -82,7 +83,6 @@ DEFAULT_OUTPUT = Path("docs/results.md")
 REPORT_WORKERS = 2  # the wall-time estimate's worker count (the project's machines: 2 cores)
 TABLE_ONE_GOAL_MINUTES = 60.0  # goal: the Table I grid's wall clock on REPORT_WORKERS workers
 TABLE_ONE_GOAL_SEEDS = 3  # ... at this many seeds per learner cell
-LEARNER_TAG = "learner"  # tag of every learner run a grid plans
 BOOTSTRAP_RESAMPLES = 10_000
 BOOTSTRAP_SEED = 20_240_601  # fixed: the same CSVs always give the same intervals
 CONFIDENCE = 0.95
@@ -766,6 +766,11 @@ def _sweep_ids(runs: pd.DataFrame) -> list[int]:
     return sorted({int(s) for s in runs["sweep_id"].dropna()})
 
 
+def has_tag(runs: pd.DataFrame, tag: str) -> pd.Series:
+    """Per row of ``runs``: whether its tags (joined by ``TAG_SEPARATOR``) include ``tag``."""
+    return runs["tags"].map(lambda tags: tag in str(tags).split(TAG_SEPARATOR)).astype(bool)
+
+
 def _per_sweep(runs: pd.DataFrame) -> list[tuple[str, pd.DataFrame]]:
     groups = [(str(s), runs[runs["sweep_id"] == s]) for s in _sweep_ids(runs)]
     loose = runs[runs["sweep_id"].isna()]
@@ -790,9 +795,10 @@ def _learner_minutes_per_seed(data: ReportData) -> tuple[float, list[str]]:
     learner's mean wall_time_s over its succeeded runs in the latest Table I sweep that ran it
     (a rerun measures the current code)."""
     runs = data.runs
-    tagged = np.array([TABLE_ONE_TAG in str(tags).split(TAG_SEPARATOR) for tags in runs["tags"]])
     learners = runs[
-        tagged & (runs["status"] == SUCCEEDED) & runs["algorithm"].isin(TABLE_ONE_LEARNERS)
+        has_tag(runs, TABLE_ONE_TAG)
+        & (runs["status"] == SUCCEEDED)
+        & runs["algorithm"].isin(TABLE_ONE_LEARNERS)
     ]
     latest = learners.groupby("algorithm")["sweep_id"].transform("max")
     learners = learners[learners["sweep_id"] == latest]
@@ -1298,7 +1304,7 @@ def tradeoff_verdict(data: ReportData, method: str) -> Verdict:
     configuration the sweep was not run for, the verdict names the one it was run for.
     """
     done = data.done
-    tagged = done["tags"].map(lambda tags: TRADEOFF_TAG in str(tags).split(TAG_SEPARATOR))
+    tagged = has_tag(done, TRADEOFF_TAG)
     of_method = done[(done["method"] == method) & done["rho_c"].isin(TRADEOFF_CURVE_RHO_C)]
     if not (tagged & (done["method"] == method)).any():
         learned = done["algorithm"].isin(TABLE_ONE_LEARNERS)  # its baselines are tagged too
@@ -1810,7 +1816,7 @@ def sweep_timing(sweep: str, rows: pd.DataFrame) -> SweepTiming:
     if finished.notna().any() and created.notna().any():
         span = (finished.max() - created.min()).total_seconds()
     wall = done["wall_time_s"].fillna(0)
-    learners = rows[[LEARNER_TAG in str(t).split(TAG_SEPARATOR) for t in rows["tags"]]]
+    learners = rows[has_tag(rows, LEARNER_TAG)]
     return SweepTiming(
         sweep=sweep,
         grid=sweep_grid(rows),

@@ -17,7 +17,7 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -154,20 +154,42 @@ def test_eight_runs_drained_exactly_once_on_both_nodes(
     assert set(used) == node_ids, used  # both nodes took runs
 
 
+def lose_attempt_1_then_finish(
+    engine: Engine,
+    workers: WorkerPool,
+    cluster: Cluster,
+    lose: Callable[[dict[str, Any]], object],
+    *,
+    episodes: int,
+    episode_s: float,
+) -> tuple[int, dict[str, Any]]:
+    """Run a scripted run on the cluster, ``lose`` its first attempt's task (given where it
+    runs) after 2 episodes, and check it finishes on attempt 2 without duplicated episodes;
+    the run's id and its first placement."""
+    run_id = enqueue_scripted(engine, episodes=episodes, episode_s=episode_s)
+    start_dispatcher(workers, cluster)
+    wait_until(lambda: len(current_episodes(engine, run_id)) >= 2, 90, "2 episodes on Ray")
+    first = placement_of_attempt(engine, run_id, 1)
+    assert first is not None
+    lose(first)
+    wait_until(lambda: run_row(engine, run_id).status in FINISHED, 150, "the run to finish")
+    assert_finished_on_attempt_2_without_duplicates(engine, run_id, episodes)
+    return run_id, first
+
+
 @SQLITE_ONLY
 @pytest.mark.timeout(240)
 def test_a_node_removed_mid_run_hands_the_run_back_and_it_finishes_on_the_other(
     engine: Engine, workers: WorkerPool, cluster: Cluster
 ) -> None:
-    episodes = 12
-    run_id = enqueue_scripted(engine, episodes=episodes, episode_s=0.5)
-    start_dispatcher(workers, cluster)
-    wait_until(lambda: len(current_episodes(engine, run_id)) >= 2, 90, "2 episodes on Ray")
-    first = placement_of_attempt(engine, run_id, 1)
-    assert first is not None
-    cluster.remove_node(worker_node_with_id(cluster, first["node_id"]))
-    wait_until(lambda: run_row(engine, run_id).status in FINISHED, 150, "the run to finish")
-    assert_finished_on_attempt_2_without_duplicates(engine, run_id, episodes)
+    run_id, first = lose_attempt_1_then_finish(
+        engine,
+        workers,
+        cluster,
+        lambda first: cluster.remove_node(worker_node_with_id(cluster, first["node_id"])),
+        episodes=12,
+        episode_s=0.5,
+    )
     second = placement_of_attempt(engine, run_id, 2)
     assert second is not None and second["node_id"] != first["node_id"]
     assert [p["attempt"] for p in placements(engine, run_id)] == [1, 2]
@@ -398,15 +420,15 @@ def test_reproduce_checks_the_executor_options(db_url: str, tmp_path: Path) -> N
 def test_a_tasks_process_killed_like_an_oom_kill_hands_the_run_back(
     engine: Engine, workers: WorkerPool, cluster: Cluster
 ) -> None:
-    episodes = 10
-    run_id = enqueue_scripted(engine, episodes=episodes, episode_s=0.4)
-    start_dispatcher(workers, cluster)
-    wait_until(lambda: len(current_episodes(engine, run_id)) >= 2, 90, "2 episodes on Ray")
-    first = placement_of_attempt(engine, run_id, 1)
-    assert first is not None
-    os.kill(first["pid"], signal.SIGKILL)  # the Ray worker process running the task
-    wait_until(lambda: run_row(engine, run_id).status in FINISHED, 150, "the run to finish")
-    assert_finished_on_attempt_2_without_duplicates(engine, run_id, episodes)
+    lose_attempt_1_then_finish(
+        engine,
+        workers,
+        cluster,
+        # the Ray worker process running the task
+        lambda first: os.kill(first["pid"], signal.SIGKILL),
+        episodes=10,
+        episode_s=0.4,
+    )
 
 
 @SQLITE_ONLY

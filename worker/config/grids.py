@@ -80,6 +80,7 @@ SHORT_GRID_EVALUATION = EvaluationConfig(
 )
 DEFAULT_GRID_SEEDS = 5
 TABLE_ONE_TAG = "table-i"  # tag of every run of the Table I grid
+LEARNER_TAG = "learner"  # tag of every learner run a grid plans
 # "short" is a smoke version of the grid (CI runs it): a few training episodes per learner,
 # evaluated on ``SHORT_GRID_EVALUATION``.
 SHORT_BUDGET_STEPS = 300
@@ -186,7 +187,7 @@ def table_one_runs(budget: str = "paper", seeds: int = DEFAULT_GRID_SEEDS) -> li
     # Seed-major, longest learners first within a seed: the order of creation, and the claim
     # order too (``planned_priority``: seed rounds, longest first within a round), so a grid
     # stopped part-way has every cell at the same number of seeds.
-    planned += _seed_major_learners(TABLE_ONE_RHO_C, budget, seeds, TABLE_ONE_TAG, ("learner",))
+    planned += _seed_major_learners(TABLE_ONE_RHO_C, budget, seeds, TABLE_ONE_TAG, (LEARNER_TAG,))
     return planned
 
 
@@ -400,7 +401,7 @@ def _extended_learner(
     algorithm: str, rho_c: float, seed: int, budget: str, observe: bool, tags: tuple[str, ...]
 ) -> PlannedRun:
     hyper, steps = _learner_budget(algorithm, budget)
-    return _extended(algorithm, rho_c, seed, hyper, ("learner", *tags), steps, observe=observe)
+    return _extended(algorithm, rho_c, seed, hyper, (LEARNER_TAG, *tags), steps, observe=observe)
 
 
 def _extended(
@@ -462,7 +463,7 @@ def robust_runs(budget: str = "paper", seeds: int = DEFAULT_GRID_SEEDS) -> list[
     for rho_c in ROBUST_RHO_C:
         planned.extend(_calibrated_baselines(rho_c, ROBUST_TAG, budget))
     planned += _seed_major_learners(
-        ROBUST_RHO_C, budget, seeds, ROBUST_TAG, ("learner", SAFE_ARM_TAG), **safe_arm_settings()
+        ROBUST_RHO_C, budget, seeds, ROBUST_TAG, (LEARNER_TAG, SAFE_ARM_TAG), **safe_arm_settings()
     )
     return planned
 
@@ -510,7 +511,7 @@ def tradeoff_runs(
         for rho_c in TRADEOFF_RHO_C:
             run = RunConfig.model_validate({**fields, "rho_c": rho_c, "seed": seed})
             planned.append(
-                PlannedRun(name=run_name(run), config=run, tags=(TRADEOFF_TAG, "learner"))
+                PlannedRun(name=run_name(run), config=run, tags=(TRADEOFF_TAG, LEARNER_TAG))
             )
     return planned
 

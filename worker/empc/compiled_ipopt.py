@@ -145,15 +145,16 @@ def compile_now(solver: ca.Function) -> Path | None:
         return None
     source = problem_source(solver)
     library = library_path(source, MODULE_NAME, compiler)
-    if library.exists():
-        return library
-    source_path = _marker(library, SOURCE_SUFFIX)
     library.parent.mkdir(parents=True, exist_ok=True)
-    source_path.write_text(source)
     with open(build_lock(library), "a") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)  # wait for a builder that is on it (or on another)
-    build(source_path, library)
-    return library if library.exists() else None
+        fcntl.flock(lock, fcntl.LOCK_EX)  # after a builder that is on it (or on another library)
+        if not library.exists():
+            try:
+                compile_source(source, MODULE_NAME)
+            except CompilationUnavailable as error:
+                _marker(library, FAILED_SUFFIX).write_text(str(error))
+                return None
+    return library
 
 
 class CompiledIpopt:
