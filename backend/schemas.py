@@ -533,6 +533,15 @@ class ModelForm(BaseModel):
 
 class AlgorithmOut(BaseModel):
     name: str
+    display_name: str = Field(description="The label people read (e.g. 'DDQN+LSTM+PER').")
+    order: int = Field(
+        description="Place in lists and tables, ascending (ties by name); plugins after the "
+        "built-in algorithms unless they declare one."
+    )
+    family: str = Field(
+        description="The kind of method: baseline, lstd, value, policy_gradient, actor_critic "
+        "or other (worker.hyperparams.ALGORITHM_FAMILIES)."
+    )
     description: str
     learned: bool
     default_total_steps: int

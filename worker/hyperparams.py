@@ -289,6 +289,19 @@ class PluginOrigin:
             raise ImportError(f"{module_name} has no attribute {attribute!r}") from None
 
 
+# The kinds of method an algorithm belongs to (``AlgorithmSpec.family``).
+ALGORITHM_FAMILIES: tuple[str, ...] = (
+    "baseline",  # a fixed rule that trains nothing (always, periodic, threshold, random)
+    "lstd",  # linear Q-function by batch least-squares temporal differences (LSTD-Q)
+    "value",  # a learned Q network, acting greedily (the DDQN variants)
+    "policy_gradient",  # an on-policy stochastic policy with a value baseline (PPO variants)
+    "actor_critic",  # an off-policy stochastic actor with learned critics (discrete SAC)
+    "other",  # a plugin's method that fits none of these
+)
+# Where plugins sort when they declare no order: after every built-in algorithm.
+PLUGIN_DEFAULT_ORDER = 1000
+
+
 class AlgorithmSpec(BaseModel):
     """What the API and the browser need to know about one algorithm."""
 
@@ -303,10 +316,54 @@ class AlgorithmSpec(BaseModel):
     # from it under ``evaluation.action_selection = "auto"``, as the paper's authors did.
     stochastic_policy: bool = False
     plugin: PluginOrigin | None = None  # None: built in
+    # Metadata, declared here once and served by /api/algorithms: the label people read, the
+    # place in every list and table (ascending; plugins after the built-ins), the kind of method
+    # (one of ALGORITHM_FAMILIES), the measured wall time of one run at the paper budget (None:
+    # not measured, or a baseline, which trains nothing; the grid planners' claim order, in
+    # worker.config.grids) and the tiny hyperparameters tests train it with.
+    display_name: str
+    order: int
+    family: str
+    paper_budget_seconds: float | None = None
+    test_hyperparameters: dict[str, Any] = Field(default_factory=dict)
+
+    @model_validator(mode="after")
+    def _known_family(self) -> AlgorithmSpec:
+        if self.family not in ALGORITHM_FAMILIES:
+            raise ValueError(f"family: must be one of {', '.join(ALGORITHM_FAMILIES)}")
+        return self
 
 
 PAPER_OFF_POLICY_STEPS = 50_000  # about 500 episodes of 100 steps (paper Section V-A)
 PAPER_ON_POLICY_STEPS = 100_000  # 1000 episodes of 100 steps
+
+# Measured wall time of one run at its algorithm's paper budget (default_total_steps: 50,000 env
+# steps off-policy, 100,000 PPO), in seconds, under the Table I grid's protocol (x0 + 20
+# validation + 50 test starts, an evaluation every 25 episodes), on the 2-core development
+# machine running 2 workers: the medians of the succeeded runs of the Table I sweep, rounded
+# (wall_time_s in docs/results/runs.csv; "Timing" in docs/results.md). Only the order and the
+# rough ratios matter: they set the grids' claim order (worker.config.grids.expected_priority).
+#
+# Test-size hyperparameters: small networks and short schedules with which every algorithm
+# updates within 300 steps of 20-step episodes (tests/agents/test_agents_all_algorithms.py).
+TINY_DDQN: dict[str, Any] = {
+    "hidden_sizes": [16, 16],
+    "learning_starts": 50,
+    "buffer_size": 500,
+    "target_update_interval": 50,
+    "exploration_steps": 200,
+}
+TINY_RECURRENT_DDQN: dict[str, Any] = {
+    "hidden_sizes": [16],
+    "lstm_hidden_size": 8,
+    "learning_starts": 50,
+    "buffer_size": 500,
+    "sequence_length": 5,
+    "burn_in": 3,
+    "batch_size": 4,
+    "target_update_interval": 50,
+    "exploration_steps": 200,
+}
 
 BUILTIN_ALGORITHMS: dict[str, AlgorithmSpec] = {
     spec.name: spec
@@ -317,6 +374,9 @@ BUILTIN_ALGORITHMS: dict[str, AlgorithmSpec] = {
             learned=False,
             hyperparameters=AlwaysHyperparameters,
             default_total_steps=100,
+            display_name="always",
+            order=0,
+            family="baseline",
         ),
         AlgorithmSpec(
             name="periodic",
@@ -324,6 +384,9 @@ BUILTIN_ALGORITHMS: dict[str, AlgorithmSpec] = {
             learned=False,
             hyperparameters=PeriodicHyperparameters,
             default_total_steps=100,
+            display_name="periodic",
+            order=1,
+            family="baseline",
         ),
         AlgorithmSpec(
             name="threshold",
@@ -331,6 +394,9 @@ BUILTIN_ALGORITHMS: dict[str, AlgorithmSpec] = {
             learned=False,
             hyperparameters=ThresholdHyperparameters,
             default_total_steps=100,
+            display_name="threshold",
+            order=3,
+            family="baseline",
         ),
         AlgorithmSpec(
             name="random",
@@ -338,6 +404,9 @@ BUILTIN_ALGORITHMS: dict[str, AlgorithmSpec] = {
             learned=False,
             hyperparameters=RandomHyperparameters,
             default_total_steps=100,
+            display_name="random",
+            order=2,
+            family="baseline",
         ),
         AlgorithmSpec(
             name="lstdq",
@@ -345,6 +414,11 @@ BUILTIN_ALGORITHMS: dict[str, AlgorithmSpec] = {
             learned=True,
             hyperparameters=LSTDQHyperparameters,
             default_total_steps=PAPER_OFF_POLICY_STEPS,
+            display_name="LSTDQ",
+            order=4,
+            family="lstd",
+            paper_budget_seconds=120.0,
+            test_hyperparameters={"batch_episodes": 2, "exploration_steps": 200},
         ),
         AlgorithmSpec(
             name="ddqn",
@@ -352,6 +426,11 @@ BUILTIN_ALGORITHMS: dict[str, AlgorithmSpec] = {
             learned=True,
             hyperparameters=DDQNHyperparameters,
             default_total_steps=PAPER_OFF_POLICY_STEPS,
+            display_name="DDQN",
+            order=6,
+            family="value",
+            paper_budget_seconds=180.0,
+            test_hyperparameters=TINY_DDQN,
         ),
         AlgorithmSpec(
             name="ddqn_per",
@@ -359,6 +438,11 @@ BUILTIN_ALGORITHMS: dict[str, AlgorithmSpec] = {
             learned=True,
             hyperparameters=PERHyperparameters,
             default_total_steps=PAPER_OFF_POLICY_STEPS,
+            display_name="DDQN+PER",
+            order=7,
+            family="value",
+            paper_budget_seconds=180.0,  # not measured (in no grid): as ddqn
+            test_hyperparameters={**TINY_DDQN, "per_beta_steps": 300},
         ),
         AlgorithmSpec(
             name="ddqn_lstm",
@@ -366,6 +450,11 @@ BUILTIN_ALGORITHMS: dict[str, AlgorithmSpec] = {
             learned=True,
             hyperparameters=RecurrentQHyperparameters,
             default_total_steps=PAPER_OFF_POLICY_STEPS,
+            display_name="DDQN+LSTM",
+            order=8,
+            family="value",
+            paper_budget_seconds=420.0,  # not measured (in no grid): as ddqn_lstm_per
+            test_hyperparameters=TINY_RECURRENT_DDQN,
         ),
         AlgorithmSpec(
             name="ddqn_lstm_per",
@@ -373,6 +462,11 @@ BUILTIN_ALGORITHMS: dict[str, AlgorithmSpec] = {
             learned=True,
             hyperparameters=RecurrentPERHyperparameters,
             default_total_steps=PAPER_OFF_POLICY_STEPS,
+            display_name="DDQN+LSTM+PER",
+            order=9,
+            family="value",
+            paper_budget_seconds=420.0,
+            test_hyperparameters=TINY_RECURRENT_DDQN,
         ),
         AlgorithmSpec(
             name="ppo",
@@ -381,6 +475,16 @@ BUILTIN_ALGORITHMS: dict[str, AlgorithmSpec] = {
             hyperparameters=PPOHyperparameters,
             default_total_steps=PAPER_ON_POLICY_STEPS,
             stochastic_policy=True,
+            display_name="PPO",
+            order=10,
+            family="policy_gradient",
+            paper_budget_seconds=240.0,
+            test_hyperparameters={
+                "hidden_sizes": [16, 16],
+                "n_steps": 100,
+                "batch_size": 50,
+                "n_epochs": 2,
+            },
         ),
         AlgorithmSpec(
             name="ppo_lstm",
@@ -389,6 +493,17 @@ BUILTIN_ALGORITHMS: dict[str, AlgorithmSpec] = {
             hyperparameters=RecurrentPPOHyperparameters,
             default_total_steps=PAPER_ON_POLICY_STEPS,
             stochastic_policy=True,
+            display_name="PPO+LSTM",
+            order=11,
+            family="policy_gradient",
+            paper_budget_seconds=510.0,
+            test_hyperparameters={
+                "hidden_sizes": [16],
+                "lstm_hidden_size": 8,
+                "n_steps": 100,
+                "batch_size": 50,
+                "n_epochs": 2,
+            },
         ),
         AlgorithmSpec(
             name="sac",
@@ -397,6 +512,15 @@ BUILTIN_ALGORITHMS: dict[str, AlgorithmSpec] = {
             hyperparameters=SACHyperparameters,
             default_total_steps=PAPER_OFF_POLICY_STEPS,
             stochastic_policy=True,
+            display_name="SAC",
+            order=5,
+            family="actor_critic",
+            paper_budget_seconds=380.0,
+            test_hyperparameters={
+                "hidden_sizes": [16, 16],
+                "learning_starts": 50,
+                "buffer_size": 500,
+            },
         ),
     ]
 }

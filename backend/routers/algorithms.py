@@ -34,6 +34,9 @@ def algorithm_catalogue() -> AlgorithmsOut:
     items = [
         AlgorithmOut(
             name=spec.name,
+            display_name=spec.display_name,
+            order=spec.order,
+            family=spec.family,
             description=spec.description,
             learned=spec.learned,
             default_total_steps=spec.default_total_steps,

@@ -27,62 +27,17 @@ from worker.hyperparams import ALGORITHMS, validate_hyperparameters
 EPISODE_STEPS = 20
 TRAIN_STEPS = 300
 
-# Small networks and short schedules so that every algorithm updates within TRAIN_STEPS.
+# Small networks and short schedules so that every algorithm updates within TRAIN_STEPS
+# (each algorithm's test_hyperparameters, declared with it in the registry).
 TINY_HYPERPARAMETERS: dict[str, dict[str, Any]] = {
-    "ddqn": {
-        "hidden_sizes": [16, 16],
-        "learning_starts": 50,
-        "buffer_size": 500,
-        "target_update_interval": 50,
-        "exploration_steps": 200,
-    },
-    "ddqn_per": {
-        "hidden_sizes": [16, 16],
-        "learning_starts": 50,
-        "buffer_size": 500,
-        "target_update_interval": 50,
-        "exploration_steps": 200,
-        "per_beta_steps": 300,
-    },
-    "ddqn_lstm": {
-        "hidden_sizes": [16],
-        "lstm_hidden_size": 8,
-        "learning_starts": 50,
-        "buffer_size": 500,
-        "sequence_length": 5,
-        "burn_in": 3,
-        "batch_size": 4,
-        "target_update_interval": 50,
-        "exploration_steps": 200,
-    },
-    "ddqn_lstm_per": {
-        "hidden_sizes": [16],
-        "lstm_hidden_size": 8,
-        "learning_starts": 50,
-        "buffer_size": 500,
-        "sequence_length": 5,
-        "burn_in": 3,
-        "batch_size": 4,
-        "target_update_interval": 50,
-        "exploration_steps": 200,
-    },
-    "ppo": {"hidden_sizes": [16, 16], "n_steps": 100, "batch_size": 50, "n_epochs": 2},
-    "ppo_lstm": {
-        "hidden_sizes": [16],
-        "lstm_hidden_size": 8,
-        "n_steps": 100,
-        "batch_size": 50,
-        "n_epochs": 2,
-    },
-    "sac": {"hidden_sizes": [16, 16], "learning_starts": 50, "buffer_size": 500},
-    "lstdq": {"batch_episodes": 2, "exploration_steps": 200},
+    name: spec.test_hyperparameters for name, spec in ALGORITHMS.items() if spec.learned
 }
 
 
 def test_registry_covers_every_learned_algorithm() -> None:
     learned = {name for name, spec in ALGORITHMS.items() if spec.learned}
     assert set(AGENTS) == learned
-    assert set(TINY_HYPERPARAMETERS) == learned
+    assert all(TINY_HYPERPARAMETERS[name] for name in learned)  # every learner declares them
 
 
 def _context(name: str, seed: int) -> AgentContext:

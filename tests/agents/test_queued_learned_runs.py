@@ -1,6 +1,6 @@
 """Every learned algorithm through the real queue: enqueue -> `empc worker` -> child -> database.
 
-Tiny budgets and small networks; checks each run succeeds with a finite summary, reports its
+Tiny budgets and each algorithm's test_hyperparameters; checks each run succeeds with a finite summary, reports its
 episodes and a traced evaluation, and stores the final and best checkpoints as artifacts whose
 size and sha256 match the files on disk and which load back into a policy.
 """
@@ -28,23 +28,6 @@ from worker.hyperparams import ALGORITHMS
 
 ROOT = Path(__file__).resolve().parents[2]
 LEARNED = [name for name, spec in ALGORITHMS.items() if spec.learned]
-TINY: dict[str, dict[str, object]] = {
-    "lstdq": {"batch_episodes": 1},
-    "ppo": {"hidden_sizes": [16], "n_steps": 40, "batch_size": 20},
-    "ppo_lstm": {"hidden_sizes": [16], "lstm_hidden_size": 16, "n_steps": 40, "batch_size": 20},
-    "sac": {"hidden_sizes": [16], "learning_starts": 20},
-}
-for _name in ("ddqn", "ddqn_per"):
-    TINY[_name] = {"hidden_sizes": [16], "learning_starts": 20}
-for _name in ("ddqn_lstm", "ddqn_lstm_per"):
-    TINY[_name] = {
-        "hidden_sizes": [16],
-        "lstm_hidden_size": 16,
-        "learning_starts": 20,
-        "sequence_length": 4,
-        "burn_in": 2,
-        "batch_size": 4,
-    }
 
 
 @pytest.mark.timeout(420)
@@ -57,10 +40,10 @@ def test_every_learned_algorithm_runs_as_a_queued_job(tmp_path: Path) -> None:
         config = RunConfig(
             algorithm=algorithm,
             seed=3,
-            total_steps=80,
+            total_steps=100,  # one rollout of the PPO variants' test n_steps
             eval_every_episodes=2,
             scenario={"episode_duration_s": 4.0},
-            hyperparameters=TINY[algorithm],
+            hyperparameters=ALGORITHMS[algorithm].test_hyperparameters,
         )
         run_ids[algorithm] = queue.enqueue(engine, config.model_dump(mode="json"), name=algorithm)
 
@@ -133,7 +116,7 @@ def test_empc_evaluate_rescores_a_finished_run_and_refuses_training_settings(
         eval_every_episodes=2,
         scenario={"episode_duration_s": 4.0},
         evaluation={"validation_starts": 2},
-        hyperparameters=TINY["ppo"],
+        hyperparameters=ALGORITHMS["ppo"].test_hyperparameters,
     )
     run_id = queue.enqueue(engine, trained.model_dump(mode="json"), name="ppo")
     baseline_id = queue.enqueue(

@@ -305,6 +305,11 @@ def test_algorithms_describe_every_form_field(client: TestClient) -> None:
     assert [item["name"] for item in body["items"]] == list(ALGORITHM_NAMES)
     ddqn = next(item for item in body["items"] if item["name"] == "ddqn")
     assert ddqn["learned"] is True and ddqn["default_total_steps"] == 50_000
+    assert (ddqn["display_name"], ddqn["family"]) == ("DDQN", "value")
+    # Table I's column order: the baselines, then the paper's learners.
+    by_order = [item["name"] for item in sorted(body["items"], key=lambda item: item["order"])]
+    assert by_order[:6] == ["always", "periodic", "random", "threshold", "lstdq", "sac"]
+    assert len({item["order"] for item in body["items"]}) == len(body["items"])
     fields = {f["name"]: f for f in ddqn["hyperparameters"]["fields"]}
     assert fields["gamma"] == {
         "name": "gamma", "type": "number", "default": 0.99, "minimum": 0.0, "maximum": 1.0,

@@ -103,6 +103,10 @@ def test_a_queued_plugin_run_is_listed_and_compared_beside_a_builtin(
         plugin = catalogue["items"][-1]
         assert plugin["learned"] is False
         assert plugin["plugin"] == "empc-error-growth"
+        # Metadata the template omits takes its defaults: named as itself, after the built-ins.
+        assert plugin["display_name"] == TEMPLATE_ALGORITHM
+        assert plugin["family"] == "baseline"
+        assert plugin["order"] > max(item["order"] for item in catalogue["items"][:-1])
         assert "tracking error grew" in plugin["description"]
         fields = {field["name"]: field for field in plugin["hyperparameters"]["fields"]}
         assert set(fields) == {"growth_m", "max_steps"}

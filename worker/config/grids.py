@@ -37,21 +37,12 @@ from worker.config import (
     StrictModel,
 )
 from worker.config.methods import method_label, run_name
-from worker.hyperparams import ALGORITHMS
+from worker.hyperparams import ALGORITHMS, BUILTIN_ALGORITHMS
 
 # --- the paper's Table I grid ----------------------------------------------------------------
 
 TABLE_ONE_RHO_C: tuple[float, ...] = (0.0, 0.001, 0.01)
 TABLE_ONE_LEARNERS: tuple[str, ...] = ("lstdq", "sac", "ddqn", "ddqn_lstm_per", "ppo", "ppo_lstm")
-# The same learners by their measured wall time per paper-budget run on 2 cores, longest first.
-TABLE_ONE_LEARNERS_LONGEST_FIRST: tuple[str, ...] = (
-    "ppo_lstm",
-    "sac",
-    "ddqn_lstm_per",
-    "ppo",
-    "ddqn",
-    "lstdq",
-)
 # The threshold baseline is calibrated, not hand-picked: every value is run and the report
 # takes the best per rho_c (tag "threshold-calibration").
 TABLE_ONE_THRESHOLDS: dict[str, tuple[float, ...]] = {
@@ -93,23 +84,18 @@ SHORT_BUDGET_HYPERPARAMETERS: dict[str, dict[str, Any]] = {
 
 # --- expected durations: the claim order of planned runs --------------------------------------
 
-# Wall time of one run at its algorithm's paper budget (ALGORITHMS[a].default_total_steps: 50,000
-# env steps off-policy, 100,000 PPO), in seconds, under the Table I grid's protocol (x0 + 20
-# validation + 50 test starts, an evaluation every 25 episodes), measured on the 2-core
-# development machine running 2 workers: the medians of the succeeded runs of the Table I sweep,
-# rounded (wall_time_s in docs/results/runs.csv; "Timing" in docs/results.md). Only the order
-# and the rough ratios matter: they set the claim order (``expected_priority``).
+# The measured wall time of one run at each built-in learner's paper budget, in seconds
+# (``AlgorithmSpec.paper_budget_seconds``, declared with the algorithm in worker.hyperparams).
 PAPER_BUDGET_SECONDS: dict[str, float] = {
-    "ppo_lstm": 510.0,
-    "ddqn_lstm_per": 420.0,
-    "sac": 380.0,
-    "ppo": 240.0,
-    "ddqn": 180.0,
-    "lstdq": 120.0,
-    # Not measured (in no grid): assumed equal to the measured variant with the same network.
-    "ddqn_lstm": 420.0,  # as ddqn_lstm_per
-    "ddqn_per": 180.0,  # as ddqn
+    name: spec.paper_budget_seconds
+    for name, spec in BUILTIN_ALGORITHMS.items()
+    if spec.paper_budget_seconds is not None
 }
+# The Table I learners by that measured wall time, longest first (the creation order of a grid's
+# learner runs within a seed; the claim order is ``planned_priority``).
+TABLE_ONE_LEARNERS_LONGEST_FIRST: tuple[str, ...] = tuple(
+    sorted(TABLE_ONE_LEARNERS, key=lambda name: -PAPER_BUDGET_SECONDS[name])
+)
 # Seconds of a run that does not train (every baseline, whatever its budget): the evaluation
 # episodes alone (measured: 1 to 11 s, median 3 s; 5 s is the planning figure).
 BASELINE_SECONDS = 5.0
@@ -126,7 +112,8 @@ def expected_seconds(config: RunConfig) -> float:
     spec = ALGORITHMS[config.algorithm]
     if not spec.learned:
         return BASELINE_SECONDS
-    paper = PAPER_BUDGET_SECONDS.get(config.algorithm, max(PAPER_BUDGET_SECONDS.values()))
+    measured = spec.paper_budget_seconds
+    paper = max(PAPER_BUDGET_SECONDS.values()) if measured is None else measured
     share = config.total_steps / spec.default_total_steps
     return BASELINE_SECONDS + (paper - BASELINE_SECONDS) * share
 

@@ -19,9 +19,15 @@ from dataclasses import dataclass
 from importlib.metadata import EntryPoint, entry_points
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from worker.hyperparams import AlgorithmSpec, Hyperparameters, PluginOrigin
+from worker.hyperparams import (
+    ALGORITHM_FAMILIES,
+    PLUGIN_DEFAULT_ORDER,
+    AlgorithmSpec,
+    Hyperparameters,
+    PluginOrigin,
+)
 
 ENTRY_POINT_GROUP = "empc.trigger_policies"
 # Algorithm names end up in URLs, CSV columns, method labels and db.models.ALGORITHM_MAX_CHARS.
@@ -68,6 +74,48 @@ class TriggerPolicyPlugin(BaseModel):
         "evaluation samples from it under action_selection auto.",
     )
 
+    display_name: str | None = Field(
+        None, min_length=1, max_length=40, description="The label people read; default the name."
+    )
+    order: int = Field(
+        PLUGIN_DEFAULT_ORDER,
+        ge=0,
+        le=1_000_000,
+        description="Place in lists and tables, ascending; default after every built-in "
+        "algorithm (ties sort by name).",
+    )
+    family: str | None = Field(
+        None,
+        description="The kind of method, one of " + ", ".join(ALGORITHM_FAMILIES) + "; default "
+        "baseline when not learned, else other.",
+    )
+    paper_budget_seconds: float | None = Field(
+        None,
+        gt=0,
+        le=1e7,
+        description="Measured wall time of one run at default_total_steps, in seconds (the grids' "
+        "claim order); default: the longest measured built-in.",
+    )
+    test_hyperparameters: dict[str, Any] = Field(
+        default_factory=dict,
+        description="Tiny hyperparameters tests train it with (validated against the model).",
+    )
+
+    @field_validator("family")
+    @classmethod
+    def _known_family(cls, value: str | None) -> str | None:
+        if value is not None and value not in ALGORITHM_FAMILIES:
+            raise ValueError(f"must be one of {', '.join(ALGORITHM_FAMILIES)}")
+        return value
+
+    @model_validator(mode="after")
+    def _test_hyperparameters_valid(self) -> TriggerPolicyPlugin:
+        try:
+            self.hyperparameters.model_validate(self.test_hyperparameters)
+        except ValidationError as error:
+            raise ValueError(f"test_hyperparameters: {_reason(error)}") from None
+        return self
+
     @field_validator("description")
     @classmethod
     def _one_line(cls, value: str) -> str:
@@ -113,6 +161,11 @@ class TriggerPolicyPlugin(BaseModel):
             default_total_steps=default_steps,
             stochastic_policy=self.learned and self.stochastic_policy,
             plugin=origin,
+            display_name=self.display_name or name,
+            order=self.order,
+            family=self.family or ("other" if self.learned else "baseline"),
+            paper_budget_seconds=self.paper_budget_seconds if self.learned else None,
+            test_hyperparameters=self.test_hyperparameters,
         )
 
 
