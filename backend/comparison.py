@@ -29,7 +29,7 @@ from backend.schemas import (
     finite_float,
 )
 from db.models import Run, RunStatus
-from worker.hyperparams import ALGORITHM_NAMES
+from worker.config.algorithms import ALGORITHM_NAMES
 
 
 def _mean_std(values: list[float]) -> tuple[float | None, float | None]:

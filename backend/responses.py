@@ -28,8 +28,8 @@ from db import evaluations, queries
 from db.errors import ReevaluationRefused
 from db.models import SUMMARY_COLUMNS, EpisodeMetric, EvaluationEpisode, Run, Sweep
 from worker.config import EVALUATION_SETTING_KEYS, RunConfig
+from worker.config.algorithms import ALGORITHMS
 from worker.config.methods import method_parts
-from worker.hyperparams import ALGORITHMS
 
 SUMMARY_KEYS: tuple[str, ...] = tuple(SUMMARY_COLUMNS)
 OUTCOME_KEYS: tuple[str, ...] = ("outcome_ok", "outcome_off_path", "outcome_left_band")

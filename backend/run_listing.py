@@ -8,7 +8,7 @@ from pydantic import AfterValidator, BaseModel, ConfigDict, Field, WithJsonSchem
 
 from backend.values import MAX_ID, TEXT_PATTERN, SortKey, TagFilter
 from db.queries import RUN_STATUSES, RunFilters
-from worker.hyperparams import ALGORITHM_NAMES
+from worker.config.algorithms import ALGORITHM_NAMES
 
 DEFAULT_PAGE_SIZE = 50
 MAX_PAGE_SIZE = 500

@@ -43,8 +43,7 @@ from worker.config import (
     RunConfig,
     StrictModel,
 )
-from worker.config.grids import BASELINE_SECONDS, PAPER_BUDGET_SECONDS
-from worker.hyperparams import (
+from worker.config.algorithms import (
     ALGORITHM_NAMES,
     ALGORITHMS,
     STOCHASTIC_POLICY_ALGORITHMS,
@@ -52,6 +51,7 @@ from worker.hyperparams import (
     Location,
     located_error,
 )
+from worker.config.grids.planning import BASELINE_SECONDS, PAPER_BUDGET_SECONDS
 
 Model = TypeVar("Model", bound=BaseModel)
 

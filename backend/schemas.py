@@ -35,7 +35,7 @@ from backend.values import (
 )
 from db.models import NOTES_MAX_CHARS
 from worker.config import MAX_ABS_VALUE
-from worker.hyperparams import ALGORITHM_NAMES
+from worker.config.algorithms import ALGORITHM_NAMES
 
 __all__ = ["MAX_ID", "UtcDatetime"]
 
@@ -540,7 +540,7 @@ class AlgorithmOut(BaseModel):
     )
     family: str = Field(
         description="The kind of method: baseline, lstd, value, policy_gradient, actor_critic "
-        "or other (worker.hyperparams.ALGORITHM_FAMILIES)."
+        "or other (worker.config.algorithms.ALGORITHM_FAMILIES)."
     )
     description: str
     learned: bool
@@ -578,7 +578,7 @@ class PaperCell(BaseModel):
 
 
 class PaperTableOut(BaseModel):
-    """Table I of the paper (``worker.paper``): its printed numbers, one cell per row."""
+    """Table I of the paper (``worker.config.paper``): its printed numbers, one cell per row."""
 
     source: str
     cells: list[PaperCell]

@@ -28,7 +28,7 @@ from worker.config import (
     apply_overrides,
     reevaluation_config,
 )
-from worker.hyperparams import ALGORITHMS
+from worker.config.algorithms import ALGORITHMS
 
 
 def queue_refusal(error: ValueError) -> InvalidRequest:

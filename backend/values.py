@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Annotated, Any, Literal, TypeAlias
 from pydantic import AfterValidator, Field, PlainSerializer
 
 from db.queries import RUN_STATUSES, SORT_KEYS
-from worker.hyperparams import ALGORITHM_NAMES, ALGORITHMS
+from worker.config.algorithms import ALGORITHM_NAMES, ALGORITHMS
 
 MAX_ID = 2**31 - 1  # ids are 32-bit integers on PostgreSQL
 NAME_MAX_CHARS = 200

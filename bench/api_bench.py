@@ -45,7 +45,7 @@ from db.engine import make_engine, upgrade_to_head, write_session
 from db.models import EpisodeMetric, Run, Sweep, Trace, utc_now
 from db.traces import encode_trace
 from worker.config import RunConfig
-from worker.hyperparams import ALGORITHM_NAMES
+from worker.config.algorithms import ALGORITHM_NAMES
 from worker.sink import TRACE_FIELDS
 
 ROOT = Path(__file__).resolve().parents[1]

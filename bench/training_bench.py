@@ -47,7 +47,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from machine import machine_info
 
 from worker.config import RunConfig
-from worker.hyperparams import ALGORITHMS
+from worker.config.algorithms import ALGORITHMS
 from worker.sink import EpisodeRecord, EvaluationRecord, MemorySink
 from worker.training import train
 

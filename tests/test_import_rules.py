@@ -2,8 +2,8 @@
 
 - ``worker.empc`` and ``worker.agents`` import nothing from ``db`` or ``backend``;
 - ``db`` imports neither ``backend`` nor ``worker``;
-- ``backend`` may import ``db``, ``worker.config`` (and what that needs: ``worker.hyperparams``) and
-  ``worker.paper`` only, and importing ``backend`` never pulls torch or casadi.
+- ``backend`` may import ``db``, ``worker.config`` (and what that needs: ``worker.config.algorithms``) and
+  ``worker.config.paper`` only, and importing ``backend`` never pulls torch or casadi.
 """
 
 from __future__ import annotations
@@ -18,12 +18,12 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
-# worker.paper: the paper's Table I numbers (imports nothing), served by GET /api/paper/table1.
+# worker.config.paper: the paper's Table I numbers (imports nothing), served by GET /api/paper/table1.
 ALLOWED_WORKER_MODULES_FOR_BACKEND = {
     "worker",
     "worker.config",
-    "worker.hyperparams",
-    "worker.paper",
+    "worker.config.algorithms",
+    "worker.config.paper",
 }
 
 

@@ -33,7 +33,7 @@ from worker.config import (
     reevaluation_run_name,
     validation_error_location,
 )
-from worker.hyperparams import ALGORITHMS
+from worker.config.algorithms import ALGORITHMS
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

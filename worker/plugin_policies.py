@@ -10,7 +10,7 @@ from __future__ import annotations
 from typing import Any
 
 from worker.config import RunConfig
-from worker.hyperparams import ALGORITHMS, AlgorithmSpec
+from worker.config.algorithms import ALGORITHMS, AlgorithmSpec
 
 
 class PluginPolicyError(RuntimeError):

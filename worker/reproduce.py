@@ -38,9 +38,6 @@ from db.settings import get_settings
 from db.sweeps import PlannedCell, SweepPlan, SweepPreview, cells_of, ensure_sweep, sweep_status
 from worker.config import RunConfig, validation_error_location
 from worker.config.grids import (
-    BUDGETS,
-    DEFAULT_GRID_SEEDS,
-    EXTENDED_DEFAULT_LEARNERS,
     GRID_NAMES,
     GRIDS,
     check_rerun_label,
@@ -49,6 +46,7 @@ from worker.config.grids import (
     reproduce_sweep_name,
     rerun_sweep,
 )
+from worker.config.grids.planning import BUDGETS, DEFAULT_GRID_SEEDS, EXTENDED_DEFAULT_LEARNERS
 from worker.restore_export import select_restorable
 
 POLL_INTERVAL_S = 1.0

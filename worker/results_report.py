@@ -6,7 +6,7 @@
     # render from files already exported
     empc report --csv-dir docs/results
 
-Nothing in the output is typed by hand but the paper's Table I (``worker.paper.TABLE_ONE``): the tables,
+Nothing in the output is typed by hand but the paper's Table I (``worker.config.paper.TABLE_ONE``): the tables,
 the calibration of the baselines, the paired comparisons, the claims, the timings and the
 figure are computed from the exported files. Baseline settings are chosen on validation starts
 only (``validation_cost``), never on the x0 or test cost; test starts are only scored.
@@ -39,27 +39,27 @@ import numpy as np
 import pandas as pd
 
 from worker.config import RunConfig
-from worker.config.grids import (
+from worker.config.grids.planning import (
     DEFAULT_GRID_SEEDS,
     GRID_TEST_STARTS,
     GRID_VALIDATION_STARTS,
     LEARNER_TAG,
+    TABLE_ONE_LEARNERS,
+    TABLE_ONE_PERIODS,
+    TABLE_ONE_TAG,
+)
+from worker.config.grids.robust import (
     ROBUST_GUARD,
     ROBUST_RHO_C,
     ROBUST_TAG,
     SAFE_ARM_TAG,
-    TABLE_ONE_LEARNERS,
-    TABLE_ONE_PERIODS,
-    TABLE_ONE_RHO_C,
-    TABLE_ONE_TAG,
-    TRADEOFF_RHO_C,
-    TRADEOFF_TAG,
     robust_runs,
-    table_one_runs,
 )
+from worker.config.grids.table_one import TABLE_ONE_RHO_C, table_one_runs
+from worker.config.grids.tradeoff import TRADEOFF_RHO_C, TRADEOFF_TAG
 from worker.config.methods import method_parts
+from worker.config.paper import table_one_cell
 from worker.machine import machine_info
-from worker.paper import table_one_cell
 from worker.sink import (
     MODEL_BEST,
     MODEL_FINAL,

@@ -32,7 +32,7 @@ from worker.config import (
     parse_override,
     validation_error_location,
 )
-from worker.hyperparams import ALGORITHM_NAMES
+from worker.config.algorithms import ALGORITHM_NAMES
 from worker.sink import SUMMARY_KEYS
 
 TABLE_KEYS: tuple[str, ...] = SUMMARY_KEYS

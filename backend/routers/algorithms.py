@@ -19,8 +19,7 @@ from backend.schemas import (
     UnavailableAlgorithmOut,
 )
 from worker.config import RunConfig
-from worker.config.plugins import unavailable_plugins
-from worker.hyperparams import ALGORITHMS
+from worker.config.algorithms import ALGORITHMS, unavailable_plugins
 
 router = APIRouter(tags=["algorithms"])
 

@@ -1,11 +1,11 @@
-"""``/api/paper/table1``: the paper's Table I numbers (``worker.paper``), for reference cells."""
+"""``/api/paper/table1``: the paper's Table I numbers (``worker.config.paper``), for reference cells."""
 
 from __future__ import annotations
 
 from fastapi import APIRouter
 
 from backend.schemas import PaperCell, PaperTableOut
-from worker.paper import TABLE_ONE, TABLE_ONE_SOURCE
+from worker.config.paper import TABLE_ONE, TABLE_ONE_SOURCE
 
 router = APIRouter(tags=["paper"])
 

@@ -23,16 +23,18 @@ from db.engine import read_session
 from db.sweeps import cells_of, ensure_sweep
 from worker.config.grids import (
     API_GRID_NAMES,
-    BUDGETS,
-    DEFAULT_GRID_SEEDS,
-    EXTENDED_DEFAULT_LEARNERS,
     GRIDS,
-    MAX_GRID_SEEDS,
     RERUN_LABEL_MAX_CHARS,
-    GridRequest,
     check_rerun_label,
     plan_sweep,
     rerun_sweep,
+)
+from worker.config.grids.planning import (
+    BUDGETS,
+    DEFAULT_GRID_SEEDS,
+    EXTENDED_DEFAULT_LEARNERS,
+    MAX_GRID_SEEDS,
+    GridRequest,
 )
 
 router = APIRouter(tags=["sweeps"])

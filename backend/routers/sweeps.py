@@ -21,7 +21,7 @@ from backend.submission import default_run_name, queue_refusal, sweep_configs
 from backend.values import MAX_ID, NAME_MAX_CHARS
 from db import queries, queue
 from db.engine import read_session
-from worker.config.grids import planned_priority
+from worker.config.grids.planning import planned_priority
 
 router = APIRouter(prefix="/api/sweeps", tags=["sweeps"])
 

@@ -22,7 +22,7 @@ from worker.agents.registry import (
     load_agent,
 )
 from worker.agents.sb3_agents import DDQNAgent, SB3Agent
-from worker.hyperparams import ALGORITHMS, validate_hyperparameters
+from worker.config.algorithms import ALGORITHMS, validate_hyperparameters
 
 EPISODE_STEPS = 20
 TRAIN_STEPS = 300

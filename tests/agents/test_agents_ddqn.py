@@ -15,7 +15,7 @@ from worker.agents.base import AgentContext
 from worker.agents.ddqn import DoubleDQN, double_q_targets, vanilla_q_targets
 from worker.agents.prioritized_replay import PrioritizedReplayBuffer
 from worker.agents.sb3_agents import PrioritizedDDQNAgent
-from worker.hyperparams import validate_hyperparameters
+from worker.config.algorithms import validate_hyperparameters
 
 
 def test_double_target_differs_from_vanilla_on_crafted_batch() -> None:

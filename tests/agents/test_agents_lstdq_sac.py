@@ -12,7 +12,7 @@ from tests.agents.standin_env import StandInTriggerEnv
 from worker.agents.base import AgentContext
 from worker.agents.discrete_sac import DiscreteSAC
 from worker.agents.lstdq import greedy_actions, lstdq_features, lstdq_solve
-from worker.hyperparams import validate_hyperparameters
+from worker.config.algorithms import validate_hyperparameters
 
 
 def test_features_follow_the_paper_layout() -> None:

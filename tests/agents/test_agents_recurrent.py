@@ -10,7 +10,7 @@ from worker.agents.base import AgentContext
 from worker.agents.recurrent_ddqn import RecurrentDDQN
 from worker.agents.registry import LearnedTriggerPolicy
 from worker.agents.sequence_replay import SequenceReplay
-from worker.hyperparams import validate_hyperparameters
+from worker.config.algorithms import validate_hyperparameters
 
 BURN_IN = 3
 SEQUENCE = 4

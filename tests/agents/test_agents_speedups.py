@@ -23,7 +23,7 @@ from worker.agents.discrete_sac import DiscreteSAC
 from worker.agents.lstdq import LSTDQ, IncrementalLSTDQ, greedy_actions, lstdq_solve
 from worker.agents.networks import FunctionalMLP, LeanFusedAdam, adam, mlp
 from worker.agents.sb3_agents import LeanRecurrentPPO, LeanRolloutForward, RecurrentPPOAgent
-from worker.hyperparams import validate_hyperparameters
+from worker.config.algorithms import validate_hyperparameters
 
 EPISODE_STEPS = 20
 

@@ -23,8 +23,8 @@ from db.engine import make_engine, read_session, upgrade_to_head
 from db.models import Artifact, Run
 from worker.agents.learning import load_trained_policy
 from worker.config import RunConfig
+from worker.config.algorithms import ALGORITHMS
 from worker.empc.evaluation import evaluate
-from worker.hyperparams import ALGORITHMS
 
 ROOT = Path(__file__).resolve().parents[2]
 LEARNED = [name for name, spec in ALGORITHMS.items() if spec.learned]

@@ -11,7 +11,8 @@ from sqlalchemy import Engine
 from db import queue
 from db.queue import check_priority
 from worker.config import RunConfig
-from worker.config.grids import planned_priority, table_one_runs
+from worker.config.grids.planning import planned_priority
+from worker.config.grids.table_one import table_one_runs
 
 
 def fields_of(response: Any) -> list[str]:

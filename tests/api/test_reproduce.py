@@ -8,14 +8,10 @@ from sqlalchemy import Engine
 
 from backend.app import create_app
 from backend.settings import ServerSettings
-from worker.config.grids import (
-    API_GRID_NAMES,
-    DEFAULT_GRID_SEEDS,
-    GRIDS,
-    extended_runs,
-    reproduce_sweep_name,
-    table_one_runs,
-)
+from worker.config.grids import API_GRID_NAMES, GRIDS, reproduce_sweep_name
+from worker.config.grids.extended import extended_runs
+from worker.config.grids.planning import DEFAULT_GRID_SEEDS
+from worker.config.grids.table_one import table_one_runs
 
 SHORT_ONE_SEED = {"budget": "short", "seeds": 1}
 

@@ -22,7 +22,7 @@ from backend.sse import format_event
 from backend.submission import queue_refusal
 from backend.trace_cache import TraceCache
 from worker.config import RunConfig
-from worker.hyperparams import ALGORITHMS, THRESHOLD_VARIANTS
+from worker.config.algorithms import ALGORITHMS, THRESHOLD_VARIANTS
 
 
 @pytest.mark.parametrize("text", ["=1+1", "+1", "-1", "@SUM(A1)", "\tx", "\rx", '=HYPERLINK("x")'])

@@ -28,13 +28,8 @@ from tests.browser.browser_helpers import (
     wait_for_run,
 )
 from tests.browser.server_process import ServerProcess
-from worker.config.grids import (
-    API_GRID_NAMES,
-    DEFAULT_GRID_SEEDS,
-    GRIDS,
-    grid_runs,
-    reproduce_sweep_name,
-)
+from worker.config.grids import API_GRID_NAMES, GRIDS, grid_runs, reproduce_sweep_name
+from worker.config.grids.planning import DEFAULT_GRID_SEEDS
 
 
 def trace_length(server: ServerProcess, run_id: int) -> int:

@@ -13,12 +13,9 @@ from pydantic import ValidationError
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 from worker.config import PAPER_INITIAL_STATE, RunConfig, validation_error_location
-from worker.config.grids import (
-    TABLE_ONE_GUARDED_MAX_STEPS,
-    TABLE_ONE_GUARDED_THRESHOLDS,
-    extended_runs,
-    table_one_runs,
-)
+from worker.config.grids.extended import extended_runs
+from worker.config.grids.planning import TABLE_ONE_GUARDED_MAX_STEPS, TABLE_ONE_GUARDED_THRESHOLDS
+from worker.config.grids.table_one import table_one_runs
 from worker.config.methods import method_label
 from worker.empc.env import (
     FEATURE_HEADING_ERROR_RAD,

@@ -6,14 +6,14 @@ from __future__ import annotations
 import pytest
 from pydantic import Field, ValidationError
 
-from worker.config.plugins import TriggerPolicyPlugin
-from worker.hyperparams import (
+from worker.config.algorithms import (
     ALGORITHM_FAMILIES,
     BUILTIN_ALGORITHMS,
     PLUGIN_DEFAULT_ORDER,
     Hyperparameters,
     PluginOrigin,
 )
+from worker.config.plugins import TriggerPolicyPlugin
 
 ORIGIN = PluginOrigin(distribution=None, entry_point="pkg.spec:plugin", implementation="pkg:Cls")
 

@@ -13,17 +13,15 @@ import pytest
 from db.engine import make_engine, read_session, upgrade_to_head
 from db.models import Sweep
 from worker.config import RunConfig
-from worker.config.grids import (
+from worker.config.grids import grid_runs, reproduce_sweep_name
+from worker.config.grids.extended import (
     ABLATION_LEARNERS,
-    EXTENDED_DEFAULT_LEARNERS,
     EXTENDED_PERIODS,
     EXTENDED_RHO_C,
-    TABLE_ONE_RHO_C,
     extended_runs,
-    grid_runs,
-    reproduce_sweep_name,
-    table_one_runs,
 )
+from worker.config.grids.planning import EXTENDED_DEFAULT_LEARNERS
+from worker.config.grids.table_one import TABLE_ONE_RHO_C, table_one_runs
 from worker.reproduce import add_arguments, plan_grid, sweep_name
 
 

@@ -22,7 +22,8 @@ from typing import Any
 import httpx
 import pytest
 
-from worker.config.grids import TABLE_ONE_LEARNERS, TABLE_ONE_RHO_C, table_one_runs
+from worker.config.grids.planning import TABLE_ONE_LEARNERS
+from worker.config.grids.table_one import TABLE_ONE_RHO_C, table_one_runs
 
 ROOT = Path(__file__).resolve().parents[2]
 

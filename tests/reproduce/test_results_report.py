@@ -36,14 +36,9 @@ from worker import run_command
 from worker.cli import SUBCOMMANDS, build_parser
 from worker.cli import main as cli_main
 from worker.config import RunConfig
-from worker.config.grids import (
-    GRID_TEST_STARTS,
-    GRID_VALIDATION_STARTS,
-    ROBUST_GUARD,
-    SAFE_ARM_TAG,
-    robust_runs,
-    table_one_runs,
-)
+from worker.config.grids.planning import GRID_TEST_STARTS, GRID_VALIDATION_STARTS
+from worker.config.grids.robust import ROBUST_GUARD, SAFE_ARM_TAG, robust_runs
+from worker.config.grids.table_one import table_one_runs
 from worker.config.methods import method_label
 from worker.sink import SUMMARY_KEYS
 

@@ -13,22 +13,20 @@ from worker.config.grids import (
     API_GRID_NAMES,
     GRID_NAMES,
     GRIDS,
-    ROBUST_GUARD,
-    ROBUST_RHO_C,
-    SAFE_ARM_TAG,
-    SHORT_GRID_EVALUATION,
-    TABLE_ONE_LEARNERS,
-    TABLE_ONE_LEARNERS_LONGEST_FIRST,
-    TRADEOFF_RHO_C,
     get_grid,
     grid_runs,
     plan_sweep,
     reproduce_grid_description,
     reproduce_sweep_name,
-    robust_runs,
-    table_one_runs,
-    tradeoff_runs,
 )
+from worker.config.grids.planning import (
+    SHORT_GRID_EVALUATION,
+    TABLE_ONE_LEARNERS,
+    TABLE_ONE_LEARNERS_LONGEST_FIRST,
+)
+from worker.config.grids.robust import ROBUST_GUARD, ROBUST_RHO_C, SAFE_ARM_TAG, robust_runs
+from worker.config.grids.table_one import table_one_runs
+from worker.config.grids.tradeoff import TRADEOFF_RHO_C, tradeoff_runs
 from worker.config.methods import method_parts
 from worker.reproduce import plan_grid, preview_grid
 

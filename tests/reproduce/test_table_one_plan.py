@@ -12,20 +12,19 @@ from db.engine import make_engine, read_session, upgrade_to_head, write_session
 from db.models import Run, RunStatus
 from db.sweeps import sweep_status
 from worker.config import RunConfig
-from worker.config.grids import (
+from worker.config.grids.planning import (
     BASELINE_SECONDS,
     BUDGETS,
     GRID_EVALUATION,
     PAPER_BUDGET_SECONDS,
     SHORT_GRID_EVALUATION,
     TABLE_ONE_LEARNERS,
-    TABLE_ONE_RHO_C,
     PlannedRun,
     expected_priority,
     planned_priority,
-    robust_runs,
-    table_one_runs,
 )
+from worker.config.grids.robust import robust_runs
+from worker.config.grids.table_one import TABLE_ONE_RHO_C, table_one_runs
 from worker.reproduce import plan_table_one
 
 
@@ -112,7 +111,8 @@ def test_replanning_resumes_without_redoing_finished_runs(tmp_path: Path) -> Non
 
 
 def test_learners_are_planned_seed_by_seed_longest_first() -> None:
-    from worker.config.grids import TABLE_ONE_LEARNERS_LONGEST_FIRST, TABLE_ONE_RHO_C
+    from worker.config.grids.planning import TABLE_ONE_LEARNERS_LONGEST_FIRST
+    from worker.config.grids.table_one import TABLE_ONE_RHO_C
 
     learners = [p.config for p in table_one_runs("paper", 3) if "learner" in p.tags]
     per_round = len(TABLE_ONE_LEARNERS_LONGEST_FIRST) * len(TABLE_ONE_RHO_C)

@@ -16,7 +16,7 @@ from db.sweeps import PlannedCell, cells_of, ensure_sweep
 from tests.store import doubles
 from tests.store.conftest import WorkerPool, wait_until
 from worker.config import RunConfig
-from worker.config.grids import table_one_runs
+from worker.config.grids.table_one import table_one_runs
 
 pytestmark = pytest.mark.timeout(120)
 LEASE_S = 30.0

@@ -44,7 +44,7 @@ class AgentContext:
     """What every agent is built from."""
 
     env: gym.Env  # the training env (also gives the spaces)
-    hyperparameters: Any  # the algorithm's model from worker.hyperparams
+    hyperparameters: Any  # the algorithm's model from worker.config.algorithms
     seed: int
     episode_steps: int  # the env's step limit per episode
     normalize_observations: bool = False  # observation.normalize: running mean/std
@@ -95,7 +95,7 @@ class Agent(ABC):
     def action_probabilities(self, observation: np.ndarray, state: Any) -> tuple[np.ndarray, Any]:
         """The policy's distribution over actions and the recurrent state to pass next time.
 
-        Only stochastic policies (``worker.hyperparams.STOCHASTIC_POLICY_ALGORITHMS``) have one;
+        Only stochastic policies (``worker.config.algorithms.STOCHASTIC_POLICY_ALGORITHMS``) have one;
         evaluation samples from it when ``evaluation.action_selection`` resolves to "sample".
         """
         raise NotImplementedError(f"{self.algorithm}: not a stochastic policy; it acts greedily")

@@ -13,10 +13,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-# Not ALGORITHM_NAMES and the like: reading those discovers the plugins, and a plugin's spec
-# module may import this package (worker.config.plugins), so discovery waits for first use.
-from worker.config.paths import PathConfig, SinePath, migrate_sine_fields
-from worker.hyperparams import (
+from worker.config.algorithms import (
     ALGORITHMS,
     BUILTIN_ALGORITHM_NAMES,
     Location,
@@ -25,6 +22,10 @@ from worker.hyperparams import (
     stochastic_policy_algorithms,
     validate_hyperparameters,
 )
+
+# Not ALGORITHM_NAMES and the like: reading those discovers the plugins, and a plugin's spec
+# module may import this package (worker.config.plugins), so discovery waits for first use.
+from worker.config.paths import PathConfig, SinePath, migrate_sine_fields
 
 PAPER_INITIAL_STATE: tuple[float, float, float, float, float, float] = (
     0.0,  # l_x, m

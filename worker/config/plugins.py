@@ -6,8 +6,8 @@ validation need (description, hyperparameter model, learned or not), and the pol
 dotted path, so discovering a plugin imports only its light spec module. The implementation
 (which may import torch) is imported when a run builds the policy, in the worker.
 
-Discovery runs once per process, the first time ``worker.hyperparams.ALGORITHMS`` is read; a
-plugin that fails to import or validate is logged and listed by ``unavailable_plugins()`` with
+Discovery runs once per process, the first time ``worker.config.algorithms.ALGORITHMS`` is read; a
+plugin that fails to import or validate is logged and listed by ``worker.config.algorithms.unavailable_plugins()`` with
 the reason, and every other algorithm keeps working.
 """
 
@@ -21,7 +21,7 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from worker.hyperparams import (
+from worker.config.algorithm_spec import (
     ALGORITHM_FAMILIES,
     PLUGIN_DEFAULT_ORDER,
     AlgorithmSpec,
@@ -53,7 +53,8 @@ class TriggerPolicyPlugin(BaseModel):
 
     description: str = Field(..., min_length=1, max_length=300, description="One line.")
     hyperparameters: type[Hyperparameters] = Field(
-        ..., description="A worker.hyperparams.Hyperparameters subclass; every field a default."
+        ...,
+        description="A worker.config.algorithm_spec.Hyperparameters subclass; every field a default.",
     )
     policy: str = Field(
         ...,
@@ -127,7 +128,7 @@ class TriggerPolicyPlugin(BaseModel):
     @classmethod
     def _hyperparameter_model(cls, value: Any) -> type[Hyperparameters]:
         if not (isinstance(value, type) and issubclass(value, Hyperparameters)):
-            raise ValueError("must be a subclass of worker.hyperparams.Hyperparameters")
+            raise ValueError("must be a subclass of worker.config.algorithm_spec.Hyperparameters")
         without_default = [name for name, info in value.model_fields.items() if info.is_required()]
         if without_default:
             raise ValueError(f"every field needs a default; {', '.join(without_default)} has none")
@@ -255,10 +256,3 @@ def discover_plugins(builtin_names: set[str]) -> PluginDiscovery:
         available[entry_point.name] = spec
         logger.info("trigger-policy plugin %r loaded from %s", entry_point.name, entry_point.value)
     return PluginDiscovery(available=available, unavailable=tuple(unavailable))
-
-
-def unavailable_plugins() -> tuple[UnavailablePlugin, ...]:
-    """The installed plugins that failed to import or validate (discovers them if needed)."""
-    from worker.hyperparams import ALGORITHMS
-
-    return ALGORITHMS.unavailable_plugins()

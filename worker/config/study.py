@@ -1,6 +1,6 @@
 """Hyperparameter studies: what a study searches and how a trial becomes run configs.
 
-Light on purpose (pydantic and ``worker.hyperparams`` only): the API validates ``POST
+Light on purpose (pydantic and ``worker.config.algorithms`` only): the API validates ``POST
 /api/studies`` with it, ``empc study create`` too, and the worker builds each trial's run configs
 with ``trial_config``. The Optuna side (storage, ask and tell, pruning) is ``db.studies``;
 ``docs/studies.md`` describes the whole feature.
@@ -28,7 +28,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from worker.config import RunConfig, validation_error_location
-from worker.hyperparams import ALGORITHMS, Location, located_error
+from worker.config.algorithms import ALGORITHMS, Location, located_error
 
 MAX_TRIALS = 1000
 MAX_PARALLEL_TRIALS = 32

@@ -12,7 +12,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from worker.config import RunConfig
-from worker.hyperparams import (
+from worker.config.algorithms import (
     THRESHOLD_VARIANTS,
     PeriodicHyperparameters,
     RandomHyperparameters,

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
+from worker.config.algorithms import Hyperparameters
 from worker.config.plugins import TriggerPolicyPlugin
-from worker.hyperparams import Hyperparameters
 
 
 class NoDefaultHyperparameters(Hyperparameters):

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from pydantic import Field
 
+from worker.config.algorithms import Hyperparameters
 from worker.config.plugins import TriggerPolicyPlugin
-from worker.hyperparams import Hyperparameters
 
 
 class CountLearnerHyperparameters(Hyperparameters):
