@@ -46,7 +46,7 @@ from db.models import EpisodeMetric, Run, Sweep, Trace, utc_now
 from db.traces import encode_trace
 from worker.config import RunConfig
 from worker.config.algorithms import ALGORITHM_NAMES
-from worker.sink import TRACE_FIELDS
+from worker.config.sink import TRACE_FIELDS
 
 ROOT = Path(__file__).resolve().parents[1]
 REPORT = ROOT / "docs" / "bench" / "api.md"

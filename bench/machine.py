@@ -2,6 +2,6 @@
 
 from __future__ import annotations
 
-from worker.machine import machine_info
+from worker.runner.machine import machine_info
 
 __all__ = ["machine_info"]

@@ -9,7 +9,7 @@
    the first claim to the last completion (database timestamps), so worker start-up is excluded;
    per-run latency is finished_at - started_at.
 2. Run start: time from ``Process.start()`` to the child's first message, for a child that imports
-   ``worker.training`` and the simulation core, from the fork server (preloaded) and with a fresh
+   ``worker.runner.training`` and the simulation core, from the fork server (preloaded) and with a fresh
    "spawn" interpreter (what a naive worker would pay per run).
 3. The real ``always`` baseline on a 5-step scenario through one worker: per-run latency.
 4. The Ray executor against local workers, side by side in one run: 50 short ``always`` runs
@@ -124,7 +124,7 @@ def drain(
 RAY_RUNS = 50
 RAY_NODES = 2
 RAY_LOOPBACK_ENV = {"RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0"}  # Ray advertises 127.0.0.1
-REAL_PRELOAD = '["worker.training", "worker.empc.evaluation", "worker.empc.triggers"]'
+REAL_PRELOAD = '["worker.runner.training", "worker.empc.evaluation", "worker.empc.triggers"]'
 
 
 def ray_against_local(config: RunConfig) -> dict[str, dict[str, float]]:
@@ -187,7 +187,7 @@ def main() -> int:
     )
     double_env = {
         "EMPC_TEST_RUN_FUNCTION": "tests.store.doubles:scripted",
-        "EMPC_WORKER_PRELOAD_MODULES": '["worker.training"]',
+        "EMPC_WORKER_PRELOAD_MODULES": '["worker.runner.training"]',
     }
     rows = []
     stop = None
@@ -216,7 +216,7 @@ def main() -> int:
                 20,
                 always,
                 {
-                    "EMPC_WORKER_PRELOAD_MODULES": '["worker.training", "worker.empc.evaluation", '
+                    "EMPC_WORKER_PRELOAD_MODULES": '["worker.runner.training", "worker.empc.evaluation", '
                     '"worker.empc.triggers"]'
                 },
             )

@@ -15,7 +15,7 @@ import sys
 import time
 from typing import Any
 
-HEAVY_MODULES = ["worker.training", "worker.empc.evaluation", "worker.empc.triggers"]
+HEAVY_MODULES = ["worker.runner.training", "worker.empc.evaluation", "worker.empc.triggers"]
 SAMPLES = 15
 
 

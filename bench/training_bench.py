@@ -8,7 +8,7 @@
    periodic evaluation; the wall time of every training episode gives env steps/s (median, p95 of
    the per-episode time, i.e. the slow tail) - MPC solves included, as in a real run.
 2. Full runs: ``ddqn_per`` for 50,000 steps and ``ppo_lstm`` for 1000 episodes (100,000 steps)
-   through ``worker.training.train`` with the default evaluation every 10 episodes. With
+   through ``worker.runner.training.train`` with the default evaluation every 10 episodes. With
    ``--full-fraction f < 1`` only that fraction of the budget is run and the wall time is
    extrapolated linearly (said so in the output).
 
@@ -48,8 +48,8 @@ from machine import machine_info
 
 from worker.config import RunConfig
 from worker.config.algorithms import ALGORITHMS
-from worker.sink import EpisodeRecord, EvaluationRecord, MemorySink
-from worker.training import train
+from worker.config.sink import EpisodeRecord, EvaluationRecord, MemorySink
+from worker.runner.training import train
 
 ROOT = Path(__file__).resolve().parents[1]
 OUTPUT = ROOT / "docs" / "bench" / "training.md"
@@ -315,7 +315,7 @@ def render(rows: list[dict[str, Any]], full: list[dict[str, Any]], info: str, no
         ]
     lines += ["", "## Full paper-budget runs", ""]
     lines += [
-        "Through `worker.training.train` with the default evaluation every 10 episodes and the final",
+        "Through `worker.runner.training.train` with the default evaluation every 10 episodes and the final",
         "evaluation included.",
         "",
         "| algorithm | budget (steps) | measured steps | measured wall (s) | full-budget wall (min) | target (min) | ratio | final return | final A_f |",

@@ -5,7 +5,7 @@
 
 Trains ``--algorithm`` with its default (paper) hyperparameters on the paper scenario (rho_c =
 0.01, P = 50 m, 100-step episodes, no periodic evaluation; the training benchmark's setup)
-through ``worker.training.train``, with thin timers around the functions that make up a step:
+through ``worker.runner.training.train``, with thin timers around the functions that make up a step:
 
 - ``env: MPC solve`` (``NMPC.solve`` but its IPOPT fallback), ``env: IPOPT fallback``
   (``NMPC._solve_ipopt``: IPOPT after both SQP attempts failed) and ``env: rest`` (the rest of
@@ -224,8 +224,8 @@ def run(algorithm: str, steps: int, split: bool) -> dict[str, Any]:
 
     torch.set_num_threads(1)
     from worker.config import RunConfig
-    from worker.sink import EpisodeRecord, MemorySink
-    from worker.training import train
+    from worker.config.sink import EpisodeRecord, MemorySink
+    from worker.runner.training import train
 
     timers = Timers()
     skipped = timers.install(_targets(algorithm)) if split else []

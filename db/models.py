@@ -3,7 +3,7 @@ artifacts.
 
 Times are naive UTC ``datetime`` values (the same on SQLite and PostgreSQL). A run's config is the
 JSON of ``RunConfig.model_dump(mode="json")``; the caller validates it (``db`` never imports the
-worker). The summary keys of ``worker/sink.py`` are columns, so the API can sort and filter on them;
+worker). The summary keys of ``worker/config/sink.py`` are columns, so the API can sort and filter on them;
 ``SUMMARY_COLUMNS`` maps each summary key to its column and ``Run.summary`` rebuilds the dict.
 """
 
@@ -154,7 +154,7 @@ class Run(Base):
     log: Mapped[str] = mapped_column(Text, default="")  # last LOG_TAIL_CHARS of sink.log lines
     stopped_early: Mapped[bool] = mapped_column(Boolean, default=False)
 
-    # Summary of the final evaluation (keys of worker.sink.SUMMARY_KEYS); NULL until succeeded.
+    # Summary of the final evaluation (keys of worker.config.sink.SUMMARY_KEYS); NULL until succeeded.
     return_: Mapped[float | None] = mapped_column("return_value", Float, default=None)
     cost: Mapped[float | None] = mapped_column(Float, default=None)
     A_f: Mapped[float | None] = mapped_column("a_f", Float, default=None)
@@ -177,7 +177,7 @@ class Run(Base):
     best_E_mpc: Mapped[float | None] = mapped_column("best_e_mpc", Float, default=None)
     # Mean solves the guard forced per scored episode (0 without a guard; NULL before 0004).
     guard_solves: Mapped[float | None] = mapped_column(Float, default=None)
-    # What the final evaluation did (worker.sink.RunResult.evaluation): action_selection,
+    # What the final evaluation did (worker.config.sink.RunResult.evaluation): action_selection,
     # stale_prediction, summary_set, models -> set -> aggregates. NULL until succeeded.
     evaluation: Mapped[dict[str, Any] | None] = mapped_column(JSON, default=None)
     # A re-evaluation scores the checkpoints of this run (config.reevaluation); NULL otherwise,
@@ -243,7 +243,7 @@ class EpisodeMetric(Base):
     eval_validation_cost: Mapped[float | None] = mapped_column(Float, default=None)
 
 
-OUTCOMES: tuple[str, ...] = ("ok", "off_path", "left_band")  # worker.sink.OUTCOMES
+OUTCOMES: tuple[str, ...] = ("ok", "off_path", "left_band")  # worker.config.sink.OUTCOMES
 EVALUATION_LABEL_MAX_CHARS = 16  # model ("final", "best") and set ("x0", "test", ...) names
 
 
@@ -318,7 +318,7 @@ class Artifact(Base):
     run: Mapped[Run] = relationship(back_populates="artifacts")
 
 
-# summary key (worker.sink.SUMMARY_KEYS) -> Run column
+# summary key (worker.config.sink.SUMMARY_KEYS) -> Run column
 SUMMARY_COLUMNS: dict[str, InstrumentedAttribute[float | None]] = {
     "return": Run.return_,
     "cost": Run.cost,

@@ -138,7 +138,7 @@ class StalledRun:
 class MetricBatch:
     """Records reported by a run since the last write, stored in one transaction.
 
-    ``episodes``: dicts with the fields of ``worker.sink.EpisodeRecord`` (episode, env_step,
+    ``episodes``: dicts with the fields of ``worker.config.sink.EpisodeRecord`` (episode, env_step,
     train_return, A_f, E_mpc, length). ``evaluations``: the fields of ``EvaluationRecord`` without
     the trace (episode, env_step, eval_return, cost, A_f, E_mpc, mpc_solves, mpc_time_s, and
     validation_cost, None when the run has no validation starts).
@@ -628,11 +628,11 @@ def finish(
 ) -> None:
     """The fenced terminal write: store the last ``batch`` and end the run in ``status``.
 
-    ``summary`` has the keys of ``worker.sink.SUMMARY_KEYS`` (finite numbers; the optional ones
+    ``summary`` has the keys of ``worker.config.sink.SUMMARY_KEYS`` (finite numbers; the optional ones
     may be absent, their columns stay NULL). ``artifacts``: dicts with kind, path (relative to
     the data directory), size_bytes, sha256. ``evaluation``: the final evaluation's JSON
     (``RunResult.evaluation``; strict JSON, every number finite). ``evaluation_episodes``: dicts
-    with the fields of ``worker.sink.EvaluatedEpisodeRecord`` (model, set, index, return_ or
+    with the fields of ``worker.config.sink.EvaluatedEpisodeRecord`` (model, set, index, return_ or
     return, cost, A_f, E_mpc, mpc_solves, mpc_time_s, length, outcome), stored for this attempt.
     All in one transaction; a non-finite or malformed value raises ``NonFiniteMetric`` and
     nothing is written.

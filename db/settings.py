@@ -71,7 +71,7 @@ class Settings(BaseSettings):
     )
     worker_preload_modules: list[str] = Field(
         default_factory=lambda: [
-            "worker.training",
+            "worker.runner.training",
             "worker.empc.evaluation",
             "worker.empc.triggers",
             "worker.agents.learning",

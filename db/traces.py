@@ -1,6 +1,6 @@
 """Compact storage of an episode trace: named 1-D numpy arrays in one compressed ``.npz`` blob.
 
-``db`` does not know the trace's field names (those are ``worker.sink.TRACE_FIELDS``): it stores
+``db`` does not know the trace's field names (those are ``worker.config.sink.TRACE_FIELDS``): it stores
 whatever arrays it is given, by name, in the given order, and gives them back the same way.
 """
 

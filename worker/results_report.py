@@ -59,8 +59,7 @@ from worker.config.grids.table_one import TABLE_ONE_RHO_C, table_one_runs
 from worker.config.grids.tradeoff import TRADEOFF_RHO_C, TRADEOFF_TAG
 from worker.config.methods import method_parts
 from worker.config.paper import table_one_cell
-from worker.machine import machine_info
-from worker.sink import (
+from worker.config.sink import (
     MODEL_BEST,
     MODEL_FINAL,
     OFF_PATH_E_MPC,
@@ -70,6 +69,7 @@ from worker.sink import (
     SET_X0,
     SUMMARY_KEYS,
 )
+from worker.runner.machine import machine_info
 
 RUNS_CSV = "runs.csv"
 EPISODES_CSV = "evaluation_episodes.csv"

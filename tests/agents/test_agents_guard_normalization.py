@@ -12,17 +12,17 @@ import pytest
 import torch as th
 
 import worker.agents.sb3_agents as sb3_agents
-from tests.agents.test_agents_learning import EPISODE_STEPS, tiny_config
+from tests.agents.conftest import EPISODE_STEPS, tiny_config
 from worker.agents.base import StepReport
 from worker.agents.learning import agent_context, load_trained_policy
 from worker.agents.normalization import SB3_ZIP_MEMBER
 from worker.agents.registry import build_agent, checkpoint_suffix, load_agent
 from worker.agents.sb3_agents import SB3Agent
 from worker.config import RunConfig
+from worker.config.sink import MODEL_FINAL, SET_X0, MemorySink
 from worker.empc.env import EventTriggeredMPCEnv
 from worker.empc.evaluation import evaluate_set
-from worker.sink import MODEL_FINAL, SET_X0, MemorySink
-from worker.training import train
+from worker.runner.training import train
 
 GUARD = {"max_steps_since_event": 2}
 ALGORITHMS = ("ddqn", "ddqn_per", "ddqn_lstm", "ddqn_lstm_per", "ppo", "ppo_lstm", "sac", "lstdq")

@@ -6,48 +6,25 @@ import json
 import subprocess
 import sys
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pytest
 import torch as th
 
-from tests.agents.test_agents_all_algorithms import TINY_HYPERPARAMETERS
+from tests.agents.conftest import EPISODE_STEPS, tiny_config
 from worker.agents.learning import load_trained_policy
-from worker.config import RunConfig
+from worker.config.algorithms import ALGORITHMS
+from worker.config.sink import REQUIRED_SUMMARY_KEYS, SET_VALIDATION, TRACE_FIELDS, MemorySink
 from worker.empc.env import EventTriggeredMPCEnv
 from worker.empc.evaluation import evaluate, evaluate_set
-from worker.sink import REQUIRED_SUMMARY_KEYS, SET_VALIDATION, TRACE_FIELDS, MemorySink
-from worker.training import train
+from worker.runner.training import train
 
-TINY_SCENARIO = {"episode_duration_s": 2.0}  # 10 steps per episode
-EPISODE_STEPS = 10
+LEARNED = sorted(name for name, spec in ALGORITHMS.items() if spec.learned)
 DETERMINISTIC_METRICS = ("return", "cost", "A_f", "E_mpc", "mpc_solves")
 
 
-def tiny_config(algorithm: str, **overrides: Any) -> RunConfig:
-    hyperparameters = dict(TINY_HYPERPARAMETERS[algorithm])
-    if algorithm in ("ddqn_lstm", "ddqn_lstm_per"):
-        hyperparameters["learning_starts"] = 20
-    if algorithm in ("ppo", "ppo_lstm"):
-        # SB3 collects whole rollouts: keep the budget a multiple of n_steps
-        hyperparameters.update(n_steps=40, batch_size=20)
-    values: dict[str, Any] = {
-        "algorithm": algorithm,
-        "rho_c": 0.01,
-        "seed": 1,
-        "total_steps": 80,
-        "eval_every_episodes": 3,
-        "eval_random_episodes": 1,
-        "scenario": TINY_SCENARIO,
-        "hyperparameters": hyperparameters,
-    }
-    values.update(overrides)
-    return RunConfig.model_validate(values)
-
-
 @pytest.mark.timeout(120)
-@pytest.mark.parametrize("algorithm", sorted(TINY_HYPERPARAMETERS))
+@pytest.mark.parametrize("algorithm", LEARNED)
 def test_trains_reports_and_checkpoints_reproduce_the_evaluation(
     algorithm: str, tmp_path: Path
 ) -> None:
@@ -163,7 +140,7 @@ def test_training_uses_one_torch_thread() -> None:
 
 @pytest.mark.timeout(120)
 def test_empc_run_trains_a_learned_algorithm() -> None:
-    hyperparameters = json.dumps(TINY_HYPERPARAMETERS["ddqn_per"])
+    hyperparameters = json.dumps(ALGORITHMS["ddqn_per"].test_hyperparameters)
     completed = subprocess.run(
         [
             sys.executable,

@@ -9,10 +9,10 @@ import pytest
 
 from worker.agents.learning import load_trained_policy
 from worker.config import RunConfig
+from worker.config.sink import MemorySink
 from worker.empc.evaluation import evaluate
 from worker.empc.triggers import RandomTrigger
-from worker.sink import MemorySink
-from worker.training import train
+from worker.runner.training import train
 
 TRAIN_STEPS = 5000  # 50 episodes
 RANDOM_EPISODES = 10

@@ -16,7 +16,7 @@ from backend.settings import ServerSettings
 from db import queue
 from db.engine import make_engine, upgrade_to_head
 from worker.config import RunConfig
-from worker.sink import TRACE_FIELDS
+from worker.config.sink import TRACE_FIELDS
 
 TOKEN = "s3cret-token"
 
@@ -168,3 +168,70 @@ def settings_fast_sse(data_dir: Path, engine: Engine) -> Iterator[TestClient]:
     settings = make_settings(data_dir, sse_poll_interval_s=0.02)
     with TestClient(create_app(settings, engine)) as test_client:
         yield test_client
+
+
+# --- a trained run: its final evaluation and checkpoints (tests/api and tests/store) ----------
+
+EVALUATION = {
+    "action_selection": "greedy",
+    "stale_prediction": "freeze",
+    "summary_sets": ["test"],
+    "starts_seed": 0,
+    "models": {
+        "final": {
+            "test": {"n": 3.0, "cost": 0.21, "cost_std": 0.01, "cost_median": 0.2, "A_f": 0.5,
+                     "E_mpc": 0.06, "outcome_ok": 2.0, "outcome_off_path": 1.0,
+                     "outcome_left_band": 0.0},
+        },
+        "best": {"test": {"n": 3.0, "cost": 0.3, "outcome_ok": 3.0}},
+    },
+}  # fmt: skip
+SUMMARY = {
+    "return": -0.21, "cost": 0.21, "A_f": 0.5, "E_mpc": 0.06, "mpc_solves": 50.0,
+    "mpc_time_s": 0.3, "wall_time_s": 4.0, "cost_std": 0.01, "A_f_std": 0.0, "E_mpc_std": 0.0,
+    "outcome_ok": 2.0, "outcome_off_path": 1.0, "outcome_left_band": 0.0,
+    "validation_cost": 0.25, "best_cost": 0.3, "best_A_f": 0.4, "best_E_mpc": 0.07,
+    "guard_solves": 0.0,
+}  # fmt: skip
+
+
+def evaluated(model: str, set_name: str, index: int, cost: float = 0.2) -> dict[str, Any]:
+    return {"model": model, "set": set_name, "index": index, "return_": -cost, "cost": cost,
+            "A_f": 0.5, "E_mpc": 0.06, "mpc_solves": 50, "mpc_time_s": 0.3, "length": 100,
+            "outcome": "ok" if cost < 1 else "off_path"}  # fmt: skip
+
+
+EPISODES = tuple(
+    [evaluated("final", "test", i, 0.2 + i / 100) for i in range(3)]
+    + [evaluated("best", "test", i, 0.3) for i in range(3)]
+)
+
+
+def trained_run(
+    engine: Engine,
+    data_dir: Path,
+    *,
+    algorithm: str = "ddqn",
+    kinds: tuple[str, ...] = ("final", "best"),
+    write_files: bool = True,
+    seed: int = 0,
+    **fields: Any,
+) -> int:
+    """A succeeded learned run with its final evaluation and checkpoint files."""
+    artifacts = []
+    for kind in kinds:
+        relative = Path("artifacts") / f"run-s{seed}" / "attempt-1" / f"{kind}.zip"
+        if write_files:
+            (data_dir / relative).parent.mkdir(parents=True, exist_ok=True)
+            (data_dir / relative).write_bytes(b"weights")
+        artifacts.append({"kind": kind, "path": str(relative), "size_bytes": 7, "sha256": "0" * 64})
+    return store_finished_run(
+        engine,
+        algorithm=algorithm,
+        seed=seed,
+        summary=SUMMARY,
+        evaluation=EVALUATION,
+        evaluation_episodes=EPISODES,
+        artifacts=tuple(artifacts),
+        **fields,
+    )

@@ -18,8 +18,15 @@ from backend.app import create_app
 from db import queue
 from db.bundles import head_revision
 from db.engine import make_engine
-from tests.api.conftest import TOKEN, claim_run, config_dict, make_settings, store_finished_run
-from tests.api.test_evaluations import SUMMARY, trained_run
+from tests.api.conftest import (
+    SUMMARY,
+    TOKEN,
+    claim_run,
+    config_dict,
+    make_settings,
+    store_finished_run,
+    trained_run,
+)
 
 GZIP = {"Content-Type": "application/gzip"}
 

@@ -25,8 +25,8 @@ from tests.api.conftest import (
     make_settings,
     sample_trace,
     store_finished_run,
+    trained_run,
 )
-from tests.api.test_evaluations import trained_run
 
 GZIP = {"Accept-Encoding": "gzip"}
 IDENTITY = {"Accept-Encoding": "identity"}

@@ -12,7 +12,7 @@ from sqlalchemy import Engine
 
 from backend.responses import SUMMARY_KEYS  # the stored summary columns
 from tests.api.conftest import store_finished_run
-from worker.sink import TRACE_FIELDS
+from worker.config.sink import TRACE_FIELDS
 
 INJECTIONS = ["=1+2", "+SUM(A1)", "-2+3", "@cmd", "\tx", "\rx", '=HYPERLINK("http://x")']
 

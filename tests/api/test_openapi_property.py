@@ -24,8 +24,7 @@ from schemathesis.engine import Status, events
 from sqlalchemy import Engine
 
 from backend.app import create_app
-from tests.api.conftest import make_settings, store_finished_run
-from tests.api.test_evaluations import trained_run
+from tests.api.conftest import make_settings, store_finished_run, trained_run
 
 TOKEN = "property-token"
 # Grids above this many runs are refused (403, a documented answer; the sweep and reproduce tests

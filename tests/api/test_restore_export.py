@@ -22,9 +22,9 @@ from db.restore import RESTORED_KEY, restore_runs
 from db.settings import get_settings
 from db.sweeps import PlannedCell, cells_of, ensure_sweep
 from tests.api.conftest import claim_run, config_dict, make_settings
-from worker import reproduce
+from worker.cli import reproduce
+from worker.cli.restore_export import ExportMismatch, select_restorable
 from worker.config.grids import plan_sweep
-from worker.restore_export import ExportMismatch, select_restorable
 
 SWEEP = "Reproduce a test grid (short budget)"
 # Columns that name rows of one database (or are new per database), not what the run measured.
@@ -244,7 +244,7 @@ def test_csv_text_cells_are_read_back(tmp_path: Path) -> None:
     frame = pd.DataFrame({"name": ["'-x"]})
     buffer = io.StringIO()
     frame.to_csv(buffer, index=False)
-    from worker.restore_export import _text
+    from worker.cli.restore_export import _text
 
     assert _text(pd.read_csv(io.StringIO(buffer.getvalue()), dtype=str)["name"][0]) == "-x"
 

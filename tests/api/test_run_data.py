@@ -14,7 +14,7 @@ from backend.app import create_app
 from db import queue
 from tests.api.conftest import claim_run, config_dict, make_settings, store_finished_run
 from worker.config.algorithms import ALGORITHM_NAMES
-from worker.sink import TRACE_FIELDS
+from worker.config.sink import TRACE_FIELDS
 
 
 def test_episodes_incremental(client: TestClient, engine: Engine) -> None:
@@ -347,8 +347,8 @@ def test_static_frontend_and_plotly(client: TestClient, tmp_path: Path, data_dir
 
 
 def test_reproduce_queues_table_one_once(client: TestClient) -> None:
+    from worker.cli.reproduce import sweep_name
     from worker.config.grids.table_one import table_one_runs
-    from worker.reproduce import sweep_name
 
     first = client.post("/api/reproduce", json={"budget": "short", "seeds": 1})
     assert first.status_code == 201

@@ -109,7 +109,7 @@ def test_api_and_worker_share_database_and_artifacts(compose: dict[str, Any]) ->
 
 
 def test_every_service_command_is_a_real_cli_subcommand(compose: dict[str, Any]) -> None:
-    from worker.cli import SUBCOMMANDS, build_parser
+    from worker.cli.main import SUBCOMMANDS, build_parser
 
     for name in ("api", "worker", "ray-dispatcher"):
         command = compose["services"][name]["command"]

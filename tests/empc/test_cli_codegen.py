@@ -13,9 +13,9 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from worker.console_sink import ConsoleSink
+from worker.config.sink import EpisodeRecord
 from worker.empc import codegen
-from worker.sink import EpisodeRecord
+from worker.runner.console_sink import ConsoleSink
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -12,10 +12,10 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import worker.empc
 from worker.config import RunConfig
+from worker.config.sink import TRACE_FIELDS
 from worker.empc.env import EventTriggeredMPCEnv
 from worker.empc.evaluation import evaluate
 from worker.empc.triggers import AlwaysTrigger, PeriodicTrigger, RandomTrigger
-from worker.sink import TRACE_FIELDS
 
 
 def test_gymnasium_check_env(reproducible_env: EventTriggeredMPCEnv) -> None:

@@ -18,10 +18,7 @@ from worker.config import (
     parse_override,
     reevaluation_config,
 )
-from worker.empc.env import EventTriggeredMPCEnv
-from worker.empc.evaluation import episode_seed, run_episode, start_states
-from worker.empc.triggers import PeriodicTrigger
-from worker.sink import (
+from worker.config.sink import (
     MODEL_BEST,
     MODEL_FINAL,
     OUTCOME_LEFT_BAND,
@@ -33,7 +30,10 @@ from worker.sink import (
     MemorySink,
     episode_outcome,
 )
-from worker.training import train
+from worker.empc.env import EventTriggeredMPCEnv
+from worker.empc.evaluation import episode_seed, run_episode, start_states
+from worker.empc.triggers import PeriodicTrigger
+from worker.runner.training import train
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -17,6 +17,7 @@ from worker.config.grids.extended import extended_runs
 from worker.config.grids.planning import TABLE_ONE_GUARDED_MAX_STEPS, TABLE_ONE_GUARDED_THRESHOLDS
 from worker.config.grids.table_one import table_one_runs
 from worker.config.methods import method_label
+from worker.config.sink import REQUIRED_SUMMARY_KEYS, TRACE_FIELDS, MemorySink
 from worker.empc.env import (
     FEATURE_HEADING_ERROR_RAD,
     FEATURE_NAMES,
@@ -31,8 +32,7 @@ from worker.empc.triggers import (
     TriggerPolicy,
     make_baseline_policy,
 )
-from worker.sink import REQUIRED_SUMMARY_KEYS, TRACE_FIELDS, MemorySink
-from worker.training import train
+from worker.runner.training import train
 
 NO_OBSERVATION = np.zeros(12, dtype=np.float32)
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from worker import run_command
+from worker.cli import run as run_command
 from worker.config import RunConfig
 from worker.config.paths import SinePath
 

@@ -7,15 +7,15 @@ import math
 import numpy as np
 
 from worker.config import RunConfig
-from worker.empc.evaluation import EpisodeEvaluation
-from worker.sink import (
+from worker.config.sink import (
     REQUIRED_SUMMARY_KEYS,
     SPREAD_KEYS,
     EvaluationRecord,
     MemorySink,
     summarize_episodes,
 )
-from worker.training import train
+from worker.empc.evaluation import EpisodeEvaluation
+from worker.runner.training import train
 
 
 def test_baseline_summary_spread_is_the_std_over_its_evaluation_episodes() -> None:

@@ -35,7 +35,7 @@ from worker.empc.vehicle import (
     model_parameters,
     plant_parameters,
 )
-from worker.training import baseline_policy
+from worker.runner.training import baseline_policy
 
 ROOT = Path(__file__).resolve().parents[2]
 

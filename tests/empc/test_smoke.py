@@ -5,8 +5,8 @@ from __future__ import annotations
 import math
 
 from worker.config import RunConfig
-from worker.sink import REQUIRED_SUMMARY_KEYS, TRACE_FIELDS, MemorySink
-from worker.training import train
+from worker.config.sink import REQUIRED_SUMMARY_KEYS, TRACE_FIELDS, MemorySink
+from worker.runner.training import train
 
 
 def test_baseline_run_through_train_reports_finite_metrics() -> None:

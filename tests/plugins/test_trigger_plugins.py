@@ -24,7 +24,7 @@ from tests.plugins.conftest import (
     plugin_env,
 )
 from worker.client import ApiError, Client
-from worker.sink import MODEL_BEST, MODEL_FINAL
+from worker.config.sink import MODEL_BEST, MODEL_FINAL
 
 SHORT = ("--set", "scenario.episode_duration_s=4.0")  # 20 steps
 BUILTIN_BASELINES = ["always", "periodic", "threshold", "random"]

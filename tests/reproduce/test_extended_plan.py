@@ -12,6 +12,7 @@ import pytest
 
 from db.engine import make_engine, read_session, upgrade_to_head
 from db.models import Sweep
+from worker.cli.reproduce import add_arguments, plan_grid, sweep_name
 from worker.config import RunConfig
 from worker.config.grids import grid_runs, reproduce_sweep_name
 from worker.config.grids.extended import (
@@ -22,7 +23,6 @@ from worker.config.grids.extended import (
 )
 from worker.config.grids.planning import EXTENDED_DEFAULT_LEARNERS
 from worker.config.grids.table_one import TABLE_ONE_RHO_C, table_one_runs
-from worker.reproduce import add_arguments, plan_grid, sweep_name
 
 
 def test_rho_grid_is_zero_plus_half_decades_containing_table_one() -> None:
@@ -178,8 +178,8 @@ def test_more_seeds_grow_the_sweep_without_redoing_a_seed(tmp_path: Path) -> Non
 @pytest.mark.timeout(120)
 def test_baselines_evaluate_the_randomised_episodes_they_are_asked_for() -> None:
     from worker.config import MPCConfig, ScenarioConfig
-    from worker.sink import MemorySink
-    from worker.training import train
+    from worker.config.sink import MemorySink
+    from worker.runner.training import train
 
     config = RunConfig(
         algorithm="always",

@@ -32,15 +32,15 @@ import pandas as pd
 import pytest
 
 from worker import results_report as report
-from worker import run_command
-from worker.cli import SUBCOMMANDS, build_parser
-from worker.cli import main as cli_main
+from worker.cli import run as run_command
+from worker.cli.main import SUBCOMMANDS, build_parser
+from worker.cli.main import main as cli_main
 from worker.config import RunConfig
 from worker.config.grids.planning import GRID_TEST_STARTS, GRID_VALIDATION_STARTS
 from worker.config.grids.robust import ROBUST_GUARD, SAFE_ARM_TAG, robust_runs
 from worker.config.grids.table_one import table_one_runs
 from worker.config.methods import method_label
-from worker.sink import SUMMARY_KEYS
+from worker.config.sink import SUMMARY_KEYS
 
 ROOT = Path(__file__).resolve().parents[2]
 MACHINE = "Test CPU, 2 cores, 4 GiB, Linux, Python 3.11; numpy 2"

@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 
 from db.engine import make_engine, upgrade_to_head
+from worker.cli.reproduce import plan_grid, preview_grid
 from worker.config import RunConfig
 from worker.config.grids import (
     API_GRID_NAMES,
@@ -28,7 +29,6 @@ from worker.config.grids.robust import ROBUST_GUARD, ROBUST_RHO_C, SAFE_ARM_TAG,
 from worker.config.grids.table_one import table_one_runs
 from worker.config.grids.tradeoff import TRADEOFF_RHO_C, tradeoff_runs
 from worker.config.methods import method_parts
-from worker.reproduce import plan_grid, preview_grid
 
 ROOT = Path(__file__).resolve().parents[2]
 

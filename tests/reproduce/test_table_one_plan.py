@@ -11,6 +11,7 @@ from sqlalchemy import select, update
 from db.engine import make_engine, read_session, upgrade_to_head, write_session
 from db.models import Run, RunStatus
 from db.sweeps import sweep_status
+from worker.cli.reproduce import plan_table_one
 from worker.config import RunConfig
 from worker.config.grids.planning import (
     BASELINE_SECONDS,
@@ -25,7 +26,6 @@ from worker.config.grids.planning import (
 )
 from worker.config.grids.robust import robust_runs
 from worker.config.grids.table_one import TABLE_ONE_RHO_C, table_one_runs
-from worker.reproduce import plan_table_one
 
 
 def test_grid_covers_every_learner_rho_and_seed() -> None:

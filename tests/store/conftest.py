@@ -19,11 +19,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import pytest
-from sqlalchemy import Engine
+from sqlalchemy import Engine, select
 
+from db import queries, queue
 from db.engine import make_engine, read_session, upgrade_to_head
-from db.models import Run
+from db.models import EpisodeMetric, Run
 from tests.pg_cluster import PostgresUnavailable, create_database, start_postgres
+from tests.store import doubles
+from worker.config import RunConfig
 
 ROOT = Path(__file__).resolve().parents[2]
 TEST_RUN_FUNCTION = "tests.store.doubles:scripted"
@@ -38,7 +41,7 @@ FAST_WORKER_ENV = {
     "EMPC_WORKER_SWEEP_INTERVAL_S": "0.25",
     "EMPC_WORKER_SHUTDOWN_GRACE_S": "1.0",
     "EMPC_WORKER_CANCEL_GRACE_S": "1.0",
-    "EMPC_WORKER_PRELOAD_MODULES": '["worker.training"]',
+    "EMPC_WORKER_PRELOAD_MODULES": '["worker.runner.training"]',
 }
 
 
@@ -202,3 +205,58 @@ def executions(pool: WorkerPool) -> list[tuple[int, int, int]]:
         run_id, attempt, pid = line.split()
         rows.append((int(run_id), int(attempt), int(pid)))
     return rows
+
+
+# --- runs of the scripted test double (tests.store.doubles) and what became of them ---------
+
+FINISHED = {"succeeded", "failed", "cancelled"}
+
+
+def enqueue_scripted(
+    engine: Engine,
+    behaviour: int = doubles.OK,
+    *,
+    identity: int = 0,
+    episodes: int = 1,
+    episode_s: float = 0.001,
+    max_attempts: int = 3,
+    **config_fields: object,
+) -> int:
+    config = RunConfig(
+        algorithm="always",
+        seed=doubles.seed_for(behaviour, identity),
+        eval_episodes=episodes,
+        scenario={"episode_duration_s": episode_s * 100},
+        **config_fields,
+    )
+    return queue.enqueue(
+        engine,
+        config.model_dump(mode="json"),
+        name=doubles.BEHAVIOURS[behaviour],
+        max_attempts=max_attempts,
+    )
+
+
+def statuses(engine: Engine, run_ids: list[int]) -> dict[int, str]:
+    with read_session(engine) as session:
+        rows = session.execute(select(Run.id, Run.status).where(Run.id.in_(run_ids))).all()
+    return {row.id: row.status for row in rows}
+
+
+def all_finished(engine: Engine, run_ids: list[int]) -> bool:
+    return set(statuses(engine, run_ids).values()) <= FINISHED
+
+
+def episode_rows(engine: Engine, run_id: int) -> list[tuple[int, int]]:
+    with read_session(engine) as session:
+        rows = session.execute(
+            select(EpisodeMetric.attempt, EpisodeMetric.episode).where(
+                EpisodeMetric.run_id == run_id
+            )
+        ).all()
+    return [(row.attempt, row.episode) for row in rows]
+
+
+def current_episodes(engine: Engine, run_id: int) -> list[int]:
+    with read_session(engine) as session:
+        return [m.episode for m in queries.list_episodes(session, run_id)]

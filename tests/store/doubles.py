@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from worker.config import RunConfig
-from worker.sink import (
+from worker.config.sink import (
     EpisodeRecord,
     EvaluatedEpisodeRecord,
     EvaluationRecord,

@@ -32,8 +32,7 @@ from db.bundles import BundleError, BundleTooLarge, ExportRefused, export_bundle
 from db.engine import make_engine, read_session, upgrade_to, upgrade_to_head
 from db.models import Artifact, EpisodeMetric, EvaluationEpisode, Run, Sweep, Trace
 from db.traces import decode_trace
-from tests.api.conftest import claim_run, config_dict, store_finished_run
-from tests.api.test_evaluations import trained_run
+from tests.api.conftest import claim_run, config_dict, store_finished_run, trained_run
 from worker.config import RunConfig
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -15,8 +15,8 @@ from sqlalchemy import Engine
 from db import queries, queue
 from db.engine import make_engine, read_session, upgrade_to_head
 from worker.config import RunConfig
-from worker.db_sink import STOP, PipeSink, RunRecorder
-from worker.sink import EpisodeRecord, EvaluatedEpisodeRecord, EvaluationRecord
+from worker.config.sink import EpisodeRecord, EvaluatedEpisodeRecord, EvaluationRecord
+from worker.runner.db_sink import STOP, PipeSink, RunRecorder
 
 pytestmark = pytest.mark.timeout(60)
 LEASE_S = 30.0

@@ -18,7 +18,7 @@ from db import queries, queue
 from db.engine import read_session
 from tests.store.conftest import ROOT, WorkerPool, run_row, wait_until
 from worker.config import RunConfig
-from worker.sink import OPTIONAL_SUMMARY_KEYS, SUMMARY_KEYS, TRACE_FIELDS
+from worker.config.sink import OPTIONAL_SUMMARY_KEYS, SUMMARY_KEYS, TRACE_FIELDS
 
 pytestmark = pytest.mark.skipif(
     not (ROOT / "worker" / "empc" / "READY").exists() and not os.environ.get("CI"),
@@ -41,7 +41,7 @@ def test_always_baseline_runs_end_to_end(engine: Engine, workers: WorkerPool) ->
     # The real path: no EMPC_TEST_RUN_FUNCTION, the default preloads.
     env = {
         "EMPC_TEST_RUN_FUNCTION": "",
-        "EMPC_WORKER_PRELOAD_MODULES": '["worker.training", '
+        "EMPC_WORKER_PRELOAD_MODULES": '["worker.runner.training", '
         '"worker.empc.evaluation", "worker.empc.triggers"]',
         "EMPC_WORKER_LEASE_S": "30",
     }

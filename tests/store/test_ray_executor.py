@@ -30,20 +30,18 @@ from db.engine import read_session
 from db.models import Run
 from tests.store.conftest import (
     FAST_WORKER_ENV,
+    FINISHED,
     ROOT,
     TEST_RUN_FUNCTION,
     WorkerPool,
-    executions,
-    run_row,
-    wait_until,
-)
-from tests.store.test_worker_reliability import (
-    FINISHED,
     all_finished,
     current_episodes,
     enqueue_scripted,
     episode_rows,
+    executions,
+    run_row,
     statuses,
+    wait_until,
 )
 
 LOOPBACK = "127.0.0.1"

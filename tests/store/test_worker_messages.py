@@ -18,7 +18,8 @@ import pytest
 from sqlalchemy import create_engine
 
 from db.queue import Lease
-from worker.db_sink import (
+from worker.config.sink import EpisodeRecord, EvaluatedEpisodeRecord, EvaluationRecord
+from worker.runner.db_sink import (
     MAX_LOG_LINE_CHARS,
     ChildReport,
     EpisodeMessage,
@@ -30,7 +31,6 @@ from worker.db_sink import (
     RunRecorder,
     RunResultMessage,
 )
-from worker.sink import EpisodeRecord, EvaluatedEpisodeRecord, EvaluationRecord
 
 pytestmark = pytest.mark.timeout(60)
 

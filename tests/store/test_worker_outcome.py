@@ -1,11 +1,11 @@
-"""``worker.outcome.decide_outcome``: how an attempt ends, one test per branch (no processes)."""
+"""``worker.runner.outcome.decide_outcome``: how an attempt ends, one test per branch (no processes)."""
 
 from __future__ import annotations
 
 import pytest
 
-from worker.db_sink import ChildReport, RunResultMessage
-from worker.outcome import (
+from worker.runner.db_sink import ChildReport, RunResultMessage
+from worker.runner.outcome import (
     SHUTDOWN_RELEASE_REASON,
     Abandoned,
     Cancelled,

@@ -13,8 +13,7 @@ from sqlalchemy import Engine
 
 from db.settings import Settings
 from tests.store import doubles
-from tests.store.conftest import WorkerPool, run_row, wait_until
-from tests.store.test_worker_reliability import enqueue_scripted
+from tests.store.conftest import WorkerPool, enqueue_scripted, run_row, wait_until
 
 FINISHED = {"succeeded", "failed", "cancelled"}
 ROOT = Path(__file__).resolve().parents[2]
@@ -56,7 +55,7 @@ def test_the_setting_is_bounded() -> None:
 
 def test_lower_cpu_priority_never_raises_priority() -> None:
     """In a child process (this one keeps its priority): up to 5, then asking for 3 keeps 5."""
-    code = "from worker.run_process import lower_cpu_priority as lower; print(lower(5), lower(3))"
+    code = "from worker.runner.run_process import lower_cpu_priority as lower; print(lower(5), lower(3))"
     result = subprocess.run(
         [sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT
     )

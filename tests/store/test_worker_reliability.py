@@ -18,64 +18,23 @@ import pytest
 from pydantic import ValidationError
 from sqlalchemy import Engine, select
 
-from db import queries, queue
+from db import queue
 from db.engine import read_session
 from db.models import Artifact, EpisodeMetric, Run, RunStatus
 from tests.store import doubles
-from tests.store.conftest import WorkerPool, executions, run_row, wait_until
+from tests.store.conftest import (
+    FINISHED,
+    WorkerPool,
+    all_finished,
+    current_episodes,
+    enqueue_scripted,
+    episode_rows,
+    executions,
+    run_row,
+    statuses,
+    wait_until,
+)
 from worker.config import RunConfig
-
-FINISHED = {"succeeded", "failed", "cancelled"}
-
-
-def enqueue_scripted(
-    engine: Engine,
-    behaviour: int = doubles.OK,
-    *,
-    identity: int = 0,
-    episodes: int = 1,
-    episode_s: float = 0.001,
-    max_attempts: int = 3,
-    **config_fields: object,
-) -> int:
-    config = RunConfig(
-        algorithm="always",
-        seed=doubles.seed_for(behaviour, identity),
-        eval_episodes=episodes,
-        scenario={"episode_duration_s": episode_s * 100},
-        **config_fields,
-    )
-    return queue.enqueue(
-        engine,
-        config.model_dump(mode="json"),
-        name=doubles.BEHAVIOURS[behaviour],
-        max_attempts=max_attempts,
-    )
-
-
-def statuses(engine: Engine, run_ids: list[int]) -> dict[int, str]:
-    with read_session(engine) as session:
-        rows = session.execute(select(Run.id, Run.status).where(Run.id.in_(run_ids))).all()
-    return {row.id: row.status for row in rows}
-
-
-def all_finished(engine: Engine, run_ids: list[int]) -> bool:
-    return set(statuses(engine, run_ids).values()) <= FINISHED
-
-
-def episode_rows(engine: Engine, run_id: int) -> list[tuple[int, int]]:
-    with read_session(engine) as session:
-        rows = session.execute(
-            select(EpisodeMetric.attempt, EpisodeMetric.episode).where(
-                EpisodeMetric.run_id == run_id
-            )
-        ).all()
-    return [(row.attempt, row.episode) for row in rows]
-
-
-def current_episodes(engine: Engine, run_id: int) -> list[int]:
-    with read_session(engine) as session:
-        return [m.episode for m in queries.list_episodes(session, run_id)]
 
 
 def process_gone(pid: int) -> bool:

@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 
 from worker.config import RunConfig
-from worker.sink import (
+from worker.config.sink import (
     EpisodeRecord,
     EvaluatedEpisodeRecord,
     EvaluationRecord,

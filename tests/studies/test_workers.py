@@ -26,10 +26,10 @@ pytestmark = pytest.mark.skipif(
     reason="worker/empc is not READY yet",
 )
 
-# worker.training.train with the heavy modules preloaded; a lease longer than a first Optuna use.
+# worker.runner.training.train with the heavy modules preloaded; a lease longer than a first Optuna use.
 REAL_TRAINING = {
     "EMPC_TEST_RUN_FUNCTION": "",
-    "EMPC_WORKER_PRELOAD_MODULES": '["worker.training", "worker.empc.evaluation", '
+    "EMPC_WORKER_PRELOAD_MODULES": '["worker.runner.training", "worker.empc.evaluation", '
     '"worker.empc.triggers", "worker.agents.learning"]',
     "EMPC_WORKER_LEASE_S": "30",
 }

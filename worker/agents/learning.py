@@ -29,7 +29,7 @@ from stable_baselines3.common.utils import set_random_seed
 from worker.agents.base import Agent, AgentContext, StepReport
 from worker.agents.registry import LearnedTriggerPolicy, build_agent, checkpoint_suffix, load_agent
 from worker.config import RunConfig
-from worker.sink import (
+from worker.config.sink import (
     MODEL_BEST,
     MODEL_FINAL,
     SET_VALIDATION,

@@ -9,10 +9,7 @@ from typing import Any
 import numpy as np
 
 from worker.config import RANDOM_EVALUATION_SEED_OFFSET, RunConfig
-from worker.empc.env import EventTriggeredMPCEnv
-from worker.empc.metrics import mpc_cost, trigger_frequency
-from worker.empc.triggers import TriggerPolicy
-from worker.sink import (
+from worker.config.sink import (
     MODEL_BEST,
     MODEL_FINAL,
     OUTCOMES,
@@ -25,6 +22,9 @@ from worker.sink import (
     episode_outcome,
     summarize_episodes,
 )
+from worker.empc.env import EventTriggeredMPCEnv
+from worker.empc.metrics import mpc_cost, trigger_frequency
+from worker.empc.triggers import TriggerPolicy
 
 _INTEGER_FIELDS = {"a", "solver_status", "steps_since_event", "forced"}
 
@@ -306,7 +306,7 @@ class FinalEvaluation:
         return [episode for name in scored_sets(self.config) for episode in sets.get(name, [])]
 
     def summary(self) -> dict[str, float]:
-        """The run summary (``worker.sink.SUMMARY_KEYS`` but ``wall_time_s``)."""
+        """The run summary (``worker.config.sink.SUMMARY_KEYS`` but ``wall_time_s``)."""
         summary = summarize_episodes(self.scored(MODEL_FINAL))
         validation = self.episodes.get(MODEL_FINAL, {}).get(SET_VALIDATION)
         if validation:

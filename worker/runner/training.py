@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from worker.config import RunConfig
-from worker.sink import (
+from worker.config.sink import (
     MODEL_FINAL,
     SET_RANDOM,
     SET_X0,
@@ -36,7 +36,7 @@ TRACED_SETS = frozenset({SET_X0, SET_RANDOM})
 def train(config: RunConfig, sink: TrainingSink, *, output_dir: Path | None = None) -> RunResult:
     """Run ``config`` to completion (or until ``sink.should_stop()``) and return its summary."""
     if config.is_learned:
-        from worker.plugin_policies import register_plugin_agent
+        from worker.runner.plugin_policies import register_plugin_agent
 
         register_plugin_agent(config.algorithm)
     if config.reevaluation is not None:
@@ -99,7 +99,7 @@ def evaluate_baseline(config: RunConfig, sink: TrainingSink) -> RunResult:
 
 def baseline_policy(config: RunConfig) -> TriggerPolicy:
     """The trigger policy of a baseline ``config``: built in or a plugin's."""
-    from worker.plugin_policies import build_plugin_baseline, plugin_spec
+    from worker.runner.plugin_policies import build_plugin_baseline, plugin_spec
 
     if plugin_spec(config.algorithm) is not None:
         policy: TriggerPolicy = build_plugin_baseline(config)

@@ -1,5 +1,5 @@
 """How one attempt of a run ends: a pure decision from what its process reported and how the
-worker stopped it (``decide_outcome``); the worker loop (``worker.service``) carries it out."""
+worker stopped it (``decide_outcome``); the worker loop (``worker.runner.worker_loop``) carries it out."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import signal
 from dataclasses import dataclass
 from enum import StrEnum
 
-from worker.db_sink import ChildReport, RunResultMessage
+from worker.runner.db_sink import ChildReport, RunResultMessage
 
 
 def describe_exit(exitcode: int | None) -> str:

@@ -5,7 +5,7 @@ exactly as the local worker does (``db.queue.claim``: the same priority order, a
 and lease) and submits each one as a Ray task (``execute_on_node``) that any node of the cluster
 with ``--cpus-per-run`` free CPUs may take, at most ``--max-concurrent`` at a time.
 
-The task does on its node what a local worker does for one run (``Worker.execute``): it runs
+The task does on its node what a local worker does for one run (``RunExecutor.execute``): it runs
 the training in a child process, writes every record itself through the same fenced recorder
 (run id, attempt) straight to the database, heartbeats the lease, honours cancel requests and
 writes the outcome. It first records where it runs (``db.queue.record_placement``: the node's
@@ -62,7 +62,7 @@ from db.queue import (
     release,
 )
 from db.settings import Settings
-from worker.service import claim_next, sweep_stalled_runs
+from worker.runner.claims import claim_next, sweep_stalled_runs
 
 log = logging.getLogger("empc.worker.ray")
 
@@ -118,7 +118,7 @@ def _node_engine(database_url: str) -> Engine:
 
 
 def _node_environment() -> dict[str, Any]:
-    from worker.provenance import environment_info
+    from worker.runner.provenance import environment_info
 
     if not _environment:
         _environment.update(environment_info())
@@ -143,12 +143,13 @@ def _main_module_hidden() -> Iterator[None]:
 
 
 def execute_on_node(database_url: str, lease: Lease, run_function: str) -> dict[str, Any]:
-    """The Ray task: run the claimed run ``lease`` to its end on this node (``Worker.execute``).
+    """The Ray task: run the claimed run ``lease`` to its end on this node
+    (``RunExecutor.execute``, the unit the local worker loop runs each of its runs with).
 
     Raises when the run cannot start here (its run function missing, the database unreachable):
     the dispatcher then fails the run with this task's error.
     """
-    from worker.service import Worker
+    from worker.runner.execution import RunExecutor
 
     _check_run_function(run_function)
     placement = node_placement()
@@ -158,18 +159,11 @@ def execute_on_node(database_url: str, lease: Lease, run_function: str) -> dict[
         record_placement(engine, lease, environment, placement)
     except LeaseLost:
         return {"outcome": "lease lost", **placement}
-    worker = Worker(
-        engine,
-        Settings(),
-        concurrency=1,
-        worker_id=lease.worker_id,
-        run_function=run_function,
-        environment=environment,
-    )
-    previous = signal.signal(signal.SIGINT, lambda _s, _f: worker.request_cancel())
+    executor = RunExecutor(engine, Settings(), run_function=run_function)
+    previous = signal.signal(signal.SIGINT, lambda _s, _f: executor.request_cancel())
     try:
         with _main_module_hidden():
-            outcome = worker.execute(lease, warm_up=not _fork_server_started)
+            outcome = executor.execute(lease, warm_up=not _fork_server_started)
             _fork_server_started.append(True)
     finally:
         signal.signal(signal.SIGINT, previous)

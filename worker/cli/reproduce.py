@@ -36,6 +36,7 @@ from db.errors import RunNotFound
 from db.restore import restore_runs
 from db.settings import get_settings
 from db.sweeps import PlannedCell, SweepPlan, SweepPreview, cells_of, ensure_sweep, sweep_status
+from worker.cli.restore_export import select_restorable
 from worker.config import RunConfig, validation_error_location
 from worker.config.grids import (
     GRID_NAMES,
@@ -47,7 +48,6 @@ from worker.config.grids import (
     rerun_sweep,
 )
 from worker.config.grids.planning import BUDGETS, DEFAULT_GRID_SEEDS, EXTENDED_DEFAULT_LEARNERS
-from worker.restore_export import select_restorable
 
 POLL_INTERVAL_S = 1.0
 WORKER_STOP_GRACE_S = 30.0

@@ -26,7 +26,7 @@ import numpy as np
 from sqlalchemy import Engine
 
 from db.queue import HeartbeatResult, Lease, MetricBatch, write_batch
-from worker.sink import EpisodeRecord, EvaluatedEpisodeRecord, EvaluationRecord
+from worker.config.sink import EpisodeRecord, EvaluatedEpisodeRecord, EvaluationRecord
 
 # Worker -> child.
 STOP = "stop"

@@ -1,70 +1,59 @@
-"""``empc worker``: claim queued runs and execute each in its own child process.
+"""Execute one claimed run to its end: the unit both the worker loop and the Ray task run.
 
-One worker process runs up to ``--concurrency`` runs at a time, each in a child forked from a
-fork server that has the heavy modules (casadi, torch, the environment) imported once. The worker
-process itself does all database work, in one single-threaded loop:
+``RunExecutor`` owns what happens to a run once it holds a lease (``db.queue.Lease``): the run's
+child process (forked from a fork server that has the heavy modules imported once,
+``worker.runner.run_preload``, its body ``worker.runner.run_process.run_child``), its records
+received over a pipe and written in batches (``RunRecorder``, which also extends the lease), its
+cancel requests, time limit, hyperparameter-study hooks and the fenced outcome
+(``worker.runner.outcome.decide_outcome``). It does all database work in one single-threaded
+loop:
 
-- claims runs while it has free slots (and sweeps runs with expired leases every
-  ``worker_sweep_interval_s``: every worker does, so a dead worker's runs come back);
-- receives each child's records over a pipe and writes them in batches (``RunRecorder``), which
-  also extends the lease; a batch is written at least every ``worker_heartbeat_interval_s``;
 - on a lost lease (the run was requeued, claimed again, deleted) it kills that child and writes
   nothing more; on a cancel request seen at a write it asks the child to stop, and kills it after
   ``worker_cancel_grace_s``;
 - a child that crashes, is OOM-killed or whose metrics are NaN ends its run ``failed`` with a
-  readable error, and the worker goes on with the next run;
-- SIGTERM / SIGINT: stop claiming, ask running runs to stop, let them finish for
-  ``worker_shutdown_grace_s``, then kill the rest and requeue them (a second signal: at once).
+  readable error.
 
 A re-evaluation (``config.reevaluation``) names the checkpoints it scores relative to the data
-directory; the worker hands the run's process a config with them resolved, and fails the run
-without starting it when one is missing. ``run_ids`` restricts a worker to given runs (``empc
-evaluate`` runs one re-evaluation in-process that way). ``Worker.execute`` runs one run that was
-claimed elsewhere to its end (the Ray executor's task, ``worker.ray_executor``, does that on a
-cluster node).
+directory; the child is handed a config with them resolved, and the run fails without starting
+when one is missing.
+
+``RunExecutor.execute`` runs one run claimed elsewhere (the Ray task,
+``worker.runner.ray_dispatcher``); ``worker.runner.worker_loop.Worker`` adds claiming, sweeping
+and shutdown around the same slots.
 """
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import logging
 import multiprocessing
 import multiprocessing.connection
 import os
-import signal
-import socket
-import sys
 import time
-import uuid
-from collections.abc import Iterable
 from dataclasses import dataclass, field
 from multiprocessing.connection import Connection
 from multiprocessing.process import BaseProcess
-from types import FrameType
 from typing import Any, assert_never
 
 from sqlalchemy import Engine
 from sqlalchemy.exc import IntegrityError, SQLAlchemyError
 
-from db.engine import database_url_for_display, make_engine, upgrade_to_head
 from db.queue import (
     Lease,
     LeaseLost,
     MetricBatch,
     NonFiniteMetric,
     RunStatus,
-    claim,
     complete,
     fail,
     finish,
     release,
-    requeue_stalled,
 )
 from db.settings import Settings
-from worker.artifacts import MissingCheckpoint, artifact_rows, resolve_checkpoints
-from worker.db_sink import STOP, EvaluationMessage, RunRecorder
-from worker.outcome import (
+from worker.runner.artifacts import MissingCheckpoint, artifact_rows, resolve_checkpoints
+from worker.runner.db_sink import STOP, EvaluationMessage, RunRecorder
+from worker.runner.outcome import (
     Abandoned,
     Cancelled,
     Completed,
@@ -74,17 +63,13 @@ from worker.outcome import (
     StopReason,
     decide_outcome,
 )
-from worker.provenance import environment_info
-from worker.run_process import DEFAULT_RUN_FUNCTION, TEST_RUN_FUNCTION_ENV, run_child
-from worker.study_hooks import StudyHooks
+from worker.runner.run_process import DEFAULT_RUN_FUNCTION, run_child
+from worker.runner.study_hooks import StudyHooks
 
 log = logging.getLogger("empc.worker")
 
 REAP_TIMEOUT_S = 5.0  # after SIGKILL, how long to wait for the child to be gone
 DB_RETRY_DELAY_S = 1.0  # after a database error, wait this long before the next try
-
-
-# --- the worker ------------------------------------------------------------------------------
 
 
 @dataclass
@@ -105,65 +90,25 @@ class RunSlot:
     time_limit_s: float | None = None  # from its config's max_wall_time_s or the worker default
 
 
-class Worker:
+class RunExecutor:
+    """Runs claimed runs to their end, each in its own child process (``slots``)."""
+
     def __init__(
-        self,
-        engine: Engine,
-        settings: Settings,
-        *,
-        concurrency: int = 1,
-        worker_id: str | None = None,
-        run_function: str = DEFAULT_RUN_FUNCTION,
-        exit_when_idle: bool = False,
-        run_ids: Iterable[int] | None = None,
-        environment: dict[str, Any] | None = None,
+        self, engine: Engine, settings: Settings, *, run_function: str = DEFAULT_RUN_FUNCTION
     ) -> None:
-        """``run_ids``: claim only these runs (each once, oldest first); an id that is not
-        queued when the worker tries it is dropped. With ``exit_when_idle`` the worker then
-        exits once none of them is left to claim and its runs have finished. ``environment``:
-        what claims record (default ``environment_info()``, computed here)."""
-        if concurrency < 1:
-            raise ValueError("--concurrency: must be >= 1")
         self.engine = engine
         self.settings = settings
-        self.concurrency = concurrency
-        self.worker_id = worker_id or f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:6]}"
         self.run_function = run_function
-        self.exit_when_idle = exit_when_idle
         self.slots: list[RunSlot] = []
-        self.shutting_down = False
-        self.shutdown_signals = 0
-        self.environment = environment if environment is not None else environment_info()
         self.context = multiprocessing.get_context("forkserver")
-        self.context.set_forkserver_preload(["worker.run_preload"])
+        self.context.set_forkserver_preload(["worker.runner.run_preload"])
         self._wakeup_read, self._wakeup_write = os.pipe()
         os.set_blocking(self._wakeup_read, False)
         os.set_blocking(self._wakeup_write, False)
-        self._next_claim_at = 0.0
-        self._next_sweep_at = 0.0
-        self._queue_empty = False
         self.runs_finished = 0
-        self.run_ids: frozenset[int] | None = None if run_ids is None else frozenset(run_ids)
-        self._unclaimed: set[int] = set(self.run_ids or ())
         self.studies = StudyHooks(engine)  # hyperparameter studies: pruning, ask and tell
         self.cancel_requested = False  # execute(): the run is to stop as cancelled
         self.last_outcome = ""  # how the last finished run ended (for the log)
-
-    # --- signals --------------------------------------------------------------------------
-
-    def install_signal_handlers(self) -> None:
-        signal.signal(signal.SIGTERM, self._on_signal)
-        signal.signal(signal.SIGINT, self._on_signal)
-
-    def _on_signal(self, signum: int, _frame: FrameType | None) -> None:
-        self.request_shutdown()
-
-    def request_shutdown(self) -> None:
-        """Stop claiming and wind down (async-signal-safe: only flags and a pipe byte)."""
-        self.shutting_down = True
-        self.shutdown_signals += 1
-        with contextlib.suppress(OSError):  # a full pipe already wakes the loop
-            os.write(self._wakeup_write, b"x")
 
     def request_cancel(self) -> None:
         """``execute``: stop the run as cancelled (async-signal-safe: a flag and a pipe byte)."""
@@ -171,34 +116,7 @@ class Worker:
         with contextlib.suppress(OSError):
             os.write(self._wakeup_write, b"x")
 
-    # --- main loop ------------------------------------------------------------------------
-
-    def run(self) -> int:
-        log.info(
-            "worker %s: concurrency %d, run function %s",
-            self.worker_id,
-            self.concurrency,
-            self.run_function,
-        )
-        handled_signals = 0
-        self._warm_up_fork_server()
-        try:
-            while True:
-                if self.shutdown_signals != handled_signals:
-                    handled_signals = self.shutdown_signals
-                    self._begin_shutdown(immediate=handled_signals > 1)
-                if not self.shutting_down:
-                    self._sweep_if_due()
-                    self._claim_if_free()
-                if not self.slots and (
-                    self.shutting_down or (self.exit_when_idle and self._queue_empty)
-                ):
-                    break
-                self._step()
-        finally:
-            self._close()
-        log.info("worker %s: stopped after %d runs", self.worker_id, self.runs_finished)
-        return 0
+    # --- one claimed run ------------------------------------------------------------------
 
     def execute(self, lease: Lease, *, warm_up: bool = True) -> str:
         """Run one run claimed elsewhere (``lease``) to its end: its process, heartbeats, cancel
@@ -261,9 +179,7 @@ class Worker:
                 deadlines.append(slot.kill_at)
             if slot.finalize_after > now:
                 deadlines.append(slot.finalize_after)
-        if not self.shutting_down and len(self.slots) < self.concurrency:
-            deadlines.append(max(self._next_claim_at, now))
-            deadlines.append(self._next_sweep_at)
+        deadlines.extend(self._loop_deadlines(now))
         timeout = max(0.0, min(deadlines) - now)
         waitables: list[Any] = [self._wakeup_read]
         for slot in self.slots:
@@ -278,42 +194,12 @@ class Worker:
         except BlockingIOError:
             pass
 
-    # --- claiming and sweeping ------------------------------------------------------------
+    def _loop_deadlines(self, now: float) -> list[float]:
+        """When the loop around the slots next wants to act (claim, sweep); none here."""
+        return []
 
-    def _sweep_if_due(self) -> None:
-        now = time.monotonic()
-        if now < self._next_sweep_at:
-            return
-        self._next_sweep_at = now + self.settings.worker_sweep_interval_s
-        sweep_stalled_runs(
-            self.engine, [(slot.lease.run_id, slot.lease.attempt) for slot in self.slots]
-        )
-        self.studies.sweep()
-
-    def _claim_if_free(self) -> None:
-        while len(self.slots) < self.concurrency and time.monotonic() >= self._next_claim_at:
-            try:
-                lease = self._claim_one()
-            except SQLAlchemyError as error:
-                log.error("claim failed: %s", error)
-                self._next_claim_at = time.monotonic() + DB_RETRY_DELAY_S
-                return
-            if lease is None:
-                self._queue_empty = True
-                self._next_claim_at = time.monotonic() + self.settings.worker_poll_interval_s
-                return
-            self._queue_empty = False
-            self._start(lease, claimed_at=time.monotonic())
-
-    def _claim_one(self) -> Lease | None:
-        """The next run: the oldest queued one, or with ``run_ids`` the oldest of those left."""
-        return claim_next(
-            self.engine,
-            self.worker_id,
-            self.settings.worker_lease_s,
-            environment=self.environment,
-            unclaimed=None if self.run_ids is None else self._unclaimed,
-        )
+    def _slot_freed(self) -> None:
+        """A run has ended and its slot is free (the worker loop then claims at once)."""
 
     def _start(self, lease: Lease, claimed_at: float) -> None:
         output_dir = (
@@ -366,7 +252,7 @@ class Worker:
             )
         )
 
-    # --- one run --------------------------------------------------------------------------
+    # --- serving a run --------------------------------------------------------------------
 
     def _service(self, slot: RunSlot) -> None:
         self._drain(slot)
@@ -505,7 +391,7 @@ class Worker:
         slot.process.close()
         self.slots.remove(slot)
         self.runs_finished += 1
-        self._next_claim_at = 0.0  # a slot is free: claim at once
+        self._slot_freed()
         del recorder
         self.studies.run_finished(lease.run_id)  # a study's trial may be told, the next asked
 
@@ -561,21 +447,6 @@ class Worker:
             fail(self.engine, lease, f"{error}\n(and a metric could not be stored: {bad})")
         return "failed: " + error.splitlines()[0]
 
-    # --- shutdown -------------------------------------------------------------------------
-
-    def _begin_shutdown(self, *, immediate: bool) -> None:
-        grace = 0.0 if immediate else self.settings.worker_shutdown_grace_s
-        log.info(
-            "worker %s: shutting down (%d running, grace %.1f s)",
-            self.worker_id,
-            len(self.slots),
-            grace,
-        )
-        for slot in self.slots:
-            if slot.stop_reason is None or immediate:
-                reason = slot.stop_reason or StopReason.SHUTDOWN
-                self._ask_to_stop(slot, reason, grace)
-
     def _kill_all(self) -> None:
         """Last resort on the way out (also after an unexpected error): no orphaned runs."""
         for slot in self.slots:
@@ -584,156 +455,5 @@ class Worker:
             slot.process.join(REAP_TIMEOUT_S)
 
 
-def sweep_stalled_runs(engine: Engine, held: list[tuple[int, int]]) -> None:
-    """Requeue (or end) the runs whose lease expired, but the ``held`` (run id, attempt) pairs
-    the caller knows to be alive; a database error is logged (the next sweep tries again)."""
-    try:
-        for stalled in requeue_stalled(engine, exclude=held):
-            log.warning(
-                "run %d attempt %d (worker %s): lease expired -> %s",
-                stalled.run_id,
-                stalled.attempt,
-                stalled.worker_id,
-                stalled.new_status.value,
-            )
-    except SQLAlchemyError as error:
-        log.error("stalled-run sweep failed: %s", error)
-
-
-def claim_next(
-    engine: Engine,
-    worker_id: str,
-    lease_s: float,
-    *,
-    environment: dict[str, Any] | None,
-    unclaimed: set[int] | None,
-) -> Lease | None:
-    """Claim the next queued run, or with ``unclaimed`` (a worker's ``run_ids`` not tried yet;
-    each tried id is removed) the oldest of those that is still queued."""
-    if unclaimed is None:
-        return claim(engine, worker_id, lease_s=lease_s, environment=environment)
-    for run_id in sorted(unclaimed):
-        unclaimed.discard(run_id)
-        lease = claim(engine, worker_id, lease_s=lease_s, environment=environment, run_id=run_id)
-        if lease is not None:
-            return lease
-        log.warning("run %d: not queued (taken, finished or deleted); skipped", run_id)
-    return None
-
-
 def _fork_server_probe() -> None:
     """Target of the warm-up process: nothing (its start proves the fork server is ready)."""
-
-
-# --- CLI -------------------------------------------------------------------------------------
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--concurrency", type=int, default=1, help="Runs executed at the same time (default 1)."
-    )
-    parser.add_argument(
-        "--database-url", default=None, help="Default: EMPC_DATABASE_URL or the SQLite file."
-    )
-    parser.add_argument(
-        "--worker-id", default=None, help="Name recorded on claimed runs (default host:pid:random)."
-    )
-    parser.add_argument(
-        "--exit-when-idle",
-        action="store_true",
-        help="Exit once the queue is empty and no run is left.",
-    )
-    parser.add_argument(
-        "--run-id",
-        type=int,
-        action="append",
-        dest="run_ids",
-        default=None,
-        metavar="ID",
-        help="Claim only this run (repeatable); one that is not queued is skipped.",
-    )
-    parser.add_argument(
-        "--executor",
-        choices=("local", "ray"),
-        default="local",
-        help="local: child processes of this worker (default); ray: each run a Ray task on "
-        "any node of a Ray cluster (docs/deploy.md).",
-    )
-    parser.add_argument(
-        "--ray-address",
-        default=None,
-        metavar="ADDR",
-        help="--executor ray: the cluster to join (host:port, or 'auto'; default: RAY_ADDRESS, "
-        "else a local Ray instance started for this worker).",
-    )
-    parser.add_argument(
-        "--max-concurrent",
-        type=int,
-        default=None,
-        metavar="N",
-        help="--executor ray: runs submitted at once (default: the cluster's CPUs / "
-        "--cpus-per-run).",
-    )
-    parser.add_argument(
-        "--cpus-per-run",
-        type=float,
-        default=None,
-        metavar="C",
-        help="--executor ray: CPUs Ray reserves for each run's task (default 1).",
-    )
-
-
-def main(args: argparse.Namespace) -> int:
-    logging.basicConfig(
-        level=logging.INFO,
-        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
-        stream=sys.stderr,
-    )
-    if args.concurrency < 1:
-        print("empc worker: --concurrency must be >= 1", file=sys.stderr)
-        return 2
-    logging.getLogger("alembic").setLevel(logging.WARNING)
-    settings = Settings()
-    url = args.database_url or settings.resolved_database_url
-    run_function = os.environ.get(TEST_RUN_FUNCTION_ENV) or DEFAULT_RUN_FUNCTION
-    if run_function != DEFAULT_RUN_FUNCTION:
-        log.warning(
-            "%s=%s: TEST ONLY, runs do not execute worker.training.train",
-            TEST_RUN_FUNCTION_ENV,
-            run_function,
-        )
-    executor = getattr(args, "executor", "local")
-    ray_options = (args.ray_address, args.max_concurrent, args.cpus_per_run)
-    if executor == "local" and any(option is not None for option in ray_options):
-        print(
-            "empc worker: --ray-address, --max-concurrent and --cpus-per-run need --executor ray",
-            file=sys.stderr,
-        )
-        return 2
-    if executor == "ray" and args.max_concurrent is not None and args.max_concurrent < 1:
-        print("empc worker: --max-concurrent must be >= 1", file=sys.stderr)
-        return 2
-    if executor == "ray" and args.cpus_per_run is not None and not args.cpus_per_run > 0:
-        print("empc worker: --cpus-per-run must be > 0", file=sys.stderr)
-        return 2
-    engine = make_engine(url)
-    try:
-        upgrade_to_head(engine)
-        log.info("database %s at head", database_url_for_display(url))
-        if executor == "ray":
-            from worker.ray_executor import run_dispatcher
-
-            return run_dispatcher(engine, settings, url, args, run_function)
-        worker = Worker(
-            engine,
-            settings,
-            concurrency=args.concurrency,
-            worker_id=args.worker_id,
-            run_function=run_function,
-            exit_when_idle=args.exit_when_idle,
-            run_ids=getattr(args, "run_ids", None),
-        )
-        worker.install_signal_handlers()
-        return worker.run()
-    finally:
-        engine.dispose()

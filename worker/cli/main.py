@@ -1,6 +1,8 @@
 """The ``empc`` console script.
 
-Each subcommand lives in its own module exposing ``add_arguments(parser)`` and ``main(args) -> int``;
+Each subcommand lives in its own module (``worker/cli/<name>.py``, but ``serve`` in
+``backend.server``, ``migrate`` in ``db.migrate_command`` and ``report`` in
+``worker.results_report``) exposing ``add_arguments(parser)`` and ``main(args) -> int``;
 modules are imported only when their subcommand runs, so ``empc --help`` stays fast and
 ``empc serve`` never imports torch or casadi.
 """
@@ -16,18 +18,18 @@ from types import ModuleType
 # subcommand -> (module, one-line help)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "serve": ("backend.server", "Start the REST API and dashboard (with embedded workers)."),
-    "worker": ("worker.service", "Claim queued runs from the database and execute them."),
-    "run": ("worker.run_command", "Train/evaluate one config headless and print its metrics."),
+    "worker": ("worker.cli.worker", "Claim queued runs from the database and execute them."),
+    "run": ("worker.cli.run", "Train/evaluate one config headless and print its metrics."),
     "evaluate": (
-        "worker.evaluate_command",
+        "worker.cli.evaluate",
         "Re-evaluate a finished learned run's checkpoints under changed evaluation settings.",
     ),
-    "reproduce": ("worker.reproduce", "Queue the paper's Table I grid as one sweep."),
-    "study": ("worker.study_command", "Hyperparameter studies (Optuna): create, show, list, stop."),
+    "reproduce": ("worker.cli.reproduce", "Queue the paper's Table I grid as one sweep."),
+    "study": ("worker.cli.study", "Hyperparameter studies (Optuna): create, show, list, stop."),
     "migrate": ("db.migrate_command", "Upgrade the database schema to the newest revision."),
     "report": ("worker.results_report", "Render docs/results.md from a sweep's exported CSVs."),
-    "export": ("worker.bundle_command", "Write finished runs (a sweep, or ids) as one bundle."),
-    "import": ("worker.bundle_command", "Import a bundle written by empc export (ids remapped)."),
+    "export": ("worker.cli.bundle", "Write finished runs (a sweep, or ids) as one bundle."),
+    "import": ("worker.cli.bundle", "Import a bundle written by empc export (ids remapped)."),
 }
 
 

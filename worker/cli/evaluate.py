@@ -25,7 +25,7 @@ from db.evaluations import ReevaluationRefused, reevaluation_source
 from db.models import Run
 from db.queue import RunNotFound, enqueue
 from db.settings import Settings
-from worker.cli_options import add_set_option
+from worker.cli.options import add_set_option
 from worker.config import (
     REEVALUATION_TAG,
     parse_override,
@@ -98,7 +98,7 @@ def main(args: argparse.Namespace) -> int:
 
 
 def _execute(engine: Any, settings: Settings, run_id: int, as_json: bool) -> int:
-    from worker.service import Worker
+    from worker.runner.worker_loop import Worker
 
     worker = Worker(engine, settings, run_ids=[run_id], exit_when_idle=True)
     worker.install_signal_handlers()

@@ -1,6 +1,6 @@
 """How training reports what happens, without knowing where it goes.
 
-``worker.training.train`` calls a ``TrainingSink``; the worker's database sink writes rows, the
+``worker.runner.training.train`` calls a ``TrainingSink``; the worker's database sink writes rows, the
 console sink prints a progress bar, tests collect records in memory. Records are plain data
 (floats, ints, numpy arrays in traces) so that any sink can serialise them.
 """

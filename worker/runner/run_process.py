@@ -9,21 +9,58 @@ an orphaned run never keeps computing.
 from __future__ import annotations
 
 import importlib
+import logging
 import os
 import signal
 import threading
 import traceback
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any
 
-from worker.db_sink import STOP, PipeSink
+from worker.runner.db_sink import STOP, PipeSink
 
-DEFAULT_RUN_FUNCTION = "worker.training:train"
-# Test-only hook: "module:function" with train()'s signature, used instead of worker.training.train.
+DEFAULT_RUN_FUNCTION = "worker.runner.training:train"
+# Test-only hook: "module:function" with train()'s signature, run instead of
+# worker.runner.training.train. Guarded so that it cannot run other code by accident: only a
+# module of the project's test suite (TEST_RUN_FUNCTION_PACKAGE, which no installed package
+# ships: pyproject packages only worker, db and backend) is honoured; anything else refuses to
+# start the worker.
 TEST_RUN_FUNCTION_ENV = "EMPC_TEST_RUN_FUNCTION"
+TEST_RUN_FUNCTION_PACKAGE = "tests"
 ORPHAN_EXIT_CODE = 75  # the worker went away
+log = logging.getLogger("empc.worker")
+
+
+class TestRunFunctionRefused(ValueError):
+    """``EMPC_TEST_RUN_FUNCTION`` names something other than a test suite's function."""
+
+    __test__ = False  # not a test class, for pytest
+
+
+def run_function_from_environment(environ: Mapping[str, str] | None = None) -> str:
+    """The run function a worker runs: ``DEFAULT_RUN_FUNCTION``, or the test hook's
+    ``tests.<module>:<function>`` (logged as TEST ONLY); raises ``TestRunFunctionRefused`` when
+    the hook names a module outside the test suite."""
+    source = os.environ if environ is None else environ
+    hook = source.get(TEST_RUN_FUNCTION_ENV, "")
+    if not hook:
+        return DEFAULT_RUN_FUNCTION
+    module_name = hook.partition(":")[0]
+    if module_name.split(".")[0] != TEST_RUN_FUNCTION_PACKAGE:
+        raise TestRunFunctionRefused(
+            f"{TEST_RUN_FUNCTION_ENV}={hook!r}: the test hook only runs a function of the "
+            f"project's test suite ('{TEST_RUN_FUNCTION_PACKAGE}.<module>:<function>'); "
+            "unset it to run the real training"
+        )
+    log.warning(
+        "%s=%s: TEST ONLY, runs do not execute %s",
+        TEST_RUN_FUNCTION_ENV,
+        hook,
+        DEFAULT_RUN_FUNCTION,
+    )
+    return hook
 
 
 def resolve_run_function(path: str) -> Callable[..., Any]:

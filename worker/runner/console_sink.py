@@ -7,7 +7,7 @@ from typing import TextIO
 
 from tqdm import tqdm
 
-from worker.sink import EpisodeRecord, EvaluationRecord, MemorySink
+from worker.config.sink import EpisodeRecord, EvaluationRecord, MemorySink
 
 PROGRESS_BAR_DELAY_S = 2.0  # short runs finish before the bar would appear
 PROGRESS_RESOLUTION = 1000  # bar units per run

@@ -25,7 +25,7 @@ from typing import Any
 
 from pydantic import ValidationError
 
-from worker.cli_options import add_set_option
+from worker.cli.options import add_set_option
 from worker.config import (
     RunConfig,
     apply_overrides,
@@ -33,7 +33,7 @@ from worker.config import (
     validation_error_location,
 )
 from worker.config.algorithms import ALGORITHM_NAMES
-from worker.sink import SUMMARY_KEYS
+from worker.config.sink import SUMMARY_KEYS
 
 TABLE_KEYS: tuple[str, ...] = SUMMARY_KEYS
 
@@ -140,9 +140,9 @@ def main(args: argparse.Namespace) -> int:
     except ValueError as error:
         print(f"empc run: invalid argument: {error}", file=sys.stderr)
         return 2
-    from worker.console_sink import ConsoleSink
-    from worker.plugin_policies import PluginPolicyError
-    from worker.training import train
+    from worker.runner.console_sink import ConsoleSink
+    from worker.runner.plugin_policies import PluginPolicyError
+    from worker.runner.training import train
 
     try:
         with ConsoleSink(f"{config.algorithm} rho_c={config.rho_c:g}") as sink:

@@ -19,7 +19,7 @@ def _modules() -> list[str]:
 
 def preload() -> list[str]:
     loaded = []
-    for name in ["worker.run_process", *_modules()]:
+    for name in ["worker.runner.run_process", *_modules()]:
         try:
             importlib.import_module(name)
             loaded.append(name)

@@ -1,6 +1,6 @@
 """The worker's part in hyperparameter studies (``db.studies``, ``docs/studies.md``).
 
-``StudyHooks`` is called by the worker loop (``worker.service``) at three points:
+``StudyHooks`` is called by the worker loop (``worker.runner.worker_loop``) at three points:
 
 - ``evaluation(run_id, record)``: a periodic evaluation of a run arrived from its process; for a
   study run its value (validation cost, or the x0 episode's cost without validation starts) is
