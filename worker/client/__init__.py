@@ -12,7 +12,7 @@ bundles (``docs/client.md``).
 
 Every answer of 400 or more raises ``ApiError`` with the server's ``detail``; a 422 (or a 409
 with field errors) also lists the dotted field names it refuses (``error.fields``). Nothing here
-imports the rest of the project: the module works against any server of the same API.
+imports the rest of the project: the package works against any server of the same API.
 """
 
 from __future__ import annotations
@@ -28,52 +28,26 @@ import httpx
 import pandas as pd
 from tqdm.auto import tqdm
 
+from worker.client.errors import ApiError, RunFailedError
+from worker.client.queries import (
+    EPISODE_COLUMNS,
+    EVALUATION_COLUMNS,
+    attachment_suffix,
+    detail,
+    id_list,
+    run_filters,
+    selection,
+    study_ended,
+    without,
+)
+
+__all__ = ["DEFAULT_BASE_URL", "FINISHED_STATUSES", "ApiError", "Client", "RunFailedError"]
+
 DEFAULT_BASE_URL = "http://127.0.0.1:8000"
 FINISHED_STATUSES = frozenset({"succeeded", "failed", "cancelled"})
 RUNS_PAGE_SIZE = 500  # the API's largest page (GET /api/runs limit)
 EPISODES_PAGE_SIZE = 10_000  # the API's largest page (GET /api/runs/{id}/episodes limit)
 TRACE_MAX_POINTS = 100_000  # the API's largest max_points: a whole trace, never downsampled
-
-
-class ApiError(Exception):
-    """The server answered with an error status (4xx or 5xx).
-
-    ``detail`` is the body's ``detail`` as sent (a string, or for 422 and field-level 409s a
-    list of ``{"field", "loc", "msg", "type"}``); ``fields`` are the dotted field names of that
-    list (``["hyperparameters.batch_size"]``), empty when the detail is a plain message.
-    """
-
-    def __init__(self, method: str, url: str, status_code: int, detail: Any) -> None:
-        self.method = method
-        self.url = url
-        self.status_code = status_code
-        self.detail = detail
-        self.fields: list[str] = [
-            str(item["field"])
-            for item in (detail if isinstance(detail, list) else [])
-            if isinstance(item, dict) and "field" in item
-        ]
-        super().__init__(f"{method} {url}: {status_code} {self._describe()}")
-
-    def _describe(self) -> str:
-        if isinstance(self.detail, list):
-            parts = [
-                f"{item.get('field') or 'request'}: {item.get('msg')}"
-                if isinstance(item, dict)
-                else str(item)
-                for item in self.detail
-            ]
-            return "; ".join(parts)
-        return str(self.detail)
-
-
-class RunFailedError(Exception):
-    """``Client.wait`` saw the run end as failed or cancelled; ``run`` is the final Run."""
-
-    def __init__(self, run: dict[str, Any]) -> None:
-        self.run = run
-        reason = f": {run['error']}" if run.get("error") else ""
-        super().__init__(f"run {run['id']} ended {run['status']}{reason}")
 
 
 class Client:
@@ -114,7 +88,7 @@ class Client:
     def _request(self, method: str, path: str, **kwargs: Any) -> httpx.Response:
         response = self._http.request(method, path, **kwargs)
         if response.status_code >= 400:
-            raise ApiError(method, path, response.status_code, _detail(response))
+            raise ApiError(method, path, response.status_code, detail(response))
         return response
 
     def _json(self, method: str, path: str, **kwargs: Any) -> Any:
@@ -292,7 +266,7 @@ class Client:
         ``status`` and ``algorithm`` take one name or several; ``q`` is text in the name;
         ``sort`` a column or summary key, ``-`` prefix for descending (default ``-id``).
         """
-        params = _run_filters(status, algorithm, sweep_id, tag, rho_c, q, sort=sort)
+        params = run_filters(status, algorithm, sweep_id, tag, rho_c, q, sort=sort)
         if limit is not None and limit < 1:
             raise ValueError("limit: must be >= 1 (or None for every run)")
         returned = offset = 0
@@ -416,7 +390,7 @@ class Client:
             )
             for study in page["items"]:
                 counts = {f"trials_{state}": n for state, n in study["trial_counts"].items()}
-                rows.append({**_without(study, "trial_counts", "search_space"), **counts})
+                rows.append({**without(study, "trial_counts", "search_space"), **counts})
             offset += len(page["items"])
             if not page["items"] or offset >= page["total"]:
                 break
@@ -459,7 +433,7 @@ class Client:
                 ended = sum(n for state, n in study["trial_counts"].items() if state != "running")
                 bar.update(max(0, ended - bar.n))
                 bar.set_postfix_str(f"{study['status']}, best {study['best_value']}")
-                if _study_ended(study):
+                if study_ended(study):
                     return study
                 if deadline is not None and time.monotonic() >= deadline:
                     raise TimeoutError(
@@ -490,12 +464,12 @@ class Client:
         """Training episodes (baselines: evaluation episodes) of ``GET /api/runs/{id}/episodes``:
         columns ``episode, env_step, train_return, A_f, E_mpc, length``, in episode order."""
         rows, _ = self._episode_pages(run_id)
-        return pd.DataFrame(rows, columns=_EPISODE_COLUMNS)
+        return pd.DataFrame(rows, columns=EPISODE_COLUMNS)
 
     def evaluations(self, run_id: int) -> pd.DataFrame:
         """Evaluation rows of the run (``eval_return, cost, A_f, E_mpc, ...`` per episode)."""
         _, rows = self._episode_pages(run_id)
-        return pd.DataFrame(rows, columns=_EVALUATION_COLUMNS)
+        return pd.DataFrame(rows, columns=EVALUATION_COLUMNS)
 
     def trace(
         self,
@@ -558,7 +532,7 @@ class Client:
             url = str(artifact["url"])
             partial = target / f"run-{int(run_id)}-{kind}.partial"
             headers = self._stream_to_file(url, partial)
-            suffix = _attachment_suffix(headers.get("content-disposition", ""))
+            suffix = attachment_suffix(headers.get("content-disposition", ""))
             path = partial.replace(target / f"run-{int(run_id)}-{kind}{suffix}")
             saved[kind] = path
         return saved
@@ -571,7 +545,7 @@ class Client:
         with self._http.stream("GET", url, params=params) as response:
             if response.status_code >= 400:
                 response.read()
-                raise ApiError("GET", url, response.status_code, _detail(response))
+                raise ApiError("GET", url, response.status_code, detail(response))
             try:
                 with partial.open("wb") as handle:
                     for chunk in response.iter_bytes():
@@ -622,7 +596,7 @@ class Client:
         """``GET /api/runs.csv``: one row per run matching the filters of ``GET /api/runs``
         (``notes``: text in the notes), at most ``limit`` (the server's cap: 100000) from
         ``offset``; columns ``id, name, algorithm, method, ..., notes, uuid``."""
-        params = _run_filters(status, algorithm, sweep_id, tag, rho_c, q, sort=sort, notes=notes)
+        params = run_filters(status, algorithm, sweep_id, tag, rho_c, q, sort=sort, notes=notes)
         params.update({k: v for k, v in (("limit", limit), ("offset", offset)) if v is not None})
         return self.read_csv("/api/runs.csv", params, save_to=save_to)
 
@@ -631,7 +605,7 @@ class Client:
     ) -> pd.DataFrame:
         """``GET /api/compare.csv``: the comparison matrix, one row per method x rho_c cell
         (``n``, ``run_ids``, ``<key>_mean``, ``<key>_std``, ``outcome_*_sum``)."""
-        params = {"ids": _id_list(run_ids, "run_ids")}
+        params = {"ids": id_list(run_ids, "run_ids")}
         return self.read_csv("/api/compare.csv", params, save_to=save_to)
 
     def compare_config_csv(
@@ -640,7 +614,7 @@ class Client:
         """``GET /api/compare/config.csv``: the config keys whose values differ among the runs,
         one row per key (``key``, then ``run_<id>`` per run; keys equal everywhere are left
         out)."""
-        params = {"ids": _id_list(run_ids, "run_ids")}
+        params = {"ids": id_list(run_ids, "run_ids")}
         return self.read_csv("/api/compare/config.csv", params, save_to=save_to)
 
     def episodes_csv(self, run_id: int, *, save_to: str | Path | None = None) -> pd.DataFrame:
@@ -668,7 +642,7 @@ class Client:
                 raise ValueError("run_id: give run_id, run_ids or sweep_id, only one of them")
             path = f"/api/runs/{int(run_id)}/evaluation_episodes.csv"
             return self.read_csv(path, save_to=save_to)
-        params = _selection(run_ids, sweep_id)
+        params = selection(run_ids, sweep_id)
         return self.read_csv("/api/evaluation_episodes.csv", params, save_to=save_to)
 
     def trace_csv(
@@ -697,7 +671,7 @@ class Client:
         and running runs out (else they are a 409). Written to ``<path>.partial`` first and
         renamed once complete.
         """
-        params = _selection(run_ids, sweep_id)
+        params = selection(run_ids, sweep_id)
         if without_files:
             params["without_files"] = "true"
         if skip_unfinished:
@@ -721,91 +695,3 @@ class Client:
                 headers={"Content-Type": "application/gzip"},
             )
         return result
-
-
-_EPISODE_COLUMNS = ["episode", "env_step", "train_return", "A_f", "E_mpc", "length"]
-_EVALUATION_COLUMNS = [
-    "episode",
-    "env_step",
-    "eval_return",
-    "cost",
-    "A_f",
-    "E_mpc",
-    "mpc_solves",
-    "mpc_time_s",
-    "validation_cost",
-    "has_trace",
-]
-
-
-def _run_filters(
-    status: str | Iterable[str] | None,
-    algorithm: str | Iterable[str] | None,
-    sweep_id: int | None,
-    tag: str | None,
-    rho_c: float | None,
-    q: str | None,
-    *,
-    sort: str | None = None,
-    notes: str | None = None,
-) -> dict[str, Any]:
-    """The query of ``GET /api/runs`` (and ``runs.csv``) from the given filters only."""
-    params: dict[str, Any] = {
-        "status": _comma_list(status),
-        "algorithm": _comma_list(algorithm),
-        "sweep_id": sweep_id,
-        "tag": tag,
-        "rho_c": rho_c,
-        "q": q,
-        "notes": notes,
-        "sort": sort,
-    }
-    return {key: value for key, value in params.items() if value is not None}
-
-
-def _comma_list(value: str | Iterable[str] | None) -> str | None:
-    if value is None or isinstance(value, str):
-        return value
-    return ",".join(value)
-
-
-def _id_list(ids: Iterable[int], argument: str) -> str:
-    """Run ids as the API's comma list; none at all is a ``ValueError`` naming ``argument``."""
-    listed = ",".join(str(int(i)) for i in ids)
-    if not listed:
-        raise ValueError(f"{argument}: give at least one run id")
-    return listed
-
-
-def _selection(run_ids: Iterable[int] | None, sweep_id: int | None) -> dict[str, Any]:
-    """The query of a selection of runs: ``ids=1,2,3`` or ``sweep_id=N``, exactly one."""
-    if run_ids is not None and sweep_id is None:
-        return {"ids": _id_list(run_ids, "run_ids")}
-    if sweep_id is not None and run_ids is None:
-        return {"sweep_id": int(sweep_id)}
-    raise ValueError("run_ids, sweep_id: give exactly one of them")
-
-
-def _detail(response: httpx.Response) -> Any:
-    """The ``detail`` of an error body, or its text when it is not the API's JSON."""
-    try:
-        body = response.json()
-    except ValueError:
-        return response.text
-    return body.get("detail", body) if isinstance(body, dict) else body
-
-
-def _attachment_suffix(disposition: str) -> str:
-    """The suffix of the file name the server gives an artifact (``.zip``, ``.pt``, ``.npz``)."""
-    name = disposition.rpartition("filename=")[2].strip('"; ')
-    return Path(name).suffix if name else ""
-
-
-def _without(row: Mapping[str, Any], *keys: str) -> dict[str, Any]:
-    return {key: value for key, value in row.items() if key not in keys}
-
-
-def _study_ended(study: Mapping[str, Any]) -> bool:
-    """Completed, or stopped with no trial still running (its runs all ended)."""
-    running = int(study["trial_counts"].get("running", 0))
-    return study["status"] == "completed" or (study["status"] == "stopped" and not running)

@@ -62,7 +62,7 @@ from db.queue import (
     release,
 )
 from db.settings import Settings
-from worker.runner.claims import claim_next, sweep_stalled_runs
+from worker.runner.claims import Claimer
 
 log = logging.getLogger("empc.worker.ray")
 
@@ -225,15 +225,13 @@ class RayDispatcher:
         self._size_from_cluster = max_concurrent is None
         self.cpus_per_run = cpus_per_run
         self.exit_when_idle = exit_when_idle
-        self.run_ids: frozenset[int] | None = None if run_ids is None else frozenset(run_ids)
-        self._unclaimed: set[int] = set(self.run_ids or ())
+        # No environment at the claim: the task records its node's (and keeps earlier
+        # attempts' placements).
+        self.claimer = Claimer(engine, settings, worker_id, environment=None, run_ids=run_ids)
         self.inflight: list[InFlight] = []
         self.shutting_down = False
         self.shutdown_deadline: float | None = None
         self.runs_finished = 0
-        self._queue_empty = False
-        self._next_claim_at = 0.0
-        self._next_sweep_at = 0.0
         self._task: Any = None
 
     # --- signals ------------------------------------------------------------------------
@@ -287,7 +285,7 @@ class RayDispatcher:
                     self._sweep_if_due()
                     self._claim_if_free()
                 if not self.inflight and (
-                    self.shutting_down or (self.exit_when_idle and self._queue_empty)
+                    self.shutting_down or (self.exit_when_idle and self.claimer.queue_empty)
                 ):
                     break
                 self._wait_and_settle()
@@ -314,37 +312,10 @@ class RayDispatcher:
     # --- claiming and sweeping ----------------------------------------------------------
 
     def _sweep_if_due(self) -> None:
-        now = time.monotonic()
-        if now < self._next_sweep_at:
-            return
-        self._next_sweep_at = now + self.settings.worker_sweep_interval_s
-        sweep_stalled_runs(self.engine, [(i.lease.run_id, i.lease.attempt) for i in self.inflight])
+        self.claimer.sweep_if_due([(i.lease.run_id, i.lease.attempt) for i in self.inflight])
 
     def _claim_if_free(self) -> None:
-        while len(self.inflight) < self.max_concurrent and time.monotonic() >= self._next_claim_at:
-            try:
-                lease = self._claim_one()
-            except SQLAlchemyError as error:
-                log.error("claim failed: %s", error)
-                self._next_claim_at = time.monotonic() + 1.0
-                return
-            if lease is None:
-                self._queue_empty = True
-                self._next_claim_at = time.monotonic() + self.settings.worker_poll_interval_s
-                return
-            self._queue_empty = False
-            self._submit(lease)
-
-    def _claim_one(self) -> Lease | None:
-        # No environment at the claim: the task records its node's (and keeps earlier
-        # attempts' placements).
-        return claim_next(
-            self.engine,
-            self.worker_id,
-            self.settings.worker_lease_s,
-            environment=None,
-            unclaimed=None if self.run_ids is None else self._unclaimed,
-        )
+        self.claimer.claim_while(lambda: len(self.inflight) < self.max_concurrent, self._submit)
 
     def _submit(self, lease: Lease) -> None:
         ref = self._task.remote(self.database_url, lease, self.run_function)
@@ -400,7 +371,7 @@ class RayDispatcher:
 
         self.inflight.remove(item)
         self.runs_finished += 1
-        self._next_claim_at = 0.0
+        self.claimer.claim_now()
         lease = item.lease
         try:
             value = ray.get(item.ref)

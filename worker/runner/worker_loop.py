@@ -26,12 +26,10 @@ from types import FrameType
 from typing import Any
 
 from sqlalchemy import Engine
-from sqlalchemy.exc import SQLAlchemyError
 
-from db.queue import Lease
 from db.settings import Settings
-from worker.runner.claims import claim_next, sweep_stalled_runs
-from worker.runner.execution import DB_RETRY_DELAY_S, RunExecutor
+from worker.runner.claims import Claimer
+from worker.runner.execution import RunExecutor
 from worker.runner.outcome import StopReason
 from worker.runner.provenance import environment_info
 from worker.runner.run_process import DEFAULT_RUN_FUNCTION
@@ -66,12 +64,13 @@ class Worker(RunExecutor):
         self.exit_when_idle = exit_when_idle
         self.shutting_down = False
         self.shutdown_signals = 0
-        self.environment = environment if environment is not None else environment_info()
-        self._next_claim_at = 0.0
-        self._next_sweep_at = 0.0
-        self._queue_empty = False
-        self.run_ids: frozenset[int] | None = None if run_ids is None else frozenset(run_ids)
-        self._unclaimed: set[int] = set(self.run_ids or ())
+        self.claimer = Claimer(
+            engine,
+            settings,
+            self.worker_id,
+            environment=environment if environment is not None else environment_info(),
+            run_ids=run_ids,
+        )
 
     # --- signals --------------------------------------------------------------------------
 
@@ -109,7 +108,7 @@ class Worker(RunExecutor):
                     self._sweep_if_due()
                     self._claim_if_free()
                 if not self.slots and (
-                    self.shutting_down or (self.exit_when_idle and self._queue_empty)
+                    self.shutting_down or (self.exit_when_idle and self.claimer.queue_empty)
                 ):
                     break
                 self._step()
@@ -121,46 +120,22 @@ class Worker(RunExecutor):
     def _loop_deadlines(self, now: float) -> list[float]:
         if self.shutting_down or len(self.slots) >= self.concurrency:
             return []
-        return [max(self._next_claim_at, now), self._next_sweep_at]
+        return self.claimer.deadlines(now)
 
     def _slot_freed(self) -> None:
-        self._next_claim_at = 0.0  # a slot is free: claim at once
+        self.claimer.claim_now()
 
     # --- claiming and sweeping ------------------------------------------------------------
 
     def _sweep_if_due(self) -> None:
-        now = time.monotonic()
-        if now < self._next_sweep_at:
-            return
-        self._next_sweep_at = now + self.settings.worker_sweep_interval_s
-        sweep_stalled_runs(
-            self.engine, [(slot.lease.run_id, slot.lease.attempt) for slot in self.slots]
-        )
-        self.studies.sweep()
+        held = [(slot.lease.run_id, slot.lease.attempt) for slot in self.slots]
+        if self.claimer.sweep_if_due(held):
+            self.studies.sweep()
 
     def _claim_if_free(self) -> None:
-        while len(self.slots) < self.concurrency and time.monotonic() >= self._next_claim_at:
-            try:
-                lease = self._claim_one()
-            except SQLAlchemyError as error:
-                log.error("claim failed: %s", error)
-                self._next_claim_at = time.monotonic() + DB_RETRY_DELAY_S
-                return
-            if lease is None:
-                self._queue_empty = True
-                self._next_claim_at = time.monotonic() + self.settings.worker_poll_interval_s
-                return
-            self._queue_empty = False
-            self._start(lease, claimed_at=time.monotonic())
-
-    def _claim_one(self) -> Lease | None:
-        """The next run: the oldest queued one, or with ``run_ids`` the oldest of those left."""
-        return claim_next(
-            self.engine,
-            self.worker_id,
-            self.settings.worker_lease_s,
-            environment=self.environment,
-            unclaimed=None if self.run_ids is None else self._unclaimed,
+        self.claimer.claim_while(
+            lambda: len(self.slots) < self.concurrency,
+            lambda lease: self._start(lease, claimed_at=time.monotonic()),
         )
 
     # --- shutdown -------------------------------------------------------------------------
