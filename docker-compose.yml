@@ -3,12 +3,16 @@
 # On Ray instead (profile "ray"): a Ray head, N Ray worker nodes and one dispatcher that runs
 # each queued run as a Ray task (docs/deploy.md).
 #   docker compose --profile ray up --scale worker=0 --scale ray-worker=4
-# Settings reach every process through EMPC_* variables (db/settings.py).
+# Settings reach every process through EMPC_* variables (db/settings.py, backend/settings.py).
 x-empc-environment: &empc-environment
   EMPC_DATABASE_URL: postgresql+psycopg://empc:${EMPC_DB_PASSWORD:-empc}@db:5432/empc
   EMPC_DATA_DIR: /data
   EMPC_CACHE_DIR: /data/cache
   EMPC_API_TOKEN: ${EMPC_API_TOKEN:-}
+  # The API answers only the Host names it knows (DNS rebinding): the published port is reached
+  # as 127.0.0.1 / localhost (always served), other containers reach it by its service name
+  # (http://api:8000); add a proxy's or LAN name with EMPC_ALLOWED_HOSTS=name1,name2.
+  EMPC_ALLOWED_HOSTS: api,${EMPC_ALLOWED_HOSTS:-}
 
 services:
   db:

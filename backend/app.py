@@ -1,7 +1,7 @@
 """The FastAPI application factory.
 
-``create_app()`` wires settings, the database engine, middleware (body limit, gzip compression,
-optional CORS), error handlers, the routers, the OpenAPI document (``backend.openapi``) and the
+``create_app()`` wires settings, the database engine, middleware (Host and Origin check, body
+limit, gzip compression, optional CORS), error handlers, the routers, the OpenAPI document (``backend.openapi``) and the
 static files. It never migrates the schema: ``empc serve`` does that once before the server
 starts.
 """
@@ -35,6 +35,7 @@ from backend.routers import (
     studies,
     sweeps,
 )
+from backend.security import HostOriginCheck, allowed_host_names
 from backend.settings import ServerSettings, get_server_settings
 from backend.static_files import mount_static
 from backend.trace_cache import TraceCache
@@ -44,8 +45,16 @@ API_TITLE = "eMPC dashboard API"
 API_VERSION = "1"
 
 
-def create_app(settings: ServerSettings | None = None, engine: Engine | None = None) -> FastAPI:
-    """A configured app; ``engine`` defaults to one for ``settings.resolved_database_url``."""
+def create_app(
+    settings: ServerSettings | None = None,
+    engine: Engine | None = None,
+    bind_host: str | None = None,
+) -> FastAPI:
+    """A configured app; ``engine`` defaults to one for ``settings.resolved_database_url``.
+
+    ``bind_host``: the interface ``empc serve --host`` listens on, served besides the loopback
+    names and ``EMPC_ALLOWED_HOSTS`` (``backend.security.HostOriginCheck``).
+    """
     settings = settings or get_server_settings()
     owns_engine = engine is None
     engine = engine or make_engine(settings.resolved_database_url)
@@ -78,6 +87,13 @@ def create_app(settings: ServerSettings | None = None, engine: Engine | None = N
     app.add_middleware(BodySizeLimit, max_body_bytes=settings.max_body_bytes)
     # Wraps BodySizeLimit: POST /api/import gets EMPC_API_BUNDLE_MAX_BYTES instead.
     app.add_middleware(bundles.BundleUploadLimit, max_body_bytes=settings.api_bundle_max_bytes)
+    # Outermost: a request for a foreign Host (DNS rebinding) or a write from a foreign Origin
+    # is refused before anything else runs, on every path (API, event streams, static files).
+    app.add_middleware(
+        HostOriginCheck,
+        allowed_hosts=allowed_host_names(settings.allowed_hosts, bind_host),
+        cors_origins=settings.cors_origins,
+    )
 
     # CSV routes first: "/api/runs.csv" must not be taken for a run id.
     for module in (

@@ -6,6 +6,8 @@ depends on:
 - every operation that reads the database answers 503 (with ``Retry-After``);
 - every operation with a body answers 413 (over ``EMPC_MAX_BODY_BYTES``) and 400 (not UTF-8);
 - 422 bodies are ``FieldErrors`` (``backend.errors``), not FastAPI's default shape;
+- every operation answers 400 for a Host header the server does not answer, and every write
+  403 for a browser's foreign ``Origin`` (``backend.security.HostOriginCheck``);
 - mutating operations use the ``bearer`` security scheme (HTTP bearer): required, with 401,
   when the server has ``EMPC_API_TOKEN`` set; optional (``[{}, {"bearer": []}]``) when not,
   because the server then takes any request.
@@ -26,6 +28,7 @@ from pydantic.json_schema import models_json_schema
 
 from backend.dependencies import get_engine, require_token
 from backend.schemas import ERROR_DESCRIPTIONS, FieldErrors, MessageError
+from backend.security import HOST_REFUSED, ORIGIN_REFUSED, WRITE_METHODS
 
 SECURITY_SCHEME = "bearer"
 REF_TEMPLATE = "#/components/schemas/{model}"
@@ -44,6 +47,15 @@ def _json(model: str) -> dict[str, Any]:
 
 def _error(code: int, model: str = "MessageError", **extra: Any) -> dict[str, Any]:
     return {"description": ERROR_DESCRIPTIONS[code], "content": _json(model), **extra}
+
+
+def _add_reason(responses: dict[str, Any], code: int, description: str) -> None:
+    """Declare ``code`` with ``description``, or add it as one more reason for that code."""
+    existing = responses.get(str(code))
+    if existing is None:
+        responses[str(code)] = {"description": description, "content": _json("MessageError")}
+    else:
+        existing["description"] = f"{existing['description']} Or: {description}"
 
 
 def _header(description: str, schema: dict[str, Any]) -> dict[str, Any]:
@@ -85,6 +97,9 @@ def build_openapi(app: FastAPI, *, token_required: bool) -> dict[str, Any]:
             if route.body_field is not None:
                 responses.setdefault("400", _error(400))
                 responses.setdefault("413", _error(413))
+            _add_reason(responses, 400, HOST_REFUSED)
+            if method in WRITE_METHODS:
+                _add_reason(responses, 403, ORIGIN_REFUSED)
             if get_engine in calls:
                 responses.setdefault(
                     "503",

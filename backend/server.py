@@ -172,7 +172,7 @@ def serve(
         print(f"empc serve: cannot prepare the database {database_url_for_display(url)}: {error}",
               file=sys.stderr)  # fmt: skip
         return 1
-    app = create_app(settings)
+    app = create_app(settings, bind_host=host)
     server = uvicorn.Server(
         uvicorn.Config(app, host=host, port=port, log_level=log_level, timeout_graceful_shutdown=5)
     )

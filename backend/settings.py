@@ -8,8 +8,10 @@ from __future__ import annotations
 
 from functools import lru_cache
 from pathlib import Path
+from typing import Annotated, Any
 
-from pydantic import Field
+from pydantic import Field, field_validator
+from pydantic_settings import NoDecode
 
 from db.settings import Settings
 
@@ -45,6 +47,26 @@ class ServerSettings(Settings):
     sse_keepalive_s: float = Field(
         15.0, gt=0.0, description="Comment line interval on event streams."
     )
+    # NoDecode: the variable is a comma-separated list, not JSON.
+    allowed_hosts: Annotated[list[str], NoDecode] = Field(
+        default_factory=list,
+        description="Host names the server answers besides localhost, 127.0.0.1, [::1] and the "
+        "--host it serves on (comma-separated: a proxy's or a LAN name; * answers any); "
+        "another Host header gets 400, a write from a page on another host 403.",
+    )
+
+    @field_validator("allowed_hosts", mode="before")
+    @classmethod
+    def _split_host_names(cls, value: Any) -> Any:
+        names = value.split(",") if isinstance(value, str) else value
+        if not isinstance(names, list):
+            return names
+        names = [name.strip() if isinstance(name, str) else name for name in names]
+        names = [name for name in names if name != ""]
+        for name in names:
+            if isinstance(name, str) and ("/" in name or " " in name):
+                raise ValueError(f"{name!r} is not a host name (no scheme, path or spaces)")
+        return names
 
 
 @lru_cache(maxsize=1)

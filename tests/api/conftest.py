@@ -41,7 +41,13 @@ def data_dir(tmp_path: Path, migrated_template: Path) -> Path:
     return directory
 
 
+# The Host header of Starlette's TestClient (and of schemathesis in process), allowed here only:
+# the product default is loopback names (tests/api/test_host_check.py).
+TEST_CLIENT_HOST = "testserver"
+
+
 def make_settings(data_dir: Path, **overrides: Any) -> ServerSettings:
+    overrides.setdefault("allowed_hosts", [TEST_CLIENT_HOST])
     return ServerSettings(data_dir=data_dir, database_url=None, api_token=None, **overrides)
 
 

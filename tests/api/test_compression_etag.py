@@ -116,7 +116,7 @@ def _asgi_get(
         "scheme": "http", "path": target, "raw_path": target.encode(),
         "query_string": query.encode(), "root_path": "", "client": ("127.0.0.1", 5000),
         "server": ("127.0.0.1", 80),
-        "headers": [(k.lower().encode(), v.encode()) for k, v in headers.items()],
+        "headers": [(k.lower().encode(), v.encode()) for k, v in {"Host": "127.0.0.1", **headers}.items()],
     }  # fmt: skip
     messages: list[Message] = []
 

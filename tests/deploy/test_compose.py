@@ -10,6 +10,8 @@ from typing import Any
 import pytest
 import yaml
 
+from tests.deploy.compose_file import interpolate
+
 ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -85,6 +87,22 @@ def test_api_runs_serve_without_embedded_workers(compose: dict[str, Any]) -> Non
     assert command[command.index("--workers") + 1] == "0"
     assert api["depends_on"]["db"]["condition"] == "service_healthy"
     assert "healthz" in " ".join(api["healthcheck"]["test"])
+
+
+def test_every_service_allows_the_api_by_service_name(compose: dict[str, Any]) -> None:
+    """Other containers reach the API as http://api:8000; its Host check must answer that name.
+
+    The interpolation leaves the variable's own extension (``EMPC_ALLOWED_HOSTS`` of the shell)."""
+    from backend.settings import ServerSettings
+
+    assert "api" in compose["services"]
+    for name, service in compose["services"].items():
+        if name == "db":
+            continue
+        raw = _environment(service)["EMPC_ALLOWED_HOSTS"]
+        for shell, expected in (("", ["api"]), ("lab.example", ["api", "lab.example"])):
+            value = interpolate(raw, {"EMPC_ALLOWED_HOSTS": shell} if shell else {})
+            assert ServerSettings(allowed_hosts=value).allowed_hosts == expected, name
 
 
 def test_worker_is_scalable_and_waits_for_healthy_services(compose: dict[str, Any]) -> None:

@@ -18,11 +18,13 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
+from urllib.parse import urlsplit
 
 import httpx
 import pytest
 import yaml
 
+from tests.deploy.compose_file import interpolate
 from tests.pg_cluster import PostgresUnavailable, start_postgres
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -62,7 +64,9 @@ def _service_process(
         argv[argv.index("--host") + 1] = "127.0.0.1"  # loopback only in tests
     if "--port" in argv:
         argv[argv.index("--port") + 1] = str(port)
-    env = {**os.environ, **{k: str(v) for k, v in service["environment"].items()}}
+    shell = {k: v for k, v in os.environ.items() if k != "EMPC_ALLOWED_HOSTS"}
+    compose_env = {k: interpolate(str(v), shell) for k, v in service["environment"].items()}
+    env = {**shell, **compose_env}
     env.update(EMPC_DATABASE_URL=url, EMPC_DATA_DIR=str(data_dir), EMPC_API_TOKEN="")
     env["EMPC_CACHE_DIR"] = os.environ.get("EMPC_CACHE_DIR", str(Path.home() / ".cache" / "empc"))
     return subprocess.Popen(
@@ -97,6 +101,22 @@ def _wait_healthy(base: str, process: subprocess.Popen[bytes], log: Path) -> Non
     raise AssertionError(f"api not healthy in {STARTUP_TIMEOUT_S} s:\n{log.read_text()[-3000:]}")
 
 
+def _check_hosts_the_services_use(services: dict[str, Any], base: str, port: int) -> None:
+    """The Host names the compose file reaches the API with are served; another is refused.
+
+    Other containers use the service name (http://api:8000), the healthcheck its own URL, the
+    published port the host machine's loopback address."""
+    api = services["api"]
+    health_url = next(w for w in api["healthcheck"]["test"] if "http://" in w).split("'")[1]
+    published = api["ports"][0].rsplit(":", 2)[0]
+    hosts = ["api", urlsplit(health_url).hostname, published, "localhost"]
+    for host in hosts:
+        answer = httpx.get(f"{base}/api/runs", headers={"Host": f"{host}:{port}"}, timeout=10)
+        assert answer.status_code == 200, (host, answer.text)
+    foreign = httpx.get(f"{base}/api/runs", headers={"Host": "rebind.example"}, timeout=10)
+    assert foreign.status_code == 400 and "EMPC_ALLOWED_HOSTS" in foreign.json()["detail"]
+
+
 def test_api_and_two_workers_drain_a_sweep_on_postgres(postgres_url: str, tmp_path: Path) -> None:
     services = yaml.safe_load((ROOT / "docker-compose.yml").read_text())["services"]
     port = _free_port()
@@ -107,6 +127,7 @@ def test_api_and_two_workers_drain_a_sweep_on_postgres(postgres_url: str, tmp_pa
         api = _service_process(services["api"], postgres_url, tmp_path, port, logs["api"])
         processes.append(api)
         _wait_healthy(base, api, logs["api"])
+        _check_hosts_the_services_use(services, base, port)
         for name in ("worker-1", "worker-2"):
             processes.append(
                 _service_process(services["worker"], postgres_url, tmp_path, port, logs[name])
