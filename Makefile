@@ -1,16 +1,37 @@
 # Two entry points (README quick start): `make serve` and `make test`.
 # Both install what they need first; re-running skips what is already installed.
-PYTHON ?= $(shell command -v python3.11 || command -v python3)
+# `make doctor` lists what this machine has and lacks, with the command that installs it.
+REQUIRED_PYTHON := 3.11
+# python3.11 on PATH, else python3; either way it must be Python 3.11 (pyproject's
+# requires-python), else install stops with one line. PYTHON=/path/to/python3.11 chooses one.
+PYTHON ?= $(shell command -v python$(REQUIRED_PYTHON) || command -v python3)
+# The package index torch comes from. Empty: PyPI, whose torch on Linux x86-64 is the CUDA build
+# (it pulls NVIDIA's CUDA libraries, several GB). https://download.pytorch.org/whl/cpu: the
+# CPU-only build, as the Dockerfile's build argument of the same name.
+TORCH_INDEX_URL ?=
+TORCH_REQUIREMENT := $(shell sed -n 's/^ *"\(torch==[^"]*\)",.*/\1/p' pyproject.toml)
 VENV := .venv
 BIN := $(VENV)/bin
+# The Python .venv was built with (empty: no .venv). Another one than REQUIRED_PYTHON makes
+# the install target run again, and it rebuilds .venv.
+VENV_PYTHON := $(shell $(BIN)/python -c 'import sys; print("%d.%d" % sys.version_info[:2])' 2>/dev/null)
 
-.PHONY: install system-deps serve test screenshots lint bench
+.PHONY: install system-deps doctor serve test screenshots lint bench
+ifneq ($(VENV_PYTHON),$(REQUIRED_PYTHON))
+.PHONY: $(VENV)/.installed
+endif
 
 install: $(VENV)/.installed node_modules/.installed
 
 $(VENV)/.installed: pyproject.toml
+	@bash .ci/check-python.sh '$(PYTHON)' $(REQUIRED_PYTHON)
+	@if [ -n '$(VENV_PYTHON)' ] && [ '$(VENV_PYTHON)' != '$(REQUIRED_PYTHON)' ]; then \
+		echo 'install: $(VENV) was built with Python $(VENV_PYTHON); rebuilding it with Python $(REQUIRED_PYTHON) ($(PYTHON))'; \
+		rm -rf $(VENV); \
+	fi
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
+	$(if $(TORCH_INDEX_URL),$(BIN)/python -m pip install -q --index-url '$(TORCH_INDEX_URL)' '$(TORCH_REQUIREMENT)')
 	$(BIN)/python -m pip install -q -e '.[dev]'
 	touch $@
 
@@ -21,9 +42,13 @@ node_modules/.installed: package.json package-lock.json
 		npm ci --no-audit --no-fund --loglevel=error && touch $@; \
 	else echo 'install: npm not found; Biome (frontend lint) is not installed' >&2; fi
 
-# Debian's postgresql (reliability tests) and chromium (browser tests).
+# Debian's postgresql, chromium and gcc (.ci/system-packages.sh says which tests need each).
 system-deps:
 	bash .ci/system-deps.sh
+
+# What this machine has and lacks (exit 1 only for what make serve needs).
+doctor:
+	@bash .ci/doctor.sh '$(PYTHON)' $(REQUIRED_PYTHON) $(VENV)
 
 serve: install
 	$(BIN)/empc serve
