@@ -16,7 +16,7 @@ BIN := $(VENV)/bin
 # the install target run again, and it rebuilds .venv.
 VENV_PYTHON := $(shell $(BIN)/python -c 'import sys; print("%d.%d" % sys.version_info[:2])' 2>/dev/null)
 
-.PHONY: install system-deps doctor serve test screenshots lint bench
+.PHONY: install system-deps doctor serve test test-quick screenshots lint bench
 ifneq ($(VENV_PYTHON),$(REQUIRED_PYTHON))
 .PHONY: $(VENV)/.installed
 endif
@@ -66,14 +66,24 @@ test: install system-deps
 	status=$$?; \
 	if [ $$status -eq 5 ]; then echo 'pytest collected no tests' >&2; exit 1; fi; exit $$status
 
+# The inner loop (docs/contributing.md): the suite without the slow files (tests/conftest.py marks
+# its LONGEST_FILES slow) and without the browser tests. `make test` stays the whole suite.
+QUICK_MARKERS := not slow and not browser
+test-quick: install
+	$(BIN)/python -m pytest -n $(TEST_PROCESSES) --dist loadfile -m '$(QUICK_MARKERS)' \
+		--durations=10 -q; \
+	status=$$?; \
+	if [ $$status -eq 5 ]; then echo 'pytest collected no tests' >&2; exit 1; fi; exit $$status
+
 # Refresh the README's screenshots (docs/screenshots/*.png) on purpose: runs only the browser
 # tests marked readme_screenshots. `make test` writes screenshots to test-artifacts/ only.
 screenshots: install system-deps
 	EMPC_README_SCREENSHOT_DIR=docs/screenshots $(BIN)/python -m pytest tests/browser \
 		-m readme_screenshots -x -q
 
+# Exactly the checks of tests/test_code_quality.py and tests/test_frontend_lint.py (tests/lint.py).
 lint: install
-	$(BIN)/ruff check . && $(BIN)/mypy && npx --no-install biome ci --error-on-warnings frontend
+	$(BIN)/python -m tests.lint
 
 # The quick benchmarks, one after another (each writes its table under docs/bench/); the
 # training benchmark and the soak test take long: run them on their own (docs/contributing.md).

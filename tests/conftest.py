@@ -15,7 +15,8 @@ import pytest
 os.environ.setdefault("EMPC_WORKER_RUN_NICE", "0")
 
 # The longest files, longest first (measured with --durations): handed out before the rest so
-# that no long file starts last and leaves the other process idle at the end.
+# that no long file starts last and leaves the other process idle at the end. Their tests are
+# marked ``slow`` here, so that ``make test-quick`` (-m "not slow and not browser") leaves them out.
 LONGEST_FILES = (
     "tests/reproduce/test_reproduce_short.py",
     "tests/api/test_openapi_property.py",
@@ -38,6 +39,10 @@ def _file_rank(item: pytest.Item) -> int:
     return LONGEST_FILES.index(path) if path in LONGEST_FILES else len(LONGEST_FILES)
 
 
+@pytest.hookimpl(tryfirst=True)  # before -m deselects by marker
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    """Longest files first; every other file keeps its place (a stable sort)."""
+    """Longest files first, marked slow; every other file keeps its place (a stable sort)."""
+    for item in items:
+        if _file_rank(item) < len(LONGEST_FILES):
+            item.add_marker(pytest.mark.slow)
     items.sort(key=_file_rank)

@@ -3,29 +3,20 @@
 from __future__ import annotations
 
 import re
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
+from tests import lint
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
-@pytest.mark.parametrize(
-    "command",
-    [
-        ["ruff", "check", "."],
-        ["ruff", "format", "--check", "."],
-        ["mypy", "."],  # the whole tree, tests and benchmarks included
-    ],
-    ids=["ruff-check", "ruff-format", "mypy"],
-)
-def test_tool_reports_no_problem(command: list[str]) -> None:
-    done = subprocess.run(
-        [sys.executable, "-m", *command], cwd=ROOT, capture_output=True, text=True, timeout=600
-    )
-    assert done.returncode == 0, f"{' '.join(command)}:\n{done.stdout}\n{done.stderr}"
+@pytest.mark.parametrize("name", list(lint.PYTHON_CHECKS))
+def test_tool_reports_no_problem(name: str) -> None:
+    """The Python checks of ``make lint`` (tests/lint.py)."""
+    found = lint.problem(lint.python_command(name))
+    assert found is None, found
 
 
 def _backticked_paths(text: str) -> set[str]:

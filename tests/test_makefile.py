@@ -207,3 +207,20 @@ def test_readme_quick_start_has_the_two_commands_the_cpu_line_and_the_doctor() -
     assert "2.13.0 CPU build" not in readme  # the default index's torch is the CUDA build
     assert CPU_INDEX in (ROOT / "Makefile").read_text()
 
+
+def test_make_lint_runs_the_lint_tests_checks() -> None:
+    """One definition (tests/lint.py): make lint runs it; the lint tests run its checks."""
+    makefile = (ROOT / "Makefile").read_text()
+    recipe = makefile.split("\nlint: install\n", 1)[1].split("\n\n", 1)[0].strip()
+    assert recipe == "$(BIN)/python -m tests.lint"
+    for test in ("test_code_quality.py", "test_frontend_lint.py"):
+        assert "from tests import lint" in (ROOT / "tests" / test).read_text()
+
+
+def test_make_test_quick_leaves_out_the_slow_and_browser_tests() -> None:
+    makefile = (ROOT / "Makefile").read_text()
+    assert "QUICK_MARKERS := not slow and not browser" in makefile
+    recipe = makefile.split("\ntest-quick: install\n", 1)[1].split("\n\n", 1)[0]
+    assert "-m '$(QUICK_MARKERS)'" in recipe
+    whole = makefile.split("\ntest: install system-deps\n", 1)[1].split("\n\n", 1)[0]
+    assert "-m pytest" in whole and " -m '" not in whole  # make test: the whole suite
