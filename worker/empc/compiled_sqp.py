@@ -89,6 +89,16 @@ def generate_sqp_source(
     stage: ca.Function, track: ca.Function, horizon: int, constants: dict[str, float]
 ) -> str:
     """The translation unit: CasADi's C of ``stage`` and ``track``, the prelude, the driver."""
+    casadi_source = generate_source([stage, track], MODULE_NAME)
+    prelude = sqp_prelude(stage, track, horizon, constants)
+    return "\n".join([casadi_source, *prelude, "", DRIVER_SOURCE.read_text()])
+
+
+def sqp_prelude(
+    stage: ca.Function, track: ca.Function, horizon: int, constants: dict[str, float]
+) -> list[str]:
+    """The ``#define`` lines sqp.c reads (sizes, the algorithm's constants), after checking that
+    ``stage`` and ``track`` have the names sqp.c calls."""
     expected = {f"{FUNCTION_PREFIX}_stage": stage, f"{FUNCTION_PREFIX}_track": track}
     for name, function in expected.items():
         if function.name() != name:
@@ -111,8 +121,7 @@ def generate_sqp_source(
         # repr of a Python float is a valid C double literal that round-trips exactly.
         literal = str(value) if isinstance(value, int) else repr(float(value))
         prelude.append(f"#define EMPC_{name} {literal}")
-    casadi_source = generate_source([stage, track], MODULE_NAME)
-    return "\n".join([casadi_source, *prelude, "", DRIVER_SOURCE.read_text()])
+    return prelude
 
 
 def _load(library: Path) -> ctypes.CDLL:

@@ -112,19 +112,25 @@ def resolve_config(config: RunConfig | None, overrides: dict[str, Any]) -> RunCo
     return RunConfig.model_validate(merged)
 
 
-def _plant_step_function(config: RunConfig) -> ca.Function:
+def plant_step_function(config: RunConfig, *, nominal: bool = False) -> ca.Function:
     """(x, u) -> plant x_next and [l(x_next, u), e(x_next), checksum]: the checksum (a sum that is
     non-finite exactly when a plant output is) in one vector with the scalars, read in one call.
-    The plant's RK4 sub-steps are all in this one compiled call."""
+    The plant's RK4 sub-steps are all in this one compiled call. ``nominal``: the MPC's own
+    prediction model (its vehicle, ``mpc.rk4_substeps``) in place of the plant, the same outputs
+    (``worker.empc.rollout``'s nominal model)."""
     scenario, mpc = config.scenario, config.mpc
     x = ca.SX.sym("x", STATE_SIZE)
     u = ca.SX.sym("u", INPUT_SIZE)
-    plant = plant_parameters(scenario.vehicle, scenario.plant_mismatch)
-    x_next = plant_step_expression(x, u, scenario.dt_s, plant, PLANT_RK4_SUBSTEPS)
+    if nominal:
+        model = vehicle_rhs_function(model_parameters(scenario.vehicle), "model_rhs")
+        x_next = rk4_step(model, x, u, scenario.dt_s, mpc.rk4_substeps)
+    else:
+        plant = plant_parameters(scenario.vehicle, scenario.plant_mismatch)
+        x_next = plant_step_expression(x, u, scenario.dt_s, plant, PLANT_RK4_SUBSTEPS)
     cost = stage_cost(x_next, u, scenario, mpc)
     error = tracking_error(x_next, scenario)
     return ca.Function(
-        "empc_env_plant_step",
+        "empc_rollout_nominal_step" if nominal else "empc_env_plant_step",
         [x, u],
         [x_next, ca.vertcat(cost, error, ca.sum1(x_next) + cost + error)],
         ["x", "u"],
@@ -132,7 +138,7 @@ def _plant_step_function(config: RunConfig) -> ca.Function:
     )
 
 
-def _model_step_function(config: RunConfig) -> ca.Function:
+def model_step_function(config: RunConfig) -> ca.Function:
     """(x_bar, u) -> the MPC model's x_bar_next and its checksum (non-finite exactly when an
     output is): needed only past the horizon with ``stale_prediction = "model"``."""
     scenario, mpc = config.scenario, config.mpc
@@ -257,8 +263,8 @@ class EventTriggeredMPCEnv(gym.Env[np.ndarray, np.int64]):
         self.nmpc = NMPC(self.scenario, self.mpc_config)
         # The untriggered step is the hot path (issue #18): the compiled functions are evaluated
         # on their preallocated buffers directly (no per-step arrays, no argument loop).
-        plant_function = _plant_step_function(self.config)
-        model_function = _model_step_function(self.config)
+        plant_function = plant_step_function(self.config)
+        model_function = model_step_function(self.config)
         compiled = compile_functions(
             [plant_function, model_function], "empc_env", enabled=self.mpc_config.compile
         )
