@@ -1,7 +1,7 @@
 """Train and evaluate one ``RunConfig``, reporting through a ``TrainingSink``.
 
-Baselines (``always``, ``periodic``, ``threshold``, ``random``) have nothing to train: their run is
-the final evaluation (``config.eval_episodes`` x0 episodes, ``eval_random_episodes`` randomised
+Baselines (``always``, ``periodic``, ``threshold``, ``random``, ``lookahead``) have nothing to
+train: their run is the final evaluation (``config.eval_episodes`` x0 episodes, ``eval_random_episodes`` randomised
 ones, then the validation and test starts of ``config.evaluation``), each episode reported as an
 episode and an evaluation; so have baseline plugins (``docs/plugins.md``). Learned algorithms,
 built in or plugins, are delegated to ``worker.agents``; a re-evaluation (``config.reevaluation``)
@@ -89,10 +89,16 @@ def evaluate_baseline(config: RunConfig, sink: TrainingSink) -> RunResult:
     )
     summary = evaluation.summary()
     summary["wall_time_s"] = time.perf_counter() - started
+    description = evaluation.description()
+    decision_stats = getattr(policy, "decision_stats", None)
+    if callable(decision_stats):  # a lookahead: simulated steps and wall time per decision
+        stats = decision_stats()
+        summary.update(stats)
+        description["decisions"] = stats
     return RunResult(
         summary=summary,
         stopped_early=stopped,
-        evaluation=evaluation.description(),
+        evaluation=description,
         evaluation_episodes=evaluation.records(),
     )
 

@@ -123,6 +123,9 @@ def run_episode(
         options["randomize"] = True
     if initial_state is not None:
         options["initial_state"] = initial_state
+    bind_env = getattr(policy, "bind_env", None)
+    if callable(bind_env):  # a policy that simulates the env it acts in (lookahead)
+        bind_env(env)
     observation, info = env.reset(seed=seed, options=options or None)
     reseed = getattr(policy, "reseed", None)
     if seed is not None and callable(reseed):

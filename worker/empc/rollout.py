@@ -179,11 +179,20 @@ def _flatten(rule: Rule, rows: list[_Rule]) -> int:
     return len(rows) - 1
 
 
-def _rule_table(rule: Rule) -> tuple[ctypes.Array[_Rule], int]:
-    rows: list[_Rule] = []
-    index = _flatten(rule, rows)
-    table = (_Rule * len(rows))(*rows)
-    return table, index
+@dataclass(frozen=True)
+class CompiledRule:
+    """A rule as rollout.c reads it (``table``, the rule's ``index`` in it) with its lookahead
+    branch cache (``cache``, None without a lookahead): keep one across the decisions of an
+    episode so that each decision can reuse the branch the previous one chose."""
+
+    rule: Rule
+    table: ctypes.Array[_Rule]
+    index: int
+    cache: np.ndarray | None
+
+    @property
+    def cache_address(self) -> int | None:
+        return None if self.cache is None else int(self.cache.ctypes.data)
 
 
 # --- the C library ----------------------------------------------------------------------------
@@ -488,10 +497,24 @@ class RolloutEngine:
 
     # --- rollouts -----------------------------------------------------------------------------
 
+    def compile_rule(self, rule: Rule) -> CompiledRule:
+        """``rule`` in rollout.c's form, with a fresh branch cache when it has a lookahead."""
+        rows: list[_Rule] = []
+        index = _flatten(rule, rows)
+        table = (_Rule * len(rows))(*rows)
+        cache = None
+        if any(row.kind == _LOOKAHEAD for row in rows):
+            size = self._lib.empc_rollout_cache_size(self._problem_address, len(rows))
+            cache = np.zeros(int(size))
+        return CompiledRule(rule, table, index, cache)
+
+    def _compiled(self, rule: Rule | CompiledRule) -> CompiledRule:
+        return rule if isinstance(rule, CompiledRule) else self.compile_rule(rule)
+
     def rollout(
         self,
         snapshot: Snapshot,
-        rule_or_actions: Rule | np.ndarray | list[int],
+        rule_or_actions: Rule | CompiledRule | np.ndarray | list[int],
         steps: int,
         *,
         model: Model = "plant",
@@ -508,9 +531,9 @@ class RolloutEngine:
             actions = np.ascontiguousarray(rule_or_actions, dtype=np.int32).reshape(-1)
             if actions.size < steps or not np.isin(actions, (0, 1)).all():
                 raise ValueError(f"actions: need {steps} actions of 0 or 1")
-            table, index = _rule_table(Never())
+            compiled = self.compile_rule(Never())
         else:
-            table, index = _rule_table(rule_or_actions)
+            compiled = self._compiled(rule_or_actions)
         costs = np.zeros(steps)
         executed = np.zeros(steps, dtype=np.int32)
         simulated = ctypes.c_long(0)
@@ -518,24 +541,27 @@ class RolloutEngine:
             taken = self._lib.empc_rollout_run(
                 self._problem_address,
                 state.ctypes.data,
-                table,
-                index,
+                compiled.table,
+                compiled.index,
                 None if actions is None else actions.ctypes.data,
                 steps,
                 int(model == "nominal"),
                 costs.ctypes.data,
                 executed.ctypes.data,
                 ctypes.byref(simulated),
+                compiled.cache_address,
             )
         state.flags.writeable = False
         return RolloutResult(
             costs[:taken], executed[:taken], Snapshot(state, self.config), int(simulated.value)
         )
 
-    def decide(self, snapshot: Snapshot, rule: Rule, *, model: Model = "plant") -> Decision:
+    def decide(
+        self, snapshot: Snapshot, rule: Rule | CompiledRule, *, model: Model = "plant"
+    ) -> Decision:
         """What ``rule`` chooses at ``snapshot`` (unchanged); a lookahead also reports the
         cost-to-go of skipping and of solving (NaN for other rules)."""
-        table, index = _rule_table(rule)
+        compiled = self._compiled(rule)
         values = np.full(2, np.nan)
         simulated = ctypes.c_long(0)
         state = np.ascontiguousarray(snapshot.data)
@@ -543,11 +569,12 @@ class RolloutEngine:
             action = self._lib.empc_rollout_decide(
                 self._problem_address,
                 state.ctypes.data,
-                table,
-                index,
+                compiled.table,
+                compiled.index,
                 int(model == "nominal"),
                 values.ctypes.data,
                 ctypes.byref(simulated),
+                compiled.cache_address,
             )
         return Decision(int(action), float(values[0]), float(values[1]), int(simulated.value))
 
@@ -577,8 +604,11 @@ def _load(library: Path) -> ctypes.CDLL:
                 ctypes.c_void_p,
                 ctypes.c_void_p,
                 ctypes.POINTER(ctypes.c_long),
+                ctypes.c_void_p,
             ]
             loaded.empc_rollout_run.restype = ctypes.c_int
+            loaded.empc_rollout_cache_size.argtypes = [ctypes.c_void_p, ctypes.c_int]
+            loaded.empc_rollout_cache_size.restype = ctypes.c_long
             loaded.empc_rollout_decide.argtypes = [
                 ctypes.c_void_p,
                 ctypes.c_void_p,
@@ -587,6 +617,7 @@ def _load(library: Path) -> ctypes.CDLL:
                 ctypes.c_int,
                 ctypes.c_void_p,
                 ctypes.POINTER(ctypes.c_long),
+                ctypes.c_void_p,
             ]
             loaded.empc_rollout_decide.restype = ctypes.c_int
             _libraries[key] = loaded
@@ -617,7 +648,7 @@ def restore(env: EventTriggeredMPCEnv, state: Snapshot) -> None:
 
 def rollout(
     state: Snapshot,
-    rule_or_actions: Rule | np.ndarray | list[int],
+    rule_or_actions: Rule | CompiledRule | np.ndarray | list[int],
     steps: int,
     *,
     model: Model = "plant",

@@ -2,7 +2,8 @@
 
 Every policy, baseline or learned, has the same two methods: ``reset()`` at episode start and
 ``act(observation, info) -> int`` with the observation and info dict of the last ``reset``/``step``
-of ``EventTriggeredMPCEnv``.
+of ``EventTriggeredMPCEnv``. A policy that simulates the env (``lookahead``) also has
+``bind_env(env)``, which ``run_episode`` calls before each episode.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import numpy as np
 from worker.config import RunConfig
 from worker.hyperparams import (
     THRESHOLD_VARIANTS,
+    LookaheadHyperparameters,
     PeriodicHyperparameters,
     RandomHyperparameters,
     ThresholdHyperparameters,
@@ -145,4 +147,10 @@ def make_baseline_policy(config: RunConfig) -> TriggerPolicy:
     if config.algorithm == "random":
         assert isinstance(hyperparameters, RandomHyperparameters)
         return RandomTrigger(hyperparameters.trigger_probability, seed=config.seed)
+    if config.algorithm == "lookahead":
+        assert isinstance(hyperparameters, LookaheadHyperparameters)
+        # Imported here: it builds the C rollout, which only a lookahead run needs.
+        from worker.empc.lookahead import LookaheadTrigger, lookahead_rule
+
+        return LookaheadTrigger(lookahead_rule(hyperparameters))
     raise ValueError(f"algorithm: {config.algorithm!r} is not a baseline trigger policy")

@@ -76,8 +76,41 @@ typedef struct {
 typedef struct {
   const empc_rollout_problem *pb;
   const empc_rollout_rule *rules;
+  double *cache; /* per rule: the lookahead's branch cache (cache_block doubles), or NULL */
   long simulated; /* env steps simulated, lookahead branches included */
 } rollout_context;
+
+/* The lookahead's branch cache. With the horizon to the episode's end, the branch a lookahead
+ * chose at step t is, from its second step on, the base rule followed from s_{t+1}: exactly one
+ * of the two branches the decision at t+1 simulates. Each rule keeps the record of its last
+ * chosen branch (the snapshot after every step, the step costs, the requested actions); when
+ * the state it decides at is bit for bit the record's state after `offset + 1` steps, that
+ * branch's cost to go is summed from the record (the same costs in the same order, so the same
+ * value) and only the other branch is simulated. Any other state simulates both. */
+#define CACHE_VALID 0
+#define CACHE_WHICH 1  /* which of the two records holds the chosen branch */
+#define CACHE_OFFSET 2 /* the record's step whose resulting state the next decision meets */
+#define CACHE_COUNT 3  /* steps in that record */
+#define CACHE_MODE 4   /* simulated model of the record (nominal or plant) */
+#define CACHE_HEADER 5
+
+static size_t record_size(int steps) { return (size_t)steps * (SN_SIZE + 2); }
+
+static size_t cache_block(int steps) { return CACHE_HEADER + 2 * record_size(steps); }
+
+typedef struct {
+  double *states;  /* [steps][SN_SIZE]: the snapshot after each step */
+  double *costs;   /* [steps] */
+  double *actions; /* [steps]: the requested action of each step */
+} branch_record;
+
+static branch_record record_of(double *block, int which, int steps) {
+  branch_record record;
+  record.states = block + CACHE_HEADER + which * record_size(steps);
+  record.costs = record.states + (size_t)steps * SN_SIZE;
+  record.actions = record.costs + steps;
+  return record;
+}
 
 typedef int (*casadi_step)(const casadi_real **arg, casadi_real **res, casadi_int *iw,
                            casadi_real *w, int mem);
@@ -187,36 +220,76 @@ static double env_step(const empc_rollout_problem *pb, double *sn, int requested
 static int decide(rollout_context *ctx, const double *sn, int rule, int nominal, double *costs);
 
 /* Steps of the closed loop under `rule` (the first action `first` when >= 0); the costs summed
- * in step order. */
+ * in step order. Each step is written to `record` when non-NULL; *taken: the steps taken. */
 static double simulate(rollout_context *ctx, double *sn, int rule, int first, int steps,
-                       int nominal) {
+                       int nominal, const branch_record *record, int *taken) {
   double total = 0.0;
-  int executed;
-  for (int i = 0; i < steps && sn[SN_DONE] == 0.0; ++i) {
+  int executed, i;
+  for (i = 0; i < steps && sn[SN_DONE] == 0.0; ++i) {
     int action = i == 0 && first >= 0 ? first : decide(ctx, sn, rule, nominal, NULL);
-    total += env_step(ctx->pb, sn, action, nominal, &executed);
+    double cost = env_step(ctx->pb, sn, action, nominal, &executed);
+    total += cost;
     ctx->simulated += 1;
+    if (record) {
+      memcpy(record->states + (size_t)i * SN_SIZE, sn, SN_SIZE * sizeof(double));
+      record->costs[i] = cost;
+      record->actions[i] = action;
+    }
   }
+  *taken = i;
   return total;
 }
 
 /* The lookahead rule: both choices, each followed by the base rule; 1 when solving is cheaper
  * (ties skip). costs[0], costs[1]: the two cost-to-go values (skip, solve) when non-NULL. */
-static int lookahead(rollout_context *ctx, const double *sn, const empc_rollout_rule *rule,
-                     int nominal, double *costs) {
-  double branch[SN_SIZE], value[2];
-  int remaining = ctx->pb->steps_per_episode - (int)sn[SN_STEP_INDEX];
-  int steps = rule->horizon > 0 && rule->horizon + 1 < remaining ? rule->horizon + 1 : remaining;
+static int lookahead(rollout_context *ctx, const double *sn, int index, int nominal,
+                     double *costs) {
+  const empc_rollout_rule *rule = ctx->rules + index;
+  const int episode = ctx->pb->steps_per_episode;
+  double branch[SN_SIZE], value[2] = {0.0, 0.0};
+  int taken[2] = {0, 0};
+  int remaining = episode - (int)sn[SN_STEP_INDEX];
+  int to_end = rule->horizon <= 0 || rule->horizon + 1 >= remaining;
+  int steps = to_end ? remaining : rule->horizon + 1;
   int mode = nominal || rule->nominal;
+  double *block = ctx->cache && to_end ? ctx->cache + (size_t)index * cache_block(episode) : NULL;
+  int known = -1, which = 0;
+  if (block && block[CACHE_VALID] != 0.0 && (int)block[CACHE_MODE] == mode) {
+    which = (int)block[CACHE_WHICH];
+    int offset = (int)block[CACHE_OFFSET], count = (int)block[CACHE_COUNT];
+    branch_record cached = record_of(block, which, episode);
+    if (offset + 1 < count &&
+        memcmp(cached.states + (size_t)offset * SN_SIZE, sn, SN_SIZE * sizeof(double)) == 0) {
+      known = (int)cached.actions[offset + 1];
+      for (int i = offset + 1; i < count; ++i) value[known] += cached.costs[i];
+    }
+  }
   for (int action = 0; action < 2; ++action) {
+    if (action == known) continue;
+    /* Reusing: the other record is free; else both records are overwritten. */
+    branch_record record = {NULL, NULL, NULL};
+    if (block) record = record_of(block, known >= 0 ? 1 - which : action, episode);
     memcpy(branch, sn, sizeof branch);
-    value[action] = simulate(ctx, branch, rule->base, action, steps, mode);
+    value[action] = simulate(ctx, branch, rule->base, action, steps, mode, block ? &record : NULL,
+                             taken + action);
+  }
+  int chosen = value[1] < value[0];
+  if (block) {
+    if (chosen == known) {
+      block[CACHE_OFFSET] += 1.0;
+    } else {
+      block[CACHE_WHICH] = known >= 0 ? 1 - which : chosen;
+      block[CACHE_OFFSET] = 0.0;
+      block[CACHE_COUNT] = taken[chosen];
+      block[CACHE_MODE] = mode;
+      block[CACHE_VALID] = 1.0;
+    }
   }
   if (costs) {
     costs[0] = value[0];
     costs[1] = value[1];
   }
-  return value[1] < value[0];
+  return chosen;
 }
 
 static int decide(rollout_context *ctx, const double *sn, int index, int nominal, double *costs) {
@@ -243,7 +316,7 @@ static int decide(rollout_context *ctx, const double *sn, int index, int nominal
     return sqrt(sum) > rule->threshold;
   }
   case RULE_LOOKAHEAD:
-    return lookahead(ctx, sn, rule, nominal, costs);
+    return lookahead(ctx, sn, index, nominal, costs);
   default:
     return 0;
   }
@@ -259,16 +332,23 @@ int empc_rollout_layout(int *sizes) {
   return 0;
 }
 
+/* Doubles of the branch cache of `rules` rules (zeroed by the caller; kept between calls). */
+long empc_rollout_cache_size(const empc_rollout_problem *pb, int rules) {
+  return (long)rules * (long)cache_block(pb->steps_per_episode);
+}
+
 /* Up to `steps` env steps from the snapshot `sn` (updated in place): the action of step i is
  * actions[i] when `actions` is non-NULL, else rule `rule` of `rules`. Per step: costs[i]
  * (-reward) and executed[i] (the executed trigger). Returns the steps taken (fewer when the
- * episode ends); *simulated counts every simulated step, lookahead branches included. */
+ * episode ends); *simulated counts every simulated step, lookahead branches included. `cache`:
+ * the lookahead branch cache (empc_rollout_cache_size doubles) or NULL. */
 int empc_rollout_run(const empc_rollout_problem *pb, double *sn, const empc_rollout_rule *rules,
                      int rule, const int *actions, int steps, int nominal, double *costs,
-                     int *executed, long *simulated) {
+                     int *executed, long *simulated, double *cache) {
   rollout_context ctx;
   ctx.pb = pb;
   ctx.rules = rules;
+  ctx.cache = cache;
   ctx.simulated = 0;
   int taken = 0;
   for (; taken < steps && sn[SN_DONE] == 0.0; ++taken) {
@@ -284,10 +364,11 @@ int empc_rollout_run(const empc_rollout_problem *pb, double *sn, const empc_roll
  * cost-to-go values (skip, solve) in costs[0..1]. */
 int empc_rollout_decide(const empc_rollout_problem *pb, const double *sn,
                         const empc_rollout_rule *rules, int rule, int nominal, double *costs,
-                        long *simulated) {
+                        long *simulated, double *cache) {
   rollout_context ctx;
   ctx.pb = pb;
   ctx.rules = rules;
+  ctx.cache = cache;
   ctx.simulated = 0;
   int action = decide(&ctx, sn, rule, nominal, costs);
   *simulated = ctx.simulated;
