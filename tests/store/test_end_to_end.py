@@ -7,7 +7,6 @@ solver, on SQLite and PostgreSQL, without any test hook.
 from __future__ import annotations
 
 import math
-import os
 import re
 import subprocess
 
@@ -19,11 +18,6 @@ from db.engine import read_session
 from tests.store.conftest import ROOT, WorkerPool, run_row, wait_until
 from worker.config import RunConfig
 from worker.sink import OPTIONAL_SUMMARY_KEYS, SUMMARY_KEYS, TRACE_FIELDS
-
-pytestmark = pytest.mark.skipif(
-    not (ROOT / "worker" / "empc" / "READY").exists() and not os.environ.get("CI"),
-    reason="worker/empc is not READY yet (the simulation core is still being built)",
-)
 
 SHORT_SCENARIO = {"episode_duration_s": 1.0}  # 5 steps of 0.2 s
 

@@ -9,22 +9,15 @@
 
 from __future__ import annotations
 
-import os
-
 import pytest
 from sqlalchemy import Engine
 
 from db import queries, studies
 from db.engine import read_session
 from db.models import Run, Study
-from tests.store.conftest import ROOT, WorkerPool, wait_until
+from tests.store.conftest import WorkerPool, wait_until
 from tests.studies.conftest import DOUBLE
 from worker.config.study import resolve_study, trial_config
-
-pytestmark = pytest.mark.skipif(
-    not (ROOT / "worker" / "empc" / "READY").exists() and not os.environ.get("CI"),
-    reason="worker/empc is not READY yet",
-)
 
 # worker.training.train with the heavy modules preloaded; a lease longer than a first Optuna use.
 REAL_TRAINING = {
