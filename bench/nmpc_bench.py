@@ -44,12 +44,8 @@ from worker.config import PAPER_INITIAL_STATE, RunConfig
 from worker.config.paths import SinePath
 from worker.empc import codegen
 from worker.empc.env import EventTriggeredMPCEnv
-from worker.empc.nmpc import (
-    NMPC,
-    _build_functions,
-    build_ipopt_solver,
-    ipopt_bounds,
-)
+from worker.empc.mpc_problem import build_functions, build_ipopt_solver, ipopt_bounds
+from worker.empc.nmpc import NMPC
 from worker.empc.plant import Plant
 from worker.empc.vehicle import INPUT_SIZE, MPC_MODEL_PARAMETERS, STATE_SIZE
 
@@ -88,7 +84,7 @@ class RebuiltIpoptController:
     def solve(self, x0: np.ndarray) -> tuple[np.ndarray, float, bool]:
         """(U, wall time, success), everything rebuilt inside the timed region."""
         started = time.perf_counter()
-        functions = _build_functions(self.config.scenario, self.config.mpc, MPC_MODEL_PARAMETERS)
+        functions = build_functions(self.config.scenario, self.config.mpc, MPC_MODEL_PARAMETERS)
         solver = build_ipopt_solver(
             functions, self.horizon, self.no_rate, self.config.mpc.max_iterations
         )

@@ -17,7 +17,8 @@ from worker.config.paths import SinePath
 from worker.empc import codegen
 from worker.empc.compiled_sqp import CompiledSQP
 from worker.empc.dense_qp import solve_box_qp, solve_inequality_qp
-from worker.empc.nmpc import NMPC, stage_functions
+from worker.empc.mpc_problem import stage_functions
+from worker.empc.nmpc import NMPC
 from worker.empc.plant import Plant
 from worker.empc.vehicle import MPC_MODEL_PARAMETERS
 

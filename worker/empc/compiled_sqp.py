@@ -1,10 +1,10 @@
 """The whole NMPC solve as one compiled C call: ``sqp_c/sqp.c`` around CasADi-generated C.
 
-One call per solve does what ``NMPC._solve_sqp`` and ``worker.empc.dense_qp`` do in Python: the
+One call per solve does what ``sqp_python.PythonSQP.solve`` and ``worker.empc.dense_qp`` do in Python: the
 warm-start shift (or the cold guess), the Gauss-Newton SQP iterations with the l1-merit line
 search, the box QP (primal-dual active set finished by a primal active set) or the rate-bounded
 QP, the termination tests, and the exact clipping of the plan into the bounds. The model and cost
-derivatives are the CasADi Functions of ``nmpc.stage_functions`` generated as C (the same RK4 step
+derivatives are the CasADi Functions of ``mpc_problem.stage_functions`` generated as C (the same RK4 step
 and tracking error the Python path condenses symbolically; the step's Jacobians by the structured
 sensitivity recursion, equal to CasADi's AD to rounding); the hand-written driver is appended
 after a prelude of ``#define``s holding the sizes and the algorithm's constants, taken from the

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import ctypes
 import threading
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
@@ -39,7 +40,9 @@ import numpy as np
 from worker.config import RunConfig
 from worker.empc.codegen import CompilationUnavailable, compile_source, generate_source
 from worker.empc.compiled_sqp import DRIVER_SOURCE, sqp_prelude
-from worker.empc.nmpc import _C_CONSTANTS, NMPC, stage_functions
+from worker.empc.mpc_problem import stage_functions
+from worker.empc.nmpc import NMPC
+from worker.empc.sqp_python import C_CONSTANTS
 from worker.empc.vehicle import INPUT_SIZE, STATE_SIZE
 from worker.empc.vehicle import model_parameters as vehicle_model_parameters
 
@@ -254,7 +257,7 @@ def generate_rollout_source(config: RunConfig) -> str:
     ]
     casadi_source = generate_source([stage, track, *steps], MODULE_NAME)
     prelude = [
-        *sqp_prelude(stage, track, mpc.horizon, _C_CONSTANTS),
+        *sqp_prelude(stage, track, mpc.horizon, C_CONSTANTS),
         "/* --- rollout prelude written by worker/empc/rollout.py --- */",
         f"#define EMPC_ROLLOUT_SZ_ARG {max(f.sz_arg() for f in steps)}",
         f"#define EMPC_ROLLOUT_SZ_RES {max(f.sz_res() for f in steps)}",
@@ -403,6 +406,7 @@ class RolloutEngine:
         self._work = np.zeros(int(sqp_sizes[5]))
         self._fallback = _FALLBACK(self._ipopt_fallback)
         self.fallback_solves = 0  # solves whose SQP attempts failed (NMPC.solve ran in Python)
+        self.fallback_time_s = 0.0  # wall time of those solves
         scenario, guard = config.scenario, config.guard
         self._problem = _Problem(
             settings=self._settings.ctypes.data,
@@ -429,6 +433,7 @@ class RolloutEngine:
         """Both SQP attempts failed in C: ``NMPC.solve`` from the same warm-start memory (the SQP
         again, identical, then IPOPT), as the env's solve; 1 when solved."""
         self.fallback_solves += 1
+        started = time.perf_counter()
         compiled = self._compiled_sqp
         sqp_state = _doubles(state, compiled._state.size)
         compiled._state[:] = sqp_state
@@ -436,6 +441,7 @@ class RolloutEngine:
             _doubles(x0, STATE_SIZE).copy(), _doubles(u_prev, INPUT_SIZE).copy(), shift=shift
         )
         sqp_state[:] = compiled._state
+        self.fallback_time_s += time.perf_counter() - started
         if not solution.success:
             return 0
         _doubles(plan_U, INPUT_SIZE * self.horizon)[:] = solution.U.reshape(-1)

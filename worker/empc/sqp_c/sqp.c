@@ -1,13 +1,14 @@
-/* The whole Gauss-Newton SQP solve of worker/empc/nmpc.py in C: warm-start shift, cold start,
- * the SQP iterations with the l1-merit line search, the box QP (primal-dual active set, finished
- * by a primal active set) or, with rate bounds, the general-inequality active-set QP, the
- * termination tests and the exact clipping of the plan into the bounds.
+/* The whole Gauss-Newton SQP solve of worker/empc/nmpc.py in C (the Python back end is
+ * worker/empc/sqp_python.py): warm-start shift, cold start, the SQP iterations with the l1-merit
+ * line search, the box QP (primal-dual active set, finished by a primal active set) or, with rate
+ * bounds, the general-inequality active-set QP, the termination tests and the exact clipping of
+ * the plan into the bounds.
  *
  * This file is appended to the CasADi-generated C of the stage model (empc_sqp_stage: x, u ->
  * x_next, A = dx_next/dx, B = dx_next/du) and of the tracking error (empc_sqp_track: x -> e,
  * de/dx), after a prelude of #defines written by worker/empc/compiled_sqp.py (sizes and the
  * algorithm's constants, taken from the Python modules so that there is one definition of each).
- * Every branch mirrors the Python reference (NMPC._solve_sqp and worker/empc/dense_qp.py) line by
+ * Every branch mirrors the Python reference (PythonSQP.solve and worker/empc/dense_qp.py) line by
  * line: the same active-set decisions, the same tie-breaking (first index of a minimum), the same
  * tolerances; only the rounding of sums differs (about 1e-16 relative).
  *
@@ -28,7 +29,7 @@
 #define NS (NXS * P) /* states x_1..x_p of the multiple-shooting iterate */
 #define MAX_ROWS (4 * N)
 
-/* settings[]: problem data, written once by Python (NMPC._compiled_settings). */
+/* settings[]: problem data, written once by Python (compiled_sqp.ProblemData.settings). */
 #define SET_BOUND 0                  /* [NUS] |u| bound per input (N*m, rad) */
 #define SET_RATE (SET_BOUND + NUS)   /* [NUS] |u_k - u_{k-1}| bound (inf = none) */
 #define SET_Q0 (SET_RATE + NUS)      /* weight of e(x_0)^2 (1/m^2) */
@@ -420,7 +421,7 @@ static int inequality_qp(const double *H, const double *g, const double *C, cons
 
 /* --- the NMPC pieces --------------------------------------------------------------------- */
 
-/* NMPC._within_bounds: clip element by element, rate bound first, then the box. */
+/* mpc_problem.within_bounds: clip element by element, rate bound first, then the box. */
 static void within_bounds(const problem *pb, const double *U, const double *u_prev, double *out) {
   const double *bound = pb->settings + SET_BOUND;
   for (int i = 0; i < N; ++i) out[i] = clip(U[i], -bound[i % NUS], bound[i % NUS]);
@@ -436,7 +437,7 @@ static void within_bounds(const problem *pb, const double *U, const double *u_pr
     }
 }
 
-/* The Gauss-Newton QP data at (U, X): the computation of empc_gn_qp in nmpc._build_functions. */
+/* The Gauss-Newton QP data at (U, X): the computation of empc_gn_qp in mpc_problem.build_functions. */
 static void evaluate(const problem *pb, const double *x0, const double *U, const double *X,
                      linearisation *lin) {
   const double *weights = pb->settings + SET_WTRACK;
@@ -517,7 +518,7 @@ static int linearisation_finite(const linearisation *lin) {
          all_finite(lin->g, N);
 }
 
-/* NMPC._solve_qp: the SQP step du, or 0 when the QP fails. */
+/* PythonSQP.solve_qp: the SQP step du, or 0 when the QP fails. */
 static int solve_qp(const problem *pb, const linearisation *lin, const double *U,
                     const double *u_prev, double *du) {
   double lower[N], upper[N];
@@ -528,7 +529,7 @@ static int solve_qp(const problem *pb, const linearisation *lin, const double *U
   if (!pb->has_rate) {
     double seed[N], fast[N];
     const double *initial = NULL;
-    if (pb->seed_active) { /* NMPC._qp_seed: start at the bounds active in the previous solve */
+    if (pb->seed_active) { /* PythonSQP._qp_seed: start at the bounds active in the previous solve */
       for (int i = 0; i < N; ++i)
         seed[i] = pb->seed_active[i] > 0 ? upper[i] : (pb->seed_active[i] < 0 ? lower[i] : 0.0);
       initial = seed;
@@ -573,7 +574,7 @@ typedef struct {
   double active[N];
 } outcome;
 
-/* NMPC._solve_sqp: Gauss-Newton SQP with an l1 exact-penalty merit function and backtracking. */
+/* PythonSQP.solve: Gauss-Newton SQP with an l1 exact-penalty merit function and backtracking. */
 static void solve_sqp(const problem *pb, const double *x0, const double *u_prev,
                       const double *start_U, const double *start_X, int max_iterations,
                       outcome *result) {
