@@ -1,10 +1,10 @@
 """The whole NMPC solve as one compiled C call: ``sqp_c/sqp.c`` around CasADi-generated C.
 
-One call per solve does what ``NMPC._solve_sqp`` and ``worker.empc.dense_qp`` do in Python: the
+One call per solve does what ``sqp_python.PythonSQP.solve`` and ``worker.empc.dense_qp`` do in Python: the
 warm-start shift (or the cold guess), the Gauss-Newton SQP iterations with the l1-merit line
 search, the box QP (primal-dual active set finished by a primal active set) or the rate-bounded
 QP, the termination tests, and the exact clipping of the plan into the bounds. The model and cost
-derivatives are the CasADi Functions of ``nmpc.stage_functions`` generated as C (the same RK4 step
+derivatives are the CasADi Functions of ``mpc_problem.stage_functions`` generated as C (the same RK4 step
 and tracking error the Python path condenses symbolically; the step's Jacobians by the structured
 sensitivity recursion, equal to CasADi's AD to rounding); the hand-written driver is appended
 after a prelude of ``#define``s holding the sizes and the algorithm's constants, taken from the
@@ -89,6 +89,16 @@ def generate_sqp_source(
     stage: ca.Function, track: ca.Function, horizon: int, constants: dict[str, float]
 ) -> str:
     """The translation unit: CasADi's C of ``stage`` and ``track``, the prelude, the driver."""
+    casadi_source = generate_source([stage, track], MODULE_NAME)
+    prelude = sqp_prelude(stage, track, horizon, constants)
+    return "\n".join([casadi_source, *prelude, "", DRIVER_SOURCE.read_text()])
+
+
+def sqp_prelude(
+    stage: ca.Function, track: ca.Function, horizon: int, constants: dict[str, float]
+) -> list[str]:
+    """The ``#define`` lines sqp.c reads (sizes, the algorithm's constants), after checking that
+    ``stage`` and ``track`` have the names sqp.c calls."""
     expected = {f"{FUNCTION_PREFIX}_stage": stage, f"{FUNCTION_PREFIX}_track": track}
     for name, function in expected.items():
         if function.name() != name:
@@ -111,8 +121,7 @@ def generate_sqp_source(
         # repr of a Python float is a valid C double literal that round-trips exactly.
         literal = str(value) if isinstance(value, int) else repr(float(value))
         prelude.append(f"#define EMPC_{name} {literal}")
-    casadi_source = generate_source([stage, track], MODULE_NAME)
-    return "\n".join([casadi_source, *prelude, "", DRIVER_SOURCE.read_text()])
+    return prelude
 
 
 def _load(library: Path) -> ctypes.CDLL:

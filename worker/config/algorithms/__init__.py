@@ -32,7 +32,7 @@ from worker.config.algorithm_spec import (
     PluginOrigin,
     located_error,
 )
-from worker.config.algorithms import baselines, ddqn, lstdq, ppo, sac
+from worker.config.algorithms import baselines, ddqn, lookahead, lstdq, ppo, sac
 from worker.config.algorithms.baselines import (
     THRESHOLD_VARIANTS,
     AlwaysHyperparameters,
@@ -46,6 +46,7 @@ from worker.config.algorithms.ddqn import (
     RecurrentPERHyperparameters,
     RecurrentQHyperparameters,
 )
+from worker.config.algorithms.lookahead import LookaheadHyperparameters
 from worker.config.algorithms.lstdq import LSTDQHyperparameters
 from worker.config.algorithms.ppo import PPOHyperparameters, RecurrentPPOHyperparameters
 from worker.config.algorithms.sac import SACHyperparameters
@@ -70,6 +71,7 @@ __all__ = [
     "Hyperparameters",
     "LSTDQHyperparameters",
     "Location",
+    "LookaheadHyperparameters",
     "NetworkHyperparameters",
     "PERHyperparameters",
     "PPOHyperparameters",
@@ -90,7 +92,7 @@ __all__ = [
 ]
 
 # The registry line: every built-in algorithm's module, in the order the API lists them.
-BUILTIN_MODULES = (baselines, lstdq, ddqn, ppo, sac)
+BUILTIN_MODULES = (baselines, lookahead, lstdq, ddqn, ppo, sac)
 BUILTIN_ALGORITHMS: dict[str, AlgorithmSpec] = {
     spec.name: spec for module in BUILTIN_MODULES for spec in module.SPECS
 }
