@@ -19,10 +19,18 @@ from sb3_contrib import RecurrentPPO
 
 from tests.agents.standin_env import StandInTriggerEnv
 from worker.agents.base import AgentContext, StepReport, Transition
+from worker.agents.ddqn import DoubleDQN, double_q_targets
 from worker.agents.discrete_sac import DiscreteSAC
 from worker.agents.lstdq import LSTDQ, IncrementalLSTDQ, greedy_actions, lstdq_solve
-from worker.agents.networks import FunctionalMLP, LeanFusedAdam, adam, mlp
-from worker.agents.sb3_agents import LeanRecurrentPPO, LeanRolloutForward, RecurrentPPOAgent
+from worker.agents.networks import FunctionalMLP, LeanFusedAdam, adam, clip_grad_norm_, mlp
+from worker.agents.prioritized_replay import PrioritizedReplayBuffer
+from worker.agents.sb3_agents import (
+    DDQNAgent,
+    LeanRecurrentPPO,
+    LeanRolloutForward,
+    PrioritizedDDQNAgent,
+    RecurrentPPOAgent,
+)
 from worker.hyperparams import validate_hyperparameters
 
 EPISODE_STEPS = 20
@@ -379,3 +387,121 @@ def test_recurrent_ppo_trains_bit_for_bit_like_the_reference(
         fast.action_probabilities(observation, None)[0],
         slow.action_probabilities(observation, None)[0],
     )
+
+
+# --- DDQN and DDQN with PER -----------------------------------------------------------------
+
+
+class ReferenceDoubleDQN(DoubleDQN):
+    """``DoubleDQN.train`` as it was before the lean update: SB3's module forwards,
+    ``zero_grad``, ``backward``, ``clip_grad_norm_`` and the fused ``torch.optim.Adam``."""
+
+    def train(self, gradient_steps: int, batch_size: int = 100) -> None:
+        self.policy.set_training_mode(True)
+        self._update_learning_rate(self.policy.optimizer)
+        prioritized = isinstance(self.replay_buffer, PrioritizedReplayBuffer)
+        for _ in range(gradient_steps):
+            batch = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
+            discounts = batch.discounts if batch.discounts is not None else self.gamma
+            with th.no_grad():
+                targets = double_q_targets(
+                    self.q_net(batch.next_observations),
+                    self.q_net_target(batch.next_observations),
+                    batch.rewards,
+                    batch.dones,
+                    discounts,
+                )
+            current = th.gather(self.q_net(batch.observations), dim=1, index=batch.actions.long())
+            per_sample = F.smooth_l1_loss(current, targets, reduction="none")
+            if prioritized:
+                loss = (batch.weights * per_sample).mean()  # type: ignore[union-attr]
+                td_errors = (targets - current).detach().cpu().numpy().reshape(-1)
+                self.replay_buffer.update_priorities(batch.indices, td_errors)  # type: ignore[union-attr]
+            else:
+                loss = per_sample.mean()
+            self.policy.optimizer.zero_grad()
+            loss.backward()
+            th.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
+            self.policy.optimizer.step()
+        self._n_updates += gradient_steps
+
+
+class ReferenceDDQNAgent(DDQNAgent):
+    model_class = ReferenceDoubleDQN
+
+
+class ReferencePrioritizedDDQNAgent(PrioritizedDDQNAgent):
+    model_class = ReferenceDoubleDQN
+
+
+DDQN_HYPERPARAMETERS = {
+    "hidden_sizes": [16, 16],
+    "learning_starts": 30,
+    "batch_size": 16,
+    "target_update_interval": 50,  # several target copies within the run
+    "exploration_steps": 100,
+    "learning_rate": 1e-2,  # large steps: gradient clipping at 10 is exercised
+}
+
+
+def _sb3_state(agent: Any) -> dict[str, np.ndarray]:
+    policy = agent.model.policy
+    state = {k: v.detach().numpy().copy() for k, v in policy.state_dict().items()}
+    for index, moments in policy.optimizer.state_dict()["state"].items():
+        for key, value in moments.items():
+            state[f"optimizer.{index}.{key}"] = value.detach().numpy().copy()
+    return state
+
+
+@pytest.mark.parametrize(
+    ("algorithm", "fast_class", "slow_class", "seed", "normalize"),
+    [
+        ("ddqn", DDQNAgent, ReferenceDDQNAgent, 0, False),
+        ("ddqn", DDQNAgent, ReferenceDDQNAgent, 4, True),
+        ("ddqn_per", PrioritizedDDQNAgent, ReferencePrioritizedDDQNAgent, 1, False),
+        ("ddqn_per", PrioritizedDDQNAgent, ReferencePrioritizedDDQNAgent, 2, True),
+    ],
+)
+def test_ddqn_trains_bit_for_bit_like_the_reference(
+    algorithm: str, fast_class: Any, slow_class: Any, seed: int, normalize: bool
+) -> None:
+    def build(cls: Any) -> Any:
+        hp = validate_hyperparameters(algorithm, DDQN_HYPERPARAMETERS)
+        env = StandInTriggerEnv(episode_steps=EPISODE_STEPS)
+        return cls(AgentContext(env, hp, seed, EPISODE_STEPS, normalize))
+
+    fast = build(fast_class)
+    assert type(fast.model) is DoubleDQN
+    fast_reports = _collect(fast, 300)
+    assert fast.model._lean_update is not None  # the lean path ran
+    slow = build(slow_class)
+    slow_reports = _collect(slow, 300)
+    assert fast.model._n_updates == slow.model._n_updates == 300 - 30
+    assert [r.action for r in fast_reports] == [r.action for r in slow_reports]
+    assert [r.reward for r in fast_reports] == [r.reward for r in slow_reports]
+    slow_state = _sb3_state(slow)
+    fast_state = _sb3_state(fast)
+    assert fast_state.keys() == slow_state.keys()
+    assert any(key.startswith("optimizer.") for key in fast_state)  # checkpoints keep Adam's state
+    for name, value in fast_state.items():
+        np.testing.assert_array_equal(value, slow_state[name], err_msg=name)
+    if algorithm == "ddqn_per":
+        fast_buffer, slow_buffer = fast.model.replay_buffer, slow.model.replay_buffer
+        assert isinstance(fast_buffer, PrioritizedReplayBuffer)
+        assert isinstance(slow_buffer, PrioritizedReplayBuffer)
+        np.testing.assert_array_equal(
+            fast_buffer.tree.priorities(np.arange(300)), slow_buffer.tree.priorities(np.arange(300))
+        )
+
+
+def test_clip_grad_norm_matches_torch_bit_for_bit() -> None:
+    th.manual_seed(5)
+    network = mlp(6, [9, 9], 2)
+    loss = (network(th.randn(32, 6)) * 50.0).square().mean()  # a norm far above the limit
+    gradients = th.autograd.grad(loss, list(network.parameters()), retain_graph=True)
+    loss.backward()
+    reference_norm = th.nn.utils.clip_grad_norm_(network.parameters(), 10.0)
+    assert reference_norm > 10.0
+    clip_grad_norm_(gradients, 10.0)
+    for mine, parameter in zip(gradients, network.parameters(), strict=True):
+        assert parameter.grad is not None and th.equal(mine, parameter.grad)

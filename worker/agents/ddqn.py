@@ -15,7 +15,10 @@ import torch as th
 import torch.nn.functional as F
 from stable_baselines3 import DQN
 from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.torch_layers import FlattenExtractor
+from stable_baselines3.dqn.policies import DQNPolicy
 
+from worker.agents.networks import FunctionalMLP, LeanFusedAdam, clip_grad_norm_
 from worker.agents.prioritized_replay import PrioritizedReplayBuffer
 
 
@@ -44,8 +47,11 @@ class DoubleDQN(DQN):
     """SB3 DQN whose ``train`` uses the double-Q target (and PER when the buffer is prioritised).
 
     The replay stores the executed action where the guard forced a solve (``info["a"]`` when
-    ``info["guard_forced"]``), not the action the policy chose.
+    ``info["guard_forced"]``), not the action the policy chose. ``train`` runs the update
+    through ``LeanQUpdate`` (the same numbers as SB3's module calls and optimiser, less overhead).
     """
+
+    _lean_update: LeanQUpdate | None = None
 
     def _store_transition(
         self,
@@ -63,23 +69,36 @@ class DoubleDQN(DQN):
                     buffer_action[index] = info["a"]
         super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
 
+    def _excluded_save_params(self) -> list[str]:
+        # Views of the policy's tensors, rebuilt from the policy after loading.
+        return [*super()._excluded_save_params(), "_lean_update"]
+
+    def _lean(self) -> LeanQUpdate:
+        if self._lean_update is None or self._lean_update.optimizer_of is not self.policy.optimizer:
+            self._lean_update = LeanQUpdate(self.policy)
+        return self._lean_update
+
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
         self.policy.set_training_mode(True)
         self._update_learning_rate(self.policy.optimizer)
+        lean = self._lean()
+        lean.optimizer.learning_rate = float(self.policy.optimizer.param_groups[0]["lr"])
         prioritized = isinstance(self.replay_buffer, PrioritizedReplayBuffer)
         losses = []
         for _ in range(gradient_steps):
             batch = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
             discounts = batch.discounts if batch.discounts is not None else self.gamma
             with th.no_grad():
+                next_observations = th.flatten(batch.next_observations.float(), start_dim=1)
                 targets = double_q_targets(
-                    self.q_net(batch.next_observations),
-                    self.q_net_target(batch.next_observations),
+                    lean.online(next_observations),
+                    lean.target(next_observations),
                     batch.rewards,
                     batch.dones,
                     discounts,
                 )
-            current = th.gather(self.q_net(batch.observations), dim=1, index=batch.actions.long())
+            observations = th.flatten(batch.observations.float(), start_dim=1)
+            current = th.gather(lean.online(observations), dim=1, index=batch.actions.long())
             per_sample = F.smooth_l1_loss(current, targets, reduction="none")
             if prioritized:
                 loss = (batch.weights * per_sample).mean()  # type: ignore[union-attr]
@@ -88,10 +107,34 @@ class DoubleDQN(DQN):
             else:
                 loss = per_sample.mean()
             losses.append(loss.item())
-            self.policy.optimizer.zero_grad()
-            loss.backward()
-            th.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
-            self.policy.optimizer.step()
+            gradients = th.autograd.grad(loss, lean.parameters)
+            clip_grad_norm_(gradients, self.max_grad_norm)
+            lean.optimizer.step(gradients)
         self._n_updates += gradient_steps
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record("train/loss", float(np.mean(losses)))
+
+
+class LeanQUpdate:
+    """What ``DoubleDQN.train`` needs of SB3's ``DQNPolicy``, without its per-call overhead:
+    the online and target Q-networks' forward passes as ``FunctionalMLP`` on their own tensors
+    (SB3's ``QNetwork``: flatten the float observation, then the Linear/ReLU stack), the online
+    parameters, and ``LeanFusedAdam`` keeping its moments in the policy's own fused Adam (so
+    checkpoints hold the optimiser state as before). Gradients come from ``torch.autograd.grad``
+    and are clipped by ``networks.clip_grad_norm_``: bit for bit SB3's ``zero_grad``,
+    ``backward``, ``clip_grad_norm_``, ``step`` (``tests/agents/test_agents_speedups.py``).
+    """
+
+    def __init__(self, policy: DQNPolicy) -> None:
+        for network in (policy.q_net, policy.q_net_target):
+            if not isinstance(network.features_extractor, FlattenExtractor):
+                raise TypeError("LeanQUpdate: needs SB3's FlattenExtractor (a Box observation)")
+        self.online = FunctionalMLP(policy.q_net.q_net)
+        self.target = FunctionalMLP(policy.q_net_target.q_net)
+        self.parameters: list[th.Tensor] = list(policy.q_net.parameters())
+        optimizer = policy.optimizer
+        assert isinstance(optimizer, th.optim.Adam)
+        self.optimizer_of = optimizer
+        self.optimizer = LeanFusedAdam.sharing_state_of(optimizer)
+        if [id(p) for p in self.optimizer.parameters] != [id(p) for p in self.parameters]:
+            raise ValueError("LeanQUpdate: the optimiser does not hold the online parameters")

@@ -65,6 +65,31 @@ class LeanFusedAdam:
         ]
         self.steps = [th.zeros((), dtype=th.float32) for _ in self.parameters]
 
+    @classmethod
+    def sharing_state_of(cls, optimizer: th.optim.Adam) -> LeanFusedAdam:
+        """A lean stepper of ``optimizer``'s parameters that keeps its state in ``optimizer``'s
+        own state dict (the tensors ``Adam(fused=True)`` would create at its first step), so a
+        saved ``optimizer.state_dict()`` holds the moments and step counts as before."""
+        group = optimizer.param_groups[0]
+        if len(optimizer.param_groups) != 1 or not group.get("fused"):
+            raise ValueError("LeanFusedAdam.sharing_state_of: needs one fused Adam param group")
+        if group["weight_decay"] or group["amsgrad"] or group["maximize"]:
+            raise ValueError("LeanFusedAdam.sharing_state_of: plain Adam only")
+        lean = cls(group["params"], group["lr"], betas=group["betas"], eps=group["eps"])
+        for index, parameter in enumerate(lean.parameters):
+            state = optimizer.state[parameter]
+            if state:  # the optimiser has stepped already: continue from its state
+                lean.steps[index] = state["step"]
+                lean.exp_avgs[index] = state["exp_avg"]
+                lean.exp_avg_sqs[index] = state["exp_avg_sq"]
+            else:
+                state.update(
+                    step=lean.steps[index],
+                    exp_avg=lean.exp_avgs[index],
+                    exp_avg_sq=lean.exp_avg_sqs[index],
+                )
+        return lean
+
     def step(self, gradients: Sequence[th.Tensor]) -> None:
         with th.no_grad():
             th._foreach_add_(self.steps, 1)
@@ -85,6 +110,15 @@ class LeanFusedAdam:
                 grad_scale=None,
                 found_inf=None,
             )
+
+
+def clip_grad_norm_(gradients: Sequence[th.Tensor], max_norm: float) -> None:
+    """``torch.nn.utils.clip_grad_norm_`` on gradient tensors instead of ``.grad`` fields: the
+    same foreach norm, stacked total norm and clamped scale, so the same numbers bit for bit."""
+    norms = th._foreach_norm(list(gradients), 2.0)
+    total_norm = th.linalg.vector_norm(th.stack(list(norms)), 2.0)
+    clip_coef = th.clamp(float(max_norm) / (total_norm + 1e-6), max=1.0)
+    th._foreach_mul_(list(gradients), clip_coef)
 
 
 class FunctionalMLP:

@@ -556,7 +556,8 @@ class DDQNAgent(SB3Agent):
 
     def build_model(self, context: AgentContext, env: gym.Env | VecEnv) -> BaseAlgorithm:
         hp = context.hyperparameters
-        return DoubleDQN(
+        model_class: Any = self.model_class  # DoubleDQN
+        return model_class(
             "MlpPolicy",
             env,
             learning_rate=hp.learning_rate,
