@@ -24,6 +24,7 @@ from worker.agents.discrete_sac import DiscreteSAC
 from worker.agents.lstdq import LSTDQ, IncrementalLSTDQ, greedy_actions, lstdq_solve
 from worker.agents.networks import FunctionalMLP, LeanFusedAdam, adam, clip_grad_norm_, mlp
 from worker.agents.prioritized_replay import PrioritizedReplayBuffer
+from worker.agents.recurrent_ddqn import RecurrentDDQN
 from worker.agents.sb3_agents import (
     DDQNAgent,
     LeanRecurrentPPO,
@@ -505,3 +506,87 @@ def test_clip_grad_norm_matches_torch_bit_for_bit() -> None:
     clip_grad_norm_(gradients, 10.0)
     for mine, parameter in zip(gradients, network.parameters(), strict=True):
         assert parameter.grad is not None and th.equal(mine, parameter.grad)
+
+
+# --- recurrent DDQN -------------------------------------------------------------------------
+
+
+class ReferenceRecurrentDDQN(RecurrentDDQN):
+    """The recurrent DDQN as it was before the lean update: module forwards (acting under
+    ``no_grad``), ``zero_grad``, ``backward``, ``clip_grad_norm_`` and ``torch.optim.Adam``."""
+
+    def __init__(self, context: AgentContext, *, prioritized: bool) -> None:
+        super().__init__(context, prioritized=prioritized)
+        self._online = self.q_net  # type: ignore[assignment]
+        self._target = self.q_target  # type: ignore[assignment]
+
+    def _q_values(self, observation: np.ndarray, state: Any) -> tuple[np.ndarray, Any]:
+        with th.no_grad():
+            obs = th.as_tensor(np.asarray(observation, dtype=np.float32)).reshape(1, 1, -1)
+            q, new_state = self.q_net(obs, state)
+        return q.reshape(-1).numpy(), new_state
+
+    def train_on_batch(self, batch: Any) -> float:
+        loss, abs_td = self.sequence_loss(batch)
+        self.optimizer.zero_grad()
+        loss.backward()
+        th.nn.utils.clip_grad_norm_(self.q_net.parameters(), 10.0)
+        self.optimizer.step()
+        self.replay.update_priorities(batch.slots, abs_td, batch.loss_mask)
+        self.updates += 1
+        return float(loss.item())
+
+
+RECURRENT_DDQN_HYPERPARAMETERS = {
+    "hidden_sizes": [16],
+    "lstm_hidden_size": 8,
+    "learning_starts": 40,
+    "batch_size": 4,
+    "sequence_length": 6,
+    "burn_in": 3,
+    "target_update_interval": 60,
+    "exploration_steps": 100,
+    "learning_rate": 1e-2,
+}
+
+
+def _recurrent_state(agent: RecurrentDDQN) -> dict[str, np.ndarray]:
+    state = {f"q_net.{k}": v.numpy().copy() for k, v in agent.q_net.state_dict().items()}
+    state |= {f"q_target.{k}": v.numpy().copy() for k, v in agent.q_target.state_dict().items()}
+    for index, moments in agent.optimizer.state_dict()["state"].items():
+        for key, value in moments.items():
+            state[f"optimizer.{index}.{key}"] = value.detach().numpy().copy()
+    return state
+
+
+@pytest.mark.parametrize(("seed", "prioritized", "normalize"), [(0, False, False), (1, True, True)])
+def test_recurrent_ddqn_trains_bit_for_bit_like_the_reference(
+    seed: int, prioritized: bool, normalize: bool
+) -> None:
+    algorithm = "ddqn_lstm_per" if prioritized else "ddqn_lstm"
+
+    def build(cls: Any) -> Any:
+        hp = validate_hyperparameters(algorithm, RECURRENT_DDQN_HYPERPARAMETERS)
+        env = StandInTriggerEnv(episode_steps=EPISODE_STEPS)
+        return cls(AgentContext(env, hp, seed, EPISODE_STEPS, normalize), prioritized=prioritized)
+
+    fast = build(RecurrentDDQN)
+    fast_reports = _collect(fast, 300)
+    slow = build(ReferenceRecurrentDDQN)
+    slow_reports = _collect(slow, 300)
+    assert fast.updates == slow.updates == (300 - 40) // 4 + 1
+    assert [r.action for r in fast_reports] == [r.action for r in slow_reports]
+    assert [r.reward for r in fast_reports] == [r.reward for r in slow_reports]
+    slow_state = _recurrent_state(slow)
+    fast_state = _recurrent_state(fast)
+    assert fast_state.keys() == slow_state.keys()
+    for name, value in fast_state.items():
+        np.testing.assert_array_equal(value, slow_state[name], err_msg=name)
+    for name in ("hidden_h", "hidden_c", "observations", "actions"):
+        np.testing.assert_array_equal(
+            getattr(fast.replay, name), getattr(slow.replay, name), err_msg=name
+        )
+    np.testing.assert_array_equal(
+        fast.replay.tree.priorities(np.arange(fast.replay.tree.capacity)),
+        slow.replay.tree.priorities(np.arange(slow.replay.tree.capacity)),
+    )

@@ -82,7 +82,6 @@ class DoubleDQN(DQN):
         self.policy.set_training_mode(True)
         self._update_learning_rate(self.policy.optimizer)
         lean = self._lean()
-        lean.optimizer.learning_rate = float(self.policy.optimizer.param_groups[0]["lr"])
         prioritized = isinstance(self.replay_buffer, PrioritizedReplayBuffer)
         losses = []
         for _ in range(gradient_steps):
@@ -109,7 +108,7 @@ class DoubleDQN(DQN):
             losses.append(loss.item())
             gradients = th.autograd.grad(loss, lean.parameters)
             clip_grad_norm_(gradients, self.max_grad_norm)
-            lean.optimizer.step(gradients)
+            lean.step(gradients)
         self._n_updates += gradient_steps
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record("train/loss", float(np.mean(losses)))
@@ -119,8 +118,8 @@ class LeanQUpdate:
     """What ``DoubleDQN.train`` needs of SB3's ``DQNPolicy``, without its per-call overhead:
     the online and target Q-networks' forward passes as ``FunctionalMLP`` on their own tensors
     (SB3's ``QNetwork``: flatten the float observation, then the Linear/ReLU stack), the online
-    parameters, and ``LeanFusedAdam`` keeping its moments in the policy's own fused Adam (so
-    checkpoints hold the optimiser state as before). Gradients come from ``torch.autograd.grad``
+    parameters, and for the policy's fused Adam ``LeanFusedAdam`` keeping its moments in the
+    optimiser's own state (so checkpoints hold it as before). Gradients come from ``torch.autograd.grad``
     and are clipped by ``networks.clip_grad_norm_``: bit for bit SB3's ``zero_grad``,
     ``backward``, ``clip_grad_norm_``, ``step`` (``tests/agents/test_agents_speedups.py``).
     """
@@ -133,8 +132,24 @@ class LeanQUpdate:
         self.target = FunctionalMLP(policy.q_net_target.q_net)
         self.parameters: list[th.Tensor] = list(policy.q_net.parameters())
         optimizer = policy.optimizer
-        assert isinstance(optimizer, th.optim.Adam)
         self.optimizer_of = optimizer
-        self.optimizer = LeanFusedAdam.sharing_state_of(optimizer)
-        if [id(p) for p in self.optimizer.parameters] != [id(p) for p in self.parameters]:
+        # The project's fused Adam is stepped by the kernel directly; any other optimiser (a
+        # model built with other optimizer_kwargs) gets the gradients in .grad and steps itself.
+        self.lean_adam = (
+            LeanFusedAdam.sharing_state_of(optimizer)  # type: ignore[arg-type]
+            if LeanFusedAdam.can_step(optimizer)
+            else None
+        )
+        held = [id(p) for group in optimizer.param_groups for p in group["params"]]
+        if held != [id(p) for p in self.parameters]:
             raise ValueError("LeanQUpdate: the optimiser does not hold the online parameters")
+
+    def step(self, gradients: tuple[th.Tensor, ...]) -> None:
+        """One optimiser step with the (clipped) ``gradients`` of ``parameters``."""
+        if self.lean_adam is not None:
+            self.lean_adam.learning_rate = float(self.optimizer_of.param_groups[0]["lr"])
+            self.lean_adam.step(gradients)
+            return
+        for parameter, gradient in zip(self.parameters, gradients, strict=True):
+            parameter.grad = gradient
+        self.optimizer_of.step()

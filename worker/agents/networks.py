@@ -65,16 +65,36 @@ class LeanFusedAdam:
         ]
         self.steps = [th.zeros((), dtype=th.float32) for _ in self.parameters]
 
+    @staticmethod
+    def can_step(optimizer: th.optim.Optimizer) -> bool:
+        """Whether ``optimizer`` is one this class reproduces: ``Adam(fused=True)`` with one
+        parameter group, no weight decay, amsgrad, maximize, capturable or differentiable."""
+        if type(optimizer) is not th.optim.Adam or len(optimizer.param_groups) != 1:
+            return False
+        group = optimizer.param_groups[0]
+        return (
+            bool(group.get("fused"))
+            and not any(
+                group.get(option)
+                for option in (
+                    "weight_decay",
+                    "amsgrad",
+                    "maximize",
+                    "capturable",
+                    "differentiable",
+                )
+            )
+            and not th.is_tensor(group["lr"])
+        )
+
     @classmethod
     def sharing_state_of(cls, optimizer: th.optim.Adam) -> LeanFusedAdam:
         """A lean stepper of ``optimizer``'s parameters that keeps its state in ``optimizer``'s
         own state dict (the tensors ``Adam(fused=True)`` would create at its first step), so a
         saved ``optimizer.state_dict()`` holds the moments and step counts as before."""
+        if not cls.can_step(optimizer):
+            raise ValueError("LeanFusedAdam.sharing_state_of: needs one plain fused Adam group")
         group = optimizer.param_groups[0]
-        if len(optimizer.param_groups) != 1 or not group.get("fused"):
-            raise ValueError("LeanFusedAdam.sharing_state_of: needs one fused Adam param group")
-        if group["weight_decay"] or group["amsgrad"] or group["maximize"]:
-            raise ValueError("LeanFusedAdam.sharing_state_of: plain Adam only")
         lean = cls(group["params"], group["lr"], betas=group["betas"], eps=group["eps"])
         for index, parameter in enumerate(lean.parameters):
             state = optimizer.state[parameter]
@@ -180,3 +200,38 @@ class RecurrentQNetwork(nn.Module):
             state = self.zero_state(batch)
         outputs, new_state = self.lstm(features, state)
         return self.head(outputs), new_state
+
+
+def lstm_call(
+    lstm: nn.LSTM, inputs: th.Tensor, state: tuple[th.Tensor, th.Tensor]
+) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+    """The ``torch.lstm`` call ``nn.LSTM.forward`` makes for batched ``inputs`` with a given
+    state, without the module's checks: (output, h, c), bit for bit the module's."""
+    return th.lstm(
+        inputs,
+        state,
+        lstm._flat_weights,  # type: ignore[arg-type]
+        lstm.bias,
+        lstm.num_layers,
+        float(lstm.dropout),
+        lstm.training,
+        lstm.bidirectional,
+        lstm.batch_first,
+    )
+
+
+class FunctionalRecurrentQ:
+    """``RecurrentQNetwork.forward`` as plain calls on the network's own tensors: the encoder as
+    ``FunctionalMLP``, the LSTM as ``lstm_call``, the head as ``F.linear`` (same kernels, so the
+    same numbers; ``load_state_dict`` and in-place updates of the network reach it)."""
+
+    def __init__(self, network: RecurrentQNetwork) -> None:
+        self.encoder = FunctionalMLP(network.encoder)
+        self.lstm = network.lstm
+        self.head = network.head
+
+    def __call__(self, observations: th.Tensor, state: LSTMState) -> tuple[th.Tensor, LSTMState]:
+        batch, time = observations.shape[:2]
+        features = self.encoder(observations.reshape(batch * time, -1)).reshape(batch, time, -1)
+        outputs, h, c = lstm_call(self.lstm, features, state)
+        return F.linear(outputs, self.head.weight, self.head.bias), (h, c)

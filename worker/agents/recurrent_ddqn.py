@@ -24,7 +24,14 @@ from worker.agents.base import (
     Transition,
     linear_schedule,
 )
-from worker.agents.networks import LSTMState, RecurrentQNetwork, adam
+from worker.agents.networks import (
+    FunctionalRecurrentQ,
+    LeanFusedAdam,
+    LSTMState,
+    RecurrentQNetwork,
+    adam,
+    clip_grad_norm_,
+)
 from worker.agents.normalization import load_normalizer
 from worker.agents.sequence_replay import SequenceBatch, SequenceReplay
 
@@ -54,6 +61,13 @@ class RecurrentDDQN(Agent):
         self.q_target.load_state_dict(self.q_net.state_dict())
         self.q_target.requires_grad_(False)
         self.optimizer = adam(self.q_net.parameters(), self.hp.learning_rate)
+        # The lean update: functional forwards, gradients from torch.autograd.grad, the fused
+        # Adam kernel on the optimiser's own state (bit for bit the module calls, backward and
+        # optimiser step; tests/agents/test_agents_speedups.py).
+        self._online = FunctionalRecurrentQ(self.q_net)
+        self._target = FunctionalRecurrentQ(self.q_target)
+        self._parameters: list[th.Tensor] = list(self.q_net.parameters())
+        self._lean_optimizer = LeanFusedAdam.sharing_state_of(self.optimizer)
         self.max_episode_steps = context.episode_steps
         per = {}
         if prioritized:
@@ -86,9 +100,9 @@ class RecurrentDDQN(Agent):
         return self.q_net.zero_state(1)
 
     def _q_values(self, observation: np.ndarray, state: LSTMState) -> tuple[np.ndarray, LSTMState]:
-        with th.no_grad():
+        with th.inference_mode():
             obs = th.as_tensor(np.asarray(observation, dtype=np.float32)).reshape(1, 1, -1)
-            q, new_state = self.q_net(obs, state)
+            q, new_state = self._online(obs, state)
         return q.reshape(-1).numpy(), new_state
 
     def predict(self, observation: np.ndarray, state: Any) -> tuple[int, Any]:
@@ -144,9 +158,9 @@ class RecurrentDDQN(Agent):
             th.as_tensor(batch.initial_h).unsqueeze(0).contiguous(),
             th.as_tensor(batch.initial_c).unsqueeze(0).contiguous(),
         )
-        q_all, _ = self.q_net(observations, state)  # (batch, window + 1, actions)
+        q_all, _ = self._online(observations, state)  # (batch, window + 1, actions)
         with th.no_grad():
-            target_all, _ = self.q_target(observations, state)
+            target_all, _ = self._target(observations, state)
             next_actions = q_all[:, 1:].argmax(dim=2, keepdim=True)
             next_values = target_all[:, 1:].gather(2, next_actions).squeeze(2)
             rewards = th.as_tensor(batch.rewards)
@@ -163,10 +177,9 @@ class RecurrentDDQN(Agent):
 
     def train_on_batch(self, batch: SequenceBatch) -> float:
         loss, abs_td = self.sequence_loss(batch)
-        self.optimizer.zero_grad()
-        loss.backward()
-        th.nn.utils.clip_grad_norm_(self.q_net.parameters(), MAX_GRAD_NORM)
-        self.optimizer.step()
+        gradients = th.autograd.grad(loss, self._parameters)
+        clip_grad_norm_(gradients, MAX_GRAD_NORM)
+        self._lean_optimizer.step(gradients)
         self.replay.update_priorities(batch.slots, abs_td, batch.loss_mask)
         self.updates += 1
         return float(loss.item())

@@ -39,7 +39,7 @@ from torch import nn
 
 from worker.agents.base import Agent, AgentContext, StepHook, StepReport
 from worker.agents.ddqn import DoubleDQN
-from worker.agents.networks import ADAM_OPTIONS, FunctionalMLP, mlp, mlp_output_size
+from worker.agents.networks import ADAM_OPTIONS, FunctionalMLP, lstm_call, mlp, mlp_output_size
 from worker.agents.normalization import (
     CLIP_OBSERVATION,
     EPSILON,
@@ -185,16 +185,8 @@ def _lstm_step(
     n_seq = lstm_states[0].shape[1]
     keep = (1.0 - episode_starts.reshape((n_seq, -1))[:, 0]).view(1, n_seq, 1)
     sequences = features.reshape((n_seq, -1, lstm.input_size)).swapaxes(0, 1)
-    output, hidden, cell = th.lstm(
-        sequences,
-        (keep * lstm_states[0], keep * lstm_states[1]),
-        lstm._flat_weights,  # type: ignore[arg-type]
-        lstm.bias,
-        lstm.num_layers,
-        float(lstm.dropout),
-        lstm.training,
-        lstm.bidirectional,
-        lstm.batch_first,
+    output, hidden, cell = lstm_call(
+        lstm, sequences, (keep * lstm_states[0], keep * lstm_states[1])
     )
     return th.flatten(output.transpose(0, 1), start_dim=0, end_dim=1), (hidden, cell)
 
