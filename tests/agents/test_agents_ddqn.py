@@ -8,13 +8,12 @@ import numpy as np
 import pytest
 import torch as th
 from stable_baselines3.common.buffers import ReplayBuffer
-from stable_baselines3.common.logger import configure
 
 from tests.agents.standin_env import StandInTriggerEnv
 from worker.agents.base import AgentContext
 from worker.agents.ddqn import DoubleDQN, double_q_targets, vanilla_q_targets
 from worker.agents.prioritized_replay import PrioritizedReplayBuffer
-from worker.agents.sb3_agents import PrioritizedDDQNAgent
+from worker.agents.sb3_agents import PrioritizedDDQNAgent, silent_logger
 from worker.hyperparams import validate_hyperparameters
 
 
@@ -62,7 +61,7 @@ def test_train_uses_the_double_q_target(prioritized: bool) -> None:
         device="cpu",
         **kwargs,
     )
-    model.set_logger(configure(None, [""]))
+    model.set_logger(silent_logger())  # no SB3-<date> folder in the temp directory
     observation = np.zeros((1, 12), dtype=np.float32)
     assert model.replay_buffer is not None
     model.replay_buffer.add(

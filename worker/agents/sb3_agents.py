@@ -30,6 +30,7 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.distributions import CategoricalDistribution
+from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
@@ -449,6 +450,13 @@ def normalized_vec_env(env: gym.Env, gamma: float, shallow_infos: bool = False) 
     )
 
 
+def silent_logger() -> Logger:
+    """SB3's logger as it configures itself at ``verbose=0`` (no output formats) but without a
+    folder: its own default makes an empty ``SB3-<date>`` directory in the system temp
+    directory on every ``learn``, and nothing is ever written there."""
+    return Logger(folder=None, output_formats=[])
+
+
 class SB3Agent(Agent):
     checkpoint_suffix = ".zip"
     model_class: type[BaseAlgorithm]
@@ -466,6 +474,7 @@ class SB3Agent(Agent):
         self.vec_normalize: VecNormalize | None = None
         if model is not None:
             self.model = model
+            self.model.set_logger(silent_logger())
             self.normalizer = normalizer
             return
         env: gym.Env | VecEnv = context.env
@@ -483,6 +492,7 @@ class SB3Agent(Agent):
         elif self.shallow_infos:
             env = monitored_vec_env(context.env, shallow_infos=True)
         self.model = self.build_model(context, env)
+        self.model.set_logger(silent_logger())
 
     def build_model(self, context: AgentContext, env: gym.Env | VecEnv) -> BaseAlgorithm:
         raise NotImplementedError
