@@ -51,10 +51,27 @@ DRIVER_BUCKET = "driver and hooks"
 LEARNERS = {  # the Agent class whose learn() is the profiled window
     "sac": ("worker.agents.discrete_sac", "DiscreteSAC"),
     "lstdq": ("worker.agents.lstdq", "LSTDQ"),
-    "ppo": ("worker.agents.sb3_agents", "PPOAgent"),
-    "ppo_lstm": ("worker.agents.sb3_agents", "RecurrentPPOAgent"),
-    "ddqn": ("worker.agents.sb3_agents", "DDQNAgent"),
+    "ppo": ("worker.agents.sb3_ppo", "PPOAgent"),
+    "ppo_lstm": ("worker.agents.sb3_recurrent_ppo", "RecurrentPPOAgent"),
+    "ddqn": ("worker.agents.sb3_ddqn", "DDQNAgent"),
 }
+# Where the SB3 adapters lived before worker/agents/sb3_agents.py was split (older checkouts).
+OLD_HOMES = {
+    "worker.agents.sb3_ppo": "worker.agents.sb3_agents",
+    "worker.agents.sb3_recurrent_ppo": "worker.agents.sb3_agents",
+    "worker.agents.sb3_ddqn": "worker.agents.sb3_agents",
+    "worker.agents.lean_recurrent_ppo": "worker.agents.sb3_agents",
+}
+
+
+def _import_home(module_name: str) -> Any:
+    """``module_name``, or in a checkout from before the split its old home."""
+    import importlib
+
+    try:
+        return importlib.import_module(module_name)
+    except ModuleNotFoundError:
+        return importlib.import_module(OLD_HOMES[module_name])
 
 
 def _targets(algorithm: str) -> list[tuple[str, str, str, str]]:
@@ -129,11 +146,21 @@ def _targets(algorithm: str) -> list[tuple[str, str, str, str]]:
             else ("stable_baselines3.common.buffers", "RolloutBuffer")
         )
         lean = (
-            [  # the lean rollout path of worker.agents.sb3_agents (absent in older checkouts)
-                ("worker.agents.sb3_agents", "LeanRolloutForward", "step", "act: forward pass"),
-                ("worker.agents.sb3_agents", "LeanRolloutForward", "values", "act: forward pass"),
+            [  # the lean rollout path (absent in older checkouts)
                 (
-                    "worker.agents.sb3_agents",
+                    "worker.agents.lean_recurrent_ppo",
+                    "LeanRolloutForward",
+                    "step",
+                    "act: forward pass",
+                ),
+                (
+                    "worker.agents.lean_recurrent_ppo",
+                    "LeanRolloutForward",
+                    "values",
+                    "act: forward pass",
+                ),
+                (
+                    "worker.agents.lean_recurrent_ppo",
                     "",
                     "_add_to_rollout_buffer",
                     "store: replay / rollout buffer",
@@ -199,7 +226,11 @@ class Timers:
 
         skipped = []
         for module_name, class_name, method, bucket in targets:
-            module = importlib.import_module(module_name)
+            module = (
+                _import_home(module_name)
+                if module_name in OLD_HOMES
+                else importlib.import_module(module_name)
+            )
             if not class_name:  # a module-level function
                 function = getattr(module, method, None)
                 if function is None:
@@ -231,10 +262,8 @@ def run(algorithm: str, steps: int, split: bool) -> dict[str, Any]:
     skipped = timers.install(_targets(algorithm)) if split else []
     learn_seconds = [0.0]
     if split:
-        import importlib
-
         module_name, class_name = LEARNERS[algorithm]
-        agent_class = getattr(importlib.import_module(module_name), class_name)
+        agent_class = getattr(_import_home(module_name), class_name)
         original_learn = agent_class.learn
 
         def learn(self: Any, *args: Any, **kw: Any) -> Any:

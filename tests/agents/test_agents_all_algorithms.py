@@ -21,7 +21,8 @@ from worker.agents.registry import (
     checkpoint_suffix,
     load_agent,
 )
-from worker.agents.sb3_agents import DDQNAgent, SB3Agent
+from worker.agents.sb3_base import SB3Agent
+from worker.agents.sb3_ddqn import DDQNAgent
 from worker.hyperparams import ALGORITHMS, validate_hyperparameters
 
 EPISODE_STEPS = 20

@@ -13,7 +13,8 @@ from tests.agents.standin_env import StandInTriggerEnv
 from worker.agents.base import AgentContext
 from worker.agents.ddqn import DoubleDQN, double_q_targets, vanilla_q_targets
 from worker.agents.prioritized_replay import PrioritizedReplayBuffer
-from worker.agents.sb3_agents import PrioritizedDDQNAgent, silent_logger
+from worker.agents.sb3_base import silent_logger
+from worker.agents.sb3_ddqn import PrioritizedDDQNAgent
 from worker.hyperparams import validate_hyperparameters
 
 
@@ -108,7 +109,7 @@ def test_per_agent_builds_a_prioritized_buffer_with_configured_parameters() -> N
 
 
 def test_epsilon_decays_over_the_configured_steps_whatever_the_budget() -> None:
-    from worker.agents.sb3_agents import DDQNAgent
+    from worker.agents.sb3_ddqn import DDQNAgent
 
     hp = validate_hyperparameters(
         "ddqn", {"hidden_sizes": [8], "exploration_steps": 100, "learning_starts": 1000}

@@ -11,13 +11,13 @@ import numpy as np
 import pytest
 import torch as th
 
-import worker.agents.sb3_agents as sb3_agents
+import worker.agents.sb3_callbacks as sb3_callbacks
 from tests.agents.test_agents_learning import EPISODE_STEPS, tiny_config
 from worker.agents.base import StepReport
 from worker.agents.learning import agent_context, load_trained_policy
 from worker.agents.normalization import SB3_ZIP_MEMBER
 from worker.agents.registry import build_agent, checkpoint_suffix, load_agent
-from worker.agents.sb3_agents import SB3Agent
+from worker.agents.sb3_base import SB3Agent
 from worker.config import RunConfig
 from worker.empc.env import EventTriggeredMPCEnv
 from worker.empc.evaluation import evaluate_set
@@ -79,7 +79,7 @@ def test_rollout_stores_executed_actions_with_their_behaviour_log_probability(
 ) -> None:
     config = tiny_config(algorithm, guard=GUARD)
     snapshots: list[dict[str, np.ndarray]] = []
-    original = sb3_agents.correct_guard_forced_steps
+    original = sb3_callbacks.correct_guard_forced_steps
 
     def checked(model: Any, executed: dict[int, int]) -> None:
         buffer = model.rollout_buffer
@@ -101,7 +101,7 @@ def test_rollout_stores_executed_actions_with_their_behaviour_log_probability(
             }
         )
 
-    monkeypatch.setattr(sb3_agents, "correct_guard_forced_steps", checked)
+    monkeypatch.setattr(sb3_callbacks, "correct_guard_forced_steps", checked)
     _, reports = _train_agent(config, config.hyperparameters["n_steps"])
     assert len(snapshots) == 1
     snapshot = snapshots[0]

@@ -21,17 +21,13 @@ from tests.agents.standin_env import StandInTriggerEnv
 from worker.agents.base import AgentContext, StepReport, Transition
 from worker.agents.ddqn import DoubleDQN, double_q_targets
 from worker.agents.discrete_sac import DiscreteSAC
+from worker.agents.lean_recurrent_ppo import LeanRecurrentPPO, LeanRolloutForward
 from worker.agents.lstdq import LSTDQ, IncrementalLSTDQ, greedy_actions, lstdq_solve
 from worker.agents.networks import FunctionalMLP, LeanFusedAdam, adam, clip_grad_norm_, mlp
 from worker.agents.prioritized_replay import PrioritizedReplayBuffer
 from worker.agents.recurrent_ddqn import RecurrentDDQN
-from worker.agents.sb3_agents import (
-    DDQNAgent,
-    LeanRecurrentPPO,
-    LeanRolloutForward,
-    PrioritizedDDQNAgent,
-    RecurrentPPOAgent,
-)
+from worker.agents.sb3_ddqn import DDQNAgent, PrioritizedDDQNAgent
+from worker.agents.sb3_recurrent_ppo import RecurrentPPOAgent
 from worker.hyperparams import validate_hyperparameters
 
 EPISODE_STEPS = 20

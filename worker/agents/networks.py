@@ -28,6 +28,8 @@ def mlp_output_size(input_size: int, hidden_sizes: Sequence[int]) -> int:
     return hidden_sizes[-1] if hidden_sizes else input_size
 
 
+DEVICE = "cpu"  # every network of the learners, SB3's models included, runs on the CPU
+
 # torch's fused CPU Adam: the same update rule, 1.4 ms instead of 2.4 ms per DQN update of the
 # paper's 128-128-128 net at batch 64 on the 2-core dev machine; deterministic on one machine.
 ADAM_OPTIONS: dict[str, Any] = {"fused": True}

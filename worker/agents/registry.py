@@ -13,7 +13,9 @@ from worker.agents.base import Agent, AgentContext
 from worker.agents.discrete_sac import DiscreteSAC
 from worker.agents.lstdq import LSTDQ
 from worker.agents.recurrent_ddqn import RecurrentDDQN
-from worker.agents.sb3_agents import DDQNAgent, PPOAgent, PrioritizedDDQNAgent, RecurrentPPOAgent
+from worker.agents.sb3_ddqn import DDQNAgent, PrioritizedDDQNAgent
+from worker.agents.sb3_ppo import PPOAgent
+from worker.agents.sb3_recurrent_ppo import RecurrentPPOAgent
 
 
 class _AgentKind:
