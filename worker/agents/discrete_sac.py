@@ -160,12 +160,13 @@ class DiscreteSAC(Agent):
         obs, actions, rewards, next_obs, dones = batch
         alpha = self.alpha  # log_alpha changes only in the last step of the update
         targets = self._critic_targets_for(rewards, next_obs, dones, alpha)
-        critic_loss = sum(
-            F.mse_loss(critic(obs).gather(1, actions), targets) for critic in self._critics
+        # The two losses added directly: Python's sum() would start from 0 and add one more op
+        # (and autograd node) per update; 0 + loss is loss exactly, so the numbers are the same.
+        first, second = self._critics
+        critic_loss = F.mse_loss(first(obs).gather(1, actions), targets) + F.mse_loss(
+            second(obs).gather(1, actions), targets
         )
-        self.critic_optimizer.step(
-            th.autograd.grad(critic_loss, self._critic_parameters)  # type: ignore[arg-type]
-        )
+        self.critic_optimizer.step(th.autograd.grad(critic_loss, self._critic_parameters))
 
         log_pi = F.log_softmax(self._actor(obs), dim=1)
         pi = log_pi.exp()
@@ -191,7 +192,7 @@ class DiscreteSAC(Agent):
         if not with_stats:
             return None
         return {
-            "critic_loss": float(critic_loss.item()),  # type: ignore[union-attr]
+            "critic_loss": float(critic_loss.item()),
             "actor_loss": float(actor_loss.item()),
             "entropy": float(entropy.mean().item()),
             "alpha": self.alpha,
