@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 import torch as th
 from stable_baselines3.common.buffers import ReplayBuffer
-from stable_baselines3.common.logger import configure
 
 from tests.agents.standin_env import StandInTriggerEnv
 from worker.agents.base import AgentContext
 from worker.agents.ddqn import DoubleDQN, double_q_targets, vanilla_q_targets
 from worker.agents.prioritized_replay import PrioritizedReplayBuffer
-from worker.agents.sb3_agents import PrioritizedDDQNAgent
+from worker.agents.sb3_base import silent_logger
+from worker.agents.sb3_ddqn import PrioritizedDDQNAgent
 from worker.config.algorithms import validate_hyperparameters
 
 
@@ -62,7 +62,7 @@ def test_train_uses_the_double_q_target(prioritized: bool) -> None:
         device="cpu",
         **kwargs,
     )
-    model.set_logger(configure(None, [""]))
+    model.set_logger(silent_logger())  # no SB3-<date> folder in the temp directory
     observation = np.zeros((1, 12), dtype=np.float32)
     assert model.replay_buffer is not None
     model.replay_buffer.add(
@@ -109,7 +109,7 @@ def test_per_agent_builds_a_prioritized_buffer_with_configured_parameters() -> N
 
 
 def test_epsilon_decays_over_the_configured_steps_whatever_the_budget() -> None:
-    from worker.agents.sb3_agents import DDQNAgent
+    from worker.agents.sb3_ddqn import DDQNAgent
 
     hp = validate_hyperparameters(
         "ddqn", {"hidden_sizes": [8], "exploration_steps": 100, "learning_starts": 1000}

@@ -15,6 +15,7 @@ from hypothesis import strategies as st
 from pydantic import ValidationError
 
 from worker.config import RunConfig
+from worker.config.sink import MemorySink
 from worker.empc import rollout as R
 from worker.empc.env import EventTriggeredMPCEnv
 from worker.empc.evaluation import run_episode, start_states
@@ -26,8 +27,7 @@ from worker.empc.triggers import (
     TriggerPolicy,
     make_baseline_policy,
 )
-from worker.sink import MemorySink
-from worker.training import evaluate_baseline
+from worker.runner.training import evaluate_baseline
 
 ROUNDING = 1e-12
 STARTS = 40  # the pool random starts are drawn from (the validation starts of the config)

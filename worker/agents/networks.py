@@ -28,6 +28,8 @@ def mlp_output_size(input_size: int, hidden_sizes: Sequence[int]) -> int:
     return hidden_sizes[-1] if hidden_sizes else input_size
 
 
+DEVICE = "cpu"  # every network of the learners, SB3's models included, runs on the CPU
+
 # torch's fused CPU Adam: the same update rule, 1.4 ms instead of 2.4 ms per DQN update of the
 # paper's 128-128-128 net at batch 64 on the 2-core dev machine; deterministic on one machine.
 ADAM_OPTIONS: dict[str, Any] = {"fused": True}
@@ -65,6 +67,51 @@ class LeanFusedAdam:
         ]
         self.steps = [th.zeros((), dtype=th.float32) for _ in self.parameters]
 
+    @staticmethod
+    def can_step(optimizer: th.optim.Optimizer) -> bool:
+        """Whether ``optimizer`` is one this class reproduces: ``Adam(fused=True)`` with one
+        parameter group, no weight decay, amsgrad, maximize, capturable or differentiable."""
+        if type(optimizer) is not th.optim.Adam or len(optimizer.param_groups) != 1:
+            return False
+        group = optimizer.param_groups[0]
+        return (
+            bool(group.get("fused"))
+            and not any(
+                group.get(option)
+                for option in (
+                    "weight_decay",
+                    "amsgrad",
+                    "maximize",
+                    "capturable",
+                    "differentiable",
+                )
+            )
+            and not th.is_tensor(group["lr"])
+        )
+
+    @classmethod
+    def sharing_state_of(cls, optimizer: th.optim.Adam) -> LeanFusedAdam:
+        """A lean stepper of ``optimizer``'s parameters that keeps its state in ``optimizer``'s
+        own state dict (the tensors ``Adam(fused=True)`` would create at its first step), so a
+        saved ``optimizer.state_dict()`` holds the moments and step counts as before."""
+        if not cls.can_step(optimizer):
+            raise ValueError("LeanFusedAdam.sharing_state_of: needs one plain fused Adam group")
+        group = optimizer.param_groups[0]
+        lean = cls(group["params"], group["lr"], betas=group["betas"], eps=group["eps"])
+        for index, parameter in enumerate(lean.parameters):
+            state = optimizer.state[parameter]
+            if state:  # the optimiser has stepped already: continue from its state
+                lean.steps[index] = state["step"]
+                lean.exp_avgs[index] = state["exp_avg"]
+                lean.exp_avg_sqs[index] = state["exp_avg_sq"]
+            else:
+                state.update(
+                    step=lean.steps[index],
+                    exp_avg=lean.exp_avgs[index],
+                    exp_avg_sq=lean.exp_avg_sqs[index],
+                )
+        return lean
+
     def step(self, gradients: Sequence[th.Tensor]) -> None:
         with th.no_grad():
             th._foreach_add_(self.steps, 1)
@@ -85,6 +132,15 @@ class LeanFusedAdam:
                 grad_scale=None,
                 found_inf=None,
             )
+
+
+def clip_grad_norm_(gradients: Sequence[th.Tensor], max_norm: float) -> None:
+    """``torch.nn.utils.clip_grad_norm_`` on gradient tensors instead of ``.grad`` fields: the
+    same foreach norm, stacked total norm and clamped scale, so the same numbers bit for bit."""
+    norms = th._foreach_norm(list(gradients), 2.0)
+    total_norm = th.linalg.vector_norm(th.stack(list(norms)), 2.0)
+    clip_coef = th.clamp(float(max_norm) / (total_norm + 1e-6), max=1.0)
+    th._foreach_mul_(list(gradients), clip_coef)
 
 
 class FunctionalMLP:
@@ -146,3 +202,38 @@ class RecurrentQNetwork(nn.Module):
             state = self.zero_state(batch)
         outputs, new_state = self.lstm(features, state)
         return self.head(outputs), new_state
+
+
+def lstm_call(
+    lstm: nn.LSTM, inputs: th.Tensor, state: tuple[th.Tensor, th.Tensor]
+) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+    """The ``torch.lstm`` call ``nn.LSTM.forward`` makes for batched ``inputs`` with a given
+    state, without the module's checks: (output, h, c), bit for bit the module's."""
+    return th.lstm(
+        inputs,
+        state,
+        lstm._flat_weights,  # type: ignore[arg-type]
+        lstm.bias,
+        lstm.num_layers,
+        float(lstm.dropout),
+        lstm.training,
+        lstm.bidirectional,
+        lstm.batch_first,
+    )
+
+
+class FunctionalRecurrentQ:
+    """``RecurrentQNetwork.forward`` as plain calls on the network's own tensors: the encoder as
+    ``FunctionalMLP``, the LSTM as ``lstm_call``, the head as ``F.linear`` (same kernels, so the
+    same numbers; ``load_state_dict`` and in-place updates of the network reach it)."""
+
+    def __init__(self, network: RecurrentQNetwork) -> None:
+        self.encoder = FunctionalMLP(network.encoder)
+        self.lstm = network.lstm
+        self.head = network.head
+
+    def __call__(self, observations: th.Tensor, state: LSTMState) -> tuple[th.Tensor, LSTMState]:
+        batch, time = observations.shape[:2]
+        features = self.encoder(observations.reshape(batch * time, -1)).reshape(batch, time, -1)
+        outputs, h, c = lstm_call(self.lstm, features, state)
+        return F.linear(outputs, self.head.weight, self.head.bias), (h, c)
