@@ -27,6 +27,7 @@ from backend.routers import (
     evaluations,
     exports,
     health,
+    limits,
     paper,
     reproduce,
     run_data,
@@ -82,7 +83,7 @@ def create_app(settings: ServerSettings | None = None, engine: Engine | None = N
     # CSV routes first: "/api/runs.csv" must not be taken for a run id.
     for module in (
         exports, runs, run_data, run_files, evaluations, sweeps, studies, reproduce, compare,
-        algorithms, paper, health, bundles,
+        algorithms, limits, paper, health, bundles,
     ):  # fmt: skip
         app.include_router(module.router)
     install_openapi(app, token_required=bool(settings.api_token))
