@@ -89,7 +89,9 @@ def download_artifact(
     artifact = queries.artifact_file(session, run_id, artifact_id, settings.data_dir)
     path = (settings.data_dir.resolve() / artifact.path).resolve()
     suffix = _UNSAFE_SUFFIX_CHARS.sub("", Path(artifact.path).suffix)[:MAX_SUFFIX_CHARS] or ".bin"
-    name = safe_filename(f"run-{run_id}-{artifact.kind}-{Path(artifact.path).stem}", suffix)
+    # Named after what the file is (run and checkpoint kind), not its stored name: the best
+    # checkpoint is stored as ".../best/final_model.zip", which would read "best-final_model".
+    name = safe_filename(f"run-{run_id}-{artifact.kind}", suffix)
     # A finished run's tag replaces the file's own (mtime and size); a live run's file keeps it.
     return FileResponse(
         path, media_type="application/octet-stream", filename=name, headers=caching.headers

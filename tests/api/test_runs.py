@@ -377,9 +377,30 @@ def test_artifacts_list_and_download(client: TestClient, engine: Engine, data_di
     download = client.get(final["url"])
     assert download.status_code == 200 and download.content == b"PK weights"
     assert download.headers["content-disposition"].startswith("attachment;")
-    assert f"run-{run_id}-final-final.zip" in download.headers["content-disposition"]
+    assert f'filename="run-{run_id}-final.zip"' in download.headers["content-disposition"]
     assert client.get(f"/api/runs/{run_id}/artifacts/{evil['id']}").status_code == 404
     assert client.get(f"/api/runs/{run_id}/artifacts/{gone['id']}").status_code == 404
     assert client.get(f"/api/runs/{other_id}/artifacts/{final['id']}").status_code == 404
     assert client.get(f"/api/runs/{other_id}/artifacts").json() == []
     assert client.get("/api/runs/999/artifacts").status_code == 404
+
+
+def test_a_checkpoint_downloads_under_its_kind_not_its_stored_name(
+    client: TestClient, engine: Engine, data_dir: Path
+) -> None:
+    """SB3 stores the best model as best/final_model.zip: the download is run-N-best.zip."""
+    run_id = store_finished_run(engine)
+    model = data_dir / "artifacts" / f"run-{run_id}" / "attempt-1" / "best" / "final_model.zip"
+    model.parent.mkdir(parents=True)
+    model.write_bytes(b"PK best")
+    with write_session(engine) as session:
+        session.add(
+            Artifact(run_id=run_id, attempt=1, kind="best", path=str(model.relative_to(data_dir)),
+                     size_bytes=7, sha256="b" * 64, created_at=utc_now())
+        )  # fmt: skip
+    (best,) = client.get(f"/api/runs/{run_id}/artifacts").json()
+    download = client.get(best["url"])
+    assert download.status_code == 200 and download.content == b"PK best"
+    assert download.headers["content-disposition"] == (
+        f'attachment; filename="run-{run_id}-best.zip"'
+    )
