@@ -10,7 +10,8 @@ from backend.dependencies import SettingsDep
 from backend.values import NAME_MAX_CHARS
 from db.models import NOTES_MAX_CHARS, PRIORITY_LIMIT
 from worker.config import MAX_EVALUATION_STARTS
-from worker.config.grids import MAX_GRID_SEEDS, RERUN_LABEL_MAX_CHARS
+from worker.config.grids import RERUN_LABEL_MAX_CHARS
+from worker.config.grids.planning import MAX_GRID_SEEDS
 
 router = APIRouter(tags=["limits"])
 
