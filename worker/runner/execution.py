@@ -113,7 +113,11 @@ class RunExecutor:
     def request_cancel(self) -> None:
         """``execute``: stop the run as cancelled (async-signal-safe: a flag and a pipe byte)."""
         self.cancel_requested = True
-        with contextlib.suppress(OSError):
+        self._wake_up()
+
+    def _wake_up(self) -> None:
+        """End the loop's current wait at once (async-signal-safe: one pipe byte)."""
+        with contextlib.suppress(OSError):  # a full pipe already wakes the loop
             os.write(self._wakeup_write, b"x")
 
     # --- one claimed run ------------------------------------------------------------------

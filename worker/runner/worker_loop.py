@@ -14,7 +14,6 @@ in-process that way). The command line is ``worker.cli.worker``.
 
 from __future__ import annotations
 
-import contextlib
 import logging
 import os
 import signal
@@ -85,8 +84,7 @@ class Worker(RunExecutor):
         """Stop claiming and wind down (async-signal-safe: only flags and a pipe byte)."""
         self.shutting_down = True
         self.shutdown_signals += 1
-        with contextlib.suppress(OSError):  # a full pipe already wakes the loop
-            os.write(self._wakeup_write, b"x")
+        self._wake_up()
 
     # --- main loop ------------------------------------------------------------------------
 
