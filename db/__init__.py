@@ -15,6 +15,8 @@ Public API (import from the submodules; names are stable):
   ``release``, ``requeue_stalled`` (worker side, fenced on (run id, attempt); ``complete`` and
   ``finish`` also store the final evaluation's JSON and episodes); ``DEFAULT_MAX_ATTEMPTS``;
   errors ``RunNotFound``, ``InvalidTransition``, ``LeaseLost``, ``NonFiniteMetric``.
+- ``db.metric_batch``: ``MetricBatch`` (what a run reports between writes; ``db.queue`` re-exports
+  it) and its validation before any transaction (``NonFiniteMetric`` names the bad value).
 - ``db.queries`` (the read layer: everything the API and CLI read): ``list_runs(session,
   RunFilters(...), sort="-id", limit, offset)`` -> (runs, total), ``SORT_KEYS``, ``get_run``,
   ``get_runs``, ``existing_run_ids``, ``run_log``, ``list_reevaluations``, ``status_counts(session,
