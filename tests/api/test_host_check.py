@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 from fastapi.testclient import TestClient
@@ -145,3 +146,29 @@ def test_openapi_states_400_on_every_operation_and_403_on_writes(loopback: TestC
         assert ("Origin" in operation["responses"].get("403", {}).get("description", "")) == (
             is_write
         ), (method, operation["operationId"])
+
+
+def test_empc_serve_answers_the_host_it_binds(
+    data_dir: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``empc serve --host NAME`` adds NAME to the served hosts (uvicorn itself not started)."""
+    from backend import server
+
+    apps: list[Any] = []
+
+    class NotStarted:
+        started = True
+
+        def __init__(self, config: Any) -> None:
+            apps.append(config.app)
+
+        def run(self) -> None:
+            pass
+
+    monkeypatch.setattr(server.uvicorn, "Server", NotStarted)
+    monkeypatch.setattr(server.signal, "signal", lambda *_: None)  # keep pytest's handlers
+    settings = make_settings(data_dir, allowed_hosts=[])
+    assert server.serve(settings, "lab-box.local", 8000, workers=0) == 0
+    with TestClient(apps[0], base_url="http://lab-box.local:8000") as client:
+        assert client.get("/healthz").status_code == 200
+        assert client.get("/healthz", headers={"Host": "other-box.local"}).status_code == 400
