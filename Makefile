@@ -60,20 +60,18 @@ serve: install
 # the files with the most tests first). The 30 slowest tests are listed at the end (budget: the
 # whole suite well under 20 minutes).
 TEST_PROCESSES ?= 2
+NO_TESTS_FAIL = status=$$?; \
+	if [ $$status -eq 5 ]; then echo 'pytest collected no tests' >&2; exit 1; fi; exit $$status
 test: install system-deps
 	$(BIN)/python -m pytest -n $(TEST_PROCESSES) --dist loadfile --no-loadscope-reorder \
-		--durations=30; \
-	status=$$?; \
-	if [ $$status -eq 5 ]; then echo 'pytest collected no tests' >&2; exit 1; fi; exit $$status
+		--durations=30; $(NO_TESTS_FAIL)
 
 # The inner loop (docs/contributing.md): the suite without the slow files (tests/conftest.py marks
 # its LONGEST_FILES slow) and without the browser tests. `make test` stays the whole suite.
 QUICK_MARKERS := not slow and not browser
 test-quick: install
 	$(BIN)/python -m pytest -n $(TEST_PROCESSES) --dist loadfile -m '$(QUICK_MARKERS)' \
-		--durations=10 -q; \
-	status=$$?; \
-	if [ $$status -eq 5 ]; then echo 'pytest collected no tests' >&2; exit 1; fi; exit $$status
+		--durations=10 -q; $(NO_TESTS_FAIL)
 
 # Refresh the README's screenshots (docs/screenshots/*.png) on purpose: runs only the browser
 # tests marked readme_screenshots. `make test` writes screenshots to test-artifacts/ only.

@@ -18,12 +18,14 @@ ROOT = Path(__file__).resolve().parents[1]
 CPU_INDEX = "https://download.pytorch.org/whl/cpu"
 TOOLS = ("make", "sh", "bash", "sed", "rm", "touch", "mkdir", "cp", "cat", "df", "awk", "id",
          "ls", "dirname", "basename", "env", "head", "tr")  # fmt: skip
-# A python that reports VERSION, makes a venv of itself, and logs every call (pip included).
+# A python that reports VERSION, makes a venv of itself, logs every call (pip included), and
+# whose pytest collects nothing.
 STUB_PYTHON = """#!/bin/sh
 echo "$(basename "$0") $*" >> "$STUB_LOG"
 case "$1" in
     -c) case "$2" in *version_info*) echo {version} ;; esac ;;
-    -m) if [ "$2" = venv ]; then mkdir -p "$3/bin" && cp "$0" "$3/bin/python"; fi ;;
+    -m) if [ "$2" = venv ]; then mkdir -p "$3/bin" && cp "$0" "$3/bin/python"; fi
+        if [ "$2" = pytest ]; then exit 5; fi ;;  # "no test collected"
 esac
 """
 
@@ -224,3 +226,15 @@ def test_make_test_quick_leaves_out_the_slow_and_browser_tests() -> None:
     assert "-m '$(QUICK_MARKERS)'" in recipe
     whole = makefile.split("\ntest: install system-deps\n", 1)[1].split("\n\n", 1)[0]
     assert "-m pytest" in whole and " -m '" not in whole  # make test: the whole suite
+
+
+def test_make_test_quick_runs_the_quick_markers_and_fails_when_nothing_is_collected(
+    machine: Machine,
+) -> None:
+    machine.python("python3.11", "3.11")
+    done = machine.make("test-quick")
+    assert done.returncode != 0 and "pytest collected no tests" in done.stderr
+    pytest_calls = [call for call in machine.calls() if "-m pytest" in call]
+    assert pytest_calls == [
+        "python -m pytest -n 2 --dist loadfile -m not slow and not browser --durations=10 -q"
+    ]

@@ -23,6 +23,8 @@ def _collected(*arguments: str) -> set[str]:
 def test_the_longest_files_are_slow_and_left_out_of_the_quick_pass() -> None:
     files = [ROOT / path for path in LONGEST_FILES]
     assert all(path.exists() for path in files)
-    chosen = [str(path.relative_to(ROOT)) for path in files[:3]] + ["tests/test_makefile.py"]
+    slow = "tests/test_code_quality.py"  # a long file that is quick to collect
+    assert slow in LONGEST_FILES and "tests/test_makefile.py" not in LONGEST_FILES
+    chosen = [slow, "tests/test_makefile.py"]
     assert _collected(*chosen) == set(chosen)
     assert _collected("-m", "not slow", *chosen) == {"tests/test_makefile.py"}
