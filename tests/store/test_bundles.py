@@ -501,7 +501,7 @@ def test_a_failed_transaction_removes_the_files_it_wrote(
     def broken(*args: Any, **kwargs: Any) -> set[str]:
         raise RuntimeError("disk on fire")
 
-    monkeypatch.setattr(bundles, "_write_rows", broken)
+    monkeypatch.setattr(bundles.importing, "_write_rows", broken)
     with pytest.raises(RuntimeError):
         import_bundle(target.engine, bundle, target.data_dir)
     assert_nothing_written(target, set())
