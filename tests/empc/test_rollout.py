@@ -187,3 +187,22 @@ def test_bad_input_is_refused(reproducible_env: EventTriggeredMPCEnv) -> None:
     noisy.reset(seed=0)
     with pytest.raises(ValueError, match="measurement_noise_std"):
         R.snapshot(noisy)
+
+
+def test_an_error_in_the_ipopt_fallback_is_raised_not_hidden(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    env = EventTriggeredMPCEnv(
+        RunConfig(algorithm="always"), record_solve_time=False, **CONFIGS["fallback"]
+    )
+    engine = R.engine_for(env.config)
+
+    def broken(*args: object, **kwargs: object) -> object:
+        raise ValueError("broken IPOPT")
+
+    monkeypatch.setattr(engine._nmpc, "solve", broken)
+    with pytest.raises(RuntimeError, match="IPOPT fallback") as raised:
+        for seed in range(20):  # always-triggering with 2 iterations meets a failed SQP soon
+            env.reset(seed=seed, options={"randomize": True})
+            engine.rollout(engine.snapshot(env), R.Always(), env.steps_per_episode)
+    assert isinstance(raised.value.__cause__, ValueError)

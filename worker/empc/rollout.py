@@ -405,6 +405,7 @@ class RolloutEngine:
         self._settings = compiled._settings.copy()
         self._work = np.zeros(int(sqp_sizes[5]))
         self._fallback = _FALLBACK(self._ipopt_fallback)
+        self._callback_error: BaseException | None = None
         self.fallback_solves = 0  # solves whose SQP attempts failed (NMPC.solve ran in Python)
         self.fallback_time_s = 0.0  # wall time of those solves
         scenario, guard = config.scenario, config.guard
@@ -428,6 +429,22 @@ class RolloutEngine:
         self._lock = threading.Lock()  # one call at a time: the SQP workspace is shared
 
     def _ipopt_fallback(
+        self, x0: int, u_prev: int, shift: int, state: int, plan_U: int, plan_X: int
+    ) -> int:
+        """The callback: an exception cannot cross the C frames, so it is kept and raised when
+        the C call returns (``_check_callback``); the C sees a failed solve meanwhile."""
+        try:
+            return self._fallback_solve(x0, u_prev, shift, state, plan_U, plan_X)
+        except BaseException as error:
+            self._callback_error = error
+            return 0
+
+    def _check_callback(self) -> None:
+        error, self._callback_error = self._callback_error, None
+        if error is not None:
+            raise RuntimeError("the IPOPT fallback failed inside a C rollout") from error
+
+    def _fallback_solve(
         self, x0: int, u_prev: int, shift: int, state: int, plan_U: int, plan_X: int
     ) -> int:
         """Both SQP attempts failed in C: ``NMPC.solve`` from the same warm-start memory (the SQP
@@ -557,6 +574,7 @@ class RolloutEngine:
                 ctypes.byref(simulated),
                 compiled.cache_address,
             )
+            self._check_callback()
         state.flags.writeable = False
         return RolloutResult(
             costs[:taken], executed[:taken], Snapshot(state, self.config), int(simulated.value)
@@ -582,6 +600,7 @@ class RolloutEngine:
                 ctypes.byref(simulated),
                 compiled.cache_address,
             )
+            self._check_callback()
         return Decision(int(action), float(values[0]), float(values[1]), int(simulated.value))
 
 
