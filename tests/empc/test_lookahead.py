@@ -72,9 +72,10 @@ def test_one_pass_is_never_worse_than_its_base_rule(
     start = _start(env, index)
     base_cost = run_episode(policy, env, initial_state=start).cost
     lookahead = LookaheadTrigger(R.Lookahead(rule))
-    cost = run_episode(lookahead, env, initial_state=start).cost
+    episode = run_episode(lookahead, env, initial_state=start)
+    cost = episode.cost
     assert cost <= base_cost + ROUNDING, f"start {index}, base {base}: {cost} > {base_cost}"
-    assert lookahead.decisions == env.steps_per_episode - 1 or env._done
+    assert lookahead.decisions == episode.length - 1  # every step but the forced first
 
 
 @settings(max_examples=3, deadline=None, derandomize=True)
