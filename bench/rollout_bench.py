@@ -5,7 +5,7 @@
 
 All in one run, on the same machine (issue 34, "Rollouts in C"; issue 29, lookahead triggers):
 
-1. Env steps per second with solves: whole episodes (x0 and validation starts, rho_c = 0.01)
+1. Env steps per second with solves (and without, for scale): whole episodes (x0 and validation starts, rho_c = 0.01)
    stepped in the Python env (`EventTriggeredMPCEnv.step` and the trigger policy's `act`) and
    rolled out in C (`worker.empc.rollout`) from the same reset state, alternating episode by
    episode, for always-triggering and for rho_c = 0.01's best rule (e^2 > 0.0025). Medians over
@@ -46,6 +46,16 @@ RHO_C = 0.01
 BEST_THRESHOLD = 0.0025  # the calibrated rule at rho_c = 0.01 (docs/results.md)
 SPEEDUP_TARGET = 10.0  # C rollout over the Python env, steps/s with solves
 DECISION_TARGET_MS = 5.0  # one-pass lookahead decision over a full episode
+
+
+class NeverTrigger:
+    """Never asks for a solve (the env still solves at step 0)."""
+
+    def reset(self) -> None:
+        pass
+
+    def act(self, observation: np.ndarray, info: dict[str, object]) -> int:
+        return 0
 
 
 @dataclass
@@ -242,6 +252,7 @@ def main(argv: list[str] | None = None) -> int:
         starts,
         args.repeats,
     )
+    never = steps_per_second(env, engine, R.Never(), NeverTrigger(), starts, args.repeats)
     one_pass = R.Lookahead(threshold)
     decisions = lookahead_decisions(env, engine, one_pass, starts)
     fresh = lookahead_decisions(env, engine, one_pass, starts[:2], reuse=False)
@@ -279,6 +290,7 @@ def main(argv: list[str] | None = None) -> int:
         "|---|---|---|---|---|---|---|",
         row("always", always),
         row(f"e^2 > {BEST_THRESHOLD} (best rule at rho_c = {RHO_C})", best),
+        row("never (the forced first solve only; episodes may leave the band early)", never),
         "",
         f"- C rollout over the Python env with a solve at every step: **{always.ratio():.2f}x** "
         f"(target >= {SPEEDUP_TARGET:.0f}x: {verdict(always.ratio(), SPEEDUP_TARGET, at_most=False)}); "
@@ -287,7 +299,8 @@ def main(argv: list[str] | None = None) -> int:
         "- Why the ratio stays small with solves: both run the same compiled SQP (one C call per "
         "solve), which is most of a solving step; the C rollout removes the env's Python "
         "bookkeeping (observation, info dict, the policy's act), which is a few tens of "
-        "microseconds per step. The ratio is largest on steps without a solve.",
+        "microseconds per step. Without solves (the `never` row) the step is the plant's "
+        "compiled RK4 and the ratio shows what the Python bookkeeping costs.",
         "- Largest cost gap: per step, C rollout against the env's -reward on the same episode "
         "(0 = equal bit for bit).",
         "",

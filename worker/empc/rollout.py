@@ -279,11 +279,11 @@ class Snapshot:
 
     @property
     def step_index(self) -> int:
-        return int(self.data[_Layout.of(self.config.mpc.horizon).step_index])
+        return int(self.data[_Layout(self.config.mpc.horizon).step_index])
 
     @property
     def done(self) -> bool:
-        return bool(self.data[_Layout.of(self.config.mpc.horizon).done])
+        return bool(self.data[_Layout(self.config.mpc.horizon).done])
 
 
 @dataclass(frozen=True)
@@ -291,10 +291,6 @@ class _Layout:
     """Indices of the snapshot's parts (rollout.c's SN_*) for horizon p."""
 
     p: int
-
-    @staticmethod
-    def of(p: int) -> _Layout:
-        return _Layout(p)
 
     x = slice(0, STATE_SIZE)
     x_bar = slice(STATE_SIZE, 2 * STATE_SIZE)
@@ -375,7 +371,7 @@ class RolloutEngine:
     def __init__(self, config: RunConfig) -> None:
         self.config = config
         self.horizon = config.mpc.horizon
-        self.layout = _Layout.of(self.horizon)
+        self.layout = _Layout(self.horizon)
         # A private NMPC: the problem data the SQP reads, and the IPOPT fallback.
         self._nmpc = NMPC(config.scenario, config.mpc)
         compiled = self._nmpc._compiled
