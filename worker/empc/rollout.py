@@ -279,11 +279,11 @@ class Snapshot:
 
     @property
     def step_index(self) -> int:
-        return int(self.data[_Layout.of(self.config.mpc.horizon).step_index])
+        return int(self.data[_Layout(self.config.mpc.horizon).step_index])
 
     @property
     def done(self) -> bool:
-        return bool(self.data[_Layout.of(self.config.mpc.horizon).done])
+        return bool(self.data[_Layout(self.config.mpc.horizon).done])
 
 
 @dataclass(frozen=True)
@@ -291,10 +291,6 @@ class _Layout:
     """Indices of the snapshot's parts (rollout.c's SN_*) for horizon p."""
 
     p: int
-
-    @staticmethod
-    def of(p: int) -> _Layout:
-        return _Layout(p)
 
     x = slice(0, STATE_SIZE)
     x_bar = slice(STATE_SIZE, 2 * STATE_SIZE)
@@ -375,7 +371,7 @@ class RolloutEngine:
     def __init__(self, config: RunConfig) -> None:
         self.config = config
         self.horizon = config.mpc.horizon
-        self.layout = _Layout.of(self.horizon)
+        self.layout = _Layout(self.horizon)
         # A private NMPC: the problem data the SQP reads, and the IPOPT fallback.
         self._nmpc = NMPC(config.scenario, config.mpc)
         compiled = self._nmpc._compiled
@@ -405,6 +401,7 @@ class RolloutEngine:
         self._settings = compiled._settings.copy()
         self._work = np.zeros(int(sqp_sizes[5]))
         self._fallback = _FALLBACK(self._ipopt_fallback)
+        self._callback_error: BaseException | None = None
         self.fallback_solves = 0  # solves whose SQP attempts failed (NMPC.solve ran in Python)
         self.fallback_time_s = 0.0  # wall time of those solves
         scenario, guard = config.scenario, config.guard
@@ -428,6 +425,22 @@ class RolloutEngine:
         self._lock = threading.Lock()  # one call at a time: the SQP workspace is shared
 
     def _ipopt_fallback(
+        self, x0: int, u_prev: int, shift: int, state: int, plan_U: int, plan_X: int
+    ) -> int:
+        """The callback: an exception cannot cross the C frames, so it is kept and raised when
+        the C call returns (``_check_callback``); the C sees a failed solve meanwhile."""
+        try:
+            return self._fallback_solve(x0, u_prev, shift, state, plan_U, plan_X)
+        except BaseException as error:
+            self._callback_error = error
+            return 0
+
+    def _check_callback(self) -> None:
+        error, self._callback_error = self._callback_error, None
+        if error is not None:
+            raise RuntimeError("the IPOPT fallback failed inside a C rollout") from error
+
+    def _fallback_solve(
         self, x0: int, u_prev: int, shift: int, state: int, plan_U: int, plan_X: int
     ) -> int:
         """Both SQP attempts failed in C: ``NMPC.solve`` from the same warm-start memory (the SQP
@@ -557,6 +570,7 @@ class RolloutEngine:
                 ctypes.byref(simulated),
                 compiled.cache_address,
             )
+            self._check_callback()
         state.flags.writeable = False
         return RolloutResult(
             costs[:taken], executed[:taken], Snapshot(state, self.config), int(simulated.value)
@@ -582,6 +596,7 @@ class RolloutEngine:
                 ctypes.byref(simulated),
                 compiled.cache_address,
             )
+            self._check_callback()
         return Decision(int(action), float(values[0]), float(values[1]), int(simulated.value))
 
 
