@@ -83,6 +83,8 @@ def test_train_uses_the_double_q_target(prioritized: bool) -> None:
     else:
         assert type(model.replay_buffer) is ReplayBuffer  # the uniform path, no priorities
     assert model._n_updates == 1  # exactly the one gradient step asked for
+    # SB3's default (unfused) Adam steps itself from the lean gradients, and the run says so.
+    assert model.learner_path().endswith("Adam.step, eager")
 
 
 def test_per_agent_builds_a_prioritized_buffer_with_configured_parameters() -> None:

@@ -21,7 +21,7 @@ from tests.agents.standin_env import StandInTriggerEnv
 from worker.agents.base import AgentContext, StepReport, Transition
 from worker.agents.ddqn import DoubleDQN, double_q_targets
 from worker.agents.discrete_sac import DiscreteSAC
-from worker.agents.lean_recurrent_ppo import LeanRecurrentPPO, LeanRolloutForward
+from worker.agents.lean_recurrent_ppo import LEAN_ROLLOUTS, LeanRecurrentPPO, LeanRolloutForward
 from worker.agents.lstdq import LSTDQ, IncrementalLSTDQ, greedy_actions, lstdq_solve
 from worker.agents.networks import FunctionalMLP, LeanFusedAdam, adam, clip_grad_norm_, mlp
 from worker.agents.prioritized_replay import PrioritizedReplayBuffer
@@ -31,6 +31,7 @@ from worker.agents.sb3_recurrent_ppo import RecurrentPPOAgent
 from worker.hyperparams import validate_hyperparameters
 
 EPISODE_STEPS = 20
+LEAN_UPDATE_PATH = "lean update (functional forwards, autograd.grad, fused Adam kernel), eager"
 
 
 def _context(algorithm: str, seed: int = 0, **hyperparameters: Any) -> AgentContext:
@@ -361,6 +362,8 @@ def test_recurrent_ppo_trains_bit_for_bit_like_the_reference(
     slow = ReferenceRecurrentPPOAgent(_ppo_context(seed, normalize, separate_networks=separate))
     assert type(slow.model) is RecurrentPPO
     slow_reports = _collect(slow, 200)
+    assert fast.learner_path() == f"rollouts: {LEAN_ROLLOUTS}; train(): sb3-contrib's, eager"
+    assert slow.learner_path().startswith("rollouts: sb3-contrib's collect_rollouts")
     assert len(fast_reports) == len(slow_reports) == 200
     assert [r.action for r in fast_reports] == [r.action for r in slow_reports]
     assert [r.reward for r in fast_reports] == [r.reward for r in slow_reports]
@@ -470,7 +473,8 @@ def test_ddqn_trains_bit_for_bit_like_the_reference(
     fast = build(fast_class)
     assert type(fast.model) is DoubleDQN
     fast_reports = _collect(fast, 300)
-    assert fast.model._lean_update is not None  # the lean path ran
+    assert fast.model._lean_update is not None  # the lean path ran, and the run says so
+    assert fast.learner_path() == LEAN_UPDATE_PATH
     slow = build(slow_class)
     slow_reports = _collect(slow, 300)
     assert fast.model._n_updates == slow.model._n_updates == 300 - 30
@@ -568,6 +572,7 @@ def test_recurrent_ddqn_trains_bit_for_bit_like_the_reference(
 
     fast = build(RecurrentDDQN)
     fast_reports = _collect(fast, 300)
+    assert fast.learner_path() == LEAN_UPDATE_PATH
     slow = build(ReferenceRecurrentDDQN)
     slow_reports = _collect(slow, 300)
     assert fast.updates == slow.updates == (300 - 40) // 4 + 1

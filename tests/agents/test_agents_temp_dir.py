@@ -26,6 +26,17 @@ TINY: dict[str, dict[str, object]] = {
     },
 }
 
+LEAN = "lean update (functional forwards, autograd.grad, fused Adam kernel), eager"
+LEARNER_PATHS = {
+    "ddqn": LEAN,
+    "ddqn_per": LEAN,
+    "ppo": "SB3's PPO, eager",
+    "ppo_lstm": (
+        "rollouts: lean rollouts (LeanRolloutForward under inference_mode); "
+        "train(): sb3-contrib's, eager"
+    ),
+}
+
 
 @pytest.mark.timeout(300)
 @pytest.mark.parametrize("algorithm", SB3_ALGORITHMS)
@@ -48,4 +59,5 @@ def test_a_learned_run_leaves_no_sb3_folder_in_the_temp_dir(
     )
     result = train_learned(config, MemorySink())
     assert result.summary["A_f"] >= 0.0  # the run trained and evaluated
+    assert result.evaluation["learner_path"] == LEARNER_PATHS[algorithm]  # what ran, recorded
     assert sorted(p.name for p in temp_dir.iterdir() if p.name.startswith("SB3-")) == []

@@ -88,6 +88,13 @@ class Agent(ABC):
         """Greedy action for ``observation`` (prepared: ``prepare_observation``) and the
         recurrent state to pass next time."""
 
+    def learner_path(self) -> str:
+        """Which implementation the training ran (the lean update, a library's own, ...): the
+        run records it (``RunResult.evaluation["learner_path"]``), so no fallback is silent.
+        Every path runs eagerly: ``torch.compile`` lost to the lean eager updates in the
+        benchmark (``docs/bench/training.md``) and is not used."""
+        return "eager"
+
     def initial_state(self) -> Any:
         """Recurrent state at an episode start (None for feed-forward agents)."""
         return None

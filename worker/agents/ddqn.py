@@ -69,6 +69,10 @@ class DoubleDQN(DQN):
                     buffer_action[index] = info["a"]
         super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
 
+    def learner_path(self) -> str:
+        """How ``train`` stepped the optimiser (``LeanQUpdate.path``); "not trained" before."""
+        return "not trained" if self._lean_update is None else self._lean_update.path
+
     def _excluded_save_params(self) -> list[str]:
         # Views of the policy's tensors, rebuilt from the policy after loading.
         return [*super()._excluded_save_params(), "_lean_update"]
@@ -139,6 +143,11 @@ class LeanQUpdate:
             LeanFusedAdam.sharing_state_of(optimizer)  # type: ignore[arg-type]
             if LeanFusedAdam.can_step(optimizer)
             else None
+        )
+        self.path = (
+            "lean update (functional forwards, autograd.grad, fused Adam kernel), eager"
+            if self.lean_adam is not None
+            else f"lean update (functional forwards, autograd.grad), {type(optimizer).__name__}.step, eager"
         )
         held = [id(p) for group in optimizer.param_groups for p in group["params"]]
         if held != [id(p) for p in self.parameters]:

@@ -82,6 +82,9 @@ class DiscreteSAC(Agent):
         self.updates = 0
         self.normalizer = context.observation_normalizer()
 
+    def learner_path(self) -> str:
+        return "lean update (functional forwards, autograd.grad, fused Adam kernel), eager"
+
     @property
     def alpha(self) -> float:
         return float(self.log_alpha.exp().item())

@@ -160,6 +160,9 @@ def _add_to_rollout_buffer(
         buffer.full = True
 
 
+LEAN_ROLLOUTS = "lean rollouts (LeanRolloutForward under inference_mode)"
+
+
 class LeanRecurrentPPO(RecurrentPPO):
     """sb3-contrib's RecurrentPPO with a leaner rollout collection: the same computation
     (same actions, values, log-probabilities, LSTM states, buffer contents and random draws, so
@@ -169,6 +172,11 @@ class LeanRecurrentPPO(RecurrentPPO):
     not cover (gSDE, non-discrete actions, other policies or buffers) run sb3-contrib's own
     ``collect_rollouts``. ``train`` is sb3-contrib's.
     """
+
+    rollout_path = "not collected"  # which collection the last rollout ran
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "rollout_path"]
 
     def collect_rollouts(  # type: ignore[override]
         self,
@@ -186,7 +194,12 @@ class LeanRecurrentPPO(RecurrentPPO):
             or not isinstance(self.observation_space, spaces.Box)
             or type(rollout_buffer) is not RecurrentRolloutBuffer
         ):
+            # Not silent: the run records it (RecurrentPPOAgent.learner_path).
+            self.rollout_path = (
+                "sb3-contrib's collect_rollouts (a configuration the lean path does not cover)"
+            )
             return super().collect_rollouts(env, callback, rollout_buffer, n_rollout_steps)
+        self.rollout_path = LEAN_ROLLOUTS
         # From here on sb3-contrib's collect_rollouts (2.x) for a Discrete action space.
         assert self._last_obs is not None, "No previous observation was provided"
         n_steps = 0

@@ -200,6 +200,9 @@ class LSTDQ(Agent):
             "terminated": 1.0 - s.nonterminal[:n],
         }
 
+    def learner_path(self) -> str:
+        return "incremental LSTD-Q (IncrementalLSTDQ, numpy)"
+
     def predict(self, observation: np.ndarray, state: Any) -> tuple[int, Any]:
         return int(greedy_actions(self.weights, np.asarray(observation)[None])[0]), None
 

@@ -96,6 +96,9 @@ class RecurrentDDQN(Agent):
 
     # --- acting -------------------------------------------------------------------------
 
+    def learner_path(self) -> str:
+        return "lean update (functional forwards, autograd.grad, fused Adam kernel), eager"
+
     def initial_state(self) -> LSTMState:
         return self.q_net.zero_state(1)
 

@@ -24,6 +24,11 @@ class DDQNAgent(SB3Agent):
     def replay_options(self, context: AgentContext) -> dict[str, Any]:
         return {}
 
+    def learner_path(self) -> str:
+        model = self.model
+        assert isinstance(model, DoubleDQN)
+        return model.learner_path()
+
     def build_model(self, context: AgentContext, env: gym.Env | VecEnv) -> BaseAlgorithm:
         hp = context.hyperparameters
         model_class: Any = self.model_class  # DoubleDQN

@@ -43,6 +43,9 @@ class PPOAgent(SB3Agent):
     model_class = PPO
     on_policy = True
 
+    def learner_path(self) -> str:
+        return "SB3's PPO, eager"
+
     def build_model(self, context: AgentContext, env: gym.Env | VecEnv) -> BaseAlgorithm:
         hp = context.hyperparameters
         sizes = list(hp.hidden_sizes)

@@ -25,6 +25,11 @@ class RecurrentPPOAgent(SB3Agent):
     on_policy = True
     shallow_infos = True
 
+    def learner_path(self) -> str:
+        # A plain RecurrentPPO (the tests' reference) collects with sb3-contrib's own code.
+        rollouts = getattr(self.model, "rollout_path", "sb3-contrib's collect_rollouts")
+        return f"rollouts: {rollouts}; train(): sb3-contrib's, eager"
+
     def build_model(self, context: AgentContext, env: gym.Env | VecEnv) -> BaseAlgorithm:
         hp = context.hyperparameters
         separate: dict[str, Any] = {}
