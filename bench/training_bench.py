@@ -54,10 +54,14 @@ from worker.training import train
 ROOT = Path(__file__).resolve().parents[1]
 OUTPUT = ROOT / "docs" / "bench" / "training.md"
 PROFILE_SCRIPT = Path(__file__).resolve().parent / "training_profile.py"
-# Issue 20 ("Grids in an hour"): steps/s of the new code over the code before the speed-ups.
-SPEEDUP_TARGETS = {"sac": 2.0, "ppo_lstm": 1.5, "lstdq": 3.0}
-COMPARE_DEFAULT = ("sac", "ppo_lstm", "lstdq")
-SPLIT_DEFAULT = ("sac", "ppo_lstm", "lstdq", "ppo", "ddqn")
+# Per-learner steps/s targets of the new code over the baseline. Issue 34 ("Learner updates at
+# the hardware limit") sets none per learner (its DDQN goal is the 50k-step time below); issue
+# 20's were sac 2.0x, ppo_lstm 1.5x, lstdq 3.0x over b82cfb6.
+SPEEDUP_TARGETS: dict[str, float] = {}
+COMPARE_DEFAULT = ("ddqn", "ddqn_per", "ddqn_lstm_per", "sac")
+SPLIT_DEFAULT = ("ddqn", "sac")
+# The compile trial: DDQN's update at the paper's sizes (12 observations, 128-128-128, batch 64).
+TRIAL_SIZES: dict[str, Any] = {"observation": 12, "hidden": (128, 128, 128), "actions": 2, "batch": 64}
 LEARNED = tuple(name for name, spec in ALGORITHMS.items() if spec.learned)
 DDQN_TARGET_S = 90.0  # issue 18: a 50,000-step ddqn run <= 1.5 min (issue 6 asked 2.5)
 PPO_LSTM_TARGET_S = 720.0  # issue 6: ppo_lstm for 1000 episodes <= 12 min
@@ -335,6 +339,105 @@ def render(rows: list[dict[str, Any]], full: list[dict[str, Any]], info: str, no
     return "\n".join(lines)
 
 
+def compile_trial_child() -> dict[str, Any]:
+    """In its own process: DDQN's lean update (``ddqn.LeanQUpdate``'s computation on random
+    data) eager and with its loss under ``torch.compile`` (inductor, CPU); CPU ms per update
+    (medians of 7 blocks of 300, alternating) and the compile's wall and CPU time."""
+    import tempfile
+
+    import torch as th
+    import torch.nn.functional as F
+
+    from worker.agents.networks import FunctionalMLP, LeanFusedAdam, clip_grad_norm_, mlp
+
+    th.set_num_threads(1)
+    th.manual_seed(0)
+    sizes = TRIAL_SIZES
+    online_net = mlp(sizes["observation"], sizes["hidden"], sizes["actions"])
+    target_net = mlp(sizes["observation"], sizes["hidden"], sizes["actions"])
+    target_net.load_state_dict(online_net.state_dict())
+    online, target = FunctionalMLP(online_net), FunctionalMLP(target_net)
+    parameters = list(online_net.parameters())
+    optimizer = LeanFusedAdam(parameters, 1e-3)
+    b = sizes["batch"]
+    batch = (
+        th.randn(b, sizes["observation"]),
+        th.randn(b, sizes["observation"]),
+        th.randint(0, sizes["actions"], (b, 1)),
+        th.randn(b, 1),
+        th.zeros(b, 1),
+    )
+
+    def loss(obs: Any, next_obs: Any, actions: Any, rewards: Any, dones: Any) -> Any:
+        with th.no_grad():
+            next_actions = online(next_obs).argmax(dim=1, keepdim=True)
+            targets = rewards + (1.0 - dones) * 0.99 * th.gather(target(next_obs), 1, next_actions)
+        current = th.gather(online(obs), 1, actions)
+        return F.smooth_l1_loss(current, targets)
+
+    def step(loss_function: Any) -> None:
+        gradients = th.autograd.grad(loss_function(*batch), parameters)
+        clip_grad_norm_(gradients, 10.0)
+        optimizer.step(gradients)
+
+    with tempfile.TemporaryDirectory(prefix="empc-inductor-") as cache:
+        os.environ["TORCHINDUCTOR_CACHE_DIR"] = cache  # nothing left in the temp directory
+        wall, cpu = time.perf_counter(), time.process_time()
+        compiled = th.compile(loss, backend="inductor", dynamic=False)
+        step(compiled)
+        compile_wall, compile_cpu = time.perf_counter() - wall, time.process_time() - cpu
+        blocks: dict[str, list[float]] = {"eager": [], "compiled": []}
+        for _ in range(7):
+            for name, function in (("eager", loss), ("compiled", compiled)):
+                started = time.process_time()
+                for _ in range(300):
+                    step(function)
+                blocks[name].append(1000 * (time.process_time() - started) / 300)
+    return {
+        "eager_ms": statistics.median(blocks["eager"]),
+        "compiled_ms": statistics.median(blocks["compiled"]),
+        "compile_wall_s": compile_wall,
+        "compile_cpu_s": compile_cpu,
+        "torch": th.__version__,
+    }
+
+
+def compile_trial() -> dict[str, Any]:
+    command = [sys.executable, str(Path(__file__).resolve()), "--compile-trial-child"]
+    done = subprocess.run(command, capture_output=True, text=True, check=False)
+    if done.returncode != 0:
+        raise SystemExit(f"{' '.join(command)} failed:\n{done.stderr[-3000:]}")
+    row: dict[str, Any] = json.loads(done.stdout.strip().splitlines()[-1])
+    return row
+
+
+def render_compile_trial(trial: dict[str, Any]) -> list[str]:
+    ratio = trial["eager_ms"] / trial["compiled_ms"]
+    verdict = (
+        "compiled wins"
+        if ratio > 1.0
+        else "eager wins: torch.compile is not used (every run records `learner_path`, eager)"
+    )
+    hidden = "-".join(str(h) for h in TRIAL_SIZES["hidden"])
+    return [
+        "## torch.compile on the update step",
+        "",
+        f"DDQN's lean update at the paper's sizes ({TRIAL_SIZES['observation']} observations, "
+        f"{hidden}, batch {TRIAL_SIZES['batch']}) on random data, in its own process: the loss "
+        "(both forwards, double-Q target, Huber) eager or under `torch.compile` (inductor, CPU, "
+        "static shapes), gradients from `torch.autograd.grad`, the clip and the fused Adam kernel "
+        "eager in both. CPU ms per update, medians of 7 alternating blocks of 300.",
+        "",
+        "| eager (ms/update) | compiled (ms/update) | eager / compiled | compile wall (s) | compile CPU of this process (s) |",
+        "|---|---|---|---|---|",
+        f"| {trial['eager_ms']:.3f} | {trial['compiled_ms']:.3f} | {ratio:.2f}x | "
+        f"{trial['compile_wall_s']:.1f} | {trial['compile_cpu_s']:.1f} |",
+        "",
+        f"Verdict: {verdict}.",
+        "",
+    ]
+
+
 def prepare_compiled_ipopt() -> str:
     """Build the paper problem's compiled IPOPT library first (once per machine), so that no
     measurement runs the uncompiled fallback while a background builder compiles it."""
@@ -386,7 +489,16 @@ def main() -> int:
     )
     parser.add_argument("--split", nargs="*", default=list(SPLIT_DEFAULT))
     parser.add_argument("--split-steps", nargs="*", default=["3000"], help="e.g. 3000 lstdq=10000")
+    parser.add_argument(
+        "--compile-trial",
+        action="store_true",
+        help="Also time DDQN's update eager against torch.compile (a few minutes to compile).",
+    )
+    parser.add_argument("--compile-trial-child", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.compile_trial_child:
+        print(json.dumps(compile_trial_child()))
+        return 0
     import torch
 
     torch.set_num_threads(1)
@@ -441,6 +553,10 @@ def main() -> int:
             split[side] = profile_run(root, algorithm, steps, split=True)
             print(f"split {algorithm} {side}: {split[side]['buckets_s']}", flush=True)
         splits.append(split)
+    trial = None
+    if args.compile_trial:
+        trial = compile_trial()
+        print(f"compile trial: {trial}", flush=True)
     end_load = load_average()
     text = render(rows, full, info, args.note)
     extra = [
@@ -459,6 +575,8 @@ def main() -> int:
         )
     if splits:
         extra += render_splits(splits)
+    if trial is not None:
+        extra += render_compile_trial(trial)
     text = text.rstrip("\n") + "\n" + "\n".join(extra)
     if not args.no_write:
         OUTPUT.parent.mkdir(parents=True, exist_ok=True)
