@@ -205,7 +205,7 @@ def render_comparison(
         "subprocesses, alternating old/new and flipping the order every pair. steps/s is env steps",
         "over all episodes after the first per second of wall time; steps/CPU-s the same steps per",
         "second of the process's CPU time (less affected by other load on the machine). Ratios are",
-        "new over old, of the medians; targets from issue 20 (on steps/s).",
+        "new over old, of the medians; targets (on steps/s) where an issue sets them.",
         "",
         "| algorithm | steps | pairs | old steps/s | new steps/s | ratio | old steps/CPU-s | new steps/CPU-s | CPU ratio | target | met | load avg (1 min) during runs |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
