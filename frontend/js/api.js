@@ -145,10 +145,18 @@ export const api = {
   delete: (path, options) => request(path, { ...options, method: "DELETE" }),
 };
 
+const HEALTH_PATH = "/healthz";
+
+/** GET /healthz as JSON ({status, database, auth_required, version}); rejects when unreachable. */
+export async function serverInfo() {
+  const response = await fetch(HEALTH_PATH, { cache: "no-store" });
+  return response.json();
+}
+
 /** Probe /healthz; true when the server answers at all. */
 export async function checkHealth() {
   try {
-    const response = await fetch("/healthz", { cache: "no-store" });
+    const response = await fetch(HEALTH_PATH, { cache: "no-store" });
     const ok = response.status < 500 || response.status === 503;
     reportReachable(ok);
     return ok;
@@ -158,7 +166,8 @@ export async function checkHealth() {
   }
 }
 
-/** Build a query string from an object, skipping empty values. */
+/** Build a query string from an object, skipping empty values; lists are joined with commas,
+ * which stay readable ("ids=1,2"). */
 export function query(params) {
   const search = new URLSearchParams();
   for (const [key, value] of Object.entries(params)) {
@@ -169,6 +178,60 @@ export function query(params) {
       search.set(key, String(value));
     }
   }
-  const text = search.toString();
+  const text = search.toString().replace(/%2C/g, ",");
   return text ? `?${text}` : "";
 }
+
+// --- endpoints: one function per endpoint of docs/api.md, so that no view builds a URL --------
+// Functions named *Url return the address of a download or a stream (links, EventSource).
+
+const enc = encodeURIComponent;
+const runPath = (id) => `/api/runs/${enc(id)}`;
+const idList = (ids) => ids.join(",");
+
+export const endpoints = {
+  // runs
+  listRuns: (params, options) => api.get(`/api/runs${query(params)}`, options),
+  runsCsvUrl: (params) => `/api/runs.csv${query(params)}`,
+  getRun: (id, options) => api.get(runPath(id), options),
+  createRun: (body) => api.post("/api/runs", body),
+  updateRun: (id, changes) => api.patch(runPath(id), changes),
+  cancelRun: (id) => api.post(`${runPath(id)}/cancel`, {}),
+  retryRun: (id) => api.post(`${runPath(id)}/retry`, {}),
+  cloneRun: (id) => api.post(`${runPath(id)}/clone`, {}),
+  deleteRun: (id) => api.delete(runPath(id)),
+  // a run's rows and files
+  runEpisodes: (id, { after } = {}) => api.get(`${runPath(id)}/episodes${query({ after })}`),
+  runEpisodesCsvUrl: (id) => `${runPath(id)}/episodes.csv`,
+  runTrace: (id, { episode = "last", maxPoints, fields } = {}) =>
+    api.get(`${runPath(id)}/trace${query({ episode, max_points: maxPoints, fields })}`),
+  runTraceCsvUrl: (id, episode) => `${runPath(id)}/trace.csv${query({ episode })}`,
+  runEventsUrl: (id, { after } = {}) => `${runPath(id)}/events${query({ after })}`,
+  runArtifacts: (id) => api.get(`${runPath(id)}/artifacts`),
+  runEvaluations: (id) => api.get(`${runPath(id)}/evaluations`),
+  createEvaluation: (id, body) => api.post(`${runPath(id)}/evaluations`, body),
+  runEvaluationEpisodesCsvUrl: (id) => `${runPath(id)}/evaluation_episodes.csv`,
+  // sweeps and grids
+  listSweeps: (params) => api.get(`/api/sweeps${query(params)}`),
+  getSweep: (id) => api.get(`/api/sweeps/${enc(id)}`),
+  createSweep: (body) => api.post("/api/sweeps", body),
+  renameSweep: (id, name) => api.patch(`/api/sweeps/${enc(id)}`, { name }),
+  deleteSweep: (id, { force = false } = {}) =>
+    api.delete(`/api/sweeps/${enc(id)}${query({ force: force || undefined })}`),
+  listGrids: () => api.get("/api/grids"),
+  reproduce: (body, { dryRun = false } = {}) =>
+    api.post(`/api/reproduce${query({ dry_run: dryRun || undefined })}`, body),
+  // comparison
+  compare: (ids) => api.get(`/api/compare${query({ ids: idList(ids) })}`),
+  compareCsvUrl: (ids) => `/api/compare.csv${query({ ids: idList(ids) })}`,
+  compareConfigCsvUrl: (ids) => `/api/compare/config.csv${query({ ids: idList(ids) })}`,
+  // studies
+  listStudies: (params) => api.get(`/api/studies${query(params)}`),
+  getStudy: (id) => api.get(`/api/studies/${enc(id)}`),
+  stopStudy: (id) => api.post(`/api/studies/${enc(id)}/stop`),
+  studyTrialsCsvUrl: (id) => `/api/studies/${enc(id)}/trials.csv`,
+  // catalogue and reference
+  algorithms: () => api.get("/api/algorithms"),
+  limits: () => api.get("/api/limits"),
+  paperTableOne: () => api.get("/api/paper/table1"),
+};

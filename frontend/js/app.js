@@ -1,6 +1,6 @@
 // Boot: the router picks a view, the settings dialog keeps the API token, and the banner
 // reports when the server went away (then retries until it is back and re-renders).
-import { checkHealth, getToken, onConnectivityChange, setToken } from "./api.js";
+import { checkHealth, getToken, onConnectivityChange, serverInfo, setToken } from "./api.js";
 import { h, replaceChildren } from "./dom.js";
 import { purgePlots } from "./plots.js";
 import { currentRoute } from "./router.js";
@@ -141,8 +141,7 @@ function refreshTokenIndicator() {
 
 async function readServerInfo() {
   try {
-    const response = await fetch("/healthz", { cache: "no-store" });
-    const info = await response.json();
+    const info = await serverInfo();
     authRequired = Boolean(info?.auth_required);
   } catch {
     authRequired = false; // unknown: the banner deals with an unreachable server

@@ -75,3 +75,9 @@ export function debounce(fn, delayMs) {
     timer = setTimeout(() => fn(...args), delayMs);
   };
 }
+
+/** The attributes of a table's sideways-scrolling wrapper: a labelled region keyboard users can
+ * focus and scroll (axe: scrollable-region-focusable). */
+export function scrollRegion(label) {
+  return { class: "table-wrap", tabindex: "0", role: "region", "aria-label": label };
+}

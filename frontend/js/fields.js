@@ -243,3 +243,11 @@ export function getPath(source, path) {
     .split(".")
     .reduce((node, part) => (node === null || node === undefined ? undefined : node[part]), source);
 }
+
+/** "a, b ,c" -> ["a", "b", "c"]: a comma-separated tags input (tags cannot contain commas). */
+export function parseTags(text) {
+  return String(text || "")
+    .split(",")
+    .map((tag) => tag.trim())
+    .filter(Boolean);
+}

@@ -19,6 +19,17 @@ export function formatNumber(value, digits = 3) {
   return value.toFixed(magnitude >= 100 ? 1 : digits);
 }
 
+/**
+ * A metric (cost, return, A_f, E_mpc): the same decimals whatever the value, so that an A_f of
+ * 1 stands beside 0.500 as 1.000 (formatNumber shows integers bare, as counts should be).
+ */
+export function formatMetric(value, digits = 3) {
+  if (!isFiniteNumber(value)) return "–";
+  const magnitude = Math.abs(value);
+  if (value !== 0 && (magnitude >= 1e5 || magnitude < 1e-3)) return value.toExponential(2);
+  return value.toFixed(magnitude >= 100 ? 1 : digits);
+}
+
 export function formatPercent(value) {
   return isFiniteNumber(value) ? `${Math.round(value * 100)}%` : "–";
 }

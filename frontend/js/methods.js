@@ -58,3 +58,54 @@ export function parseMethod(recordOrLabel) {
 export function comparesToPaper(recordOrLabel) {
   return parseMethod(recordOrLabel).arm.length === 0;
 }
+
+// What each marker of a method label means (worker.config.methods.method_label writes them).
+const MARKER_TEXTS = [
+  [
+    /^v(\d+)t(\d+)$/,
+    (m) =>
+      `${m[1]} validation start${m[1] === "1" ? " picks" : "s pick"} the best checkpoint; scored on ${m[2]} test start${m[2] === "1" ? "" : "s"}`,
+  ],
+  [/^rand(\d+)$/, (m) => `the final evaluation adds ${m[1]} randomised starts`],
+  [/^k(\d+)$/, (m) => `a trigger at least every ${m[1]} steps`],
+  [/^p=(.+)$/, (m) => `triggers with probability ${m[1]} per step`],
+  [
+    /^(tracking_error|tracking_error_or_steps|[a-z_]+)=([\d.e+-]+)$/,
+    (m) => `triggers when ${m[1].replace(/_/g, " ")} exceeds ${m[2]}`,
+  ],
+  [/^k-obs$/, () => "the policy observes the steps since the last event"],
+  [/^features$/, () => "the features observation"],
+  [/^norm$/, () => "normalised observations"],
+  [/^stale=model$/, () => "the prediction rolls forward past the horizon with the model"],
+  [/^guard=(.+)$/, (m) => `the safety guard's bounds ${m[1]}`],
+  [/^train-noise(=.+)?$/, () => "randomised training starts"],
+  [/^rs=(.+)$/, (m) => `reward scaled by ${m[1]}`],
+  [/^sep$/, () => "separate actor and critic networks"],
+  [/^path=(.+)$/, (m) => `the ${m[1].replace(/_/g, " ")} path`],
+  [/^vehicle=(.+)$/, (m) => `the ${m[1]} vehicle`],
+  [/^plant=(.+)$/, (m) => `plant mismatch ${m[1]}`],
+  [/^meas-noise$/, () => "noisy measurements"],
+  [/^(greedy|sample)$/, (m) => `${m[1]} action selection`],
+  [/^re-eval$/, () => "a re-evaluation of stored checkpoints"],
+];
+
+/** The markers in the brackets of a label ("periodic[k5,v20t50]" -> ["k5", "v20t50"]). */
+export function labelMarkers(label) {
+  const match = /\[([^\]]*)\]/.exec(String(label || ""));
+  return match ? match[1].split(",").filter(Boolean) : [];
+}
+
+/** "v20t50: 20 validation starts pick the best checkpoint; scored on 50 test starts". */
+export function describeMarker(marker) {
+  for (const [pattern, text] of MARKER_TEXTS) {
+    const match = pattern.exec(marker);
+    if (match) return `${marker}: ${text(match)}`;
+  }
+  return marker;
+}
+
+/** Every marker of the labels, explained once each, in the order first seen. */
+export function describeMarkers(labels) {
+  const seen = [...new Set(labels.flatMap(labelMarkers))];
+  return seen.map(describeMarker);
+}

@@ -1,12 +1,12 @@
 // Table I of the paper (Dang, Chen, Chen, Li), for reference next to reproduced cells: served by
 // GET /api/paper/table1 (the one copy is worker/paper.py). Costs are the paper's -R.
-import { api } from "./api.js";
+import { endpoints } from "./api.js";
 
 const RHO_TOLERANCE = 1e-12;
 
 async function loadTable() {
   try {
-    const table = await api.get("/api/paper/table1");
+    const table = await endpoints.paperTableOne();
     return Array.isArray(table?.cells) ? table.cells : [];
   } catch {
     return []; // no reference values while the server is unreachable

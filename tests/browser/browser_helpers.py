@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from pathlib import Path
 from typing import Any
 
 import httpx
@@ -87,3 +88,29 @@ def click_submit_run(page: Any) -> Any:
     ) as response:
         page.click("#submit-run")
     return response.value
+
+
+# axe-core from npm (package.json pins it; `npm ci` installs it, as `make install` does).
+AXE_PATH = Path(__file__).resolve().parents[2] / "node_modules" / "axe-core" / "axe.min.js"
+BLOCKING_IMPACTS = ("serious", "critical")
+
+
+def axe_violations(page: Any, impacts: tuple[str, ...] = BLOCKING_IMPACTS) -> list[str]:
+    """axe-core's violations of ``impacts`` on the page as it is, one line per rule and node."""
+    assert AXE_PATH.is_file(), f"{AXE_PATH} is missing: run `npm ci`"
+    if not page.evaluate("() => typeof window.axe === 'object'"):
+        page.add_script_tag(path=str(AXE_PATH))
+    result = page.evaluate(
+        """async () => {
+          const report = await window.axe.run(document, {resultTypes: ['violations']});
+          return report.violations.map((v) => ({
+            id: v.id, impact: v.impact,
+            nodes: v.nodes.map((n) => n.target.join(' ')).slice(0, 5),
+          }));
+        }"""
+    )
+    return [
+        f"{v['impact']} {v['id']}: {', '.join(v['nodes'])}"
+        for v in result
+        if v["impact"] in impacts
+    ]

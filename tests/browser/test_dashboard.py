@@ -18,7 +18,7 @@ from typing import Any
 
 import httpx
 import pytest
-from playwright.sync_api import expect
+from playwright.sync_api import Dialog, expect
 
 from tests.browser.browser_helpers import (
     column_texts,
@@ -221,7 +221,7 @@ def test_submit_a_run_from_the_form_and_watch_it_finish(page, server, screenshot
     solves = plot_points(page, "#plot-solve-times")
     assert solves and sum(solves) == SHORT_STEPS  # one solve per step
     assert wait_for_plot(page, "#plot-train-return", 1)[1] >= 1
-    expect(page.locator('[data-metric="A_f"] .value')).to_have_text("1")
+    expect(page.locator('[data-metric="A_f"] .value')).to_have_text("1.000")
     expect(page.locator("#download-trace")).to_be_visible()
 
     stored = httpx.get(f"{server.base_url}/api/runs/{run_id}").json()
@@ -710,11 +710,28 @@ def test_reproduce_table_one_queues_then_resumes_the_sweep(page, idle_server, sc
     page.click('#reproduce-budget [data-budget="short"]')
     page.fill("#reproduce-seeds", "1")
     expect(page.locator("#submit-reproduce")).to_have_text(f"Queue {planned} runs")
+    # More than a handful of runs: the panel asks first, and a "no" queues nothing.
+    asked: list[str] = []
+
+    def answer(accept: bool) -> None:
+        def reply(dialog: Dialog) -> None:
+            asked.append(dialog.message)
+            dialog.accept() if accept else dialog.dismiss()
+
+        page.once("dialog", reply)
+
+    answer(False)
+    page.click("#submit-reproduce")
+    expect(page.locator("#submit-reproduce")).to_be_enabled()
+    assert asked == [f"Queue {planned} runs of {GRIDS['table1'].title} (short budget)?"]
+    assert run_total(server) == 0
+    answer(True)
     with page.expect_response(
         lambda r: r.url.endswith("/api/reproduce") and r.request.method == "POST"
     ) as response:
         page.click("#submit-reproduce")
     assert response.value.status == 201, response.value.text()
+    assert len(asked) == 2
     assert response.value.request.post_data_json == {
         "grid": "table1",
         "budget": "short",

@@ -6,14 +6,17 @@
 // registry `empc reproduce --grid` uses: each is its own named sweep. A rerun label plans the grid
 // again from scratch in a sweep of its own (`empc reproduce --rerun LABEL`), e.g. to time a code
 // change against the grid's earlier sweep.
-import { ApiError, api, ServerUnreachable } from "../api.js";
+import { ApiError, endpoints, ServerUnreachable } from "../api.js";
 import { debounce, h, replaceChildren, toast } from "../dom.js";
+import { LIMITS } from "../limits.js";
 import { navigate } from "../router.js";
 
 const FALLBACK_SEEDS = 5; // until GET /api/grids says the server's default
-const MAX_SEEDS = 100;
+const MAX_SEEDS = LIMITS.max_grid_seeds ?? Infinity;
 const PREVIEW_DELAY_MS = 250; // typing "12" asks for one preview, not two
-const MAX_RERUN_CHARS = 60; // the server's limit (worker.config.grids.RERUN_LABEL_MAX_CHARS)
+const MAX_RERUN_CHARS = LIMITS.rerun_label_max_chars ?? Infinity;
+// Queueing more runs than this asks first: a paper-budget grid is hours of CPU time.
+export const CONFIRM_ABOVE_RUNS = 10;
 
 const RESUME_TEXT =
   " Submitting again resumes the sweep: queued, running and finished runs are kept, failed and cancelled ones are queued again.";
@@ -31,7 +34,8 @@ function parseSeeds(text) {
   const value = String(text).trim();
   if (!/^\d+$/.test(value)) return { error: "a whole number of seeds" };
   const seeds = Number(value);
-  if (seeds < 1 || seeds > MAX_SEEDS) return { error: `between 1 and ${MAX_SEEDS}` };
+  if (seeds < 1 || seeds > MAX_SEEDS)
+    return { error: Number.isFinite(MAX_SEEDS) ? `between 1 and ${MAX_SEEDS}` : "at least 1" };
   return { seeds };
 }
 
@@ -50,6 +54,7 @@ export function buildReproducePanel() {
     grids: new Map(), // name -> GET /api/grids entry
     preview: null,
     previewSerial: 0,
+    seedsTyped: false,
   };
 
   let gridButtons = [];
@@ -108,10 +113,13 @@ export function buildReproducePanel() {
     id: "reproduce-seeds",
     name: "seeds",
     min: 1,
-    max: MAX_SEEDS,
+    max: LIMITS.max_grid_seeds,
     step: 1,
     value: FALLBACK_SEEDS,
-    oninput: onSeedsInput,
+    oninput: () => {
+      state.seedsTyped = true; // from now on the sweep's seed count no longer replaces it
+      onSeedsInput();
+    },
   });
   const seedsError = h("span", { class: "field-error", hidden: true });
   const seedsField = h(
@@ -131,7 +139,7 @@ export function buildReproducePanel() {
     type: "text",
     id: "reproduce-rerun",
     name: "rerun",
-    maxlength: MAX_RERUN_CHARS,
+    maxlength: LIMITS.rerun_label_max_chars,
     placeholder: "none: the grid's own sweep",
     oninput: onRerunInput,
   });
@@ -208,8 +216,15 @@ export function buildReproducePanel() {
     return state.grids.get(state.grid)?.title ?? state.grid;
   }
 
+  /** Until the user types a number, the seeds are the grid's default (or its sweep's). */
+  function resetSeeds() {
+    const chosen = state.grids.get(state.grid);
+    if (!state.seedsTyped && chosen) seedsInput.value = String(chosen.default_seeds);
+  }
+
   function setGrid(grid) {
     state.grid = grid;
+    resetSeeds();
     for (const button of gridButtons)
       button.setAttribute("aria-pressed", String(button.dataset.grid === grid));
     const summary = state.grids.get(grid)?.summary ?? "";
@@ -234,14 +249,12 @@ export function buildReproducePanel() {
       ),
     );
     replaceChildren(gridGroup, ...gridButtons);
-    const chosen = state.grids.get(state.grid);
-    if (chosen) seedsInput.value = String(chosen.default_seeds);
     setGrid(state.grid);
   }
 
   async function loadGrids() {
     try {
-      showGrids(await api.get("/api/grids"));
+      showGrids(await endpoints.listGrids());
     } catch (error) {
       if (!(error instanceof ApiError || error instanceof ServerUnreachable)) throw error;
       planNode.textContent =
@@ -253,6 +266,7 @@ export function buildReproducePanel() {
 
   function setBudget(budget) {
     state.budget = budget;
+    resetSeeds();
     for (const button of budgetButtons)
       button.setAttribute("aria-pressed", String(button.dataset.budget === budget));
     budgetHelp.textContent =
@@ -268,6 +282,7 @@ export function buildReproducePanel() {
     if (parsed.error) {
       state.preview = null;
       planNode.textContent = "Give the number of seeds.";
+      submitButton.textContent = "Queue grid";
       submitButton.disabled = true;
       return;
     }
@@ -280,6 +295,7 @@ export function buildReproducePanel() {
     if (parsed.error) {
       state.preview = null;
       planNode.textContent = "Shorten the rerun label.";
+      submitButton.textContent = "Queue grid";
       submitButton.disabled = true;
       return;
     }
@@ -312,8 +328,9 @@ export function buildReproducePanel() {
     submitButton.disabled = true;
     planNode.textContent = "Counting runs…";
     try {
-      const preview = await api.post("/api/reproduce?dry_run=true", body);
+      const preview = await endpoints.reproduce(body, { dryRun: true });
       if (serial !== state.previewSerial) return;
+      if (await adoptSweepSeeds(preview, body, serial)) return;
       state.preview = preview;
       renderPreview(preview);
     } catch (error) {
@@ -328,6 +345,32 @@ export function buildReproducePanel() {
             ? "The server is not reachable."
             : `Cannot count the runs: ${error.message}`;
     }
+  }
+
+  // The seed default follows the sweep that exists: a grid restored or queued with 3 seeds
+  // offers to resume it with 3, not to grow it to the default 5. True when the seeds changed
+  // (then a new preview is on its way).
+  async function adoptSweepSeeds(preview, body, serial) {
+    if (state.seedsTyped || preview.sweep_id === null) return false;
+    let sweep;
+    try {
+      sweep = await endpoints.getSweep(preview.sweep_id);
+    } catch {
+      return false;
+    }
+    const seeds = sweep?.grid?.seeds;
+    if (serial !== state.previewSerial || !Number.isInteger(seeds) || seeds === body.seeds)
+      return serial !== state.previewSerial;
+    seedsInput.value = String(seeds);
+    requestPreview();
+    return true;
+  }
+
+  /** The number of runs a submit queues, from the last preview (null: not counted). */
+  function runsToQueue() {
+    const preview = state.preview;
+    if (!preview) return null;
+    return preview.sweep_id === null ? preview.planned : preview.new + preview.requeued;
   }
 
   function renderPreview(preview) {
@@ -355,9 +398,18 @@ export function buildReproducePanel() {
     formError.hidden = true;
     const body = currentBody();
     if (!body) return;
+    const count = runsToQueue();
+    if (
+      count !== null
+      && count > CONFIRM_ABOVE_RUNS
+      && !window.confirm(
+        `Queue ${plural(count, "run")} of ${gridTitle()} (${state.budget} budget)?${state.budget === "paper" ? " The paper budget takes hours of CPU time." : ""}`,
+      )
+    )
+      return;
     submitButton.disabled = true;
     try {
-      const result = await api.post("/api/reproduce", body);
+      const result = await endpoints.reproduce(body);
       const counts = describeResumeCounts(
         result.created.length,
         result.requeued.length,

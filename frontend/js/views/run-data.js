@@ -3,8 +3,9 @@
 // a fresh run's page makes no failing request), the checkpoint files (/artifacts), and live
 // updates from server-sent events (/events), with polling as the fallback. No DOM: the page is told
 // through the callbacks of watchRun and reads the state from its getters.
-import { ApiError, api, ServerUnreachable } from "../api.js";
+import { ApiError, endpoints, ServerUnreachable } from "../api.js";
 import { ACTIVE_STATUSES, TERMINAL_STATUSES } from "../format.js";
+import { createPoller } from "../poller.js";
 
 const TRACE_REFRESH_THROTTLE_MS = 2000;
 const POLL_FALLBACK_MS = 2000; // when server-sent events are not available
@@ -28,14 +29,14 @@ export function watchRun(id, view) {
   let lastEpisode = -1;
   let trace = null;
   let eventSource = null;
-  let pollTimer = null;
+  const poller = createPoller(poll); // the fallback while the stream is down
   let traceTimer = null;
   let traceLoading = false;
   let artifacts = null; // GET /api/runs/{id}/artifacts: the current attempt's checkpoint files
   let artifactsLoading = false;
 
   async function load() {
-    run = await api.get(`/api/runs/${id}`);
+    run = await endpoints.getRun(id);
     await fetchEpisodes();
   }
 
@@ -63,7 +64,7 @@ export function watchRun(id, view) {
     traceLoading = true;
     try {
       // null (204) when the run was requeued and its new attempt has no trace yet
-      trace = await api.get(`/api/runs/${id}/trace?episode=last&max_points=${TRACE_MAX_POINTS}`);
+      trace = await endpoints.runTrace(id, { maxPoints: TRACE_MAX_POINTS });
     } catch (error) {
       if (!(error instanceof ApiError && error.status === 404)) console.warn("trace", error);
       if (error instanceof ApiError && error.status === 404) trace = null;
@@ -87,7 +88,7 @@ export function watchRun(id, view) {
     if (artifactsLoading) return;
     artifactsLoading = true;
     try {
-      artifacts = await api.get(`/api/runs/${id}/artifacts`);
+      artifacts = await endpoints.runArtifacts(id);
     } catch (error) {
       if (!(error instanceof ServerUnreachable)) console.warn("artifacts", error);
       return; // keep what was shown; the banner reports an outage
@@ -121,7 +122,7 @@ export function watchRun(id, view) {
   }
 
   async function fetchEpisodes() {
-    const page = await api.get(`/api/runs/${id}/episodes?after=${lastEpisode}`);
+    const page = await endpoints.runEpisodes(id, { after: lastEpisode });
     const newEvaluations = addEvaluations(page.evaluations || []);
     addEpisodes(page.items || []);
     if (newEvaluations) scheduleTraceRefresh();
@@ -150,7 +151,7 @@ export function watchRun(id, view) {
       startPolling();
       return;
     }
-    eventSource = new EventSource(`/api/runs/${id}/events?after=${lastEpisode}`);
+    eventSource = new EventSource(endpoints.runEventsUrl(id, { after: lastEpisode }));
     view.onLive(true);
     eventSource.addEventListener("run", (event) => {
       const updated = parse(event.data);
@@ -191,41 +192,41 @@ export function watchRun(id, view) {
 
   function stopLive() {
     stopEvents();
-    clearTimeout(pollTimer);
-    pollTimer = null;
+    poller.cancel();
     view.onLive(false);
   }
 
   function startPolling() {
-    clearTimeout(pollTimer);
     view.onLive(true);
-    pollTimer = setTimeout(async () => {
-      if (disposed) return;
-      try {
-        const [updated] = await Promise.all([api.get(`/api/runs/${id}`), fetchEpisodes()]);
-        if (disposed) return;
-        applyRun(updated);
-        view.onRows();
-        if (TERMINAL_STATUSES.has(updated.status)) {
-          onFinished(null);
-          return;
-        }
-        // Back to the stream once the server answers again.
-        if (!eventSource) {
-          clearTimeout(pollTimer);
-          openLive();
-          return;
-        }
-      } catch {
-        /* the banner shows the outage; keep trying */
+    poller.schedule(POLL_FALLBACK_MS);
+  }
+
+  /** One poll: the run and its new rows; back to the stream once the server answers again. */
+  async function poll() {
+    if (disposed) return null;
+    try {
+      const [updated] = await Promise.all([endpoints.getRun(id), fetchEpisodes()]);
+      if (disposed) return null;
+      applyRun(updated);
+      view.onRows();
+      if (TERMINAL_STATUSES.has(updated.status)) {
+        onFinished(null);
+        return null;
       }
-      if (!disposed) startPolling();
-    }, POLL_FALLBACK_MS);
+      if (!eventSource) {
+        openLive();
+        return null;
+      }
+    } catch {
+      /* the banner shows the outage; keep trying */
+    }
+    return POLL_FALLBACK_MS;
   }
 
   function dispose() {
     disposed = true;
     stopLive();
+    poller.stop();
     clearTimeout(traceTimer);
   }
 

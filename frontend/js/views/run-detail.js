@@ -1,172 +1,87 @@
 // Run detail: status, summary, notes (run-notes.js: name, tags and notes edited in place),
 // config and environment; live training curves from server-sent events; the evaluation episode
 // plotted like the paper's figures; the run's evaluations and re-evaluations
-// (run-evaluations.js); downloads. This module lays out the page,
-// renders the text parts and runs the actions; run-data.js fetches the run and follows it live,
-// run-plots.js draws the figures.
-import { ApiError, api, ServerUnreachable } from "../api.js";
-import { h, replaceChildren, toast } from "../dom.js";
-import {
-  ACTIVE_STATUSES,
-  formatBytes,
-  formatDuration,
-  formatNumber,
-  formatPercent,
-  formatTimestamp,
-  progressBar,
-  runAlgorithm,
-  runError,
-  runRhoC,
-  runSeed,
-  runSummary,
-  runSweepId,
-  statusBadge,
-  TERMINAL_STATUSES,
-} from "../format.js";
+// (run-evaluations.js); downloads. This module lays out the page and wires the parts:
+// run-data.js fetches the run and follows it live, run-summary.js draws the text parts,
+// run-plots.js the figures, run-actions.js runs the buttons.
+import { ApiError, ServerUnreachable } from "../api.js";
+import { h, replaceChildren } from "../dom.js";
+import { TERMINAL_STATUSES } from "../format.js";
 import { resizePlots } from "../plots.js";
 import { navigate } from "../router.js";
+import { allowedRunActions, runActionButton } from "../run-actions.js";
 import { watchRun } from "./run-data.js";
-import { buildEvaluationsCard, describeOutcomes, summarySets } from "./run-evaluations.js";
+import { buildEvaluationsCard } from "./run-evaluations.js";
 import { buildNotesCard } from "./run-notes.js";
 import { buildTraceCard, buildTrainingCard } from "./run-plots.js";
+import {
+  alertNodes,
+  configNodes,
+  downloadNodes,
+  environmentNodes,
+  metricCards,
+  statusNodes,
+  subtitleNodes,
+} from "./run-summary.js";
+
+export { describePath } from "./run-summary.js";
 
 const REDRAW_THROTTLE_MS = 400; // many episodes can land per second; redraw at most this often
 
-function describeEvaluationSettings(config) {
-  if (config.eval_episodes === undefined) return undefined;
-  const evaluation = config.evaluation || {};
-  const parts = [`${config.eval_episodes} x0 episode(s)`];
-  if (config.eval_random_episodes) parts.push(`${config.eval_random_episodes} randomised`);
-  if (evaluation.validation_starts) parts.push(`${evaluation.validation_starts} validation starts`);
-  if (evaluation.test_starts) parts.push(`${evaluation.test_starts} test starts (scored)`);
-  const every = config.reevaluation
-    ? ""
-    : `, every ${config.eval_every_episodes} training episodes`;
-  return `${parts.join(" + ")}${every}; actions ${evaluation.action_selection || "auto"}`;
+function card(title, body, attrs = {}) {
+  return h(
+    "div",
+    { class: "card", ...attrs },
+    h("div", { class: "card-head" }, h("h2", {}, title)),
+    h("div", { class: "card-body" }, body),
+  );
 }
 
-/** The run's scenario.path: configs stored before paths had kinds hold the sine's
- * path_amplitude_m / path_period_m instead (the API returns stored runs as stored). */
-function scenarioPath(scenario) {
-  if (scenario.path && typeof scenario.path === "object") return scenario.path;
-  if (scenario.path_amplitude_m === undefined && scenario.path_period_m === undefined)
-    return undefined;
-  return { kind: "sine", amplitude_m: scenario.path_amplitude_m, period_m: scenario.path_period_m };
+function loadFailure(id, error) {
+  const notFound = error instanceof ApiError && error.status === 404;
+  const reason = notFound
+    ? "It may have been deleted."
+    : error instanceof ServerUnreachable
+      ? "The server is not reachable; this page reloads when it is back."
+      : error.message;
+  return h(
+    "div",
+    { class: "card" },
+    h(
+      "div",
+      { class: "empty" },
+      h("h2", {}, notFound ? `Run #${id} does not exist` : `Cannot load run #${id}`),
+      h("p", {}, reason),
+      h("a", { class: "btn", href: "#/runs" }, "Back to runs"),
+    ),
+  );
 }
 
-// Each kind's defaults (worker/config/paths.py), for a stored path that leaves one out.
-const PATH_DEFAULTS = {
-  sine: { amplitude_m: 4, period_m: 50 },
-  double_lane_change: { start_m: 20, lateral_offset_m: 3.5 },
-  constant_radius: { radius_m: 100, turn_angle_deg: 45, start_m: 20, direction: "left" },
+// After a button's request: the run page follows what the action made.
+const AFTER_ACTION = {
+  cancel: (data, result) => data.applyRun(result),
+  retry: (_data, _result, id) => navigate(`/runs/${id}`), // a fresh view: no episodes yet
+  clone: (_data, copy) => navigate(`/runs/${copy.id}`),
+  delete: () => navigate("/runs"),
 };
 
-/** "l_y = 4 sin(2π l_x / 50)", "double lane change (ISO 3888-1), offset 3.5 m from l_x = 20 m",
- * "constant radius 100 m, 45° left from l_x = 20 m", "waypoints: 60 points, l_x 0 to 300 m". */
-export function describePath(scenario) {
-  const stored = scenarioPath(scenario || {});
-  if (!stored) return undefined;
-  const path = { ...stored };
-  for (const [key, value] of Object.entries(PATH_DEFAULTS[stored.kind] || {}))
-    if (path[key] === undefined || path[key] === null) path[key] = value;
-  switch (path.kind) {
-    case "sine":
-      return `l_y = ${path.amplitude_m} sin(2π l_x / ${path.period_m})`;
-    case "double_lane_change":
-      return `double lane change (ISO 3888-1), offset ${path.lateral_offset_m} m from l_x = ${path.start_m} m`;
-    case "constant_radius":
-      return `constant radius ${path.radius_m} m, ${path.turn_angle_deg}° ${path.direction} from l_x = ${path.start_m} m`;
-    case "waypoints": {
-      const points = Array.isArray(path.points) ? path.points : [];
-      if (!points.length) return "waypoints: none";
-      const xs = points.map((point) => (Array.isArray(point) ? point[0] : Number.NaN));
-      return `waypoints: ${points.length} point${points.length === 1 ? "" : "s"}, l_x ${formatNumber(xs[0])} to ${formatNumber(xs[xs.length - 1])} m`;
-    }
-    default:
-      return describeValue(path);
-  }
-}
-
-// The scenario's vehicle, plant and measurement settings where they differ from the paper's.
-function scenarioExtras(scenario) {
-  const noise = scenario.measurement_noise_std;
+function headerActions(run, data) {
+  const button = (kind) =>
+    runActionButton(kind, run, {
+      id: `${kind}-run`,
+      onSettled: ({ done, result }) => done && AFTER_ACTION[kind](data, result, run.id),
+    });
+  const allowed = allowedRunActions(run);
   return [
-    [
-      "Vehicle (MPC model)",
-      scenario.vehicle && scenario.vehicle !== "paper" ? scenario.vehicle : undefined,
-    ],
-    [
-      "Plant mismatch",
-      scenario.plant_mismatch && scenario.plant_mismatch !== "paper"
-        ? scenario.plant_mismatch
-        : undefined,
-    ],
-    [
-      "Measurement noise",
-      Array.isArray(noise) ? `std ${noise.join(", ")} (l_x, v_x, l_y, v_y, ψ, r)` : undefined,
-    ],
+    allowed.filter((kind) => kind !== "delete").map(button),
+    h(
+      "a",
+      { class: "btn", href: `#/new?from=${run.id}`, title: "Open the form with this run's config" },
+      "Edit & rerun",
+    ),
+    h("a", { class: "btn", href: `#/compare?ids=${run.id}` }, "Compare"),
+    allowed.includes("delete") ? button("delete") : null,
   ];
-}
-
-// {"torch": "2.13.0", "numpy": "2.4.6"} -> "torch 2.13.0, numpy 2.4.6" (readable, wraps).
-function describeValue(value) {
-  if (value === null || value === undefined) return "–";
-  if (Array.isArray(value)) return value.map(describeValue).join(", ");
-  if (typeof value === "object")
-    return Object.entries(value)
-      .map(([k, v]) => `${k} ${describeValue(v)}`)
-      .join(", ");
-  return String(value);
-}
-
-// Where each attempt ran (the Ray executor records it): attempt, executor, node id, address.
-function placementTable(placements) {
-  return h(
-    "table",
-    { class: "data placements", "data-testid": "placements" },
-    h("caption", { class: "muted" }, "Where each attempt ran"),
-    h(
-      "thead",
-      {},
-      h(
-        "tr",
-        {},
-        ["Attempt", "Executor", "Node id", "Node address"].map((t) => h("th", {}, t)),
-      ),
-    ),
-    h(
-      "tbody",
-      {},
-      placements.map((p) =>
-        h(
-          "tr",
-          {},
-          h("td", {}, String(p.attempt ?? "–")),
-          h("td", {}, String(p.executor ?? "–")),
-          h(
-            "td",
-            { class: "mono", title: String(p.node_id ?? "") },
-            String(p.node_id ?? "–").slice(0, 12),
-          ),
-          h("td", { class: "mono" }, String(p.node_address ?? "–")),
-        ),
-      ),
-    ),
-  );
-}
-
-function kvTable(rows) {
-  return h(
-    "table",
-    { class: "kv" },
-    h(
-      "tbody",
-      {},
-      rows.map(([key, value]) =>
-        h("tr", {}, h("td", {}, key), h("td", { class: "mono" }, String(value))),
-      ),
-    ),
-  );
 }
 
 export function mount(root, { id }) {
@@ -180,9 +95,8 @@ export function mount(root, { id }) {
       renderHeader();
       notesCard.render(run);
       if (statusChanged) {
-        renderConfig();
-        renderEnvironment();
-        renderDownloads();
+        renderInfo();
+        evaluationsPanel.load(); // its own row follows the run's status
       }
     },
     onRows: scheduleTrainingRedraw,
@@ -193,13 +107,11 @@ export function mount(root, { id }) {
     onArtifacts: renderDownloads,
     onFinished() {
       trainingCard.draw();
-      renderMetrics();
-      renderAlerts();
+      replaceChildren(metricsNode, metricCards(data));
+      replaceChildren(alertsNode, alertNodes(data));
       evaluationsPanel.load();
     },
-    onLive(live) {
-      trainingCard.setLive(live);
-    },
+    onLive: (live) => trainingCard.setLive(live),
   });
 
   replaceChildren(root, h("div", { class: "loading" }, `Loading run #${id}…`));
@@ -217,487 +129,53 @@ export function mount(root, { id }) {
   const notesCard = buildNotesCard(id, {
     onSaved(updated) {
       data.applyRun(updated); // header (name) and this card
-      renderConfig(); // its tags row
+      replaceChildren(configNode, configNodes(data)); // its tags row
     },
   });
-
   const downloadsNode = h("div", { id: "downloads" }); // CSV buttons above the checkpoint list
   const configNode = h("div", {});
   const environmentNode = h("div", {});
   const infoRow = h(
     "div",
     { class: "grid-2" },
-    h(
-      "div",
-      { class: "card" },
-      h("div", { class: "card-head" }, h("h2", {}, "Configuration")),
-      h("div", { class: "card-body" }, configNode),
-    ),
+    card("Configuration", configNode),
     h(
       "div",
       { class: "stack" },
-      h(
-        "div",
-        { class: "card" },
-        h("div", { class: "card-head" }, h("h2", {}, "Downloads")),
-        h("div", { class: "card-body" }, downloadsNode),
-      ),
-      h(
-        "div",
-        { class: "card" },
-        h("div", { class: "card-head" }, h("h2", {}, "Environment")),
-        h("div", { class: "card-body" }, environmentNode),
-      ),
+      card("Downloads", downloadsNode),
+      card("Environment", environmentNode),
     ),
   );
 
-  // --- header, alerts, metrics ----------------------------------------------------------
   function renderHeader() {
     const { run } = data;
     titleNode.textContent = run.name || `Run #${run.id}`;
     document.title = `#${run.id} ${run.status} · eMPC dashboard`;
-    const sweepId = runSweepId(run);
-    replaceChildren(
-      subtitleNode,
-      `#${run.id} · ${runAlgorithm(run)} · ρ_c = ${formatNumber(runRhoC(run))} · seed ${runSeed(run) ?? "–"}`,
-      sweepId !== null
-        ? [" · ", h("a", { href: `#/runs?sweep_id=${sweepId}` }, `sweep #${sweepId}`)]
-        : null,
-      run.source_run_id
-        ? [
-            " · re-evaluation of ",
-            h(
-              "a",
-              { href: `#/runs/${run.source_run_id}`, id: "source-run-link" },
-              `run #${run.source_run_id}`,
-            ),
-          ]
-        : null,
-      " · created ",
-      formatTimestamp(run.created_at),
-    );
-    replaceChildren(
-      statusNode,
-      statusBadge(run.status),
-      run.status === "running" || run.status === "queued"
-        ? [
-            progressBar(run.progress, true),
-            h("span", { class: "muted mono", id: "progress-text" }, formatPercent(run.progress)),
-          ]
-        : null,
-    );
-    const buttons = [];
-    if (ACTIVE_STATUSES.has(run.status))
-      buttons.push(
-        h(
-          "button",
-          { class: "btn", type: "button", id: "cancel-run", onclick: cancelRun },
-          "Cancel",
-        ),
-      );
-    if (run.status === "failed" || run.status === "cancelled") {
-      buttons.push(
-        h(
-          "button",
-          {
-            class: "btn",
-            type: "button",
-            id: "retry-run",
-            onclick: retryRun,
-            title: "Queue this run again as a new attempt",
-          },
-          "Retry",
-        ),
-      );
-    }
-    buttons.push(
-      h(
-        "button",
-        {
-          class: "btn",
-          type: "button",
-          id: "clone-run",
-          onclick: cloneRun,
-          title: "Queue a copy with the same config",
-        },
-        "Clone",
-      ),
-    );
-    buttons.push(
-      h(
-        "a",
-        {
-          class: "btn",
-          href: `#/new?from=${run.id}`,
-          title: "Open the form with this run's config",
-        },
-        "Edit & rerun",
-      ),
-    );
-    buttons.push(h("a", { class: "btn", href: `#/compare?ids=${run.id}` }, "Compare"));
-    if (run.status !== "running")
-      buttons.push(
-        h(
-          "button",
-          { class: "btn btn-danger", type: "button", id: "delete-run", onclick: deleteRun },
-          "Delete",
-        ),
-      );
-    replaceChildren(actionsNode, buttons);
-    renderAlerts();
-    renderMetrics();
-  }
-
-  function renderAlerts() {
-    const { run, episodes } = data;
-    const error = runError(run);
-    const nodes = [];
-    if (run.status === "failed") {
-      nodes.push(
-        h(
-          "div",
-          { class: "alert alert-error", id: "run-error", role: "alert" },
-          h("h3", {}, "This run failed"),
-          h("pre", {}, error || "The worker recorded no error message."),
-        ),
-      );
-    } else if (run.status === "cancelled") {
-      nodes.push(
-        h(
-          "div",
-          { class: "alert alert-warn", id: "run-cancelled" },
-          h("h3", {}, "This run was cancelled"),
-          episodes.length
-            ? `It stopped after ${episodes.length} episode${episodes.length === 1 ? "" : "s"}; what it recorded is kept below.`
-            : "It stopped before recording any episode.",
-        ),
-      );
-    } else if (run.status === "queued") {
-      nodes.push(
-        h(
-          "div",
-          { class: "alert alert-info", id: "run-queued" },
-          "Queued: waiting for a free worker. This page updates by itself.",
-        ),
-      );
-    }
-    replaceChildren(alertsNode, nodes);
-  }
-
-  function renderMetrics() {
-    const { run, episodes } = data;
-    const summary = runSummary(run);
-    // The summary is a mean over the scored episodes (the test starts when there are any, else
-    // x0 plus the randomised ones): with several, show their spread (population std) beside it.
-    const testStarts = run.config?.evaluation?.test_starts ?? 0;
-    const evalEpisodes =
-      testStarts > 0
-        ? testStarts
-        : (run.config?.eval_episodes ?? 1) + (run.config?.eval_random_episodes ?? 0);
-    const withSpread = (value, std) =>
-      evalEpisodes > 1 && typeof std === "number"
-        ? `${formatNumber(value)} ± ${formatNumber(std)}`
-        : formatNumber(value);
-    const sets = summarySets(run.evaluation);
-    const cards = [
-      ["Return", formatNumber(summary.return)],
-      ["Cost −R", withSpread(summary.cost, summary.cost_std)],
-      ["A_f", withSpread(summary.A_f, summary.A_f_std)],
-      ["E_mpc", withSpread(summary.E_mpc, summary.E_mpc_std)],
-      ["MPC solves", formatNumber(summary.mpc_solves)],
-      ["MPC time / episode", formatDuration(summary.mpc_time_s)],
-      ["Wall time", formatDuration(summary.wall_time_s)],
-      ["Episodes", String(episodes.length)],
-      ["Action selection", run.action_selection || "–", "How the final evaluation chose actions"],
-      [
-        "MPC solve",
-        run.evaluation?.mpc_backend || "–",
-        run.evaluation?.mpc_backend_note
-          || "Which SQP implementation solved the MPC (compiled C or the Python reference)",
-      ],
-      [
-        "Outcomes",
-        describeOutcomes(summary),
-        sets.length
-          ? `Scored episodes (${sets.join(", ")} starts): on the path, off it (E_mpc > 1), left the band`
-          : "Scored episodes: on the path, off it (E_mpc > 1), left the band",
-      ],
-    ];
-    if (typeof summary.validation_cost === "number")
-      cards.push([
-        "Validation cost",
-        formatNumber(summary.validation_cost),
-        "The final model's mean cost on the validation starts",
-      ]);
-    if (typeof summary.best_cost === "number")
-      cards.push([
-        "Best model cost",
-        formatNumber(summary.best_cost),
-        "The checkpoint selected on validation starts, on the scored episodes",
-      ]);
-    replaceChildren(
-      metricsNode,
-      cards.map(([label, value, title]) =>
-        h(
-          "div",
-          { class: "metric-card", "data-metric": label, title },
-          h("div", { class: "label" }, label),
-          h("div", { class: "value" }, value),
-        ),
-      ),
-    );
-  }
-
-  function renderConfig() {
-    const { run } = data;
-    const config = run.config || {};
-    const scenario = config.scenario || {};
-    const mpc = config.mpc || {};
-    const rows = [
-      ["Algorithm", config.algorithm],
-      ["ρ_c", config.rho_c],
-      ["Seed", config.seed],
-      [
-        "Training budget",
-        config.total_steps !== undefined ? `${config.total_steps} steps` : undefined,
-      ],
-      ["Evaluation", describeEvaluationSettings(config)],
-      [
-        "Re-evaluates",
-        config.reevaluation
-          ? `run #${config.reevaluation.source_run_id}: ${Object.keys(config.reevaluation.checkpoints || {}).join(", ")} checkpoint(s)`
-          : undefined,
-      ],
-      ["Stale prediction", scenario.stale_prediction],
-      [
-        "Episode",
-        scenario.episode_duration_s !== undefined
-          ? `${scenario.episode_duration_s} s at dt = ${scenario.dt_s} s`
-          : undefined,
-      ],
-      ["Path", describePath(scenario)],
-      ...scenarioExtras(scenario),
-      [
-        "MPC",
-        mpc.horizon !== undefined
-          ? `horizon ${mpc.horizon}, Q_t = ${mpc.q_tracking}, |T_f| ≤ ${mpc.torque_bound_nm} N·m, |β_f| ≤ ${mpc.steering_bound_rad} rad`
-          : undefined,
-      ],
-      ["Tags", (run.tags || []).join(", ") || undefined],
-      ["Started", run.started_at ? formatTimestamp(run.started_at) : undefined],
-      ["Finished", run.finished_at ? formatTimestamp(run.finished_at) : undefined],
-      ["Attempt", run.attempt ? String(run.attempt) : undefined],
-    ].filter(([, value]) => value !== undefined && value !== null);
-    const hyper = config.hyperparameters || {};
-    replaceChildren(
-      configNode,
-      kvTable(rows),
-      Object.keys(hyper).length
-        ? h(
-            "details",
-            { class: "advanced" },
-            h("summary", {}, `Hyperparameters (${Object.keys(hyper).length})`),
-            kvTable(
-              Object.entries(hyper).map(([k, v]) => [
-                k,
-                Array.isArray(v) ? v.join(", ") : String(v),
-              ]),
-            ),
-          )
-        : null,
-      h(
-        "details",
-        { class: "advanced" },
-        h("summary", {}, "Full config (JSON)"),
-        h("pre", { class: "config" }, JSON.stringify(config, null, 2)),
-      ),
-    );
-  }
-
-  function renderEnvironment() {
-    const { run } = data;
-    const environment = run.environment;
-    if (!environment || typeof environment !== "object" || !Object.keys(environment).length) {
-      replaceChildren(
-        environmentNode,
-        h(
-          "p",
-          { class: "muted", style: { margin: 0 } },
-          ACTIVE_STATUSES.has(run.status) && run.status === "queued"
-            ? "Recorded when a worker picks the run up."
-            : "No environment was recorded.",
-        ),
-      );
-      return;
-    }
-    const { placement: _current, placements, ...software } = environment;
-    replaceChildren(
-      environmentNode,
-      kvTable(Object.entries(software).map(([k, v]) => [k, describeValue(v)])),
-      Array.isArray(placements) && placements.length ? placementTable(placements) : null,
-    );
+    replaceChildren(subtitleNode, subtitleNodes(run));
+    replaceChildren(statusNode, statusNodes(run));
+    replaceChildren(actionsNode, headerActions(run, data));
+    replaceChildren(alertsNode, alertNodes(data));
+    replaceChildren(metricsNode, metricCards(data));
   }
 
   function renderDownloads() {
-    const { run, trace } = data;
-    const links = [
-      h(
-        "a",
-        {
-          class: "btn",
-          href: `/api/runs/${run.id}/episodes.csv`,
-          download: "",
-          id: "download-episodes",
-        },
-        "Episodes CSV",
-      ),
-      trace
-        ? h(
-            "a",
-            {
-              class: "btn",
-              href: `/api/runs/${run.id}/trace.csv?episode=${trace.episode}`,
-              download: "",
-              id: "download-trace",
-            },
-            "Trace CSV",
-          )
-        : null,
-    ];
-    replaceChildren(downloadsNode, h("div", { class: "downloads" }, links), checkpointList());
+    replaceChildren(downloadsNode, downloadNodes(data));
   }
 
-  // Model checkpoints ("final", "best", ...) of the run's current attempt, one row per file.
-  function checkpointList() {
-    const { run, artifacts } = data;
-    const heading = h("h3", { class: "downloads-heading" }, "Model checkpoints");
-    if (artifacts === null)
-      return h(
-        "div",
-        { id: "artifacts" },
-        heading,
-        h("p", { class: "field-help downloads-note" }, "Loading…"),
-      );
-    if (!artifacts.length) {
-      const note = ACTIVE_STATUSES.has(run.status)
-        ? "None yet: learners save theirs during and after training."
-        : "This run saved no model checkpoint (baselines have no model).";
-      return h(
-        "div",
-        { id: "artifacts" },
-        heading,
-        h("p", { class: "field-help downloads-note", id: "artifacts-empty" }, note),
-      );
-    }
-    const rows = artifacts.map((artifact) =>
-      h(
-        "tr",
-        { "data-kind": artifact.kind },
-        h("td", {}, artifact.kind),
-        h("td", { class: "num" }, formatBytes(artifact.size_bytes)),
-        h(
-          "td",
-          { class: "mono", title: `SHA-256 ${artifact.sha256}` },
-          String(artifact.sha256).slice(0, 12),
-        ),
-        h(
-          "td",
-          { class: "actions" },
-          h(
-            "a",
-            {
-              class: "btn btn-small",
-              href: artifact.url,
-              download: "",
-              "data-artifact-id": artifact.id,
-            },
-            "Download",
-          ),
-        ),
-      ),
-    );
-    return h(
-      "div",
-      { id: "artifacts" },
-      heading,
-      h(
-        "div",
-        { class: "table-wrap" },
-        h(
-          "table",
-          { class: "data compact", id: "artifacts-table" },
-          h(
-            "thead",
-            {},
-            h(
-              "tr",
-              {},
-              h("th", {}, "Kind"),
-              h("th", { class: "num" }, "Size"),
-              h("th", {}, "SHA-256"),
-              h("th", {}, ""),
-            ),
-          ),
-          h("tbody", {}, rows),
-        ),
-      ),
-    );
+  function renderInfo() {
+    replaceChildren(configNode, configNodes(data));
+    replaceChildren(environmentNode, environmentNodes(data));
+    renderDownloads();
   }
 
   function scheduleTrainingRedraw() {
     if (redrawTimer) return;
     redrawTimer = setTimeout(() => {
       redrawTimer = null;
-      if (!disposed) {
-        trainingCard.draw();
-        renderMetrics();
-      }
+      if (disposed) return;
+      trainingCard.draw();
+      replaceChildren(metricsNode, metricCards(data));
     }, REDRAW_THROTTLE_MS);
-  }
-
-  // --- actions -------------------------------------------------------------------------
-  async function cancelRun() {
-    try {
-      data.applyRun(await api.post(`/api/runs/${id}/cancel`, {}));
-      toast(
-        data.run.status === "cancelled"
-          ? "Run cancelled"
-          : "Cancel requested; the worker stops at the next episode",
-      );
-    } catch (error) {
-      toast(error.message, { error: true });
-    }
-  }
-
-  async function retryRun() {
-    try {
-      await api.post(`/api/runs/${id}/retry`, {});
-      toast(`Run #${id} queued again`);
-      navigate(`/runs/${id}`); // a fresh view: the new attempt starts with no episodes
-    } catch (error) {
-      toast(error.message, { error: true });
-    }
-  }
-
-  async function cloneRun() {
-    try {
-      const copy = await api.post(`/api/runs/${id}/clone`, {});
-      toast(`Cloned as run #${copy.id}`);
-      navigate(`/runs/${copy.id}`);
-    } catch (error) {
-      toast(error.message, { error: true });
-    }
-  }
-
-  async function deleteRun() {
-    if (!window.confirm(`Delete run #${id} and all its data?`)) return;
-    try {
-      await api.delete(`/api/runs/${id}`);
-      toast(`Run #${id} deleted`);
-      navigate("/runs");
-    } catch (error) {
-      toast(error.message, { error: true });
-    }
   }
 
   // --- first load ----------------------------------------------------------------------
@@ -705,30 +183,7 @@ export function mount(root, { id }) {
     try {
       await data.load();
     } catch (error) {
-      if (disposed) return;
-      const notFound = error instanceof ApiError && error.status === 404;
-      replaceChildren(
-        root,
-        h(
-          "div",
-          { class: "card" },
-          h(
-            "div",
-            { class: "empty" },
-            h("h2", {}, notFound ? `Run #${id} does not exist` : `Cannot load run #${id}`),
-            h(
-              "p",
-              {},
-              notFound
-                ? "It may have been deleted."
-                : error instanceof ServerUnreachable
-                  ? "The server is not reachable; this page reloads when it is back."
-                  : error.message,
-            ),
-            h("a", { class: "btn", href: "#/runs" }, "Back to runs"),
-          ),
-        ),
-      );
+      if (!disposed) replaceChildren(root, loadFailure(id, error));
       return;
     }
     if (disposed) return;
@@ -753,8 +208,8 @@ export function mount(root, { id }) {
       details.addEventListener("toggle", () => resizePlots(root));
     renderHeader();
     notesCard.render(data.run);
-    renderConfig();
-    renderEnvironment();
+    replaceChildren(configNode, configNodes(data));
+    replaceChildren(environmentNode, environmentNodes(data));
     data.loadArtifacts();
     trainingCard.draw();
     traceCard.draw();

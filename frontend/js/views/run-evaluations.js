@@ -3,13 +3,15 @@
 // (n, cost mean ± std, median, A_f, E_mpc, outcome counts), and a small "Re-evaluate" form
 // (POST /api/runs/{id}/evaluations) that changes evaluation settings only: the action selection
 // and the number of validation and test starts. Field errors appear beside the inputs.
-import { ApiError, api, ServerUnreachable } from "../api.js";
-import { h, replaceChildren, toast } from "../dom.js";
+import { ApiError, endpoints, ServerUnreachable } from "../api.js";
+import { h, replaceChildren, scrollRegion, toast } from "../dom.js";
 import { setFieldError } from "../fields.js";
-import { formatNumber, statusBadge, TERMINAL_STATUSES } from "../format.js";
+import { formatMetric, formatNumber, statusBadge, TERMINAL_STATUSES } from "../format.js";
+import { LIMITS } from "../limits.js";
+import { createPoller } from "../poller.js";
 
 const POLL_MS = 3000; // while a re-evaluation is queued or running
-const MAX_STARTS = 1000; // worker.config.MAX_EVALUATION_STARTS
+const MAX_STARTS = LIMITS.max_evaluation_starts;
 const MODEL_ORDER = ["final", "best"];
 const SET_ORDER = ["x0", "random", "validation", "test"];
 const SET_LABELS = {
@@ -63,13 +65,13 @@ function meanStd(aggregate) {
   if (typeof aggregate.cost !== "number") return "–";
   const n = aggregate.n ?? 0;
   return n > 1 && typeof aggregate.cost_std === "number"
-    ? `${formatNumber(aggregate.cost)} ± ${formatNumber(aggregate.cost_std)}`
-    : formatNumber(aggregate.cost);
+    ? `${formatMetric(aggregate.cost)} ± ${formatMetric(aggregate.cost_std)}`
+    : formatMetric(aggregate.cost);
 }
 
 export function buildEvaluationsCard(runId) {
   let data = null; // the last GET /api/runs/{id}/evaluations
-  let pollTimer = null;
+  const poller = createPoller(load); // while a re-evaluation is queued or running
   let loading = false;
   let disposed = false;
   let formFilled = false;
@@ -224,9 +226,9 @@ export function buildEvaluationsCard(runId) {
             ),
             h("td", { class: "num" }, formatNumber(aggregate.n)),
             h("td", { class: "num" }, meanStd(aggregate)),
-            h("td", { class: "num" }, formatNumber(aggregate.cost_median)),
-            h("td", { class: "num" }, formatNumber(aggregate.A_f)),
-            h("td", { class: "num" }, formatNumber(aggregate.E_mpc)),
+            h("td", { class: "num" }, formatMetric(aggregate.cost_median)),
+            h("td", { class: "num" }, formatMetric(aggregate.A_f)),
+            h("td", { class: "num" }, formatMetric(aggregate.E_mpc)),
             h("td", {}, describeOutcomes(aggregate)),
           ),
         );
@@ -238,7 +240,9 @@ export function buildEvaluationsCard(runId) {
           ? (entry.error || "failed").split("\n")[0]
           : TERMINAL_STATUSES.has(entry.status)
             ? "no per-set breakdown was recorded"
-            : "waiting for a worker";
+            : entry.status === "running"
+              ? "running: scored when its evaluation ends"
+              : "waiting for a worker";
       const summary = entry.summary || {};
       rows.push(
         h(
@@ -247,10 +251,10 @@ export function buildEvaluationsCard(runId) {
           ...head,
           h("td", { colspan: 2, class: "muted" }, note),
           h("td", { class: "num" }, "–"),
-          h("td", { class: "num" }, formatNumber(summary.cost)),
+          h("td", { class: "num" }, formatMetric(summary.cost)),
           h("td", { class: "num" }, "–"),
-          h("td", { class: "num" }, formatNumber(summary.A_f)),
-          h("td", { class: "num" }, formatNumber(summary.E_mpc)),
+          h("td", { class: "num" }, formatMetric(summary.A_f)),
+          h("td", { class: "num" }, formatMetric(summary.E_mpc)),
           h("td", {}, describeOutcomes(summary)),
         ),
       );
@@ -269,7 +273,7 @@ export function buildEvaluationsCard(runId) {
       tableNode,
       h(
         "div",
-        { class: "table-wrap" },
+        scrollRegion("Evaluations"),
         h(
           "table",
           { class: "data compact", id: "evaluations-table" },
@@ -307,7 +311,7 @@ export function buildEvaluationsCard(runId) {
         h(
           "a",
           {
-            href: `/api/runs/${runId}/evaluation_episodes.csv`,
+            href: endpoints.runEvaluationEpisodesCsvUrl(runId),
             download: "",
             id: "download-evaluation-episodes",
           },
@@ -334,7 +338,7 @@ export function buildEvaluationsCard(runId) {
     if (loading || disposed) return;
     loading = true;
     try {
-      data = await api.get(`/api/runs/${runId}/evaluations`);
+      data = await endpoints.runEvaluations(runId);
     } catch (error) {
       if (!(error instanceof ServerUnreachable)) console.warn("evaluations", error);
       return; // keep what is shown; the banner reports an outage
@@ -347,11 +351,9 @@ export function buildEvaluationsCard(runId) {
   }
 
   function schedulePoll() {
-    clearTimeout(pollTimer);
-    pollTimer = null;
-    if (data?.reevaluations.some((entry) => !TERMINAL_STATUSES.has(entry.status))) {
-      pollTimer = setTimeout(load, POLL_MS);
-    }
+    if (data?.reevaluations.some((entry) => !TERMINAL_STATUSES.has(entry.status)))
+      poller.schedule(POLL_MS);
+    else poller.cancel();
   }
 
   // --- the form ---------------------------------------------------------------------------
@@ -402,7 +404,7 @@ export function buildEvaluationsCard(runId) {
     clearErrors();
     submitButton.disabled = true;
     try {
-      const created = await api.post(`/api/runs/${runId}/evaluations`, {
+      const created = await endpoints.createEvaluation(runId, {
         overrides: readOverrides(),
       });
       toast(`Re-evaluation queued as run #${created.id}`);
@@ -418,7 +420,7 @@ export function buildEvaluationsCard(runId) {
 
   function dispose() {
     disposed = true;
-    clearTimeout(pollTimer);
+    poller.stop();
   }
 
   return { element, load, dispose };

@@ -1,20 +1,13 @@
 // The run page's "Notes" card: what the run showed, in the user's words, and the in-place edit
 // of its name, tags and notes (PATCH /api/runs/{id}). Notes are Markdown text shown as written:
 // they only ever reach the page as text (textContent, white-space: pre-wrap), never as HTML.
-import { ApiError, api } from "../api.js";
+import { ApiError, endpoints } from "../api.js";
 import { h, replaceChildren, toast } from "../dom.js";
-import { setFieldError } from "../fields.js";
+import { parseTags, setFieldError } from "../fields.js";
+import { LIMITS } from "../limits.js";
 
-const NOTES_MAX_CHARS = 20000; // db.models.NOTES_MAX_CHARS
-const NAME_MAX_CHARS = 200;
-
-/** "a, b ,c" -> ["a", "b", "c"] (tags cannot contain commas). */
-export function parseTags(text) {
-  return String(text)
-    .split(",")
-    .map((tag) => tag.trim())
-    .filter(Boolean);
-}
+const NOTES_MAX_CHARS = LIMITS.notes_max_chars;
+const NAME_MAX_CHARS = LIMITS.name_max_chars;
 
 function field(id, label, input, help) {
   const error = h("span", {
@@ -64,7 +57,7 @@ export function buildNotesCard(id, { onSaved }) {
   const nameInput = h("input", {
     type: "text",
     id: "edit-name",
-    maxlength: String(NAME_MAX_CHARS),
+    maxlength: NAME_MAX_CHARS,
     spellcheck: "false",
   });
   const tagsInput = h("input", {
@@ -76,7 +69,7 @@ export function buildNotesCard(id, { onSaved }) {
   const notesInput = h("textarea", {
     id: "edit-notes-text",
     rows: "8",
-    maxlength: String(NOTES_MAX_CHARS),
+    maxlength: NOTES_MAX_CHARS,
     placeholder: "What did this run show? (Markdown text)",
   });
   const counter = h("span", { class: "field-help", id: "notes-counter" });
@@ -124,7 +117,8 @@ export function buildNotesCard(id, { onSaved }) {
   );
 
   function updateCounter() {
-    counter.textContent = `${notesInput.value.length} / ${NOTES_MAX_CHARS} characters · Ctrl+Enter saves`;
+    const limit = NOTES_MAX_CHARS ? ` / ${NOTES_MAX_CHARS}` : "";
+    counter.textContent = `${notesInput.value.length}${limit} characters · Ctrl+Enter saves`;
   }
 
   function readView() {
@@ -186,7 +180,7 @@ export function buildNotesCard(id, { onSaved }) {
     clearErrors();
     saveButton.disabled = true;
     try {
-      const updated = await api.patch(`/api/runs/${id}`, edit);
+      const updated = await endpoints.updateRun(id, edit);
       run = updated;
       stopEditing();
       onSaved(updated);

@@ -113,9 +113,11 @@ export function buildTrainingCard(state) {
           x,
           y: smooth(values, alpha),
           type: "scatter",
-          mode: "lines",
+          // One episode (a baseline's evaluation) is a point: a line of one point is invisible.
+          mode: x.length === 1 ? "markers" : "lines",
           name,
           line: { color, width: 2 },
+          marker: { color, size: 8 },
         },
       ];
       if (evalValues.length)
@@ -130,17 +132,21 @@ export function buildTrainingCard(state) {
       return traces;
     };
     const layout = (title) => ({
-      // Whole episodes only: with a handful of points plotly would label 0.2, 0.4, ...
+      // Whole episodes only: with a handful of points plotly would label 0.2, 0.4, ...; episode
+      // numbers, costs, A_f and E_mpc are never negative, so neither are the axes (a single
+      // point would otherwise sit on an axis from -1 to 1).
       xaxis: {
         title: axisTitle("episode"),
         dtick: episodes.length <= 10 ? 1 : undefined,
         tick0: 0,
+        rangemode: "nonnegative",
       },
       // One tick per decade on a log axis: plotly's default labels 2 and 5 too, which crowds.
       yaxis: {
         title: axisTitle(title),
         type: logY ? "log" : "linear",
         dtick: logY ? 1 : undefined,
+        rangemode: logY ? undefined : "tozero",
       },
       showlegend: false,
     });

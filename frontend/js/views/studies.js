@@ -1,7 +1,8 @@
 // Studies view: every hyperparameter study (Optuna search) with its progress and best value.
-import { api } from "../api.js";
-import { h, replaceChildren } from "../dom.js";
+import { endpoints } from "../api.js";
+import { h, replaceChildren, scrollRegion } from "../dom.js";
 import { formatNumber, formatRelativeTime, formatTimestamp } from "../format.js";
+import { createPoller } from "../poller.js";
 
 const POLL_MS = 3000;
 
@@ -36,8 +37,8 @@ function row(study) {
 
 export function mount(root) {
   let disposed = false;
-  let timer = null;
-  const host = h("div", { class: "table-wrap" }, h("div", { class: "loading" }, "Loading…"));
+  const poller = createPoller(load);
+  const host = h("div", scrollRegion("Studies"), h("div", { class: "loading" }, "Loading…"));
   root.append(
     h(
       "div",
@@ -58,8 +59,8 @@ export function mount(root) {
 
   async function load() {
     try {
-      const page = await api.get("/api/studies?limit=500");
-      if (disposed) return;
+      const page = await endpoints.listStudies({ limit: 500 });
+      if (disposed) return null;
       if (!page.items.length) {
         replaceChildren(
           host,
@@ -97,16 +98,16 @@ export function mount(root) {
         );
       }
       const active = page.items.some((study) => study.status === "running");
-      timer = setTimeout(load, active ? POLL_MS : POLL_MS * 3);
+      return active ? POLL_MS : POLL_MS * 3;
     } catch (error) {
-      if (disposed) return;
+      if (disposed) return null;
       replaceChildren(host, h("div", { class: "empty error" }, String(error.message || error)));
-      timer = setTimeout(load, POLL_MS * 3);
+      return POLL_MS * 3;
     }
   }
-  load();
+  poller.now();
   return () => {
     disposed = true;
-    clearTimeout(timer);
+    poller.stop();
   };
 }

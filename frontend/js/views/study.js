@@ -1,10 +1,12 @@
 // Study page: a hyperparameter study's trials and its Optuna-style charts (optimisation history,
 // parallel coordinates, parameter importances, slice plots), with buttons that queue the best
 // configuration as a run or as a sweep over N seeds, and one that stops the study.
-import { ApiError, api } from "../api.js";
-import { h, replaceChildren, toast } from "../dom.js";
+import { ApiError, endpoints } from "../api.js";
+import { h, replaceChildren, scrollRegion, toast } from "../dom.js";
 import { formatNumber, formatTimestamp } from "../format.js";
+import { LIMITS } from "../limits.js";
 import { axisTitle, colorAt, drawPlot, plotlyAvailable } from "../plots.js";
+import { createPoller } from "../poller.js";
 import { navigate } from "../router.js";
 import { studyBadge, trialProgress } from "./studies.js";
 
@@ -239,7 +241,7 @@ function formatParam(value) {
 
 export function mount(root, { id }) {
   let disposed = false;
-  let timer = null;
+  const poller = createPoller(load);
   let study = null;
   const title = h("h1", {}, `Study ${id}`);
   const subtitle = h("div", { class: "subtitle" });
@@ -247,7 +249,7 @@ export function mount(root, { id }) {
     type: "number",
     id: "best-sweep-seeds",
     min: "1",
-    max: "500",
+    max: LIMITS.max_sweep_runs,
     value: "5",
     style: { width: "70px" },
     "aria-label": "Seeds of the sweep",
@@ -269,7 +271,7 @@ export function mount(root, { id }) {
   );
   const csvLink = h(
     "a",
-    { class: "btn", href: `/api/studies/${id}/trials.csv`, download: "" },
+    { class: "btn", href: endpoints.studyTrialsCsvUrl(id), download: "" },
     "Trials CSV",
   );
   const summary = h("div", { class: "card-body", id: "study-summary" });
@@ -277,7 +279,7 @@ export function mount(root, { id }) {
   const parallel = h("div", { class: "plot plot-tall", id: "plot-study-parallel" });
   const importances = h("div", { class: "plot", id: "plot-study-importances" });
   const slices = h("div", { class: "grid-3", id: "plot-study-slices" });
-  const trialsHost = h("div", { class: "table-wrap" });
+  const trialsHost = h("div", scrollRegion("Trials"));
 
   const card = (heading, ...children) =>
     h(
@@ -318,12 +320,15 @@ export function mount(root, { id }) {
     if (!study?.best_config) return;
     try {
       if (kind === "run") {
-        const run = await api.post("/api/runs", bestRunBody(study));
+        const run = await endpoints.createRun(bestRunBody(study));
         toast(`Queued run ${run.id}`);
         navigate(`/runs/${run.id}`);
       } else {
-        const seeds = Math.max(1, Math.min(500, Number(seedsInput.value) || 1));
-        const created = await api.post("/api/sweeps", bestSweepBody(study, seeds));
+        const seeds = Math.max(
+          1,
+          Math.min(LIMITS.max_sweep_runs ?? Infinity, Number(seedsInput.value) || 1),
+        );
+        const created = await endpoints.createSweep(bestSweepBody(study, seeds));
         toast(`Queued sweep ${created.sweep.id} (${created.runs.length} runs)`);
         navigate(`/runs?sweep_id=${created.sweep.id}`);
       }
@@ -335,7 +340,7 @@ export function mount(root, { id }) {
   sweepButton.addEventListener("click", () => queue("sweep"));
   stopButton.addEventListener("click", async () => {
     try {
-      study = await api.post(`/api/studies/${id}/stop`);
+      study = await endpoints.stopStudy(id);
       render();
     } catch (error) {
       toast(String(error.message || error), { error: true });
@@ -402,7 +407,7 @@ export function mount(root, { id }) {
             h("th", {}, "Value"),
             study.search_space.map((p) => h("th", {}, p.name)),
             h("th", {}, "Runs"),
-            h("th", {}, ""),
+            h("th", {}, h("span", { class: "visually-hidden" }, "Actions")),
           ),
         ),
         h(
@@ -416,19 +421,19 @@ export function mount(root, { id }) {
 
   async function load() {
     try {
-      study = await api.get(`/api/studies/${id}`);
-      if (disposed) return;
+      study = await endpoints.getStudy(id);
+      if (disposed) return null;
       render();
-      if (study.status === "running" || study.trial_counts.running)
-        timer = setTimeout(load, POLL_MS);
+      return study.status === "running" || study.trial_counts.running ? POLL_MS : null;
     } catch (error) {
-      if (disposed) return;
+      if (disposed) return null;
       replaceChildren(summary, h("div", { class: "empty error" }, String(error.message || error)));
+      return null;
     }
   }
-  load();
+  poller.now();
   return () => {
     disposed = true;
-    clearTimeout(timer);
+    poller.stop();
   };
 }
