@@ -1,6 +1,7 @@
 // The compare view's figures: A_f vs E_mpc with the Pareto front, the training curves with
 // mean ± std bands over seeds, and the evaluation traces overlaid. Drawn from the data of
 // compare-data.js; no requests.
+import { displayName } from "../algorithms.js";
 import { axisTitle, colorAt, drawPlot, translucent } from "../plots.js";
 import { meanStd, paretoFront, smooth } from "../stats.js";
 import { MAX_TRACE_OVERLAYS } from "./compare-data.js";
@@ -52,7 +53,7 @@ export function drawScatter(plot, runs) {
       y: list.map((p) => p.y),
       type: "scatter",
       mode: "markers",
-      name: algorithm,
+      name: displayName(algorithm),
       text: list.map(
         (p) =>
           `#${p.run.id} ρ_c=${p.run.rho_c} seed ${p.run.seed}${frontIds.has(p.run.id) ? " (Pareto)" : ""}`,

@@ -1,31 +1,11 @@
 // The compare view's tables: the runs' summaries, their config differences and the Table I
 // matrix, drawn from GET /api/compare. No state, no requests.
+import { byAlgorithmOrder, displayMethod } from "../algorithms.js";
 import { endpoints } from "../api.js";
 import { h, scrollRegion } from "../dom.js";
 import { formatMetric, formatNumber, statusBadge } from "../format.js";
 import { columnOf, describeMarkers, parseMethod } from "../methods.js";
 import { paperCell } from "../paper.js";
-
-// Table I's column order (baselines, then the paper's learners), other algorithms after.
-const ALGORITHM_ORDER = [
-  "always",
-  "periodic",
-  "random",
-  "threshold",
-  "lstdq",
-  "sac",
-  "ddqn",
-  "ddqn_per",
-  "ddqn_lstm",
-  "ddqn_lstm_per",
-  "ppo",
-  "ppo_lstm",
-];
-
-function algorithmRank(name) {
-  const index = ALGORITHM_ORDER.indexOf(name);
-  return index === -1 ? ALGORITHM_ORDER.length : index;
-}
 
 /** A config value as text: strings as they are, everything else as JSON. */
 function configText(value) {
@@ -261,8 +241,7 @@ export function matrixCard(comparisonMatrix, { bestVariant, showPaper }) {
   }
   columns.sort(
     (a, b) =>
-      algorithmRank(parseMethod(a).algorithm) - algorithmRank(parseMethod(b).algorithm)
-      || a.localeCompare(b),
+      byAlgorithmOrder(parseMethod(a).algorithm, parseMethod(b).algorithm) || a.localeCompare(b),
   );
   const rows = [];
   for (const rho of matrix.rho_c) {
@@ -387,7 +366,7 @@ export function matrixCard(comparisonMatrix, { bestVariant, showPaper }) {
               h(
                 "th",
                 { "data-method": column, title: describeMarkers([column]).join("\n") || undefined },
-                column,
+                displayMethod(column, parseMethod(column).algorithm),
               ),
             ),
           ),

@@ -1,6 +1,7 @@
 // The New run form's "Run" section: what is run. A single run's algorithm, rho_c and seed; a
 // sweep's ticked algorithms and its lists of rho_c values and seeds; the name, tags and (single
 // runs only) the queue priority.
+import { displayName } from "../algorithms.js";
 import { h } from "../dom.js";
 import { buildField, parseTags } from "../fields.js";
 import { LIMITS } from "../limits.js";
@@ -55,7 +56,7 @@ export function buildIdentity(algorithms, fieldsByPath, on) {
   const algorithmSelect = h(
     "select",
     { id: "f-algorithm", name: "algorithm", onchange: () => on.algorithmChange() },
-    algorithms.map((a) => h("option", { value: a.name }, a.name)),
+    algorithms.map((a) => h("option", { value: a.name }, displayName(a.name))),
   );
   const algorithmDescription = h("div", { class: "algo-description" });
   const algorithmField = field("algorithm", "Algorithm", algorithmSelect);
@@ -84,7 +85,7 @@ export function buildIdentity(algorithms, fieldsByPath, on) {
           name: "algorithms",
           onchange: () => on.sweepChange(),
         }),
-        a.name,
+        displayName(a.name),
       ),
     ),
   );

@@ -4,6 +4,7 @@
 // Validation errors from the API appear beside the field they name. The parts:
 // new-run-identity.js (what is run), new-run-config.js (budget, scenario, MPC, safety),
 // new-run-hyper.js (hyperparameters), new-run-submit.js (the request bodies and their errors).
+import { byAlgorithmOrder } from "../algorithms.js";
 import { ApiError, endpoints, ServerUnreachable } from "../api.js";
 import { h, replaceChildren, toast } from "../dom.js";
 import { LIMITS } from "../limits.js";
@@ -99,7 +100,7 @@ function foldedSection(id, summary, controls) {
 }
 
 function renderForm(root, catalog, params, source) {
-  const algorithms = catalog.items || [];
+  const algorithms = [...(catalog.items || [])].sort((a, b) => byAlgorithmOrder(a.name, b.name));
   const byName = Object.fromEntries(algorithms.map((a) => [a.name, a]));
   const configFields = catalog.run_config?.fields || [];
   const fieldsByPath = Object.fromEntries(configFields.map((f) => [f.name, f]));

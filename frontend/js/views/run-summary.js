@@ -1,5 +1,6 @@
 // The run page's text parts, as nodes drawn from the run's data (run-data.js): the alerts, the
 // summary metrics, the configuration, the environment and the downloads. No state, no requests.
+import { displayName } from "../algorithms.js";
 import { endpoints } from "../api.js";
 import { h, scrollRegion } from "../dom.js";
 import {
@@ -438,7 +439,7 @@ function checkpointList({ run, artifacts }) {
 export function subtitleNodes(run) {
   const sweepId = runSweepId(run);
   return [
-    `#${run.id} · ${runAlgorithm(run)} · ρ_c = ${formatNumber(runRhoC(run))} · seed ${runSeed(run) ?? "–"}`,
+    `#${run.id} · ${displayName(runAlgorithm(run))} · ρ_c = ${formatNumber(runRhoC(run))} · seed ${runSeed(run) ?? "–"}`,
     sweepId !== null
       ? [" · ", h("a", { href: `#/runs?sweep_id=${sweepId}` }, `sweep #${sweepId}`)]
       : null,

@@ -1,5 +1,6 @@
 // The runs view's controls: the filter bar (name and notes search, status, algorithm, sweep,
 // the tag chip) and, with a sweep filter, the sweep's buttons (compare, rename, delete).
+import { byAlgorithmOrder, displayName } from "../algorithms.js";
 import { ApiError, endpoints } from "../api.js";
 import { debounce, h, toast } from "../dom.js";
 import { STATUSES } from "../format.js";
@@ -99,12 +100,12 @@ export function buildFilters(state, on) {
       sweepSelect.value = state.sweep_id;
     },
     showOptions({ algorithms, sweeps }) {
-      for (const algorithm of algorithms)
+      for (const algorithm of [...algorithms].sort((a, b) => byAlgorithmOrder(a.name, b.name)))
         algorithmSelect.appendChild(
           h(
             "option",
             { value: algorithm.name, selected: algorithm.name === state.algorithm },
-            algorithm.name,
+            displayName(algorithm.name),
           ),
         );
       for (const sweep of sweeps) {

@@ -1,5 +1,6 @@
 // The runs view's table: header with sortable columns and select-all, one row per run (status
 // with progress, tags that filter, the row's actions), the empty states and the pager.
+import { displayName } from "../algorithms.js";
 import { h } from "../dom.js";
 import {
   formatDuration,
@@ -172,7 +173,7 @@ function runRow(run, selected, on) {
       tags,
     ),
     h("td", {}, status),
-    h("td", {}, runAlgorithm(run)),
+    h("td", { "data-algorithm": runAlgorithm(run) }, displayName(runAlgorithm(run))),
     h("td", { class: "num" }, formatNumber(runRhoC(run))),
     h("td", { class: "num" }, String(runSeed(run) ?? "–")),
     h("td", { class: "num", "data-col": "return" }, formatMetric(summary.return)),
