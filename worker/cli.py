@@ -25,7 +25,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "reproduce": ("worker.reproduce", "Queue the paper's Table I grid as one sweep."),
     "study": ("worker.study_command", "Hyperparameter studies (Optuna): create, show, list, stop."),
     "migrate": ("db.migrate_command", "Upgrade the database schema to the newest revision."),
-    "report": ("worker.results_report", "Render docs/results.md from a sweep's exported CSVs."),
+    "report": ("worker.report", "Render docs/results.md from a sweep's exported CSVs."),
     "export": ("worker.bundle_command", "Write finished runs (a sweep, or ids) as one bundle."),
     "import": ("worker.bundle_command", "Import a bundle written by empc export (ids remapped)."),
 }

@@ -1,4 +1,4 @@
-"""``empc report`` (worker.results_report) on synthetic CSVs whose every number is known.
+"""``empc report`` (worker.report) on synthetic CSVs whose every number is known.
 
 The synthetic grid (``_grid``) has two rho_c values. Test start i has a difficulty
 h_i = 0.01 * (i % 5) (mean 0.02) shared by every method, so paired differences are constants or
@@ -31,7 +31,6 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from worker import results_report as report
 from worker import run_command
 from worker.cli import SUBCOMMANDS, build_parser
 from worker.cli import main as cli_main
@@ -40,11 +39,26 @@ from worker.config.grids import (
     GRID_TEST_STARTS,
     GRID_VALIDATION_STARTS,
     ROBUST_GUARD,
+    ROBUST_RHO_C,
     SAFE_ARM_TAG,
+    TABLE_ONE_LEARNERS,
+    TABLE_ONE_RHO_C,
     robust_runs,
     table_one_runs,
 )
 from worker.config.methods import method_label
+from worker.report import (
+    aggregation,
+    command,
+    figures,
+    formatting,
+    loading,
+    methods,
+    sections,
+    stats,
+    timing,
+    verdicts,
+)
 from worker.sink import SUMMARY_KEYS
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -223,11 +237,11 @@ class Grid:
 
     def write(self, directory: Path) -> tuple[Path, Path]:
         directory.mkdir(parents=True, exist_ok=True)
-        runs = directory / report.RUNS_CSV
-        episodes = directory / report.EPISODES_CSV
+        runs = directory / loading.RUNS_CSV
+        episodes = directory / loading.EPISODES_CSV
         pd.DataFrame(self.runs, columns=list(RUN_COLUMNS)).to_csv(runs, index=False)
         pd.DataFrame(self.episodes, columns=list(EPISODE_COLUMNS)).to_csv(episodes, index=False)
-        (directory / report.RUN_CONFIGS_JSON).write_text(json.dumps(self.configs))
+        (directory / loading.RUN_CONFIGS_JSON).write_text(json.dumps(self.configs))
         return runs, episodes
 
 
@@ -323,7 +337,7 @@ def _grid() -> Grid:
 def rendered(tmp_path: Path) -> tuple[str, Path]:
     runs, episodes = _grid().write(tmp_path / "csv")
     output = tmp_path / "docs" / "results.md"
-    return report.render(runs, episodes, output, MACHINE), output
+    return command.render(runs, episodes, output, MACHINE), output
 
 
 def _section(text: str, title: str) -> str:
@@ -340,93 +354,18 @@ def _row(text: str, *cells: str) -> str:
     return rows[0]
 
 
-# --- statistics --------------------------------------------------------------------------------
-
-
-def test_summarize_mean_sample_std_median_and_quartiles() -> None:
-    spread = report.summarize([4.0, 1.0, 3.0, 2.0])
-    assert (spread.n, spread.mean, spread.median, spread.q25, spread.q75) == (
-        4,
-        2.5,
-        2.5,
-        1.75,
-        3.25,
-    )
-    assert spread.std == pytest.approx(math.sqrt(5 / 3))
-    assert math.isnan(report.summarize([1.0]).std)
-    assert report.summarize([]).n == 0
-
-
-def test_outcome_counts_and_unknown_outcome() -> None:
-    outcomes = ["ok", "left_band", "ok", "off_path", "ok"]
-    assert report.outcome_counts(outcomes) == (3, 1, 1)
-    with pytest.raises(ValueError, match="diverged"):
-        report.outcome_counts(["ok", "diverged"])
-
-
-def test_choose_by_validation_ignores_missing_costs() -> None:
-    assert report.choose_by_validation({"a": 0.3, "b": 0.1, "c": math.nan}) == "b"
-    assert report.choose_by_validation({"b": 0.2, "a": 0.2}) == "a"  # ties: first in order
-    assert report.choose_by_validation({"a": math.nan}) is None
-    assert report.choose_by_validation({}) is None
-
-
-def test_paired_costs_align_starts_by_index() -> None:
-    learner = pd.DataFrame(
-        {"run_id": [2, 1, 1, 2, 1, 2], "index": [1, 0, 1, 0, 2, 2], "cost": [4, 1, 2, 3, 5, 6]}
-    )
-    baseline = pd.DataFrame({"index": [1, 0], "cost": [0.5, 0.25]})  # start 2 not scored
-    costs, reference = report.paired_costs(learner, baseline)
-    np.testing.assert_array_equal(costs, [[1.0, 2.0], [3.0, 4.0]])
-    np.testing.assert_array_equal(reference, [0.25, 0.5])
-
-
-def test_paired_bootstrap_constant_difference_is_exact() -> None:
-    costs = np.array([[1.1, 2.1, 3.1], [1.1, 2.1, 3.1]])
-    d = report.paired_bootstrap(costs, np.array([1.0, 2.0, 3.0]))
-    assert (d.n_seeds, d.n_starts) == (2, 3)
-    assert d.mean == pytest.approx(0.1)
-    assert d.low == pytest.approx(0.1) and d.high == pytest.approx(0.1)
-    assert d.excludes_zero
-
-
-def test_paired_bootstrap_resamples_seeds_too() -> None:
-    # Seeds differ, starts do not: a bootstrap over starts alone would give a zero-width
-    # interval. Resampled seeds give means 0, 0.5 or 1 (1/4, 1/2, 1/4): the interval is [0, 1].
-    costs = np.array([[0.0] * 10, [1.0] * 10])
-    d = report.paired_bootstrap(costs, np.zeros(10))
-    assert d.mean == pytest.approx(0.5)
-    assert (d.low, d.high) == (0.0, 1.0)
-    assert not d.excludes_zero
-
-
-def test_paired_bootstrap_sign_and_reproducibility() -> None:
-    rng = np.random.default_rng(1)
-    baseline = rng.uniform(0.1, 0.2, 30)
-    cheaper = baseline - 0.05 + rng.normal(0, 0.01, (3, 30))  # every seed clearly cheaper
-    d = report.paired_bootstrap(cheaper, baseline)
-    assert d.high < 0 and d.excludes_zero
-    assert report.paired_bootstrap(cheaper, baseline) == d  # fixed generator seed
-    noise = baseline + np.array([[0.05, -0.05] * 15])
-    assert not report.paired_bootstrap(noise, baseline).excludes_zero
-    with pytest.raises(ValueError):
-        report.paired_bootstrap(np.zeros((0, 3)), np.zeros(3))
-    with pytest.raises(ValueError):
-        report.paired_bootstrap(np.zeros((2, 3)), np.zeros(2))
-
-
 def test_claims_are_stated_only_where_the_interval_excludes_zero() -> None:
-    def comparison(low: float, high: float) -> report.Comparison:
-        d = report.PairedDifference((low + high) / 2, low, high, 5, 50)
-        return report.Comparison(0.01, "PPO (final)", "periodic [k3]", "calibrated", d)
+    def comparison(low: float, high: float) -> aggregation.Comparison:
+        d = stats.PairedDifference((low + high) / 2, low, high, 5, 50)
+        return aggregation.Comparison(0.01, "PPO (final)", "periodic [k3]", "calibrated", d)
 
-    assert report.claim(comparison(-0.2, -0.1)).startswith(
+    assert formatting.claim(comparison(-0.2, -0.1)).startswith(
         "PPO (final) is cheaper than periodic [k3] at rho_c=0.01"
     )
-    assert report.claim(comparison(0.1, 0.2)).startswith(
+    assert formatting.claim(comparison(0.1, 0.2)).startswith(
         "PPO (final) costs more than periodic [k3] at rho_c=0.01"
     )
-    assert report.claim(comparison(-0.1, 0.2)) == (
+    assert formatting.claim(comparison(-0.1, 0.2)) == (
         "PPO (final) vs periodic [k3] at rho_c=0.01: no difference shown "
         "(interval [-0.1000, +0.2000] contains 0)."
     )
@@ -437,14 +376,14 @@ def test_claims_are_stated_only_where_the_interval_excludes_zero() -> None:
 
 def test_calibration_picks_by_validation_cost_not_test_cost(tmp_path: Path) -> None:
     runs, episodes = _grid().write(tmp_path)
-    data = report.prepare(report.load_runs(runs), report.load_episodes(episodes))
-    at_zero = report.calibrate(data, 0.0)
+    data = aggregation.prepare(loading.load_runs(runs), loading.load_episodes(episodes))
+    at_zero = aggregation.calibrate(data, 0.0)
     # k3 and state_deviation=0.1 are cheaper on the test starts (and on x0): not chosen
     assert at_zero.periodic == _method("periodic", "k2")
     assert at_zero.threshold == _method("threshold", "tracking_error=0.01")
     assert at_zero.calibrated == _method("periodic", "k2")
     assert at_zero.always == _method("always")
-    at_one = report.calibrate(data, 0.01)
+    at_one = aggregation.calibrate(data, 0.01)
     assert at_one.periodic == _method("periodic", "k3")
     assert at_one.calibrated == _method("threshold", "tracking_error=0.01")
 
@@ -469,12 +408,12 @@ def test_report_header_and_completeness(rendered: tuple[str, Path]) -> None:
 
 def test_complete_sweep_with_five_seeds_has_no_flag_or_sentence(tmp_path: Path) -> None:
     grid = Grid()
-    for algorithm in report.TABLE_ONE_LEARNERS:
-        for rho_c in report.TABLE_ONE_RHO_C:
+    for algorithm in TABLE_ONE_LEARNERS:
+        for rho_c in TABLE_ONE_RHO_C:
             for seed in range(5):
                 grid.run(algorithm, rho_c, seed=seed)
     runs, episodes = grid.write(tmp_path)
-    text = report.render(runs, episodes, tmp_path / "results.md", MACHINE)
+    text = command.render(runs, episodes, tmp_path / "results.md", MACHINE)
     completeness = _section(text, "Completeness")
     assert "complete |" in completeness and "partial" not in completeness.lower()
     assert "Seeds per learner cell (learner x rho_c): 5..5." in completeness
@@ -591,7 +530,7 @@ def test_figure_timing_other_runs_and_regenerate(rendered: tuple[str, Path]) -> 
 
 def test_empty_export_says_no_runs(tmp_path: Path) -> None:
     runs, episodes = Grid().write(tmp_path)
-    text = report.render(runs, episodes, tmp_path / "results.md", MACHINE)
+    text = command.render(runs, episodes, tmp_path / "results.md", MACHINE)
     for title in (
         "Completeness",
         "In short",
@@ -763,7 +702,7 @@ def _robust_grid(safe_status: str = "succeeded") -> Grid:
 def robust_rendered(tmp_path: Path) -> tuple[str, Path]:
     runs, episodes = _robust_grid().write(tmp_path / "csv")
     output = tmp_path / "docs" / "results.md"
-    return report.render(runs, episodes, output, MACHINE), output
+    return command.render(runs, episodes, output, MACHINE), output
 
 
 def _rho_block(text: str, rho_c: str) -> str:
@@ -788,7 +727,7 @@ def test_deduplicate_keeps_the_lowest_sweep_then_run_id() -> None:
             "sweep_id": [2.0, 1.0, 0.0, math.nan, math.nan],
         }
     )
-    kept = report.deduplicate(runs)
+    kept = aggregation.deduplicate(runs)
     # the failed copy (sweep 0) is never kept; sweep 1 beats sweep 2; nameless runs all stay
     assert kept["id"].tolist() == [2.0, 4.0, 5.0]
 
@@ -800,7 +739,7 @@ def test_robust_section_lists_every_learner_and_arm_beside_the_baselines(
     block = _rho_block(text, "0.01")
     safe = _row(block, "PPO", "safe", "selected")
     h_mean = float(np.mean(H))
-    pooled = report.summarize(_offset(0.35) * 5)
+    pooled = stats.summarize(_offset(0.35) * 5)
     assert safe == (
         f"| PPO | safe | selected | 5 | 0.300 | {0.35 + h_mean:.3f} ± 0.000 | "
         f"{pooled.median:.3f} [{pooled.q25:.3f}, {pooled.q75:.3f}] | 248/2/0 of 250 | 0.500 | "
@@ -891,8 +830,8 @@ def test_goal_verdicts_met_and_not_met_with_provisional_marking(
 
 
 def test_cheaper_verdict_misses_by_the_upper_end_of_the_interval() -> None:
-    d = report.PairedDifference(-0.01, -0.03, 0.02, 5, 50)
-    verdict = report.cheaper_verdict("cheaper than always", d)
+    d = stats.PairedDifference(-0.01, -0.03, 0.02, 5, 50)
+    verdict = verdicts.cheaper_verdict("cheaper than always", d)
     assert verdict.met is False
     assert verdict.line() == (
         "- cheaper than always: not met: by +0.0200 (the interval's upper end must be below 0; "
@@ -900,12 +839,12 @@ def test_cheaper_verdict_misses_by_the_upper_end_of_the_interval() -> None:
         "starts)"
     )
     # the same difference meets "no worse": its mean is below 0
-    assert report.no_worse_verdict("no worse", d).met is True
-    assert report.cheaper_verdict("x", None).line().startswith("- x: not measured: ")
+    assert verdicts.no_worse_verdict("no worse", d).met is True
+    assert verdicts.cheaper_verdict("x", None).line().startswith("- x: not measured: ")
 
 
 def test_tradeoff_verdict_against_the_periodic_front(tmp_path: Path) -> None:
-    def data(points: list[tuple[float, float, float]]) -> report.ReportData:
+    def data(points: list[tuple[float, float, float]]) -> aggregation.ReportData:
         grid = Grid()
         for period, a_f, e_mpc in ((1, 1.0, 0.05), (2, 0.5, 0.1), (4, 0.25, 0.3)):
             grid.run("periodic", 0.01, setting=f"k{period}", summary={"A_f": a_f, "E_mpc": e_mpc})
@@ -920,12 +859,12 @@ def test_tradeoff_verdict_against_the_periodic_front(tmp_path: Path) -> None:
                 summary={"best_A_f": a_f, "best_E_mpc": e_mpc},
             )
         runs, episodes = grid.write(tmp_path / str(len(points)))
-        return report.prepare(report.load_runs(runs), report.load_episodes(episodes))
+        return aggregation.prepare(loading.load_runs(runs), loading.load_episodes(episodes))
 
-    curve = report.TRADEOFF_CURVE_RHO_C
+    curve = methods.TRADEOFF_CURVE_RHO_C
     assert curve[0] == 0.001 and len(curve) == 5  # the robust grid's 2 + the trade-off grid's 3
     # Every point at A_f 0.5 lies 0.01 below the front; rho_c=0.0001 is outside the curve.
-    below = report.tradeoff_verdict(
+    below = verdicts.tradeoff_verdict(
         data([(r, 0.5, 0.09) for r in curve] + [(0.0001, 0.25, 9.0)]), SAFE["ppo"]
     )
     assert below.met is True and "rho_c=0.001: A_f 0.500, E_mpc 0.0900 (-0.0100" in below.detail
@@ -935,16 +874,16 @@ def test_tradeoff_verdict_against_the_periodic_front(tmp_path: Path) -> None:
     assert below.provisional.startswith(" — provisional (seeds rho_c=0.001: 1 of 5")
     assert below.line().endswith(below.provisional)
     # at A_f 0.375 the front is (0.1 + 0.3) / 2 = 0.2: 0.25 is 0.05 above it
-    above = report.tradeoff_verdict(
+    above = verdicts.tradeoff_verdict(
         data([(r, 0.5, 0.09) for r in curve if r != 0.01] + [(0.01, 0.375, 0.25)]), SAFE["ppo"]
     )
     assert above.met is False and above.by == "+0.0500 E_mpc above the front at rho_c=0.01"
     # a point missing: not measured, naming it
-    partial = report.tradeoff_verdict(data([(r, 0.5, 0.09) for r in curve[:-1]]), SAFE["ppo"])
+    partial = verdicts.tradeoff_verdict(data([(r, 0.5, 0.09) for r in curve[:-1]]), SAFE["ppo"])
     assert partial.met is None and f"lacks rho_c {curve[-1]:g}" in partial.detail
-    assert report.tradeoff_verdict(data([]), SAFE["ppo"]).met is None
+    assert verdicts.tradeoff_verdict(data([]), SAFE["ppo"]).met is None
     # another configuration (the sweep was run for ppo's): not measured, naming the swept one
-    elsewhere = report.tradeoff_verdict(data([(r, 0.5, 0.09) for r in curve]), SAFE["ddqn"])
+    elsewhere = verdicts.tradeoff_verdict(data([(r, 0.5, 0.09) for r in curve]), SAFE["ddqn"])
     assert elsewhere.met is None
     assert "has no trade-off sweep of its own" in elsewhere.detail
     assert f"the sweep was run for `{SAFE['ppo']}`; that configuration's" in elsewhere.detail
@@ -998,7 +937,7 @@ def test_best_trigger_config_must_be_that_runs(tmp_path: Path) -> None:
     grid.configs[chosen]["name"] = "another run"
     runs, episodes = grid.write(tmp_path / "csv")
     output = tmp_path / "docs" / "results.md"
-    text = report.render(runs, episodes, output, MACHINE)
+    text = command.render(runs, episodes, output, MACHINE)
     assert not (output.parent / "results" / "best_trigger_rho_0.01.json").exists()
     assert f"the config of run {chosen} in run_configs.json is another run's" in text
 
@@ -1011,7 +950,7 @@ def test_no_robust_section_or_best_trigger_without_safe_arm_runs(
     grid = _grid() if status == "succeeded" else _robust_grid(safe_status=status)
     runs, episodes = grid.write(tmp_path / "csv")
     output = tmp_path / "docs" / "results.md"
-    text = report.render(runs, episodes, output, MACHINE)
+    text = command.render(runs, episodes, output, MACHINE)
     assert "## Robust grid" not in text and "Goal lines" not in text
     assert list((output.parent / "results").glob("best_trigger_*")) == []
     assert (output.parent / "results" / "tradeoff.png").exists()  # the rest is rendered
@@ -1035,7 +974,7 @@ def test_period_k1_is_shown_once_as_always(tmp_path: Path) -> None:
         action_selection="sample",
     )
     runs, episodes = grid.write(tmp_path)
-    text = report.render(runs, episodes, tmp_path / "results.md", MACHINE)
+    text = command.render(runs, episodes, tmp_path / "results.md", MACHINE)
     for title in ("Table I under the authors' protocol", "Paired differences"):
         assert "periodic [k1]" not in _section(text, title), title
     assert "| 0 | always (k1) | 1 |" in _section(text, "Table I under the authors' protocol")
@@ -1092,7 +1031,7 @@ def test_export_concatenates_sweeps_and_renders_the_same(tmp_path: Path) -> None
     grid = _grid()
     seen: list[httpx.URL] = []
     with httpx.Client(base_url="http://server", transport=_server(grid, seen)) as client:
-        runs, episodes = report.export_csvs(client, [1, 2], tmp_path / "results")
+        runs, episodes = loading.export_csvs(client, [1, 2], tmp_path / "results")
     assert (runs, episodes) == (
         tmp_path / "results" / "runs.csv",
         tmp_path / "results" / "evaluation_episodes.csv",
@@ -1108,11 +1047,11 @@ def test_export_concatenates_sweeps_and_renders_the_same(tmp_path: Path) -> None
     assert exported.loc[exported["status"] == "queued", "finished_at"].tolist() == [""]
     assert len(pd.read_csv(episodes)) == len(grid.episodes)
     # no safe-arm run: no config is fetched (``seen`` above) and the file is empty
-    assert json.loads((tmp_path / "results" / report.RUN_CONFIGS_JSON).read_text()) == {}
+    assert json.loads((tmp_path / "results" / loading.RUN_CONFIGS_JSON).read_text()) == {}
     direct = _grid().write(tmp_path / "direct")
     output = tmp_path / "results.md"
-    from_export = report.render(runs, episodes, output, MACHINE)
-    from_direct = report.render(*direct, output, MACHINE)
+    from_export = command.render(runs, episodes, output, MACHINE)
+    from_direct = command.render(*direct, output, MACHINE)
     strip = [line for line in from_export.splitlines() if not line.startswith("Generated by")]
     assert strip == [line for line in from_direct.splitlines() if not line.startswith("Generated")]
 
@@ -1121,23 +1060,23 @@ def test_export_fetches_the_learner_configs_of_a_robust_report(tmp_path: Path) -
     grid = _robust_grid()
     seen: list[httpx.URL] = []
     with httpx.Client(base_url="http://server", transport=_server(grid, seen)) as client:
-        runs, episodes = report.export_csvs(client, [1, 2], tmp_path / "results")
+        runs, episodes = loading.export_csvs(client, [1, 2], tmp_path / "results")
     # every learner run of both arms at rho_c 0.001 and 0.01, none of the baselines
     fetched = sorted(int(u.path.rsplit("/", 1)[1]) for u in seen if u.path.startswith("/api/runs/"))
     assert fetched == sorted(int(i) for i in grid.configs) and len(fetched) == 17
-    exported = json.loads((tmp_path / "results" / report.RUN_CONFIGS_JSON).read_text())
+    exported = json.loads((tmp_path / "results" / loading.RUN_CONFIGS_JSON).read_text())
     assert exported == grid.configs
-    from_export = report.render(runs, episodes, tmp_path / "results.md", MACHINE)
+    from_export = command.render(runs, episodes, tmp_path / "results.md", MACHINE)
     direct = grid.write(tmp_path / "direct")
-    from_direct = report.render(*direct, tmp_path / "results.md", MACHINE)
+    from_direct = command.render(*direct, tmp_path / "results.md", MACHINE)
     skip = ("Generated by", "Report generated")
     strip = [line for line in from_export.splitlines() if not line.startswith(skip)]
     assert strip == [line for line in from_direct.splitlines() if not line.startswith(skip)]
     assert "Goal lines for PPO, safe arm at rho_c = 0.01:" in from_export
     # without run_configs.json (CSV files only) the best configuration is named, not written
     (tmp_path / "results" / "best_trigger_rho_0.01.json").unlink()
-    (tmp_path / "results" / report.RUN_CONFIGS_JSON).unlink()
-    text = report.render(runs, episodes, tmp_path / "results.md", MACHINE)
+    (tmp_path / "results" / loading.RUN_CONFIGS_JSON).unlink()
+    text = command.render(runs, episodes, tmp_path / "results.md", MACHINE)
     assert not (tmp_path / "results" / "best_trigger_rho_0.01.json").exists()
     assert "Its RunConfig is not written: run " in text and "(export with --api)" in text
 
@@ -1148,7 +1087,7 @@ def test_export_fails_on_a_server_error(tmp_path: Path) -> None:
         httpx.Client(base_url="http://server", transport=transport) as client,
         pytest.raises(httpx.HTTPStatusError),
     ):
-        report.export_csvs(client, [1], tmp_path)
+        loading.export_csvs(client, [1], tmp_path)
 
 
 def test_command_renders_from_csv_dir(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -1171,14 +1110,14 @@ def test_command_argument_errors(capsys: pytest.CaptureFixture[str]) -> None:
 
 def test_registered_subcommand_and_layering() -> None:
     assert SUBCOMMANDS["report"] == (
-        "worker.results_report",
+        "worker.report",
         "Render docs/results.md from a sweep's exported CSVs.",
     )
     args = build_parser(["report"]).parse_args(["report", "--csv-dir", "x", "--sweep", "3"])
     assert args.sweep == [3] and args.output == Path("docs/results.md")
     for package in ("backend", "db"):
         for path in (ROOT / package).rglob("*.py"):
-            assert "results_report" not in path.read_text(), path
+            assert "worker.report" not in path.read_text(), path
     assert not (ROOT / "docs" / "generate_results.py").exists()
 
 
@@ -1186,7 +1125,7 @@ def test_in_short_gives_the_robust_grids_verdict_count(robust_rendered: tuple[st
     text, _ = robust_rendered
     short = _section(text, "In short")
     lines = [line for line in short.splitlines() if line.startswith("- **Robust grid, rho_c =")]
-    assert len(lines) == len(report.ROBUST_RHO_C)
+    assert len(lines) == len(ROBUST_RHO_C)
     at_001 = next(line for line in lines if "rho_c = 0.01**" in line)
     assert "the configuration chosen on validation starts is PPO, safe arm" in at_001
     assert re.search(r"it meets \d of \d measured goal lines", at_001)
@@ -1195,15 +1134,15 @@ def test_in_short_gives_the_robust_grids_verdict_count(robust_rendered: tuple[st
 
 def test_tradeoff_figure_shows_both_arms_and_the_guarded_rule(tmp_path: Path) -> None:
     runs, episodes = _robust_grid().write(tmp_path / "csv")
-    data = report.prepare(report.load_runs(runs), report.load_episodes(episodes))
-    points = report._figure_points(data, 0.01)
+    data = aggregation.prepare(loading.load_runs(runs), loading.load_episodes(episodes))
+    points = figures._figure_points(data, 0.01)
     arms = {method.arm for method, _, _ in points if method.algorithm == "ppo"}
     assert arms == {"paper", "safe"}
-    guarded = report.calibrate(data, 0.01).guarded
+    guarded = aggregation.calibrate(data, 0.01).guarded
     labels = [method.label for method, _, _ in points]
     assert guarded is not None and guarded in labels
     assert len(labels) == len(set(labels)), "a setting chosen twice is drawn once"
-    assert report.tradeoff_figure(data, [0.01], tmp_path / "figure.png")
+    assert figures.tradeoff_figure(data, [0.01], tmp_path / "figure.png")
     assert (tmp_path / "figure.png").stat().st_size > 0
 
 
@@ -1219,17 +1158,17 @@ def test_a_short_grid_export_is_read_with_the_short_budgets_methods() -> None:
 
     short, paper = labels("short"), labels("paper")
     assert set(short).isdisjoint(paper)
-    assert set(report.methods_of(pd.DataFrame({"method": short}))) == set(
-        report.grid_methods("short")
+    assert set(methods.methods_of(pd.DataFrame({"method": short}))) == set(
+        methods.grid_methods("short")
     )
     mixed = pd.DataFrame({"method": [*short, paper[0]]})
-    assert set(report.methods_of(mixed)) == set(report.grid_methods())
-    assert set(report.methods_of(pd.DataFrame({"method": ["ppo"]}))) == set(report.grid_methods())
+    assert set(methods.methods_of(mixed)) == set(methods.grid_methods())
+    assert set(methods.methods_of(pd.DataFrame({"method": ["ppo"]}))) == set(methods.grid_methods())
 
 
 def _timing_of(grid: Grid, tmp_path: Path) -> str:
     runs, _ = grid.write(tmp_path / "csv")
-    return "\n".join(report.timing(report.load_runs(runs)))
+    return "\n".join(timing.timing(loading.load_runs(runs)))
 
 
 def _table_one_sweep(
@@ -1262,12 +1201,12 @@ def test_a_rerun_fills_only_the_cells_the_earlier_sweep_left_open(tmp_path: Path
     grid.run("ppo", 0.01, seed=2, sweep=1, status="failed", tags="table-i;learner")
     _table_one_sweep(grid, sweep=2, seeds=3, learner_s=300.0, baseline_s=30.0)
     runs, episodes = grid.write(tmp_path / "csv")
-    data = report.prepare(report.load_runs(runs), report.load_episodes(episodes))
+    data = aggregation.prepare(loading.load_runs(runs), loading.load_episodes(episodes))
     counted = data.done.sort_values("name")
     assert list(zip(counted["seed"], counted["sweep_id"], strict=True)) == [
         (0, 1), (0, 1), (1, 1), (2, 2)  # always, ppo seeds 0 and 1 from sweep 1; seed 2 from 2
     ]  # fmt: skip
-    text = "\n".join(report._duplicate_sentence(data))
+    text = "\n".join(sections._duplicate_sentence(data))
     assert "Left out as duplicates: 3 succeeded runs." in text  # sweep 2's always, seeds 0, 1
     assert "from a later sweep, because the sweep that first planned their names has no " in text
     assert text.rstrip().endswith("succeeded run of them: 1 from sweep 2.")
@@ -1281,8 +1220,8 @@ def test_the_seed_estimate_uses_the_latest_table_one_sweep_of_each_learner(
     grid.run("ddqn", 0.01, sweep=1, wall_time_s=120.0, tags="table-i;learner")
     _table_one_sweep(grid, sweep=2, seeds=1, learner_s=300.0, baseline_s=30.0)
     runs, episodes = grid.write(tmp_path / "csv")
-    data = report.prepare(report.load_runs(runs), report.load_episodes(episodes))
-    minutes, unmeasured = report._learner_minutes_per_seed(data)
+    data = aggregation.prepare(loading.load_runs(runs), loading.load_episodes(episodes))
+    minutes, unmeasured = sections._learner_minutes_per_seed(data)
     # ppo from sweep 2 (300 s), ddqn only in sweep 1 (120 s); x 3 rho_c values
     assert minutes == pytest.approx((300.0 + 120.0) * 3 / 60.0)
     assert "PPO" not in unmeasured and "DDQN" not in unmeasured

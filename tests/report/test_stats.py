@@ -1,0 +1,81 @@
+"""The report's pure statistics (worker.report.stats) on numbers known in advance."""
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from worker.report import stats
+
+
+def test_summarize_mean_sample_std_median_and_quartiles() -> None:
+    spread = stats.summarize([4.0, 1.0, 3.0, 2.0])
+    assert (spread.n, spread.mean, spread.median, spread.q25, spread.q75) == (
+        4,
+        2.5,
+        2.5,
+        1.75,
+        3.25,
+    )
+    assert spread.std == pytest.approx(math.sqrt(5 / 3))
+    assert math.isnan(stats.summarize([1.0]).std)
+    assert stats.summarize([]).n == 0
+
+
+def test_outcome_counts_and_unknown_outcome() -> None:
+    outcomes = ["ok", "left_band", "ok", "off_path", "ok"]
+    assert stats.outcome_counts(outcomes) == (3, 1, 1)
+    with pytest.raises(ValueError, match="diverged"):
+        stats.outcome_counts(["ok", "diverged"])
+
+
+def test_choose_by_validation_ignores_missing_costs() -> None:
+    assert stats.choose_by_validation({"a": 0.3, "b": 0.1, "c": math.nan}) == "b"
+    assert stats.choose_by_validation({"b": 0.2, "a": 0.2}) == "a"  # ties: first in order
+    assert stats.choose_by_validation({"a": math.nan}) is None
+    assert stats.choose_by_validation({}) is None
+
+
+def test_paired_costs_align_starts_by_index() -> None:
+    learner = pd.DataFrame(
+        {"run_id": [2, 1, 1, 2, 1, 2], "index": [1, 0, 1, 0, 2, 2], "cost": [4, 1, 2, 3, 5, 6]}
+    )
+    baseline = pd.DataFrame({"index": [1, 0], "cost": [0.5, 0.25]})  # start 2 not scored
+    costs, reference = stats.paired_costs(learner, baseline)
+    np.testing.assert_array_equal(costs, [[1.0, 2.0], [3.0, 4.0]])
+    np.testing.assert_array_equal(reference, [0.25, 0.5])
+
+
+def test_paired_bootstrap_constant_difference_is_exact() -> None:
+    costs = np.array([[1.1, 2.1, 3.1], [1.1, 2.1, 3.1]])
+    d = stats.paired_bootstrap(costs, np.array([1.0, 2.0, 3.0]))
+    assert (d.n_seeds, d.n_starts) == (2, 3)
+    assert d.mean == pytest.approx(0.1)
+    assert d.low == pytest.approx(0.1) and d.high == pytest.approx(0.1)
+    assert d.excludes_zero
+
+
+def test_paired_bootstrap_resamples_seeds_too() -> None:
+    # Seeds differ, starts do not: a bootstrap over starts alone would give a zero-width
+    # interval. Resampled seeds give means 0, 0.5 or 1 (1/4, 1/2, 1/4): the interval is [0, 1].
+    costs = np.array([[0.0] * 10, [1.0] * 10])
+    d = stats.paired_bootstrap(costs, np.zeros(10))
+    assert d.mean == pytest.approx(0.5)
+    assert (d.low, d.high) == (0.0, 1.0)
+    assert not d.excludes_zero
+
+
+def test_paired_bootstrap_sign_and_reproducibility() -> None:
+    rng = np.random.default_rng(1)
+    baseline = rng.uniform(0.1, 0.2, 30)
+    cheaper = baseline - 0.05 + rng.normal(0, 0.01, (3, 30))  # every seed clearly cheaper
+    d = stats.paired_bootstrap(cheaper, baseline)
+    assert d.high < 0 and d.excludes_zero
+    assert stats.paired_bootstrap(cheaper, baseline) == d  # fixed generator seed
+    noise = baseline + np.array([[0.05, -0.05] * 15])
+    assert not stats.paired_bootstrap(noise, baseline).excludes_zero
+    with pytest.raises(ValueError):
+        stats.paired_bootstrap(np.zeros((0, 3)), np.zeros(3))
+    with pytest.raises(ValueError):
+        stats.paired_bootstrap(np.zeros((2, 3)), np.zeros(2))
