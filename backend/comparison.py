@@ -33,10 +33,13 @@ from worker.hyperparams import ALGORITHM_NAMES
 
 
 def _mean_std(values: list[float]) -> tuple[float | None, float | None]:
+    """Mean and sample std (n - 1, as the report's) over a cell's runs; no std for one run."""
     if not values:
         return None, None
     mean = math.fsum(values) / len(values)
-    variance = math.fsum((v - mean) ** 2 for v in values) / len(values)
+    if len(values) == 1:
+        return mean, None
+    variance = math.fsum((v - mean) ** 2 for v in values) / (len(values) - 1)
     return mean, math.sqrt(variance)
 
 

@@ -215,10 +215,12 @@ def test_compare_matrix_mean_and_std(client: TestClient, engine: Engine) -> None
     assert matrix["algorithms"] == ["always", "ddqn"] and matrix["rho_c"] == [0.0, 0.01]
     ddqn = next(cell for cell in matrix["cells"] if cell["algorithm"] == "ddqn")
     assert ddqn["n"] == 2 and ddqn["run_ids"] == [a, b]
-    assert math.isclose(ddqn["mean"]["cost"], 0.7) and math.isclose(ddqn["std"]["cost"], 0.1)
+    # the sample std (n - 1): sqrt(((0.6 - 0.7)^2 + (0.8 - 0.7)^2) / 1)
+    assert math.isclose(ddqn["mean"]["cost"], 0.7)
+    assert math.isclose(ddqn["std"]["cost"], math.sqrt(0.02))
     assert math.isclose(ddqn["mean"]["return"], -0.7)
     always = next(cell for cell in matrix["cells"] if cell["algorithm"] == "always")
-    assert always["n"] == 1 and always["std"]["cost"] == 0.0
+    assert always["n"] == 1 and always["std"]["cost"] is None  # no spread of one run
 
     assert ddqn["method"] == "ddqn" and matrix["methods"] == ["always", "ddqn"]
 
