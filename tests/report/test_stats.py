@@ -79,3 +79,67 @@ def test_paired_bootstrap_sign_and_reproducibility() -> None:
         stats.paired_bootstrap(np.zeros((0, 3)), np.zeros(3))
     with pytest.raises(ValueError):
         stats.paired_bootstrap(np.zeros((2, 3)), np.zeros(2))
+
+
+def test_verdict_words_from_the_interval() -> None:
+    assert stats.verdict_word(-0.3, -0.1) == stats.BEATS  # upper end below 0
+    assert stats.verdict_word(-0.1, 0.2) == stats.TIES  # contains 0
+    assert stats.verdict_word(0.0, 0.0) == stats.TIES  # identical episodes
+    assert stats.verdict_word(0.1, 0.3) == stats.LOSES  # lower end above 0
+    assert stats.PairedDifference(-0.2, -0.3, -0.1, 5, 50).word == "beats"
+
+
+def test_identical_costs_tie_exactly() -> None:
+    # a mean over seeds of equal floats may round off them; the difference is still 0
+    costs = np.full((5, 50), 0.1) + np.array([[0.0], [0.0], [0.0], [0.0], [0.0]])
+    d = stats.paired_bootstrap(costs, np.full(50, 0.1))
+    assert (d.mean, d.low, d.high, d.p_value, d.word) == (0.0, 0.0, 0.0, 1.0, "ties")
+
+
+def test_bootstrap_p_value_and_level() -> None:
+    rng = np.random.default_rng(3)
+    baseline = rng.uniform(0.1, 0.2, 40)
+    costs = baseline + 0.004 + rng.normal(0, 0.01, (3, 40))
+    d = stats.paired_bootstrap(costs, baseline)
+    wide = stats.paired_bootstrap(costs, baseline, confidence=0.999)
+    assert wide.mean == d.mean and wide.p_value == d.p_value  # the same resamples
+    assert wide.low < d.low and wide.high > d.high and wide.confidence == 0.999
+    # the interval at level 1 - a excludes 0 exactly when the p-value is below a
+    for a in (0.2, 0.1, 0.05, 0.01, 0.001):
+        at = stats.paired_bootstrap(costs, baseline, confidence=1 - a)
+        assert at.excludes_zero == (d.p_value < a), (a, d.p_value, at)
+    with pytest.raises(ValueError, match="confidence"):
+        stats.paired_bootstrap(costs, baseline, confidence=1.0)
+
+
+def test_holm_adjusts_step_down() -> None:
+    steps = stats.holm([0.01, 0.04, 0.03])
+    # sorted 0.01, 0.03, 0.04 tested at 0.05/3, 0.05/2, 0.05: the second fails, so Holm stops
+    assert [s.adjusted_p for s in steps] == pytest.approx([0.03, 0.06, 0.06])
+    assert [s.confidence for s in steps] == pytest.approx(
+        [1 - 0.05 / 3, 1 - 0.05 / 2, 1 - 0.05 / 2]
+    )
+    # every claim holds: each is tested at its own rank's level
+    steps = stats.holm([0.001, 0.02, 0.012])
+    assert [s.adjusted_p for s in steps] == pytest.approx([0.003, 0.024, 0.024])
+    assert [s.confidence for s in steps] == pytest.approx([1 - 0.05 / 3, 1 - 0.05, 1 - 0.05 / 2])
+    assert stats.holm([0.6]) == [stats.HolmStep(0.6, 0.95)]  # one claim: no adjustment
+    assert [s.adjusted_p for s in stats.holm([0.5, 0.7])] == [1.0, 1.0]  # capped at 1
+    assert stats.holm([]) == []
+    with pytest.raises(ValueError, match="p_values"):
+        stats.holm([0.1, math.nan])
+
+
+def test_holm_adjusted_intervals_agree_with_adjusted_p_values() -> None:
+    rng = np.random.default_rng(7)
+    baseline = rng.uniform(0.1, 0.2, 30)
+    pairs = [
+        (baseline + shift + rng.normal(0, 0.02, (3, 30)), baseline)
+        for shift in (0.0, 0.006, 0.01, 0.03, -0.02)
+    ]
+    differences = [stats.paired_bootstrap(*pair) for pair in pairs]
+    steps = stats.holm([d.p_value for d in differences])
+    for pair, step in zip(pairs, steps, strict=True):
+        adjusted = stats.paired_bootstrap(*pair, confidence=step.confidence)
+        assert adjusted.excludes_zero == (step.adjusted_p < 0.05)
+        assert step.confidence >= 0.95

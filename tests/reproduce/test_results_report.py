@@ -22,7 +22,7 @@ import csv
 import io
 import json
 import math
-import re
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -443,7 +443,8 @@ def test_table_one_x0_final_model(rendered: tuple[str, Path]) -> None:
 def test_robust_tables_pool_seeds_and_test_starts(rendered: tuple[str, Path]) -> None:
     robust = _section(rendered[0], "Robust protocol")
     ppo = np.array(_offset(0.08) + _offset(0.094))
-    expected = f"{ppo.mean():.3f} ± {ppo.std(ddof=1):.3f}"
+    seed_means = [np.mean(_offset(0.08)), np.mean(_offset(0.094))]
+    expected = f"{ppo.mean():.3f} ± {np.std(seed_means, ddof=1):.3f}"
     assert _row(robust, "0", "PPO (final)").startswith(
         f"| 0 | PPO (final) | 2 | 0.120 | {expected} | "
     )
@@ -451,7 +452,9 @@ def test_robust_tables_pool_seeds_and_test_starts(rendered: tuple[str, Path]) ->
     assert "| 40/5/5 of 50 |" in _row(robust, "0", "DDQN (final)")
     assert _row(robust, "0", "PPO (selected)").startswith("| 0 | PPO (selected) | 2 | — | 0.220 ")
     # the always run's older attempt (cost 9) and the failed PPO run (cost 0) are left out
-    assert _row(robust, "0", "always (k1)").startswith("| 0 | always (k1) | 1 | 0.120 | 0.120 ")
+    # one run (a deterministic baseline): its mean, no ± (the spread over starts is the IQR)
+    assert _row(robust, "0", "always (k1)").startswith("| 0 | always (k1) | 1 | 0.120 | 0.120 | ")
+    assert "±" not in _row(robust, "0", "always (k1)")
     calibration = _section(rendered[0], "Robust protocol").split("### Calibration")[1]
     assert _row(calibration, "0", "periodic [k2]") == (
         "| 0 | periodic [k2] | 0.100 | 0.080 | **calibrated baseline** |"
@@ -497,14 +500,18 @@ def test_in_short_answers_per_rho(rendered: tuple[str, Path]) -> None:
     line_zero = next(line for line in short.splitlines() if line.startswith("- **rho_c = 0**"))
     assert "lowest test cost periodic [k2] (0.080)" in line_zero
     assert "best learner DDQN (final) (0.090)" in line_zero
-    assert "no learner beats the calibrated baseline periodic [k2]" in line_zero
-    assert "misses it by a mean paired difference of +0.0100" in line_zero
+    assert "no learner beats the calibrated baseline periodic [k2] (95% intervals)" in line_zero
+    assert "; the best learner ties it (mean paired difference +0.0100, Holm-adjusted " in line_zero
     line_one = next(line for line in short.splitlines() if line.startswith("- **rho_c = 0.01**"))
     assert "lowest test cost PPO (selected) (0.330)" in line_one
     assert (
-        "beats the calibrated baseline threshold [tracking_error=0.01] with an interval below 0: "
-        "PPO (selected) ([-0.1000, -0.0800])." in line_one
+        "against the calibrated baseline threshold [tracking_error=0.01], at 95% per comparison: "
+        "PPO (selected) beats it; with the Holm adjustment: PPO (selected) beats it (mean paired "
+        "difference -0.0900, Holm-adjusted 97.5% interval [-0.1000, -0.0800])." in line_one
     )
+    # two claims (one per line), Holm at 0.05 / 2 for the smaller p-value, then 0.05
+    assert "one family of 2 claims" in short
+    assert "Holm-adjusted 95% interval" in line_zero
 
 
 def test_figure_timing_other_runs_and_regenerate(rendered: tuple[str, Path]) -> None:
@@ -555,6 +562,7 @@ SAFE = {
     if SAFE_ARM_TAG in p.tags
 }
 GUARDED = "tracking_error_or_steps=0.01,k4"
+GUARD_ALONE = "tracking_error_or_steps=0.01,k5"
 # (algorithm, setting, validation cost, test offset) of the baselines at each robust rho_c: the
 # test starts would pick periodic k2 and the looser guarded rule, validation picks k3 and
 # GUARDED; plain tracking_error=0.01 has the lowest validation cost of all thresholds but is not
@@ -567,6 +575,8 @@ ROBUST_BASELINES = (
     ("threshold", "tracking_error=0.01", 0.3, 0.9),
     ("threshold", GUARDED, 0.4, 0.4),
     ("threshold", "tracking_error_or_steps=0.04,k5", 0.45, 0.3),
+    # the guard alone (ROBUST_GUARD's settings): PPO safe's selected test costs at rho_c 0.01
+    ("threshold", GUARD_ALONE, 0.5, 0.35),
 )
 
 
@@ -758,11 +768,16 @@ def test_robust_section_lists_every_learner_and_arm_beside_the_baselines(
         f"| always (k1) | baseline | final | 1 | 1.000 | {1 + h_mean:.3f} | "
     )
     assert "| 50/0/0 of 50 |" in _row(block, "always (k1)", "baseline")
-    assert _row(block, "periodic [k3]", "baseline").endswith("| best fixed period (validation) |")
+    assert _row(block, "periodic [k3]", "baseline").endswith("| best fixed period |")
     assert _row(block, f"threshold [{GUARDED}]", "baseline").endswith(
-        "| calibrated guarded threshold (validation) |"
+        "| best guarded threshold (tracking_error_or_steps) |"
     )
-    assert "periodic [k2]" not in block and "tracking_error=0.01]" not in block
+    # the lowest validation cost of every rule: the best rule over every family
+    assert _row(block, "threshold [tracking_error=0.01]", "baseline").endswith(
+        "| best threshold (tracking_error); **best rule over every family** |"
+    )
+    assert _row(block, f"threshold [{GUARD_ALONE}]", "baseline").endswith("| guard alone |")
+    assert "periodic [k2]" not in block
     assert "DDQN | paper" not in block  # no paper-arm DDQN runs at this rho_c
     section = _section(text, "Robust grid: safe arm vs paper arm")
     assert "the one of the lowest sweep id (then the lowest run id)" in section
@@ -791,20 +806,12 @@ def test_goal_verdicts_met_and_not_met_with_provisional_marking(
         "- no test episode leaves the band: met (0 of 250 test episodes left the band, "
         "2 off_path (5 seeds x test starts))"
     )
-    assert _goal(one, "mean test cost lower than always-triggering") == (
-        "- mean test cost lower than always-triggering (always (k1)), paired 95% interval "
-        "below 0: met (mean paired difference -0.6500, 95% interval [-0.6500, -0.6500], "
-        "5 seeds x 50 test starts)"
-    )
-    assert _goal(one, "mean test cost lower than the best fixed period").startswith(
-        "- mean test cost lower than the best fixed period (chosen on validation: "
-        "periodic [k3]), paired 95% interval below 0: met (mean paired difference -0.1500"
-    )
-    assert _goal(one, "cost no worse than the calibrated guarded threshold rule") == (
-        "- cost no worse than the calibrated guarded threshold rule (chosen on validation: "
-        f"threshold [{GUARDED}]), "
-        "mean paired difference <= 0: met (mean paired difference -0.0500, 95% interval "
-        "[-0.0500, -0.0500], 5 seeds x 50 test starts)"
+    # the best rule over every family by validation cost: tracking_error=0.01 (0.30), though
+    # its test cost (0.90 + h) is the highest of the thresholds
+    assert _goal(one, "beats the best calibrated rule over every family") == (
+        "- beats the best calibrated rule over every family (threshold [tracking_error=0.01], "
+        "the threshold (tracking_error) rule): met (beats: mean paired difference -0.5500, 95% "
+        "interval [-0.5500, -0.5500], 5 seeds x 50 test starts)"
     )
     tradeoff = _goal(one, "the learned configuration's (A_f, E_mpc) points")
     assert "every rho_c >= 0.001: not measured: no runs tagged 'tradeoff'" in tradeoff
@@ -816,31 +823,80 @@ def test_goal_verdicts_met_and_not_met_with_provisional_marking(
         "- no test episode leaves the band: not met: by 2 episodes (2 of 150 test episodes "
         f"left the band, 0 off_path (3 seeds x test starts)){mark}"
     )
-    guarded = _goal(thousandth, "cost no worse than the calibrated guarded threshold rule")
-    assert guarded == (
-        "- cost no worse than the calibrated guarded threshold rule (chosen on validation: "
-        f"threshold [{GUARDED}]), "
-        "mean paired difference <= 0: not met: by +0.0500 (mean paired difference +0.0500, "
-        f"95% interval [+0.0500, +0.0500], 3 seeds x 50 test starts){mark}"
-    )
-    always = _goal(thousandth, "mean test cost lower than always-triggering")
-    assert always.startswith("- mean test cost lower than always-triggering (always (k1)), ")
-    assert ": met (mean paired difference -0.5500" in always and always.endswith(mark)
+    best = _goal(thousandth, "beats the best calibrated rule over every family")
+    assert ": met (beats: mean paired difference -0.4500" in best and best.endswith(mark)
     assert not _goal(thousandth, "the learned configuration's").endswith(mark)  # not measured
 
 
-def test_cheaper_verdict_misses_by_the_upper_end_of_the_interval() -> None:
+def test_each_verdict_word_from_the_paired_interval(robust_rendered: tuple[str, Path]) -> None:
+    text, _ = robust_rendered
+    one, thousandth = _rho_block(text, "0.01"), _rho_block(text, "0.001")
+    # beats: upper end below 0 (PPO safe 0.35 + h against k3's 0.50 + h)
+    assert _goal(one, "beats periodic [k3]") == (
+        "- beats periodic [k3] (the fixed period rule): mean paired difference -0.1500, 95% "
+        "interval [-0.1500, -0.1500], 5 seeds x 50 test starts"
+    )
+    # loses: lower end above 0 (PPO safe 0.45 + h against GUARDED's 0.40 + h at rho_c 0.001)
+    assert _goal(thousandth, f"loses to threshold [{GUARDED}]").startswith(
+        f"- loses to threshold [{GUARDED}] (the guarded threshold (tracking_error_or_steps) "
+        "rule): mean paired difference +0.0500, 95% interval [+0.0500, +0.0500]"
+    )
+    # ties: the interval contains 0 (PPO safe selected's test costs are the guard alone's)
+    contribution = _section(text, "Robust grid: safe arm vs paper arm")
+    contribution = contribution[
+        contribution.index("Learned contribution of each guarded learner at rho_c = 0.01") :
+    ]
+    assert f"against the guard alone (threshold [{GUARD_ALONE}])" in contribution
+    assert _row(contribution, "PPO", "selected") == "| PPO | selected | 5 | ties | 0 | [0, 0] |"
+    assert _row(contribution, "PPO", "final").startswith("| PPO | final | 5 | loses | +0.0100 |")
+    assert _row(contribution, "DDQN", "selected").startswith("| DDQN | selected | 5 | beats |")
+    # only the safe arm has a guard: PPO and DDQN safe x (selected, final); no paper-arm row
+    table = contribution.split("\n\n")[1].splitlines()
+    assert len(table) == 2 + 4, table
+
+
+def test_a_rule_chosen_for_two_families_is_one_comparison(tmp_path: Path) -> None:
+    runs, episodes = _robust_grid().write(tmp_path / "csv")
+    data = aggregation.prepare(loading.load_runs(runs), loading.load_episodes(episodes))
+    calibration = aggregation.calibrate(data, 0.01)
+    k1 = next(m for m, g in data.methods.items() if g.same_as_always)
+    # as at rho_c 0.001 of the export: the best fixed period is k1, which is always-triggering
+    rules = tuple(
+        (family, k1 if family == aggregation.FAMILY_PERIOD else rule)
+        for family, rule in calibration.rules
+    )
+    calibration = replace(calibration, rules=rules)
+    families = verdicts.rule_families(data, calibration)
+    assert families[calibration.always] == ["always", "fixed period"] and k1 not in families
+    found = verdicts.rule_comparisons(data, calibration, SAFE["ppo"], "best")
+    assert [c.name for c in found].count("always (k1)") == 1 and len(found) == len(families)
+    always = next(c for c in found if c.name == "always (k1)")
+    assert always.roles == "the always and fixed period rule"
+    assert always.difference.mean == pytest.approx(-0.65)
+
+
+def test_rule_verdict_misses_by_the_upper_end_of_the_interval() -> None:
     d = stats.PairedDifference(-0.01, -0.03, 0.02, 5, 50)
-    verdict = verdicts.cheaper_verdict("cheaper than always", d)
+    comparison = verdicts.RuleComparison(
+        "threshold[x]",
+        "threshold [x]",
+        ("threshold (x)",),
+        True,
+        d,
+        (np.zeros((1, 1)), np.zeros(1)),
+    )
+    verdict = verdicts.rule_verdict(comparison)
     assert verdict.met is False
     assert verdict.line() == (
-        "- cheaper than always: not met: by +0.0200 (the interval's upper end must be below 0; "
-        "mean paired difference -0.0100, 95% interval [-0.0300, +0.0200], 5 seeds x 50 test "
-        "starts)"
+        "- beats the best calibrated rule over every family (threshold [x], the threshold (x) "
+        "rule): not met: by the interval's upper end +0.0200 (ties: mean paired difference "
+        "-0.0100, 95% interval [-0.0300, +0.0200], 5 seeds x 50 test starts)"
     )
-    # the same difference meets "no worse": its mean is below 0
-    assert verdicts.no_worse_verdict("no worse", d).met is True
-    assert verdicts.cheaper_verdict("x", None).line().startswith("- x: not measured: ")
+    assert (
+        verdicts.rule_verdict(None)
+        .line()
+        .startswith("- beats the best calibrated rule over every family: not measured: ")
+    )
 
 
 def test_tradeoff_verdict_against_the_periodic_front(tmp_path: Path) -> None:
@@ -892,11 +948,11 @@ def test_tradeoff_verdict_against_the_periodic_front(tmp_path: Path) -> None:
 def test_baselines_of_two_sweeps_are_counted_once(robust_rendered: tuple[str, Path]) -> None:
     text, _ = robust_rendered
     completeness = _section(text, "Completeness")
-    # 7 baselines x 2 rho_c planned by both sweeps
-    assert "Left out as duplicates: 14 succeeded runs." in completeness
-    # each sweep's own runs, copies included: 14 baselines + 4 paper-arm / 13 safe-arm runs
-    assert _row(completeness, "1") == "| 1 | 18 | 18 | 0 | 0 | complete |"
-    assert _row(completeness, "2") == "| 2 | 27 | 27 | 0 | 0 | complete |"
+    # 8 baselines x 2 rho_c planned by both sweeps
+    assert "Left out as duplicates: 16 succeeded runs." in completeness
+    # each sweep's own runs, copies included: 16 baselines + 4 paper-arm / 13 safe-arm runs
+    assert _row(completeness, "1") == "| 1 | 20 | 20 | 0 | 0 | complete |"
+    assert _row(completeness, "2") == "| 2 | 29 | 29 | 0 | 0 | complete |"
     table = _section(text, "Table I under the authors' protocol")
     # sweep 1's always (x0 1.0); sweep 2's copy has validation 2.0, test 2.0 + h
     assert _row(table, "0.01", "always (k1)").startswith("| 0.01 | always (k1) | 1 | 1.000 |")
@@ -905,9 +961,9 @@ def test_baselines_of_two_sweeps_are_counted_once(robust_rendered: tuple[str, Pa
         "| 0.01 | periodic [k3] | 0.500 | 0.520 | best of its kind |"
     )
     timing = _section(text, "Timing")
-    # the robust sweep: 14 baselines x 60 s + 13 safe-arm learners x 600 s = 144 worker-minutes
-    assert _row(timing, "2").startswith("| 2 | robust grid | 144.0 | 60.0 | 72.0 | ")
-    assert _row(timing, "1").startswith("| 1 | Table I grid | 54.0 | 60.0 | 27.0 | ")
+    # the robust sweep: 16 baselines x 60 s + 13 safe-arm learners x 600 s = 146 worker-minutes
+    assert _row(timing, "2").startswith("| 2 | robust grid | 146.0 | 60.0 | 73.0 | ")
+    assert _row(timing, "1").startswith("| 1 | Table I grid | 56.0 | 60.0 | 28.0 | ")
 
 
 def test_best_trigger_json_validates_and_runs_with_a_seed(
@@ -1128,8 +1184,16 @@ def test_in_short_gives_the_robust_grids_verdict_count(robust_rendered: tuple[st
     assert len(lines) == len(ROBUST_RHO_C)
     at_001 = next(line for line in lines if "rho_c = 0.01**" in line)
     assert "the configuration chosen on validation starts is PPO, safe arm" in at_001
-    assert re.search(r"it meets \d of \d measured goal lines", at_001)
+    assert "it meets 2 of 2 measured goal lines" in at_001
     assert "not measured yet" in at_001  # the trade-off line: no trade-off sweep in the fixture
+    assert "beats threshold [tracking_error=0.01], the best rule over every family (mean " in at_001
+    assert (
+        f"Learned contribution: it ties the guard alone, threshold [{GUARD_ALONE}] (mean paired "
+        "difference 0, Holm-adjusted " in at_001
+    )
+    at_0001 = next(line for line in lines if "rho_c = 0.001**" in line)
+    assert "it meets 1 of 2 measured goal lines, provisional: 3 of 5 seeds" in at_0001
+    assert f"loses to threshold [{GUARDED}] (mean paired difference +0.0500" in at_0001
 
 
 def test_tradeoff_figure_shows_both_arms_and_the_guarded_rule(tmp_path: Path) -> None:

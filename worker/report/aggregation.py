@@ -113,6 +113,7 @@ class PolicyStats:
     outcomes: tuple[int, int, int]
     a_f: float
     e_mpc: float
+    seed_means: Spread  # of the runs' mean costs: one value, so no std, for a single run
 
     @property
     def episodes(self) -> int:
@@ -121,7 +122,8 @@ class PolicyStats:
 
 def policy_stats(name: str, rows: pd.DataFrame, per_seed: bool, learner: bool) -> PolicyStats:
     """Stats of the episodes ``rows`` of one method and model; ``per_seed``: spread of run means."""
-    costs = rows.groupby("run_id")["cost"].mean() if per_seed else rows["cost"]
+    seed_means = rows.groupby("run_id")["cost"].mean()
+    costs = seed_means if per_seed else rows["cost"]
     return PolicyStats(
         name=name,
         method=str(rows["method"].iloc[0]),
@@ -132,6 +134,7 @@ def policy_stats(name: str, rows: pd.DataFrame, per_seed: bool, learner: bool) -
         outcomes=outcome_counts(rows["outcome"]),
         a_f=float(rows["A_f"].mean()),
         e_mpc=float(rows["E_mpc"].mean()),
+        seed_means=summarize(seed_means),
     )
 
 
@@ -150,12 +153,24 @@ class Calibration:
     periodic: str | None
     threshold: str | None
     guarded: str | None = None  # the best guarded threshold rule (variant tracking_error_or_steps)
+    # (family, method label) of every baseline family's rule chosen on validation starts:
+    # always, the best fixed period, the best threshold of each variant (the guarded one too)
+    rules: tuple[tuple[str, str], ...] = ()
 
     @property
     def calibrated(self) -> str | None:
         """The better of the best periodic and the best threshold, by validation cost."""
         pair = {m: self.validation[m] for m in (self.periodic, self.threshold) if m is not None}
         return choose_by_validation(pair)
+
+    @property
+    def best_rule(self) -> str | None:
+        """The best calibrated rule over every family: the lowest validation cost of ``rules``."""
+        return choose_by_validation({m: self.validation[m] for _, m in self.rules})
+
+    def families_of(self, method: str) -> list[str]:
+        """The families whose chosen rule ``method`` is (k1 is both always and a period)."""
+        return [family for family, m in self.rules if m == method]
 
 
 def calibrate(data: ReportData, rho_c: float) -> Calibration:
@@ -173,6 +188,12 @@ def calibrate(data: ReportData, rho_c: float) -> Calibration:
         return choose_by_validation({m: validation[m] for m in labels})
 
     always = sorted(set(at_rho.loc[at_rho["algorithm"] == "always", "method"]))
+    rules: list[tuple[str, str | None]] = [
+        (FAMILY_ALWAYS, always[0] if always else None),
+        (FAMILY_PERIOD, best("periodic")),
+    ]
+    variants = dict.fromkeys(m.variant for m in data.methods.values() if m.algorithm == "threshold")
+    rules += [(threshold_family(variant), best("threshold", variant)) for variant in variants]
     return Calibration(
         rho_c,
         validation,
@@ -180,7 +201,41 @@ def calibrate(data: ReportData, rho_c: float) -> Calibration:
         best("periodic"),
         best("threshold"),
         best("threshold", GUARDED_VARIANT),
+        tuple((family, m) for family, m in rules if m is not None),
     )
+
+
+def as_rule(data: ReportData, calibration: Calibration, method: str) -> str:
+    """``method``, or always-triggering for periodic k1 (the same policy, one comparison)."""
+    if calibration.always is not None and data.methods[method].same_as_always:
+        return calibration.always
+    return method
+
+
+FAMILY_ALWAYS = "always"
+FAMILY_PERIOD = "fixed period"
+
+
+def threshold_family(variant: str) -> str:
+    """The family name of a threshold variant's rules."""
+    if variant == GUARDED_VARIANT:
+        return f"guarded threshold ({variant})"
+    return f"threshold ({variant})"
+
+
+def guard_only_rule(data: ReportData, max_steps: int, max_error_m: float) -> str | None:
+    """The baseline that never asks for a solve beyond a guard's: the guarded threshold rule with
+    the guard's own settings (solve once ``max_steps`` steps passed, or when e^2 exceeds
+    ``max_error_m``^2: the guard's |e| >= ``max_error_m``). None when no grid plans it."""
+    for label, m in data.methods.items():
+        if (
+            m.variant == GUARDED_VARIANT
+            and m.max_steps == max_steps
+            and m.threshold is not None
+            and math.isclose(m.threshold, max_error_m**2)
+        ):
+            return label
+    return None
 
 
 def rho_values(data: ReportData) -> list[float]:
@@ -249,19 +304,22 @@ class Comparison:
     reference: str  # "always" or "calibrated"
     difference: PairedDifference
     calibrated: bool = False  # against the calibrated baseline (also "always" when that is k1)
+    # the paired costs (learner seeds x starts, baseline per start): an interval at another
+    # level (the Holm adjustment of "In short") uses the same resamples
+    pair: tuple[np.ndarray, np.ndarray] | None = field(default=None, compare=False, repr=False)
 
 
-def compare_on(
-    data: ReportData, rows: pd.DataFrame, method: str, model: str, baseline: str
-) -> PairedDifference | None:
+def paired_arrays(
+    rows: pd.DataFrame, method: str, model: str, baseline: str
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """``paired_costs`` of ``method``'s ``model`` episodes among ``rows`` and ``baseline``'s
+    final-model episodes; None when either has none or no start is shared."""
     learner = rows[(rows["method"] == method) & (rows["model"] == model)]
     base = rows[(rows["method"] == baseline) & (rows["model"] == MODEL_FINAL)]
     if learner.empty or base.empty:
         return None
     costs, reference = paired_costs(learner, base)
-    if costs.size == 0:
-        return None
-    return paired_bootstrap(costs, reference)
+    return None if costs.size == 0 else (costs, reference)
 
 
 def comparisons(data: ReportData, calibration: Calibration) -> list[Comparison]:
@@ -282,16 +340,17 @@ def comparisons(data: ReportData, calibration: Calibration) -> list[Comparison]:
             for reference, baseline, is_calibrated in references:
                 if baseline is None:
                     continue
-                difference = compare_on(data, rows, method, model, baseline)
-                if difference is not None:
+                pair = paired_arrays(rows, method, model, baseline)
+                if pair is not None:
                     found.append(
                         Comparison(
                             calibration.rho_c,
                             display_name(data, method, model),
                             display_name(data, baseline),
                             reference,
-                            difference,
+                            paired_bootstrap(*pair),
                             is_calibrated,
+                            pair,
                         )
                     )
     return found

@@ -40,6 +40,9 @@ def _figure_points(data: ReportData, rho_c: float) -> list[tuple[GridMethod, flo
     return points
 
 
+FIGURE_COLUMNS = 2
+
+
 def tradeoff_figure(data: ReportData, rhos: Sequence[float], path: Path) -> bool:
     """A_f vs E_mpc per rho_c panel (test starts, final model); False when there is no point."""
     panels = [(rho_c, _figure_points(data, rho_c)) for rho_c in rhos]
@@ -51,8 +54,13 @@ def tradeoff_figure(data: ReportData, rhos: Sequence[float], path: Path) -> bool
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(panels), figsize=(4.5 * len(panels), 4.2), squeeze=False)
-    for ax, (rho_c, points) in zip(axes[0], panels, strict=True):
+    # a grid of at most FIGURE_COLUMNS panels a row, so that it reads at page width
+    columns = min(FIGURE_COLUMNS, len(panels))
+    rows = -(-len(panels) // columns)
+    fig, axes = plt.subplots(rows, columns, figsize=(5.0 * columns, 4.4 * rows), squeeze=False)
+    for ax in axes.flat[len(panels) :]:
+        ax.set_visible(False)
+    for ax, (rho_c, points) in zip(axes.flat, panels, strict=False):
         periodic = sorted((p for p in points if p[0].algorithm == "periodic"), key=lambda p: -p[1])
         if periodic:
             xs, ys = [p[1] for p in periodic], [p[2] for p in periodic]
@@ -87,7 +95,7 @@ def figure_section(data: ReportData, rhos: Sequence[float], path: Path, link: st
         *head,
         "Mean over seeds and test starts per method (learners: final model, circles the paper "
         "arm, diamonds the robust grid's safe arm; every period k1..k8; the threshold setting "
-        "and the guarded threshold rule chosen on validation starts); one panel per rho_c.",
+        "and the guarded threshold rule chosen on validation starts); one panel per rho_c, two a row.",
         "",
         f"![A_f vs E_mpc]({link})",
         "",

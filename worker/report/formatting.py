@@ -28,8 +28,23 @@ def outcome_text(stats: PolicyStats) -> str:
     return f"{ok}/{off_path}/{left_band} of {stats.episodes}"
 
 
+SIGNED_DECIMALS = 4
+
+
+def signed(value: float) -> str:
+    """A difference with its sign: 4 decimals, or 2 significant digits where 4 decimals would
+    print a nonzero value as 0 ("+2.1e-05", never "+0.0000"); exactly 0 is "0"."""
+    if not math.isfinite(value):
+        return "—"
+    if value == 0.0:
+        return "0"
+    if value != 0.0 and abs(value) < 0.5 * 10.0**-SIGNED_DECIMALS:
+        return f"{value:+.2g}"
+    return f"{value:+.{SIGNED_DECIMALS}f}"
+
+
 def interval_text(difference: PairedDifference) -> str:
-    return f"[{difference.low:+.4f}, {difference.high:+.4f}]"
+    return f"[{signed(difference.low)}, {signed(difference.high)}]"
 
 
 def _or_no_runs(lines: list[str]) -> list[str]:
@@ -39,7 +54,7 @@ def _or_no_runs(lines: list[str]) -> list[str]:
 def claim(comparison: Comparison) -> str:
     """One claim, stated only where the interval excludes 0."""
     d = comparison.difference
-    what = f"mean paired difference {d.mean:+.4f}, 95% interval {interval_text(d)}"
+    what = f"mean paired difference {signed(d.mean)}, 95% interval {interval_text(d)}"
     where = f"at rho_c={comparison.rho_c:g}"
     if d.high < 0.0:
         return f"{comparison.learner} is cheaper than {comparison.baseline} {where} ({what})."

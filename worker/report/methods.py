@@ -98,6 +98,8 @@ class GridMethod:
     arm: str = ""
     variant: str = ""
     period: int | None = None
+    threshold: float | None = None  # a threshold rule's threshold
+    max_steps: int | None = None  # a guarded threshold rule's step bound
 
     @property
     def same_as_always(self) -> bool:
@@ -135,6 +137,8 @@ def grid_methods(budget: str = "paper") -> dict[str, GridMethod]:
                 arm,
                 str(hyper.get("variant") or ""),
                 int(period) if period is not None else None,
+                float(hyper["threshold"]) if hyper.get("threshold") is not None else None,
+                int(hyper["max_steps"]) if hyper.get("max_steps") is not None else None,
             ),
         )
     return methods

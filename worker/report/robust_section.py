@@ -13,20 +13,33 @@ from worker.config.grids import (
     ROBUST_GUARD,
 )
 from worker.report.aggregation import (
+    FAMILY_ALWAYS,
     CellStats,
     LearnerCell,
     ReportData,
     RobustResult,
+    as_rule,
     cell_stats,
     display_name,
     method_run_ids,
     start_count,
 )
-from worker.report.formatting import mean_std, median_iqr, num, relative
+from worker.report.formatting import interval_text, mean_std, median_iqr, num, relative, signed
 from worker.report.loading import BEST_TRIGGER_JSON, RUN_CONFIGS_JSON
 from worker.report.methods import GOAL_SEEDS, GUARDED_VARIANT, LABELS, MODEL_LABELS
 from worker.report.sections import DEDUPLICATION_RULE
-from worker.report.verdicts import goal_verdicts, provisional_mark
+from worker.report.verdicts import (
+    GUARD_ALONE,
+    RuleComparison,
+    best_rule_comparison,
+    difference_text,
+    goal_verdicts,
+    guard_alone,
+    learned_contribution,
+    provisional_mark,
+    rule_families,
+    verdict_phrase,
+)
 from worker.sink import (
     MODEL_BEST,
     MODEL_FINAL,
@@ -102,23 +115,69 @@ def robust_grid_table(data: ReportData, result: RobustResult) -> list[str]:
                 f"{MODEL_LABELS[model]} | {_stats_cells(cell_stats(data, cell.run_ids, model))} "
                 f"{chosen} |"
             )
-    calibration = result.calibration
-    periodic = calibration.periodic
-    baselines = [(calibration.always, "always")]
-    if periodic is not None and data.methods[periodic].same_as_always:
-        baselines[0] = (calibration.always, "always; also the best fixed period (k1)")
-    else:
-        baselines.append((periodic, "best fixed period (validation)"))
-    baselines.append((calibration.guarded, "calibrated guarded threshold (validation)"))
-    for method, role in baselines:
-        if method is None:
-            continue
+    for method, role in _baseline_rows(data, result):
         ids = method_run_ids(data, method, result.rho_c)
         lines.append(
             f"| {display_name(data, method)} | baseline | final | "
             f"{_stats_cells(cell_stats(data, ids, MODEL_FINAL))} {role} |"
         )
     return lines
+
+
+def _baseline_rows(data: ReportData, result: RobustResult) -> list[tuple[str, str]]:
+    """(rule, role) of every family's rule chosen on validation starts, each rule once, then
+    the guard alone (the learned contributions' reference)."""
+    calibration = result.calibration
+    best = calibration.best_rule
+    best = None if best is None else as_rule(data, calibration, best)
+    roles = {
+        rule: "; ".join(
+            family if family == FAMILY_ALWAYS else f"best {family}" for family in families
+        )
+        + ("; **best rule over every family**" if rule == best else "")
+        for rule, families in rule_families(data, calibration).items()
+    }
+    alone = guard_alone(data)
+    if alone is not None and method_run_ids(data, alone, result.rho_c):
+        roles[alone] = "; ".join(filter(None, [roles.get(alone, ""), GUARD_ALONE]))
+    return list(roles.items())
+
+
+def contribution_table(data: ReportData, result: RobustResult) -> list[str]:
+    """Every guarded learner's learned contribution: paired against the guard alone."""
+    lines = []
+    for cell in result.cells:
+        for model in (MODEL_BEST, MODEL_FINAL):
+            c = learned_contribution(data, result.rho_c, cell.method, model)
+            if c is None:
+                continue
+            d = c.difference
+            lines.append(
+                f"| {LABELS.get(cell.algorithm, cell.algorithm)} | {MODEL_LABELS[model]} | "
+                f"{d.n_seeds} | {d.word} | {signed(d.mean)} | {interval_text(d)} |"
+            )
+    alone = guard_alone(data)
+    if not lines or alone is None:
+        return []
+    head = [
+        f"Learned contribution of each guarded learner at rho_c = {result.rho_c:g}: paired "
+        f"by test start against the guard alone ({display_name(data, alone)}), the "
+        "same guard with a policy that never asks for a solve (difference = learner - guard "
+        "alone; negative: the learner's own solves make it cheaper).",
+        "",
+        "| policy | model | seeds | verdict | mean d | 95% interval |",
+        "|---|---|---|---|---|---|",
+    ]
+    return [*head, *lines, ""]
+
+
+def comparison_lines(comparisons: Sequence[RuleComparison]) -> list[str]:
+    """One line per distinct rule: the verdict word and the paired difference."""
+    return [
+        f"- {verdict_phrase(c.difference.word, c.name)} ({c.roles}): "
+        f"{difference_text(c.difference)}"
+        for c in comparisons
+    ]
 
 
 def _best_paragraph(
@@ -164,8 +223,10 @@ def robust_grid_section(
         f"exceeds {guard.max_tracking_error_m:g} m; training from randomised starts). "
         "**paper**: the same learners with the paper's observation and no guard, i.e. the "
         "Table I grid's learner runs at the same rho_c (never trained twice). Beside them the "
-        "baselines chosen on validation starts: always-triggering, the best fixed period (k1..k8) "
-        f"and the calibrated guarded threshold rule (the best {GUARDED_VARIANT} setting). "
+        "rule of every baseline family chosen on validation starts: always-triggering, the best "
+        "fixed period (k1..k8), the best threshold of each variant (the guarded one, "
+        f"{GUARDED_VARIANT}, too), each rule once, and the guard alone (the guarded threshold "
+        "rule with the guard's own settings: it solves only when the guard would force it). "
         f"{DEDUPLICATION_RULE}",
         "",
         "Per learner x arm and model (*selected*: the checkpoint chosen on validation starts "
@@ -179,10 +240,15 @@ def robust_grid_section(
         "",
         "The best learned configuration of each rho_c is the cell whose selected model has the "
         "lowest mean validation cost; test starts only score it. Its goal lines, on its selected "
-        "model's test episodes, paired by test start with each baseline (difference = learner - "
-        "baseline, two-level bootstrap as in the paired differences above): *met*, *not met: "
-        "by* the amount missing, or *not measured* with the reason; *provisional* while the "
-        f"configuration has fewer than {GOAL_SEEDS} seeds.",
+        "model's test episodes: no episode leaves the band; it beats the best calibrated rule "
+        "over every family (the family rule with the lowest validation cost), paired by test "
+        "start (difference = learner - rule, two-level bootstrap as in the paired differences "
+        "above); the trade-off curve. Each reads *met*, *not met: by* the amount missing, or "
+        "*not measured* with the reason; *provisional* while the configuration has fewer than "
+        f"{GOAL_SEEDS} seeds. Against a rule the verdict is a word from the paired 95% interval: "
+        "*beats* (upper end below 0), *ties* (the interval contains 0), *loses* (lower end above "
+        "0). A rule chosen for several families (periodic k1 is always-triggering) is one "
+        "comparison, listed once with every family it stands for.",
         "",
     ]
     for result in results:
@@ -198,4 +264,14 @@ def robust_grid_section(
             lines += [f"Goal lines for {result.best.name} at rho_c = {result.rho_c:g}:", ""]
             lines += [v.line(mark if v.met is not None else "") for v in verdicts]
             lines.append("")
+            _, comparisons = best_rule_comparison(data, result)
+            if comparisons:
+                lines += [
+                    f"{result.best.name} (selected) against each family's rule chosen on "
+                    "validation starts, each distinct rule once:",
+                    "",
+                    *comparison_lines(comparisons),
+                    "",
+                ]
+        lines += contribution_table(data, result)
     return lines

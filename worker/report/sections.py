@@ -36,6 +36,7 @@ from worker.report.formatting import (
     median_iqr,
     num,
     outcome_text,
+    signed,
 )
 from worker.report.loading import RESULTS_SUBDIR
 from worker.report.methods import LABELS, SUCCEEDED, UNFINISHED, has_tag
@@ -210,7 +211,7 @@ def protocol(data: ReportData) -> list[str]:
         "the squared tracking error exceeded the band; **off_path** = stayed inside the band "
         f"but E_mpc > {OFF_PATH_E_MPC:g}; **ok** otherwise. A_f = triggers / 100 steps, also "
         "for an episode that ended early. Outcome columns read ok/off_path/left_band of the "
-        "episodes counted. Spreads are sample standard deviations; IQR = [25th, 75th "
+        "episodes counted. Spreads are sample standard deviations (n − 1), never shown for a single value; IQR = [25th, 75th "
         "percentile].",
         "",
         "The results previously in this file were produced under the old protocol (greedy "
@@ -264,8 +265,8 @@ def table_one(data: ReportData, calibrations: Sequence[Calibration]) -> list[str
 
 def robust_table(data: ReportData, calibrations: Sequence[Calibration]) -> list[str]:
     lines = [
-        "| rho_c | policy | seeds | validation cost | test cost mean ± std | median [IQR] | "
-        "outcomes | A_f | E_mpc |",
+        "| rho_c | policy | seeds | validation cost | test cost mean ± std (seeds) | "
+        "median [IQR] | outcomes | A_f | E_mpc |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for calibration in calibrations:
@@ -276,14 +277,15 @@ def robust_table(data: ReportData, calibrations: Sequence[Calibration]) -> list[
             )
             lines.append(
                 f"| {calibration.rho_c:g} | {stats.name} | {stats.seeds} | {num(validation)} | "
-                f"{mean_std(stats.cost)} | {median_iqr(stats.cost)} | {outcome_text(stats)} | "
-                f"{num(stats.a_f)} | {num(stats.e_mpc)} |"
+                f"{mean_std(stats.seed_means)} | {median_iqr(stats.cost)} | "
+                f"{outcome_text(stats)} | {num(stats.a_f)} | {num(stats.e_mpc)} |"
             )
     head = [
         "## Robust protocol: validation and test starts",
         "",
-        f"Pooled over seeds x {start_count(data, SET_TEST)} test starts: mean ± std, median [IQR] and "
-        "outcomes over every test episode; validation cost: the mean over seeds x "
+        f"Over seeds x {start_count(data, SET_TEST)} test starts: the mean test cost ± the std "
+        "of the seeds' mean test costs (no ± for a single run: a baseline is one deterministic "
+        "run), median [IQR] and outcomes over every test episode; validation cost: the mean over seeds x "
         f"{start_count(data, SET_VALIDATION)} validation starts (— where not exported). *final*: the model at the end of training; "
         "*selected*: the checkpoint with the lowest validation cost during training, scored on "
         "the same test starts. Baselines at the settings chosen on validation starts (below).",
@@ -341,7 +343,7 @@ def paired_section(found: Sequence[Comparison]) -> list[str]:
         d = c.difference
         lines.append(
             f"| {c.rho_c:g} | {c.learner} | {c.baseline} | {d.n_seeds} | {d.n_starts} | "
-            f"{d.mean:+.4f} | {interval_text(d)} |"
+            f"{signed(d.mean)} | {interval_text(d)} |"
         )
     head = [
         "## Paired differences on the test starts",
@@ -353,7 +355,9 @@ def paired_section(found: Sequence[Comparison]) -> list[str]:
         f"percentiles; numpy generator seeded with {BOOTSTRAP_SEED}). Against: always-triggering, "
         "and the calibrated baseline of that rho_c (the best period or the best threshold, "
         "whichever has the lower validation cost); once only, against always, where the "
-        "calibrated baseline is periodic k1 (the same policy).",
+        "calibrated baseline is periodic k1 (the same policy). Each interval and claim here is "
+        f"at 95% on its own, not corrected for multiplicity ({len(found)} comparisons); "
+        '"In short" states its claims with Holm-adjusted intervals.',
         "",
     ]
     if not found:

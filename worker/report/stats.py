@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -76,32 +76,52 @@ def paired_costs(learner: pd.DataFrame, baseline: pd.DataFrame) -> tuple[np.ndar
 
 @dataclass(frozen=True)
 class PairedDifference:
-    """Mean over starts of (learner's mean over seeds - baseline) and its bootstrap interval."""
+    """Mean over starts of (learner's mean over seeds - baseline), its bootstrap interval at
+    ``confidence`` and the bootstrap's two-sided p-value for "the mean difference is 0"."""
 
     mean: float
     low: float
     high: float
     n_seeds: int
     n_starts: int
+    p_value: float = float("nan")
+    confidence: float = CONFIDENCE
 
     @property
     def excludes_zero(self) -> bool:
         return self.high < 0.0 or self.low > 0.0
 
+    @property
+    def word(self) -> str:
+        """``verdict_word`` of the interval."""
+        return verdict_word(self.low, self.high)
 
-def paired_bootstrap(
+
+BEATS = "beats"
+TIES = "ties"
+LOSES = "loses"
+# Resampled means closer to 0 than this count as 0: identical episodes give exactly equal
+# costs, but a mean over seeds of equal floats may round a few ulps away from them.
+ZERO_TOLERANCE = 1e-12
+
+
+def verdict_word(low: float, high: float) -> str:
+    """The learner against a rule from the interval of (learner - rule): "beats" (upper end
+    below 0), "loses" (lower end above 0), "ties" (the interval contains 0)."""
+    if high < 0.0:
+        return BEATS
+    if low > 0.0:
+        return LOSES
+    return TIES
+
+
+def bootstrap_means(
     costs: np.ndarray,
     baseline: np.ndarray,
     resamples: int = BOOTSTRAP_RESAMPLES,
     seed: int = BOOTSTRAP_SEED,
-) -> PairedDifference:
-    """d_i = mean_s costs[s, i] - baseline[i]; mean d and a two-level bootstrap interval.
-
-    Each resample draws seeds with replacement, then starts with replacement, and takes the
-    mean paired difference over the drawn starts of the drawn seeds' mean; the interval is the
-    central ``CONFIDENCE`` percentile interval of the resampled means. A fresh generator seeded
-    with ``seed`` makes every interval reproducible and independent of the others.
-    """
+) -> np.ndarray:
+    """The ``resamples`` resampled mean paired differences of ``paired_bootstrap``."""
     costs = np.asarray(costs, dtype=float)
     baseline = np.asarray(baseline, dtype=float)
     if costs.ndim != 2 or costs.shape[0] == 0 or costs.shape[1] == 0:
@@ -114,7 +134,73 @@ def paired_bootstrap(
     starts = rng.integers(0, n_starts, size=(resamples, n_starts))
     per_start = costs[seeds].mean(axis=1)  # (resamples, starts): mean over the drawn seeds
     drawn = np.take_along_axis(per_start, starts, axis=1) - baseline[starts]
-    tail = 100.0 * (1.0 - CONFIDENCE) / 2.0
-    low, high = np.percentile(drawn.mean(axis=1), [tail, 100.0 - tail])
-    mean = float((costs.mean(axis=0) - baseline).mean())
-    return PairedDifference(mean, float(low), float(high), n_seeds, n_starts)
+    means = drawn.mean(axis=1)
+    means[np.abs(means) < ZERO_TOLERANCE] = 0.0
+    return means
+
+
+def paired_bootstrap(
+    costs: np.ndarray,
+    baseline: np.ndarray,
+    resamples: int = BOOTSTRAP_RESAMPLES,
+    seed: int = BOOTSTRAP_SEED,
+    confidence: float = CONFIDENCE,
+) -> PairedDifference:
+    """d_i = mean_s costs[s, i] - baseline[i]; mean d and a two-level bootstrap interval.
+
+    Each resample draws seeds with replacement, then starts with replacement, and takes the
+    mean paired difference over the drawn starts of the drawn seeds' mean; the interval is the
+    central ``confidence`` percentile interval of the resampled means, and the p-value twice the
+    smaller share of resampled means on either side of 0 (at most 1), so that the interval at
+    level 1 - a excludes 0 exactly when the p-value is below a. A fresh generator seeded with
+    ``seed`` makes every interval reproducible and independent of the others, and the same
+    resamples serve every ``confidence``.
+    """
+    if not 0.0 < confidence < 1.0:
+        raise ValueError("confidence: must be within (0, 1)")
+    means = bootstrap_means(costs, baseline, resamples, seed)
+    costs = np.asarray(costs, dtype=float)
+    tail = 100.0 * (1.0 - confidence) / 2.0
+    low, high = np.percentile(means, [tail, 100.0 - tail])
+    mean = float((costs.mean(axis=0) - np.asarray(baseline, dtype=float)).mean())
+    if abs(mean) < ZERO_TOLERANCE:
+        mean = 0.0
+    below, above = float(np.mean(means <= 0.0)), float(np.mean(means >= 0.0))
+    p_value = min(1.0, 2.0 * min(below, above))
+    n_seeds, n_starts = costs.shape
+    return PairedDifference(mean, float(low), float(high), n_seeds, n_starts, p_value, confidence)
+
+
+@dataclass(frozen=True)
+class HolmStep:
+    """One claim of a family under Holm's step-down procedure."""
+
+    adjusted_p: float  # Holm-adjusted p-value: the claim holds at family-wise level a if < a
+    confidence: float  # the level of its Holm-adjusted interval
+
+
+def holm(p_values: Sequence[float], alpha: float = 1.0 - CONFIDENCE) -> list[HolmStep]:
+    """Holm's step-down adjustment of ``p_values`` (in their order) at family-wise ``alpha``.
+
+    Sorted ascending, the claim of rank i (1-based) of m is tested at alpha / (m - i + 1) until
+    the first claim that fails; the adjusted p-value is the running maximum of
+    (m - i + 1) p_(i), capped at 1. Each claim's interval is taken at level 1 - alpha / (m - r
+    + 1), r its rank or, past the first failing claim, that claim's rank: so an adjusted
+    interval excludes 0 exactly when the adjusted p-value is below alpha (with
+    ``paired_bootstrap``'s p-values). A NaN p-value raises ``ValueError``.
+    """
+    if not 0.0 < alpha < 1.0:
+        raise ValueError("alpha: must be within (0, 1)")
+    if any(not math.isfinite(p) for p in p_values):
+        raise ValueError("p_values: every p-value must be a finite number")
+    m = len(p_values)
+    order = sorted(range(m), key=lambda i: p_values[i])
+    steps: list[HolmStep | None] = [None] * m
+    running, stop = 0.0, None
+    for rank, index in enumerate(order, start=1):
+        running = max(running, min(1.0, (m - rank + 1) * p_values[index]))
+        if stop is None and p_values[index] >= alpha / (m - rank + 1):
+            stop = rank
+        level_rank = rank if stop is None else stop
+        steps[index] = HolmStep(running, 1.0 - alpha / (m - level_rank + 1))
+    return [step for step in steps if step is not None]

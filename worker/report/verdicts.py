@@ -3,28 +3,40 @@ much) or not measured."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from worker.config.grids import (
+    ROBUST_GUARD,
     TABLE_ONE_LEARNERS,
     TRADEOFF_RHO_C,
     TRADEOFF_TAG,
 )
 from worker.report.aggregation import (
+    Calibration,
     CellStats,
     LearnerCell,
     ReportData,
     RobustResult,
+    as_rule,
+    calibrate,
     cell_stats,
-    compare_on,
     display_name,
+    guard_only_rule,
+    paired_arrays,
     set_episodes,
 )
-from worker.report.formatting import counted, interval_text
-from worker.report.methods import GOAL_SEEDS, TRADEOFF_CURVE_RHO_C, TRADEOFF_MIN_RHO_C, has_tag
-from worker.report.stats import PairedDifference
+from worker.report.formatting import counted, interval_text, signed
+from worker.report.methods import (
+    ARM_SAFE,
+    GOAL_SEEDS,
+    TRADEOFF_CURVE_RHO_C,
+    TRADEOFF_MIN_RHO_C,
+    has_tag,
+)
+from worker.report.stats import BEATS, LOSES, PairedDifference, paired_bootstrap
 from worker.sink import (
     MODEL_BEST,
     SET_TEST,
@@ -63,32 +75,130 @@ def band_verdict(stats: CellStats) -> Verdict:
     )
 
 
-def _difference_text(d: PairedDifference) -> str:
+def level_text(confidence: float) -> str:
+    """ "95%", "99.58%": an interval's level."""
+    return f"{100.0 * confidence:.4g}%"
+
+
+def verdict_phrase(word: str, name: str) -> str:
+    """ "beats X", "ties X", "loses to X"."""
+    return f"loses to {name}" if word == LOSES else f"{word} {name}"
+
+
+def difference_text(d: PairedDifference) -> str:
     return (
-        f"mean paired difference {d.mean:+.4f}, 95% interval {interval_text(d)}, "
-        f"{d.n_seeds} seeds x {d.n_starts} test starts"
+        f"mean paired difference {signed(d.mean)}, {level_text(d.confidence)} interval "
+        f"{interval_text(d)}, {d.n_seeds} seeds x {d.n_starts} test starts"
     )
 
 
-def cheaper_verdict(goal: str, difference: PairedDifference | None) -> Verdict:
-    """Met when the paired 95% interval (learner - baseline) lies below 0; missed by the
-    interval's upper end otherwise."""
-    if difference is None:
-        return Verdict(goal, None, "no test episodes of the baseline or of the learner here")
-    met = difference.high < 0.0
-    detail = _difference_text(difference)
-    if not met:
-        detail = f"the interval's upper end must be below 0; {detail}"
-    return Verdict(goal, met, detail, f"{difference.high:+.4f}")
+@dataclass(frozen=True)
+class RuleComparison:
+    """A learner's model against one rule, paired by test start (difference = learner - rule).
+
+    ``families``: every baseline family whose rule chosen on validation starts this is (periodic
+    k1 is always-triggering: one comparison stands for both); ``best``: it is the best
+    calibrated rule over every family. ``pair`` keeps the paired costs, so that an interval at
+    another level (``summary``'s Holm adjustment) uses the same resamples.
+    """
+
+    rule: str  # method label
+    name: str  # display name
+    families: tuple[str, ...]
+    best: bool
+    difference: PairedDifference
+    pair: tuple[np.ndarray, np.ndarray] = field(compare=False, repr=False)
+
+    @property
+    def roles(self) -> str:
+        """ "the always and fixed period rule; the best rule over every family"."""
+        text = f"the {' and '.join(self.families)} rule"
+        return text + ("; the best rule over every family" if self.best else "")
+
+    def at(self, confidence: float) -> PairedDifference:
+        """The same paired difference with its interval at ``confidence``."""
+        return paired_bootstrap(*self.pair, confidence=confidence)
 
 
-def no_worse_verdict(goal: str, difference: PairedDifference | None) -> Verdict:
-    """Met when the mean paired difference (learner - baseline) is <= 0; missed by it otherwise."""
-    if difference is None:
-        return Verdict(goal, None, "no test episodes of the baseline or of the learner here")
+def rule_families(data: ReportData, calibration: Calibration) -> dict[str, list[str]]:
+    """rule label -> the families it was chosen for; periodic k1 is folded into always."""
+    found: dict[str, list[str]] = {}
+    for family, rule in calibration.rules:
+        found.setdefault(as_rule(data, calibration, rule), []).append(family)
+    return found
+
+
+def compare_rule(
+    data: ReportData, rho_c: float, method: str, model: str, rule: str, families: Sequence[str]
+) -> RuleComparison | None:
+    """``method``'s ``model`` against ``rule`` on the test starts (None without shared starts)."""
+    pair = paired_arrays(set_episodes(data, SET_TEST, rho_c), method, model, rule)
+    if pair is None:
+        return None
+    calibration = calibrate(data, rho_c)
+    best = calibration.best_rule
+    return RuleComparison(
+        rule,
+        display_name(data, rule),
+        tuple(families),
+        best is not None and rule == as_rule(data, calibration, best),
+        paired_bootstrap(*pair),
+        pair,
+    )
+
+
+def rule_comparisons(
+    data: ReportData, calibration: Calibration, method: str, model: str
+) -> list[RuleComparison]:
+    """``method``'s ``model`` against every family's rule chosen on validation starts, each
+    distinct rule once (in family order: always, fixed period, each threshold variant)."""
+    found = (
+        compare_rule(data, calibration.rho_c, method, model, rule, families)
+        for rule, families in rule_families(data, calibration).items()
+    )
+    return [c for c in found if c is not None]
+
+
+def learned_contribution(
+    data: ReportData, rho_c: float, method: str, model: str
+) -> RuleComparison | None:
+    """A guarded (safe-arm) learner against its guard alone: the guarded threshold rule with
+    the guard's own settings, a policy that never asks for a solve the guard does not force.
+    None for an unguarded learner or where that rule has no runs at ``rho_c``."""
+    rule = guard_alone(data)
+    if data.methods[method].arm != ARM_SAFE or rule is None:
+        return None
+    return compare_rule(data, rho_c, method, model, rule, (GUARD_ALONE,))
+
+
+def guard_alone(data: ReportData) -> str | None:
+    """The safe arm's guard alone as a rule (``guard_only_rule`` of ``ROBUST_GUARD``)."""
+    guard = ROBUST_GUARD
+    if guard.max_steps_since_event is None or guard.max_tracking_error_m is None:
+        return None
+    return guard_only_rule(data, guard.max_steps_since_event, guard.max_tracking_error_m)
+
+
+GUARD_ALONE = "guard alone"
+
+
+def rule_verdict(comparison: RuleComparison | None) -> Verdict:
+    """Met when the learner beats the best calibrated rule over every family: its paired
+    interval lies below 0."""
+    goal = "beats the best calibrated rule over every family"
+    if comparison is None:
+        return Verdict(goal, None, "no test episodes of the rules or of the learner here")
+    d = comparison.difference
+    goal += f" ({comparison.name}, {comparison.roles.removesuffix(BEST_SUFFIX)})"
     return Verdict(
-        goal, difference.mean <= 0.0, _difference_text(difference), f"{difference.mean:+.4f}"
+        goal,
+        d.word == BEATS,
+        f"{d.word}: {difference_text(d)}",
+        f"the interval's upper end {signed(d.high)}",
     )
+
+
+BEST_SUFFIX = "; the best rule over every family"
 
 
 TRADEOFF_GOAL = (
@@ -175,53 +285,35 @@ def tradeoff_verdict(data: ReportData, method: str) -> Verdict:
     )
 
 
+def best_rule_comparison(
+    data: ReportData, result: RobustResult
+) -> tuple[RuleComparison | None, list[RuleComparison]]:
+    """``result.best``'s selected model against every family's rule: (the comparison with the
+    best rule over every family, every distinct comparison)."""
+    if result.best is None:
+        return None, []
+    found = rule_comparisons(data, result.calibration, result.best.method, MODEL_BEST)
+    return next((c for c in found if c.best), None), found
+
+
 def goal_verdicts(data: ReportData, result: RobustResult) -> list[Verdict]:
-    """The verdict on each goal line for ``result.best`` (its selected model, test starts)."""
-    best, calibration = result.best, result.calibration
+    """The verdict on each goal line for ``result.best`` (its selected model, test starts): no
+    episode leaves the band, it beats the best calibrated rule over every family, the
+    trade-off curve."""
+    best = result.best
     if best is None:
         return []
     stats = cell_stats(data, best.run_ids, MODEL_BEST)
-    rows = set_episodes(data, SET_TEST, result.rho_c)
-
-    def against(baseline: str | None) -> PairedDifference | None:
-        return (
-            None if baseline is None else compare_on(data, rows, best.method, MODEL_BEST, baseline)
-        )
-
-    def named(what: str, baseline: str | None, chosen: bool = True) -> str:
-        if baseline is None:
-            return what
-        how = "chosen on validation: " if chosen else ""
-        return f"{what} ({how}{display_name(data, baseline)})"
-
-    verdicts = [
+    band = (
         band_verdict(stats)
         if stats is not None
         else Verdict("no test episode leaves the band", None, "no test episodes")
+    )
+    return [
+        band,
+        rule_verdict(best_rule_comparison(data, result)[0]),
+        tradeoff_verdict(data, best.method),
     ]
-    verdicts.append(
-        cheaper_verdict(
-            named("mean test cost lower than always-triggering", calibration.always, False)
-            + ", paired 95% interval below 0",
-            against(calibration.always),
-        )
-    )
-    verdicts.append(
-        cheaper_verdict(
-            named("mean test cost lower than the best fixed period", calibration.periodic)
-            + ", paired 95% interval below 0",
-            against(calibration.periodic),
-        )
-    )
-    verdicts.append(
-        no_worse_verdict(
-            named("cost no worse than the calibrated guarded threshold rule", calibration.guarded)
-            + ", mean paired difference <= 0",
-            against(calibration.guarded),
-        )
-    )
-    verdicts.append(tradeoff_verdict(data, best.method))
-    return verdicts
 
 
 def provisional_mark(cell: LearnerCell) -> str:
