@@ -735,11 +735,38 @@ def test_deduplicate_keeps_the_lowest_sweep_then_run_id() -> None:
             "name": ["always", "always", "always", "ppo", ""],
             "status": ["succeeded", "succeeded", "failed", "succeeded", "succeeded"],
             "sweep_id": [2.0, 1.0, 0.0, math.nan, math.nan],
+            "tags": [""] * 5,
         }
     )
     kept = aggregation.deduplicate(runs)
     # the failed copy (sweep 0) is never kept; sweep 1 beats sweep 2; nameless runs all stay
     assert kept["id"].tolist() == [2.0, 4.0, 5.0]
+    assert kept["replicate"].tolist() == [0, 0, 0]
+
+
+def test_a_rerun_sweep_adds_replicates_another_grids_copy_does_not() -> None:
+    # sweep 1: the Table I grid; sweep 2: the robust grid (plans the same baseline name);
+    # sweep 3: the Table I grid again (--rerun)
+    runs = pd.DataFrame(
+        {
+            "id": [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0],
+            "name": ["always", "always", "always", "ppo s0", "ppo s0", "ppo s1", "ppo s1"],
+            "status": ["succeeded"] * 5 + ["failed", "succeeded"],
+            "sweep_id": [1.0, 2.0, 3.0, 1.0, 3.0, 1.0, 3.0],
+            "tags": ["table-i", "robust", "table-i", "table-i", "table-i", "table-i", "table-i"],
+            "seed": [0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0],
+        }
+    )
+    assert methods.rerun_sweeps(runs) == {3}
+    kept = aggregation.deduplicate(runs).sort_values("id")
+    # the robust grid's copy of always is a duplicate; sweep 3's runs are replicates, and
+    # sweep 3's ppo s1 is the first succeeded run of its name
+    assert kept["id"].tolist() == [1.0, 3.0, 4.0, 5.0, 7.0]
+    assert kept["replicate"].tolist() == [0, 1, 0, 1, 0]
+    ppo = kept[kept["name"].str.startswith("ppo")]
+    assert aggregation.replicate_text(ppo) == "2 x 1..2"
+    assert aggregation.replicate_text(ppo[ppo["seed"] == 0]) == "1 x 2"
+    assert aggregation.replicate_text(kept[kept["id"].isin([4.0, 7.0])]) == "2"
 
 
 def test_robust_section_lists_every_learner_and_arm_beside_the_baselines(
@@ -804,14 +831,14 @@ def test_goal_verdicts_met_and_not_met_with_provisional_marking(
     one = _rho_block(text, "0.01")
     assert _goal(one, "no test episode leaves the band") == (
         "- no test episode leaves the band: met (0 of 250 test episodes left the band, "
-        "2 off_path (5 seeds x test starts))"
+        "2 off_path (5 runs x test starts))"
     )
     # the best rule over every family by validation cost: tracking_error=0.01 (0.30), though
     # its test cost (0.90 + h) is the highest of the thresholds
     assert _goal(one, "beats the best calibrated rule over every family") == (
         "- beats the best calibrated rule over every family (threshold [tracking_error=0.01], "
         "the threshold (tracking_error) rule): met (beats: mean paired difference -0.5500, 95% "
-        "interval [-0.5500, -0.5500], 5 seeds x 50 test starts)"
+        "interval [-0.5500, -0.5500], 5 runs x 50 test starts)"
     )
     tradeoff = _goal(one, "the learned configuration's (A_f, E_mpc) points")
     assert "every rho_c >= 0.001: not measured: no runs tagged 'tradeoff'" in tradeoff
@@ -821,7 +848,7 @@ def test_goal_verdicts_met_and_not_met_with_provisional_marking(
     mark = " — provisional (3 of 5 seeds)"
     assert _goal(thousandth, "no test episode leaves the band") == (
         "- no test episode leaves the band: not met: by 2 episodes (2 of 150 test episodes "
-        f"left the band, 0 off_path (3 seeds x test starts)){mark}"
+        f"left the band, 0 off_path (3 runs x test starts)){mark}"
     )
     best = _goal(thousandth, "beats the best calibrated rule over every family")
     assert ": met (beats: mean paired difference -0.4500" in best and best.endswith(mark)
@@ -834,7 +861,7 @@ def test_each_verdict_word_from_the_paired_interval(robust_rendered: tuple[str, 
     # beats: upper end below 0 (PPO safe 0.35 + h against k3's 0.50 + h)
     assert _goal(one, "beats periodic [k3]") == (
         "- beats periodic [k3] (the fixed period rule): mean paired difference -0.1500, 95% "
-        "interval [-0.1500, -0.1500], 5 seeds x 50 test starts"
+        "interval [-0.1500, -0.1500], 5 runs x 50 test starts"
     )
     # loses: lower end above 0 (PPO safe 0.45 + h against GUARDED's 0.40 + h at rho_c 0.001)
     assert _goal(thousandth, f"loses to threshold [{GUARDED}]").startswith(
@@ -890,7 +917,7 @@ def test_rule_verdict_misses_by_the_upper_end_of_the_interval() -> None:
     assert verdict.line() == (
         "- beats the best calibrated rule over every family (threshold [x], the threshold (x) "
         "rule): not met: by the interval's upper end +0.0200 (ties: mean paired difference "
-        "-0.0100, 95% interval [-0.0300, +0.0200], 5 seeds x 50 test starts)"
+        "-0.0100, 95% interval [-0.0300, +0.0200], 5 runs x 50 test starts)"
     )
     assert (
         verdicts.rule_verdict(None)
@@ -1259,21 +1286,27 @@ def test_a_rerun_of_a_grid_is_compared_per_run_with_the_sweep_before(tmp_path: P
     )
 
 
-def test_a_rerun_fills_only_the_cells_the_earlier_sweep_left_open(tmp_path: Path) -> None:
+def test_a_rerun_adds_replicates_and_fills_the_cells_left_open(tmp_path: Path) -> None:
     grid = Grid()
     _table_one_sweep(grid, sweep=1, seeds=2, learner_s=600.0, baseline_s=60.0)
     grid.run("ppo", 0.01, seed=2, sweep=1, status="failed", tags="table-i;learner")
     _table_one_sweep(grid, sweep=2, seeds=3, learner_s=300.0, baseline_s=30.0)
     runs, episodes = grid.write(tmp_path / "csv")
     data = aggregation.prepare(loading.load_runs(runs), loading.load_episodes(episodes))
-    counted = data.done.sort_values("name")
-    assert list(zip(counted["seed"], counted["sweep_id"], strict=True)) == [
-        (0, 1), (0, 1), (1, 1), (2, 2)  # always, ppo seeds 0 and 1 from sweep 1; seed 2 from 2
+    counted = data.done.sort_values(["name", "sweep_id"])
+    # sweep 2 runs the Table I grid again: each of its runs is a replicate of its name
+    assert list(zip(counted["seed"], counted["sweep_id"], counted["replicate"], strict=True)) == [
+        (0, 1, 0), (0, 2, 1),  # always
+        (0, 1, 0), (0, 2, 1), (1, 1, 0), (1, 2, 1),  # ppo seeds 0 and 1
+        (2, 2, 0),  # ppo seed 2: sweep 1's run failed
     ]  # fmt: skip
     text = "\n".join(sections._duplicate_sentence(data))
-    assert "Left out as duplicates: 3 succeeded runs." in text  # sweep 2's always, seeds 0, 1
+    assert "Left out as duplicates: 0 succeeded runs." in text
+    assert "Replicates: 3 runs of sweep 2 are a second run of a name (2 learner runs, " in text
     assert "from a later sweep, because the sweep that first planned their names has no " in text
     assert text.rstrip().endswith("succeeded run of them: 1 from sweep 2.")
+    cell = next(c for c in aggregation.learner_cells(data, 0.01) if c.algorithm == "ppo")
+    assert cell.seeds == (0, 0, 1, 1, 2) and cell.seed_count == 3
 
 
 def test_the_seed_estimate_uses_the_latest_table_one_sweep_of_each_learner(

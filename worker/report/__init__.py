@@ -12,8 +12,9 @@ figure are computed from the exported files. Baseline settings are chosen on val
 only (``validation_cost``), never on the x0 or test cost; test starts are only scored.
 
 Several sweeps are read together (the robust grid's safe arm is compared with the Table I
-grid's learners, its paper arm); a run name planned by two sweeps (the baselines both grids
-plan) is counted once (``aggregation.deduplicate``). With safe-arm runs present the report adds
+grid's learners, its paper arm); a run name planned by two grids (the baselines both grids
+plan) is counted once, and a rerun sweep's runs of the same names are replicates that the cells
+pool (``aggregation.deduplicate``). With safe-arm runs present the report adds
 the robust grid's section: every learner x arm beside the calibrated baselines, the best learned
 configuration per rho_c chosen on validation starts, a verdict on each goal line, and that
 configuration's RunConfig as ``docs/results/best_trigger_rho_<rho_c>.json``.

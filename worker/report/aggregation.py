@@ -29,6 +29,7 @@ from worker.report.methods import (
     SUCCEEDED,
     GridMethod,
     methods_of,
+    rerun_sweeps,
 )
 from worker.report.stats import (
     PairedDifference,
@@ -48,20 +49,39 @@ from worker.sink import (
 
 
 def deduplicate(runs: pd.DataFrame) -> pd.DataFrame:
-    """The succeeded runs of ``runs``, one per run name.
+    """The succeeded runs of ``runs``: one per run name, plus the replicates of a rerun.
 
     A planned run's name is its cell (method, rho_c, seed), so the same name in two sweeps is
-    the same config run twice: the Table I and the robust grid both plan the calibrated
-    baselines at rho_c 0.001 and 0.01, which are deterministic. Counting both would give those
-    baselines twice the weight (two "seeds", every episode twice). Rule: keep the run of the
-    lowest sweep id (the sweep that planned the cell first), then of the lowest run id; runs
-    without a sweep come last. Runs without a name are all kept.
+    the same config run twice. Where another grid planned it (the Table I and the robust grid
+    both plan the calibrated baselines at rho_c 0.001 and 0.01, which are deterministic), the
+    copy is a duplicate: counting both would give those baselines twice the weight. Rule: keep
+    the run of the lowest sweep id (the sweep that planned the cell first), then of the lowest
+    run id; runs without a sweep come last. A rerun sweep's runs (``rerun_sweeps``: the grid
+    run again, on whatever solver build it ran with) are another sample of the same method:
+    each is kept as a replicate of its name. Column ``replicate`` numbers a name's kept runs
+    0, 1, ... in that order. Runs without a name are all kept (replicate 0).
     """
     done = runs[runs["status"] == SUCCEEDED]
     order = done.assign(_sweep=done["sweep_id"].fillna(math.inf)).sort_values(["_sweep", "id"])
-    named = order[order["name"] != ""].drop_duplicates("name", keep="first")
-    kept = pd.concat([named, order[order["name"] == ""]]).drop(columns="_sweep")
-    return kept.sort_index()
+    named = order[order["name"] != ""]
+    first = ~named["name"].duplicated(keep="first")
+    named = named[first | named["sweep_id"].isin(rerun_sweeps(runs))]
+    named = named.assign(replicate=named.groupby("name").cumcount())
+    loose = order[order["name"] == ""].assign(replicate=0)
+    return pd.concat([named, loose]).drop(columns="_sweep").sort_index()
+
+
+def replicate_text(rows: pd.DataFrame) -> str:
+    """How many seeds and replicates ``rows`` (runs or their episodes: ``run_id`` or ``id``,
+    ``seed``) hold: "5" (one run per seed), "3 x 2" (two per seed), "3 x 1..2"."""
+    ids = rows["run_id"] if "run_id" in rows else rows["id"]
+    per_seed = ids.groupby(rows["seed"]).nunique()
+    if per_seed.empty:
+        return "0"
+    low, high = int(per_seed.min()), int(per_seed.max())
+    if high == 1:
+        return str(len(per_seed))
+    return f"{len(per_seed)} x {low}" if low == high else f"{len(per_seed)} x {low}..{high}"
 
 
 @dataclass(frozen=True)
@@ -69,10 +89,10 @@ class ReportData:
     """Every row of runs.csv, the succeeded Table I and robust grid runs, their episodes."""
 
     runs: pd.DataFrame  # all rows, every status, every sweep (completeness, timing)
-    grid: pd.DataFrame  # succeeded grid runs, one per name (``deduplicate``), with setting, arm
+    grid: pd.DataFrame  # succeeded grid runs (``deduplicate``: replicates), with setting, arm
     episodes: pd.DataFrame  # episodes of ``grid`` runs, with method, algorithm, arm, rho_c, seed
     methods: dict[str, GridMethod]
-    done: pd.DataFrame  # every succeeded run, one per name (``deduplicate``)
+    done: pd.DataFrame  # every succeeded run (``deduplicate``: one per name but replicates)
     configs: dict[int, dict[str, Any]] = field(default_factory=dict)  # run_configs.json
 
 
@@ -108,12 +128,13 @@ class PolicyStats:
     method: str
     model: str
     learner: bool
-    seeds: int
-    cost: Spread  # over seeds (x0, per-seed means) or over every episode (pooled)
+    seeds: int  # runs: seeds x replicates
+    cost: Spread  # over runs (x0, per-run means) or over every episode (pooled)
     outcomes: tuple[int, int, int]
     a_f: float
     e_mpc: float
     seed_means: Spread  # of the runs' mean costs: one value, so no std, for a single run
+    count: str = ""  # ``replicate_text``: seeds (x replicates)
 
     @property
     def episodes(self) -> int:
@@ -135,6 +156,7 @@ def policy_stats(name: str, rows: pd.DataFrame, per_seed: bool, learner: bool) -
         a_f=float(rows["A_f"].mean()),
         e_mpc=float(rows["E_mpc"].mean()),
         seed_means=summarize(seed_means),
+        count=replicate_text(rows),
     )
 
 
@@ -388,19 +410,23 @@ def set_cost(data: ReportData, set_name: str, method: str, model: str, rho_c: fl
 
 @dataclass(frozen=True)
 class LearnerCell:
-    """One learner x arm at one rho_c: its succeeded runs (one per seed, duplicates dropped)."""
+    """One learner x arm at one rho_c: its succeeded runs (per seed, its replicates)."""
 
     rho_c: float
     method: str
     algorithm: str
     arm: str
-    run_ids: tuple[int, ...]  # in seed order
-    seeds: tuple[int, ...]
-    validation: float  # mean over seeds of the selected model's mean validation-start cost
+    run_ids: tuple[int, ...]  # in seed order, then replicate order
+    seeds: tuple[int, ...]  # each run's seed
+    validation: float  # mean over runs of the selected model's mean validation-start cost
 
     @property
     def name(self) -> str:
         return f"{LABELS.get(self.algorithm, self.algorithm)}, {self.arm} arm"
+
+    @property
+    def seed_count(self) -> int:
+        return len(set(self.seeds))
 
 
 def has_safe_arm(data: ReportData) -> bool:
@@ -426,7 +452,7 @@ def learner_cells(data: ReportData, rho_c: float) -> list[LearnerCell]:
     for algorithm in TABLE_ONE_LEARNERS:
         for arm in ARMS:
             method = _arm_method(data, algorithm, arm)
-            rows = at_rho[at_rho["method"] == method].sort_values("seed")
+            rows = at_rho[at_rho["method"] == method].sort_values(["seed", "replicate"])
             if method is None or rows.empty:
                 continue
             ids = tuple(int(i) for i in rows["id"])
@@ -456,7 +482,7 @@ def best_learner_cell(cells: Sequence[LearnerCell]) -> LearnerCell | None:
 class CellStats:
     """One model's final-evaluation episodes of some runs on the test starts."""
 
-    seeds: int
+    seeds: int  # runs: seeds x replicates
     validation: float  # mean over runs of the model's mean validation-start cost
     per_seed: Spread  # of the runs' mean test costs
     pooled: Spread  # of every test episode's cost (seeds x test starts)
@@ -464,6 +490,7 @@ class CellStats:
     a_f: float
     e_mpc: float
     guard_solves: float  # mean guard-forced solves per test episode (NaN: not exported)
+    count: str = ""  # ``replicate_text``: seeds (x replicates)
 
     @property
     def episodes(self) -> int:
@@ -501,6 +528,7 @@ def cell_stats(data: ReportData, run_ids: Sequence[int], model: str) -> CellStat
         a_f=float(test["A_f"].mean()),
         e_mpc=float(test["E_mpc"].mean()),
         guard_solves=_guard_solves(data, run_ids, model),
+        count=replicate_text(test),
     )
 
 

@@ -157,3 +157,25 @@ def methods_of(runs: pd.DataFrame) -> dict[str, GridMethod]:
 def has_tag(runs: pd.DataFrame, tag: str) -> pd.Series:
     """Per row of ``runs``: whether its tags (joined by ``TAG_SEPARATOR``) include ``tag``."""
     return runs["tags"].map(lambda tags: tag in str(tags).split(TAG_SEPARATOR)).astype(bool)
+
+
+def sweep_grid(rows: pd.DataFrame) -> str:
+    """The grid(s) a sweep's runs belong to, by their grid tags ("robust grid")."""
+    tags = {tag for value in rows["tags"] for tag in str(value).split(TAG_SEPARATOR)}
+    found = [label for tag, label in GRID_LABELS.items() if tag in tags]
+    return ", ".join(found) or "—"
+
+
+def rerun_sweeps(runs: pd.DataFrame) -> set[int]:
+    """The sweeps that run a grid again: an earlier sweep (lower id) ran the same grid, by
+    ``sweep_grid`` (``empc reproduce --rerun``). Sweeps of no known grid are never reruns."""
+    seen: set[str] = set()
+    found: set[int] = set()
+    for sweep, rows in sorted(runs.dropna(subset=["sweep_id"]).groupby("sweep_id")):
+        grid = sweep_grid(rows)
+        if grid == "—":
+            continue
+        if grid in seen:
+            found.add(int(sweep))
+        seen.add(grid)
+    return found

@@ -94,7 +94,7 @@ def _stats_cells(stats: CellStats | None) -> str:
         return "0 | — | — | — | — | — | — | — |"
     ok, off_path, left_band = stats.outcomes
     return (
-        f"{stats.seeds} | {num(stats.validation)} | {mean_std(stats.per_seed)} | "
+        f"{stats.count} | {num(stats.validation)} | {mean_std(stats.per_seed)} | "
         f"{median_iqr(stats.pooled)} | {ok}/{off_path}/{left_band} of {stats.episodes} | "
         f"{num(stats.a_f)} | {num(stats.e_mpc)} | {num(stats.guard_solves, 2)} |"
     )
@@ -102,8 +102,8 @@ def _stats_cells(stats: CellStats | None) -> str:
 
 def robust_grid_table(data: ReportData, result: RobustResult) -> list[str]:
     lines = [
-        "| policy | arm | model | seeds | validation cost | test cost mean ± std (seeds) | "
-        "median [IQR] (seeds x starts) | outcomes | A_f | E_mpc | guard solves | chosen |",
+        "| policy | arm | model | seeds | validation cost | test cost mean ± std (runs) | "
+        "median [IQR] (runs x starts) | outcomes | A_f | E_mpc | guard solves | chosen |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for cell in result.cells:
@@ -165,7 +165,7 @@ def contribution_table(data: ReportData, result: RobustResult) -> list[str]:
         "same guard with a policy that never asks for a solve (difference = learner - guard "
         "alone; negative: the learner's own solves make it cheaper).",
         "",
-        "| policy | model | seeds | verdict | mean d | 95% interval |",
+        "| policy | model | runs | verdict | mean d | 95% interval |",
         "|---|---|---|---|---|---|",
     ]
     return [*head, *lines, ""]
@@ -190,7 +190,7 @@ def _best_paragraph(
         f"**Best learned configuration** (chosen on validation starts only: the lowest mean "
         f"validation cost of the selected model over its seeds, among the {len(result.cells)} "
         f"learner x arm cells above): **{best.name}** (`{best.method}`), validation cost "
-        f"{num(best.validation, 4)} over {len(best.seeds)} of {GOAL_SEEDS} seeds."
+        f"{num(best.validation, 4)} over {best.seed_count} of {GOAL_SEEDS} seeds."
     )
     path, note = written.get(result.rho_c, (None, "not written"))
     if path is None:
@@ -233,7 +233,7 @@ def robust_grid_section(
         f"during training; *final*: the last weights): seeds; validation cost, the mean over "
         f"seeds x {start_count(data, SET_VALIDATION)} validation starts of that model's cost; "
         "test cost mean "
-        "± std over the seeds' means and median [IQR] over every episode of seeds x "
+        "± std over the runs' means and median [IQR] over every episode of runs x "
         f"{start_count(data, SET_TEST)} test starts; outcomes ok/off_path/left_band over those "
         "episodes; "
         "mean A_f, E_mpc and guard-forced solves per test episode (— where not exported).",

@@ -76,6 +76,15 @@ def _seed_range(data: ReportData) -> tuple[int, int]:
     return min(cells), max(cells)
 
 
+def _replicate_range(data: ReportData) -> str:
+    """ "; runs per seed (replicates): 1..2" where a rerun added replicates, else ""."""
+    learners = paper_learners(data)
+    per_seed = learners.groupby(["algorithm", "rho_c", "seed"])["id"].nunique()
+    if per_seed.empty or int(per_seed.max()) == 1:
+        return ""
+    return f"; runs per seed (replicates): {int(per_seed.min())}..{int(per_seed.max())}"
+
+
 def _learner_minutes_per_seed(data: ReportData) -> tuple[float, list[str]]:
     """Worker-minutes of one seed of every learner cell, and the learners never measured: each
     learner's mean wall_time_s over its succeeded runs in the latest Table I sweep that ran it
@@ -98,7 +107,10 @@ def _seed_sentence(data: ReportData) -> list[str]:
     low, high = _seed_range(data)
     if high == 0:
         return ["No succeeded learner runs.", ""]
-    lines = [f"Seeds per learner cell (learner x rho_c): {low}..{high}.", ""]
+    lines = [
+        f"Seeds per learner cell (learner x rho_c): {low}..{high}{_replicate_range(data)}.",
+        "",
+    ]
     if low >= DEFAULT_GRID_SEEDS:
         return lines
     per_seed, unmeasured = _learner_minutes_per_seed(data)
@@ -148,23 +160,61 @@ def completeness(data: ReportData) -> list[str]:
 
 
 DEDUPLICATION_RULE = (
-    "A run name that several sweeps plan (the calibrated baselines, which the Table I and the "
-    "robust grid both plan at rho_c 0.001 and 0.01 with the same config; deterministic; and "
-    "every run of a grid run again with `empc reproduce --rerun`) is one cell: the tables count "
-    "one succeeded run of it, the one of the lowest sweep id (then the lowest run id)."
+    "A run name that several grids plan (the calibrated baselines, which the Table I and the "
+    "robust grid both plan at rho_c 0.001 and 0.01 with the same config; deterministic) is one "
+    "cell: the tables count one succeeded run of it, the one of the lowest sweep id (then the "
+    "lowest run id). A sweep that runs a grid again (`empc reproduce --rerun`, on whatever "
+    "solver build it ran with) adds replicates: each of its runs is another sample of its "
+    'name\'s cell, and cells pool seeds x replicates ("3 x 2": 3 seeds, 2 runs of each).'
 )
+IDENTICAL_RELATIVE = 1e-9  # replicates' mean test costs closer than this count as identical
 
 
 def _duplicate_sentence(data: ReportData) -> list[str]:
     succeeded = data.runs[(data.runs["status"] == SUCCEEDED) & (data.runs["name"] != "")]
-    dropped = len(succeeded) - int(succeeded["name"].nunique())
-    if dropped == 0:
+    kept = data.done[data.done["name"] != ""]
+    dropped = len(succeeded) - len(kept)
+    replicas = kept[kept["replicate"] > 0]
+    if dropped == 0 and replicas.empty:
         return []
-    return [
-        f"{DEDUPLICATION_RULE} Left out as duplicates: {dropped} succeeded runs.",
-        "",
-        *_later_sweep_sentence(data),
+    text = f"{DEDUPLICATION_RULE} Left out as duplicates: {dropped} succeeded runs."
+    if not replicas.empty:
+        sweeps = ", ".join(str(int(s)) for s in sorted(set(replicas["sweep_id"].dropna())))
+        learners = replicas["algorithm"].isin(TABLE_ONE_LEARNERS)
+        text += (
+            f" Replicates: {len(replicas)} runs of sweep {sweeps} are a second run of a name "
+            f"({int(learners.sum())} learner runs, {int((~learners).sum())} baseline runs)."
+        )
+    return [text, "", *_baseline_builds(data), *_later_sweep_sentence(data)]
+
+
+def _baseline_builds(data: ReportData) -> list[str]:
+    """Whether the replicates of each baseline name agree (deterministic on one solver build)."""
+    grid = data.grid[~data.grid["algorithm"].isin(TABLE_ONE_LEARNERS)]
+    names = grid.groupby("name")["id"].transform("size") > 1
+    if not names.any():
+        return []
+    test = data.episodes[
+        (data.episodes["set"] == SET_TEST) & (data.episodes["model"] == MODEL_FINAL)
     ]
+    cost = test.groupby("run_id")["cost"].mean()
+    replicated = grid[names].assign(test=lambda g: g["id"].map(cost)).dropna(subset=["test"])
+    spread = replicated.groupby("name")["test"].agg(["min", "max"])
+    relative = (spread["max"] - spread["min"]) / spread["min"].abs()
+    differ = relative[relative >= IDENTICAL_RELATIVE]
+    text = (
+        "Baselines are deterministic on one solver build: of the "
+        f"{len(spread)} baseline names with replicates, {len(spread) - len(differ)} give the "
+        "same mean test cost in every replicate"
+    )
+    if len(differ):
+        sweeps = replicated[replicated["name"].isin(differ.index)]["sweep_id"].dropna()
+        text += (
+            f"; {len(differ)} differ, by at most {100 * float(differ.max()):.2f}% (their runs "
+            f"are from sweeps {', '.join(str(int(s)) for s in sorted(set(sweeps)))}, which ran "
+            "on different solver builds)"
+        )
+    return [text + ".", ""]
 
 
 def _later_sweep_sentence(data: ReportData) -> list[str]:
@@ -172,7 +222,7 @@ def _later_sweep_sentence(data: ReportData) -> list[str]:
     (a rerun filling a cell the first sweep left open), per sweep."""
     named = data.runs[data.runs["name"] != ""]
     first_sweep = named["sweep_id"].fillna(math.inf).groupby(named["name"]).min()
-    kept = data.done[data.done["name"] != ""]
+    kept = data.done[(data.done["name"] != "") & (data.done["replicate"] == 0)]
     later = kept[kept["sweep_id"].fillna(math.inf) > kept["name"].map(first_sweep)]
     if later.empty:
         return []
@@ -243,7 +293,7 @@ def table_one(data: ReportData, calibrations: Sequence[Calibration]) -> list[str
         for stats in policies_at(data, calibration, SET_X0, True, (MODEL_FINAL,)):
             algorithm = data.methods[stats.method].algorithm
             lines.append(
-                f"| {calibration.rho_c:g} | {stats.name} | {stats.seeds} | "
+                f"| {calibration.rho_c:g} | {stats.name} | {stats.count} | "
                 f"{mean_std(stats.cost)} | {median_iqr(stats.cost)} | {outcome_text(stats)} | "
                 f"{num(stats.a_f)} | {num(stats.e_mpc)} | "
                 f"{_paper_cells(algorithm, calibration.rho_c)} | "
@@ -252,8 +302,8 @@ def table_one(data: ReportData, calibrations: Sequence[Calibration]) -> list[str
     body = [
         "## Table I under the authors' protocol (x0, final model)",
         "",
-        "The final model's x0 episode per run; n = seeds, mean ± std and median [IQR] over "
-        "seeds, outcomes over the x0 episodes. Baselines: always-triggering, and the best period "
+        "The final model's x0 episode per run; n = seeds (x replicates), mean ± std and median "
+        "[IQR] over runs, outcomes over the x0 episodes. Baselines: always-triggering, and the best period "
         "and threshold setting per rho_c chosen on validation starts (the setting in brackets). "
         "The paper's threshold row stands beside the calibrated threshold.",
         "",
@@ -265,7 +315,7 @@ def table_one(data: ReportData, calibrations: Sequence[Calibration]) -> list[str
 
 def robust_table(data: ReportData, calibrations: Sequence[Calibration]) -> list[str]:
     lines = [
-        "| rho_c | policy | seeds | validation cost | test cost mean ± std (seeds) | "
+        "| rho_c | policy | seeds | validation cost | test cost mean ± std (runs) | "
         "median [IQR] | outcomes | A_f | E_mpc |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
@@ -276,7 +326,7 @@ def robust_table(data: ReportData, calibrations: Sequence[Calibration]) -> list[
                 data, SET_VALIDATION, stats.method, stats.model, calibration.rho_c
             )
             lines.append(
-                f"| {calibration.rho_c:g} | {stats.name} | {stats.seeds} | {num(validation)} | "
+                f"| {calibration.rho_c:g} | {stats.name} | {stats.count} | {num(validation)} | "
                 f"{mean_std(stats.seed_means)} | {median_iqr(stats.cost)} | "
                 f"{outcome_text(stats)} | {num(stats.a_f)} | {num(stats.e_mpc)} |"
             )
@@ -284,7 +334,7 @@ def robust_table(data: ReportData, calibrations: Sequence[Calibration]) -> list[
         "## Robust protocol: validation and test starts",
         "",
         f"Over seeds x {start_count(data, SET_TEST)} test starts: the mean test cost ± the std "
-        "of the seeds' mean test costs (no ± for a single run: a baseline is one deterministic "
+        "of the runs' mean test costs (no ± for a single run: a baseline is one deterministic "
         "run), median [IQR] and outcomes over every test episode; validation cost: the mean over seeds x "
         f"{start_count(data, SET_VALIDATION)} validation starts (— where not exported). *final*: the model at the end of training; "
         "*selected*: the checkpoint with the lowest validation cost during training, scored on "
@@ -336,7 +386,7 @@ def calibration_table(data: ReportData, calibrations: Sequence[Calibration]) -> 
 
 def paired_section(found: Sequence[Comparison]) -> list[str]:
     lines = [
-        "| rho_c | learner | against | seeds | starts | mean d | 95% interval |",
+        "| rho_c | learner | against | runs | starts | mean d | 95% interval |",
         "|---|---|---|---|---|---|---|",
     ]
     for c in found:

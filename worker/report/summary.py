@@ -120,7 +120,7 @@ def _robust_in_short_line(
     verdicts = goal_verdicts(data, result)
     measured = [v for v in verdicts if v.met is not None]
     missed = [f"{v.goal.split(' (')[0]} (by {v.by})" for v in measured if v.met is False]
-    seeds = len(result.best.seeds)
+    seeds = result.best.seed_count
     provisional = f", provisional: {seeds} of {GOAL_SEEDS} seeds" if seeds < GOAL_SEEDS else ""
     text = (
         f"- **Robust grid, rho_c = {result.rho_c:g}**: the configuration chosen on validation "

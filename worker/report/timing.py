@@ -14,7 +14,7 @@ from worker.config.grids import (
 )
 from worker.report.aggregation import per_sweep
 from worker.report.formatting import minutes_text
-from worker.report.methods import GRID_LABELS, SUCCEEDED, TAG_SEPARATOR, has_tag
+from worker.report.methods import GRID_LABELS, SUCCEEDED, has_tag, sweep_grid
 
 REPORT_WORKERS = 2  # the wall-time estimate's worker count (the project's machines: 2 cores)
 
@@ -23,13 +23,6 @@ TABLE_ONE_GOAL_MINUTES = 60.0  # goal: the Table I grid's wall clock on REPORT_W
 
 
 TABLE_ONE_GOAL_SEEDS = 3  # ... at this many seeds per learner cell
-
-
-def sweep_grid(rows: pd.DataFrame) -> str:
-    """The grid(s) a sweep's runs belong to, by their grid tags ("robust grid")."""
-    tags = {tag for value in rows["tags"] for tag in str(value).split(TAG_SEPARATOR)}
-    found = [label for tag, label in GRID_LABELS.items() if tag in tags]
-    return ", ".join(found) or "—"
 
 
 @dataclass(frozen=True)

@@ -63,11 +63,11 @@ class Verdict:
 
 
 def band_verdict(stats: CellStats) -> Verdict:
-    """No test episode of the configuration (seeds x test starts) leaves the band."""
+    """No test episode of the configuration (runs x test starts) leaves the band."""
     _, off_path, left_band = stats.outcomes
     detail = (
         f"{left_band} of {stats.episodes} test episodes left the band, {off_path} off_path "
-        f"({stats.seeds} seeds x test starts)"
+        f"({stats.seeds} runs x test starts)"
     )
     episodes = "episode" if left_band == 1 else "episodes"
     return Verdict(
@@ -88,7 +88,7 @@ def verdict_phrase(word: str, name: str) -> str:
 def difference_text(d: PairedDifference) -> str:
     return (
         f"mean paired difference {signed(d.mean)}, {level_text(d.confidence)} interval "
-        f"{interval_text(d)}, {d.n_seeds} seeds x {d.n_starts} test starts"
+        f"{interval_text(d)}, {d.n_seeds} runs x {d.n_starts} test starts"
     )
 
 
@@ -318,6 +318,6 @@ def goal_verdicts(data: ReportData, result: RobustResult) -> list[Verdict]:
 
 def provisional_mark(cell: LearnerCell) -> str:
     """ " -- provisional (k of 5 seeds)" for a configuration with fewer than 5 seeds."""
-    if len(cell.seeds) >= GOAL_SEEDS:
+    if cell.seed_count >= GOAL_SEEDS:
         return ""
-    return f" — provisional ({len(cell.seeds)} of {GOAL_SEEDS} seeds)"
+    return f" — provisional ({cell.seed_count} of {GOAL_SEEDS} seeds)"
