@@ -10,7 +10,7 @@ The layers, from the bottom (a layer imports only from the layers it names):
 - ``worker.runner`` (the worker loop, the Ray dispatcher and what runs one claimed run):
   ``worker.config``, the science and ``db``;
 - ``worker.client`` (the Python REST client): nothing of ours, so it works against any server;
-- the report (``worker.results_report``, becoming ``worker.report``): ``worker.config``,
+- the report (``worker.report``): ``worker.config``,
   ``worker.client`` and ``worker.runner.machine`` (the machine line under its figures);
 - ``backend``: ``db`` and ``worker.config`` only, and importing it never pulls torch or casadi;
 - ``worker.cli`` (every ``empc`` subcommand): anything; nothing else imports from it.
@@ -34,7 +34,7 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("worker", "db", "backend")
 
 SCIENCE = ("worker.empc", "worker.agents")
-REPORT = ("worker.results_report", "worker.report")
+REPORT = ("worker.report",)
 # layer -> the modules (prefixes) that make it up
 LAYERS: dict[str, tuple[str, ...]] = {
     "db": ("db",),

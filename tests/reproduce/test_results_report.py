@@ -1,4 +1,4 @@
-"""``empc report`` (worker.results_report) on synthetic CSVs whose every number is known.
+"""``empc report`` (worker.report) on synthetic CSVs whose every number is known.
 
 The synthetic grid (``_grid``) has two rho_c values. Test start i has a difficulty
 h_i = 0.01 * (i % 5) (mean 0.02) shared by every method, so paired differences are constants or
@@ -22,7 +22,7 @@ import csv
 import io
 import json
 import math
-import re
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -31,16 +31,31 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from worker import results_report as report
 from worker.cli import run as run_command
 from worker.cli.main import SUBCOMMANDS, build_parser
 from worker.cli.main import main as cli_main
 from worker.config import RunConfig
-from worker.config.grids.planning import GRID_TEST_STARTS, GRID_VALIDATION_STARTS
-from worker.config.grids.robust import ROBUST_GUARD, SAFE_ARM_TAG, robust_runs
-from worker.config.grids.table_one import table_one_runs
+from worker.config.grids.planning import (
+    GRID_TEST_STARTS,
+    GRID_VALIDATION_STARTS,
+    TABLE_ONE_LEARNERS,
+)
+from worker.config.grids.robust import ROBUST_GUARD, ROBUST_RHO_C, SAFE_ARM_TAG, robust_runs
+from worker.config.grids.table_one import TABLE_ONE_RHO_C, table_one_runs
 from worker.config.methods import method_label
 from worker.config.sink import SUMMARY_KEYS
+from worker.report import (
+    aggregation,
+    command,
+    figures,
+    formatting,
+    loading,
+    methods,
+    sections,
+    stats,
+    timing,
+    verdicts,
+)
 
 ROOT = Path(__file__).resolve().parents[2]
 MACHINE = "Test CPU, 2 cores, 4 GiB, Linux, Python 3.11; numpy 2"
@@ -218,11 +233,11 @@ class Grid:
 
     def write(self, directory: Path) -> tuple[Path, Path]:
         directory.mkdir(parents=True, exist_ok=True)
-        runs = directory / report.RUNS_CSV
-        episodes = directory / report.EPISODES_CSV
+        runs = directory / loading.RUNS_CSV
+        episodes = directory / loading.EPISODES_CSV
         pd.DataFrame(self.runs, columns=list(RUN_COLUMNS)).to_csv(runs, index=False)
         pd.DataFrame(self.episodes, columns=list(EPISODE_COLUMNS)).to_csv(episodes, index=False)
-        (directory / report.RUN_CONFIGS_JSON).write_text(json.dumps(self.configs))
+        (directory / loading.RUN_CONFIGS_JSON).write_text(json.dumps(self.configs))
         return runs, episodes
 
 
@@ -318,7 +333,7 @@ def _grid() -> Grid:
 def rendered(tmp_path: Path) -> tuple[str, Path]:
     runs, episodes = _grid().write(tmp_path / "csv")
     output = tmp_path / "docs" / "results.md"
-    return report.render(runs, episodes, output, MACHINE), output
+    return command.render(runs, episodes, output, MACHINE), output
 
 
 def _section(text: str, title: str) -> str:
@@ -335,93 +350,18 @@ def _row(text: str, *cells: str) -> str:
     return rows[0]
 
 
-# --- statistics --------------------------------------------------------------------------------
-
-
-def test_summarize_mean_sample_std_median_and_quartiles() -> None:
-    spread = report.summarize([4.0, 1.0, 3.0, 2.0])
-    assert (spread.n, spread.mean, spread.median, spread.q25, spread.q75) == (
-        4,
-        2.5,
-        2.5,
-        1.75,
-        3.25,
-    )
-    assert spread.std == pytest.approx(math.sqrt(5 / 3))
-    assert math.isnan(report.summarize([1.0]).std)
-    assert report.summarize([]).n == 0
-
-
-def test_outcome_counts_and_unknown_outcome() -> None:
-    outcomes = ["ok", "left_band", "ok", "off_path", "ok"]
-    assert report.outcome_counts(outcomes) == (3, 1, 1)
-    with pytest.raises(ValueError, match="diverged"):
-        report.outcome_counts(["ok", "diverged"])
-
-
-def test_choose_by_validation_ignores_missing_costs() -> None:
-    assert report.choose_by_validation({"a": 0.3, "b": 0.1, "c": math.nan}) == "b"
-    assert report.choose_by_validation({"b": 0.2, "a": 0.2}) == "a"  # ties: first in order
-    assert report.choose_by_validation({"a": math.nan}) is None
-    assert report.choose_by_validation({}) is None
-
-
-def test_paired_costs_align_starts_by_index() -> None:
-    learner = pd.DataFrame(
-        {"run_id": [2, 1, 1, 2, 1, 2], "index": [1, 0, 1, 0, 2, 2], "cost": [4, 1, 2, 3, 5, 6]}
-    )
-    baseline = pd.DataFrame({"index": [1, 0], "cost": [0.5, 0.25]})  # start 2 not scored
-    costs, reference = report.paired_costs(learner, baseline)
-    np.testing.assert_array_equal(costs, [[1.0, 2.0], [3.0, 4.0]])
-    np.testing.assert_array_equal(reference, [0.25, 0.5])
-
-
-def test_paired_bootstrap_constant_difference_is_exact() -> None:
-    costs = np.array([[1.1, 2.1, 3.1], [1.1, 2.1, 3.1]])
-    d = report.paired_bootstrap(costs, np.array([1.0, 2.0, 3.0]))
-    assert (d.n_seeds, d.n_starts) == (2, 3)
-    assert d.mean == pytest.approx(0.1)
-    assert d.low == pytest.approx(0.1) and d.high == pytest.approx(0.1)
-    assert d.excludes_zero
-
-
-def test_paired_bootstrap_resamples_seeds_too() -> None:
-    # Seeds differ, starts do not: a bootstrap over starts alone would give a zero-width
-    # interval. Resampled seeds give means 0, 0.5 or 1 (1/4, 1/2, 1/4): the interval is [0, 1].
-    costs = np.array([[0.0] * 10, [1.0] * 10])
-    d = report.paired_bootstrap(costs, np.zeros(10))
-    assert d.mean == pytest.approx(0.5)
-    assert (d.low, d.high) == (0.0, 1.0)
-    assert not d.excludes_zero
-
-
-def test_paired_bootstrap_sign_and_reproducibility() -> None:
-    rng = np.random.default_rng(1)
-    baseline = rng.uniform(0.1, 0.2, 30)
-    cheaper = baseline - 0.05 + rng.normal(0, 0.01, (3, 30))  # every seed clearly cheaper
-    d = report.paired_bootstrap(cheaper, baseline)
-    assert d.high < 0 and d.excludes_zero
-    assert report.paired_bootstrap(cheaper, baseline) == d  # fixed generator seed
-    noise = baseline + np.array([[0.05, -0.05] * 15])
-    assert not report.paired_bootstrap(noise, baseline).excludes_zero
-    with pytest.raises(ValueError):
-        report.paired_bootstrap(np.zeros((0, 3)), np.zeros(3))
-    with pytest.raises(ValueError):
-        report.paired_bootstrap(np.zeros((2, 3)), np.zeros(2))
-
-
 def test_claims_are_stated_only_where_the_interval_excludes_zero() -> None:
-    def comparison(low: float, high: float) -> report.Comparison:
-        d = report.PairedDifference((low + high) / 2, low, high, 5, 50)
-        return report.Comparison(0.01, "PPO (final)", "periodic [k3]", "calibrated", d)
+    def comparison(low: float, high: float) -> aggregation.Comparison:
+        d = stats.PairedDifference((low + high) / 2, low, high, 5, 50)
+        return aggregation.Comparison(0.01, "PPO (final)", "periodic [k3]", "calibrated", d)
 
-    assert report.claim(comparison(-0.2, -0.1)).startswith(
+    assert formatting.claim(comparison(-0.2, -0.1)).startswith(
         "PPO (final) is cheaper than periodic [k3] at rho_c=0.01"
     )
-    assert report.claim(comparison(0.1, 0.2)).startswith(
+    assert formatting.claim(comparison(0.1, 0.2)).startswith(
         "PPO (final) costs more than periodic [k3] at rho_c=0.01"
     )
-    assert report.claim(comparison(-0.1, 0.2)) == (
+    assert formatting.claim(comparison(-0.1, 0.2)) == (
         "PPO (final) vs periodic [k3] at rho_c=0.01: no difference shown "
         "(interval [-0.1000, +0.2000] contains 0)."
     )
@@ -432,14 +372,14 @@ def test_claims_are_stated_only_where_the_interval_excludes_zero() -> None:
 
 def test_calibration_picks_by_validation_cost_not_test_cost(tmp_path: Path) -> None:
     runs, episodes = _grid().write(tmp_path)
-    data = report.prepare(report.load_runs(runs), report.load_episodes(episodes))
-    at_zero = report.calibrate(data, 0.0)
+    data = aggregation.prepare(loading.load_runs(runs), loading.load_episodes(episodes))
+    at_zero = aggregation.calibrate(data, 0.0)
     # k3 and state_deviation=0.1 are cheaper on the test starts (and on x0): not chosen
     assert at_zero.periodic == _method("periodic", "k2")
     assert at_zero.threshold == _method("threshold", "tracking_error=0.01")
     assert at_zero.calibrated == _method("periodic", "k2")
     assert at_zero.always == _method("always")
-    at_one = report.calibrate(data, 0.01)
+    at_one = aggregation.calibrate(data, 0.01)
     assert at_one.periodic == _method("periodic", "k3")
     assert at_one.calibrated == _method("threshold", "tracking_error=0.01")
 
@@ -464,12 +404,12 @@ def test_report_header_and_completeness(rendered: tuple[str, Path]) -> None:
 
 def test_complete_sweep_with_five_seeds_has_no_flag_or_sentence(tmp_path: Path) -> None:
     grid = Grid()
-    for algorithm in report.TABLE_ONE_LEARNERS:
-        for rho_c in report.TABLE_ONE_RHO_C:
+    for algorithm in TABLE_ONE_LEARNERS:
+        for rho_c in TABLE_ONE_RHO_C:
             for seed in range(5):
                 grid.run(algorithm, rho_c, seed=seed)
     runs, episodes = grid.write(tmp_path)
-    text = report.render(runs, episodes, tmp_path / "results.md", MACHINE)
+    text = command.render(runs, episodes, tmp_path / "results.md", MACHINE)
     completeness = _section(text, "Completeness")
     assert "complete |" in completeness and "partial" not in completeness.lower()
     assert "Seeds per learner cell (learner x rho_c): 5..5." in completeness
@@ -499,7 +439,8 @@ def test_table_one_x0_final_model(rendered: tuple[str, Path]) -> None:
 def test_robust_tables_pool_seeds_and_test_starts(rendered: tuple[str, Path]) -> None:
     robust = _section(rendered[0], "Robust protocol")
     ppo = np.array(_offset(0.08) + _offset(0.094))
-    expected = f"{ppo.mean():.3f} ± {ppo.std(ddof=1):.3f}"
+    seed_means = [np.mean(_offset(0.08)), np.mean(_offset(0.094))]
+    expected = f"{ppo.mean():.3f} ± {np.std(seed_means, ddof=1):.3f}"
     assert _row(robust, "0", "PPO (final)").startswith(
         f"| 0 | PPO (final) | 2 | 0.120 | {expected} | "
     )
@@ -507,7 +448,9 @@ def test_robust_tables_pool_seeds_and_test_starts(rendered: tuple[str, Path]) ->
     assert "| 40/5/5 of 50 |" in _row(robust, "0", "DDQN (final)")
     assert _row(robust, "0", "PPO (selected)").startswith("| 0 | PPO (selected) | 2 | — | 0.220 ")
     # the always run's older attempt (cost 9) and the failed PPO run (cost 0) are left out
-    assert _row(robust, "0", "always (k1)").startswith("| 0 | always (k1) | 1 | 0.120 | 0.120 ")
+    # one run (a deterministic baseline): its mean, no ± (the spread over starts is the IQR)
+    assert _row(robust, "0", "always (k1)").startswith("| 0 | always (k1) | 1 | 0.120 | 0.120 | ")
+    assert "±" not in _row(robust, "0", "always (k1)")
     calibration = _section(rendered[0], "Robust protocol").split("### Calibration")[1]
     assert _row(calibration, "0", "periodic [k2]") == (
         "| 0 | periodic [k2] | 0.100 | 0.080 | **calibrated baseline** |"
@@ -553,14 +496,18 @@ def test_in_short_answers_per_rho(rendered: tuple[str, Path]) -> None:
     line_zero = next(line for line in short.splitlines() if line.startswith("- **rho_c = 0**"))
     assert "lowest test cost periodic [k2] (0.080)" in line_zero
     assert "best learner DDQN (final) (0.090)" in line_zero
-    assert "no learner beats the calibrated baseline periodic [k2]" in line_zero
-    assert "misses it by a mean paired difference of +0.0100" in line_zero
+    assert "no learner beats the calibrated baseline periodic [k2] (95% intervals)" in line_zero
+    assert "; the best learner ties it (mean paired difference +0.0100, Holm-adjusted " in line_zero
     line_one = next(line for line in short.splitlines() if line.startswith("- **rho_c = 0.01**"))
     assert "lowest test cost PPO (selected) (0.330)" in line_one
     assert (
-        "beats the calibrated baseline threshold [tracking_error=0.01] with an interval below 0: "
-        "PPO (selected) ([-0.1000, -0.0800])." in line_one
+        "against the calibrated baseline threshold [tracking_error=0.01], at 95% per comparison: "
+        "PPO (selected) beats it; with the Holm adjustment: PPO (selected) beats it (mean paired "
+        "difference -0.0900, Holm-adjusted 97.5% interval [-0.1000, -0.0800])." in line_one
     )
+    # two claims (one per line), Holm at 0.05 / 2 for the smaller p-value, then 0.05
+    assert "one family of 2 claims" in short
+    assert "Holm-adjusted 95% interval" in line_zero
 
 
 def test_figure_timing_other_runs_and_regenerate(rendered: tuple[str, Path]) -> None:
@@ -586,7 +533,7 @@ def test_figure_timing_other_runs_and_regenerate(rendered: tuple[str, Path]) -> 
 
 def test_empty_export_says_no_runs(tmp_path: Path) -> None:
     runs, episodes = Grid().write(tmp_path)
-    text = report.render(runs, episodes, tmp_path / "results.md", MACHINE)
+    text = command.render(runs, episodes, tmp_path / "results.md", MACHINE)
     for title in (
         "Completeness",
         "In short",
@@ -611,6 +558,7 @@ SAFE = {
     if SAFE_ARM_TAG in p.tags
 }
 GUARDED = "tracking_error_or_steps=0.01,k4"
+GUARD_ALONE = "tracking_error_or_steps=0.01,k5"
 # (algorithm, setting, validation cost, test offset) of the baselines at each robust rho_c: the
 # test starts would pick periodic k2 and the looser guarded rule, validation picks k3 and
 # GUARDED; plain tracking_error=0.01 has the lowest validation cost of all thresholds but is not
@@ -623,6 +571,8 @@ ROBUST_BASELINES = (
     ("threshold", "tracking_error=0.01", 0.3, 0.9),
     ("threshold", GUARDED, 0.4, 0.4),
     ("threshold", "tracking_error_or_steps=0.04,k5", 0.45, 0.3),
+    # the guard alone (ROBUST_GUARD's settings): PPO safe's selected test costs at rho_c 0.01
+    ("threshold", GUARD_ALONE, 0.5, 0.35),
 )
 
 
@@ -758,7 +708,7 @@ def _robust_grid(safe_status: str = "succeeded") -> Grid:
 def robust_rendered(tmp_path: Path) -> tuple[str, Path]:
     runs, episodes = _robust_grid().write(tmp_path / "csv")
     output = tmp_path / "docs" / "results.md"
-    return report.render(runs, episodes, output, MACHINE), output
+    return command.render(runs, episodes, output, MACHINE), output
 
 
 def _rho_block(text: str, rho_c: str) -> str:
@@ -781,11 +731,38 @@ def test_deduplicate_keeps_the_lowest_sweep_then_run_id() -> None:
             "name": ["always", "always", "always", "ppo", ""],
             "status": ["succeeded", "succeeded", "failed", "succeeded", "succeeded"],
             "sweep_id": [2.0, 1.0, 0.0, math.nan, math.nan],
+            "tags": [""] * 5,
         }
     )
-    kept = report.deduplicate(runs)
+    kept = aggregation.deduplicate(runs)
     # the failed copy (sweep 0) is never kept; sweep 1 beats sweep 2; nameless runs all stay
     assert kept["id"].tolist() == [2.0, 4.0, 5.0]
+    assert kept["replicate"].tolist() == [0, 0, 0]
+
+
+def test_a_rerun_sweep_adds_replicates_another_grids_copy_does_not() -> None:
+    # sweep 1: the Table I grid; sweep 2: the robust grid (plans the same baseline name);
+    # sweep 3: the Table I grid again (--rerun)
+    runs = pd.DataFrame(
+        {
+            "id": [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0],
+            "name": ["always", "always", "always", "ppo s0", "ppo s0", "ppo s1", "ppo s1"],
+            "status": ["succeeded"] * 5 + ["failed", "succeeded"],
+            "sweep_id": [1.0, 2.0, 3.0, 1.0, 3.0, 1.0, 3.0],
+            "tags": ["table-i", "robust", "table-i", "table-i", "table-i", "table-i", "table-i"],
+            "seed": [0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0],
+        }
+    )
+    assert methods.rerun_sweeps(runs) == {3}
+    kept = aggregation.deduplicate(runs).sort_values("id")
+    # the robust grid's copy of always is a duplicate; sweep 3's runs are replicates, and
+    # sweep 3's ppo s1 is the first succeeded run of its name
+    assert kept["id"].tolist() == [1.0, 3.0, 4.0, 5.0, 7.0]
+    assert kept["replicate"].tolist() == [0, 1, 0, 1, 0]
+    ppo = kept[kept["name"].str.startswith("ppo")]
+    assert aggregation.replicate_text(ppo) == "2 x 1..2"
+    assert aggregation.replicate_text(ppo[ppo["seed"] == 0]) == "1 x 2"
+    assert aggregation.replicate_text(kept[kept["id"].isin([4.0, 7.0])]) == "2"
 
 
 def test_robust_section_lists_every_learner_and_arm_beside_the_baselines(
@@ -795,7 +772,7 @@ def test_robust_section_lists_every_learner_and_arm_beside_the_baselines(
     block = _rho_block(text, "0.01")
     safe = _row(block, "PPO", "safe", "selected")
     h_mean = float(np.mean(H))
-    pooled = report.summarize(_offset(0.35) * 5)
+    pooled = stats.summarize(_offset(0.35) * 5)
     assert safe == (
         f"| PPO | safe | selected | 5 | 0.300 | {0.35 + h_mean:.3f} ± 0.000 | "
         f"{pooled.median:.3f} [{pooled.q25:.3f}, {pooled.q75:.3f}] | 248/2/0 of 250 | 0.500 | "
@@ -814,11 +791,16 @@ def test_robust_section_lists_every_learner_and_arm_beside_the_baselines(
         f"| always (k1) | baseline | final | 1 | 1.000 | {1 + h_mean:.3f} | "
     )
     assert "| 50/0/0 of 50 |" in _row(block, "always (k1)", "baseline")
-    assert _row(block, "periodic [k3]", "baseline").endswith("| best fixed period (validation) |")
+    assert _row(block, "periodic [k3]", "baseline").endswith("| best fixed period |")
     assert _row(block, f"threshold [{GUARDED}]", "baseline").endswith(
-        "| calibrated guarded threshold (validation) |"
+        "| best guarded threshold (tracking_error_or_steps) |"
     )
-    assert "periodic [k2]" not in block and "tracking_error=0.01]" not in block
+    # the lowest validation cost of every rule: the best rule over every family
+    assert _row(block, "threshold [tracking_error=0.01]", "baseline").endswith(
+        "| best threshold (tracking_error); **best rule over every family** |"
+    )
+    assert _row(block, f"threshold [{GUARD_ALONE}]", "baseline").endswith("| guard alone |")
+    assert "periodic [k2]" not in block
     assert "DDQN | paper" not in block  # no paper-arm DDQN runs at this rho_c
     section = _section(text, "Robust grid: safe arm vs paper arm")
     assert "the one of the lowest sweep id (then the lowest run id)" in section
@@ -845,22 +827,14 @@ def test_goal_verdicts_met_and_not_met_with_provisional_marking(
     one = _rho_block(text, "0.01")
     assert _goal(one, "no test episode leaves the band") == (
         "- no test episode leaves the band: met (0 of 250 test episodes left the band, "
-        "2 off_path (5 seeds x test starts))"
+        "2 off_path (5 runs x test starts))"
     )
-    assert _goal(one, "mean test cost lower than always-triggering") == (
-        "- mean test cost lower than always-triggering (always (k1)), paired 95% interval "
-        "below 0: met (mean paired difference -0.6500, 95% interval [-0.6500, -0.6500], "
-        "5 seeds x 50 test starts)"
-    )
-    assert _goal(one, "mean test cost lower than the best fixed period").startswith(
-        "- mean test cost lower than the best fixed period (chosen on validation: "
-        "periodic [k3]), paired 95% interval below 0: met (mean paired difference -0.1500"
-    )
-    assert _goal(one, "cost no worse than the calibrated guarded threshold rule") == (
-        "- cost no worse than the calibrated guarded threshold rule (chosen on validation: "
-        f"threshold [{GUARDED}]), "
-        "mean paired difference <= 0: met (mean paired difference -0.0500, 95% interval "
-        "[-0.0500, -0.0500], 5 seeds x 50 test starts)"
+    # the best rule over every family by validation cost: tracking_error=0.01 (0.30), though
+    # its test cost (0.90 + h) is the highest of the thresholds
+    assert _goal(one, "beats the best calibrated rule over every family") == (
+        "- beats the best calibrated rule over every family (threshold [tracking_error=0.01], "
+        "the threshold (tracking_error) rule): met (beats: mean paired difference -0.5500, 95% "
+        "interval [-0.5500, -0.5500], 5 runs x 50 test starts)"
     )
     tradeoff = _goal(one, "the learned configuration's (A_f, E_mpc) points")
     assert "every rho_c >= 0.001: not measured: no runs tagged 'tradeoff'" in tradeoff
@@ -870,37 +844,86 @@ def test_goal_verdicts_met_and_not_met_with_provisional_marking(
     mark = " — provisional (3 of 5 seeds)"
     assert _goal(thousandth, "no test episode leaves the band") == (
         "- no test episode leaves the band: not met: by 2 episodes (2 of 150 test episodes "
-        f"left the band, 0 off_path (3 seeds x test starts)){mark}"
+        f"left the band, 0 off_path (3 runs x test starts)){mark}"
     )
-    guarded = _goal(thousandth, "cost no worse than the calibrated guarded threshold rule")
-    assert guarded == (
-        "- cost no worse than the calibrated guarded threshold rule (chosen on validation: "
-        f"threshold [{GUARDED}]), "
-        "mean paired difference <= 0: not met: by +0.0500 (mean paired difference +0.0500, "
-        f"95% interval [+0.0500, +0.0500], 3 seeds x 50 test starts){mark}"
-    )
-    always = _goal(thousandth, "mean test cost lower than always-triggering")
-    assert always.startswith("- mean test cost lower than always-triggering (always (k1)), ")
-    assert ": met (mean paired difference -0.5500" in always and always.endswith(mark)
+    best = _goal(thousandth, "beats the best calibrated rule over every family")
+    assert ": met (beats: mean paired difference -0.4500" in best and best.endswith(mark)
     assert not _goal(thousandth, "the learned configuration's").endswith(mark)  # not measured
 
 
-def test_cheaper_verdict_misses_by_the_upper_end_of_the_interval() -> None:
-    d = report.PairedDifference(-0.01, -0.03, 0.02, 5, 50)
-    verdict = report.cheaper_verdict("cheaper than always", d)
+def test_each_verdict_word_from_the_paired_interval(robust_rendered: tuple[str, Path]) -> None:
+    text, _ = robust_rendered
+    one, thousandth = _rho_block(text, "0.01"), _rho_block(text, "0.001")
+    # beats: upper end below 0 (PPO safe 0.35 + h against k3's 0.50 + h)
+    assert _goal(one, "beats periodic [k3]") == (
+        "- beats periodic [k3] (the fixed period rule): mean paired difference -0.1500, 95% "
+        "interval [-0.1500, -0.1500], 5 runs x 50 test starts"
+    )
+    # loses: lower end above 0 (PPO safe 0.45 + h against GUARDED's 0.40 + h at rho_c 0.001)
+    assert _goal(thousandth, f"loses to threshold [{GUARDED}]").startswith(
+        f"- loses to threshold [{GUARDED}] (the guarded threshold (tracking_error_or_steps) "
+        "rule): mean paired difference +0.0500, 95% interval [+0.0500, +0.0500]"
+    )
+    # ties: the interval contains 0 (PPO safe selected's test costs are the guard alone's)
+    contribution = _section(text, "Robust grid: safe arm vs paper arm")
+    contribution = contribution[
+        contribution.index("Learned contribution of each guarded learner at rho_c = 0.01") :
+    ]
+    assert f"against the guard alone (threshold [{GUARD_ALONE}])" in contribution
+    assert _row(contribution, "PPO", "selected") == "| PPO | selected | 5 | ties | 0 | [0, 0] |"
+    assert _row(contribution, "PPO", "final").startswith("| PPO | final | 5 | loses | +0.0100 |")
+    assert _row(contribution, "DDQN", "selected").startswith("| DDQN | selected | 5 | beats |")
+    # only the safe arm has a guard: PPO and DDQN safe x (selected, final); no paper-arm row
+    table = contribution.split("\n\n")[1].splitlines()
+    assert len(table) == 2 + 4, table
+
+
+def test_a_rule_chosen_for_two_families_is_one_comparison(tmp_path: Path) -> None:
+    runs, episodes = _robust_grid().write(tmp_path / "csv")
+    data = aggregation.prepare(loading.load_runs(runs), loading.load_episodes(episodes))
+    calibration = aggregation.calibrate(data, 0.01)
+    k1 = next(m for m, g in data.methods.items() if g.same_as_always)
+    # as at rho_c 0.001 of the export: the best fixed period is k1, which is always-triggering
+    rules = tuple(
+        (family, k1 if family == aggregation.FAMILY_PERIOD else rule)
+        for family, rule in calibration.rules
+    )
+    calibration = replace(calibration, rules=rules)
+    families = verdicts.rule_families(data, calibration)
+    assert families[calibration.always] == ["always", "fixed period"] and k1 not in families
+    found = verdicts.rule_comparisons(data, calibration, SAFE["ppo"], "best")
+    assert [c.name for c in found].count("always (k1)") == 1 and len(found) == len(families)
+    always = next(c for c in found if c.name == "always (k1)")
+    assert always.roles == "the always and fixed period rule"
+    assert always.difference.mean == pytest.approx(-0.65)
+
+
+def test_rule_verdict_misses_by_the_upper_end_of_the_interval() -> None:
+    d = stats.PairedDifference(-0.01, -0.03, 0.02, 5, 50)
+    comparison = verdicts.RuleComparison(
+        "threshold[x]",
+        "threshold [x]",
+        ("threshold (x)",),
+        True,
+        d,
+        (np.zeros((1, 1)), np.zeros(1)),
+    )
+    verdict = verdicts.rule_verdict(comparison)
     assert verdict.met is False
     assert verdict.line() == (
-        "- cheaper than always: not met: by +0.0200 (the interval's upper end must be below 0; "
-        "mean paired difference -0.0100, 95% interval [-0.0300, +0.0200], 5 seeds x 50 test "
-        "starts)"
+        "- beats the best calibrated rule over every family (threshold [x], the threshold (x) "
+        "rule): not met: by the interval's upper end +0.0200 (ties: mean paired difference "
+        "-0.0100, 95% interval [-0.0300, +0.0200], 5 runs x 50 test starts)"
     )
-    # the same difference meets "no worse": its mean is below 0
-    assert report.no_worse_verdict("no worse", d).met is True
-    assert report.cheaper_verdict("x", None).line().startswith("- x: not measured: ")
+    assert (
+        verdicts.rule_verdict(None)
+        .line()
+        .startswith("- beats the best calibrated rule over every family: not measured: ")
+    )
 
 
 def test_tradeoff_verdict_against_the_periodic_front(tmp_path: Path) -> None:
-    def data(points: list[tuple[float, float, float]]) -> report.ReportData:
+    def data(points: list[tuple[float, float, float]]) -> aggregation.ReportData:
         grid = Grid()
         for period, a_f, e_mpc in ((1, 1.0, 0.05), (2, 0.5, 0.1), (4, 0.25, 0.3)):
             grid.run("periodic", 0.01, setting=f"k{period}", summary={"A_f": a_f, "E_mpc": e_mpc})
@@ -915,12 +938,12 @@ def test_tradeoff_verdict_against_the_periodic_front(tmp_path: Path) -> None:
                 summary={"best_A_f": a_f, "best_E_mpc": e_mpc},
             )
         runs, episodes = grid.write(tmp_path / str(len(points)))
-        return report.prepare(report.load_runs(runs), report.load_episodes(episodes))
+        return aggregation.prepare(loading.load_runs(runs), loading.load_episodes(episodes))
 
-    curve = report.TRADEOFF_CURVE_RHO_C
+    curve = methods.TRADEOFF_CURVE_RHO_C
     assert curve[0] == 0.001 and len(curve) == 5  # the robust grid's 2 + the trade-off grid's 3
     # Every point at A_f 0.5 lies 0.01 below the front; rho_c=0.0001 is outside the curve.
-    below = report.tradeoff_verdict(
+    below = verdicts.tradeoff_verdict(
         data([(r, 0.5, 0.09) for r in curve] + [(0.0001, 0.25, 9.0)]), SAFE["ppo"]
     )
     assert below.met is True and "rho_c=0.001: A_f 0.500, E_mpc 0.0900 (-0.0100" in below.detail
@@ -930,16 +953,16 @@ def test_tradeoff_verdict_against_the_periodic_front(tmp_path: Path) -> None:
     assert below.provisional.startswith(" — provisional (seeds rho_c=0.001: 1 of 5")
     assert below.line().endswith(below.provisional)
     # at A_f 0.375 the front is (0.1 + 0.3) / 2 = 0.2: 0.25 is 0.05 above it
-    above = report.tradeoff_verdict(
+    above = verdicts.tradeoff_verdict(
         data([(r, 0.5, 0.09) for r in curve if r != 0.01] + [(0.01, 0.375, 0.25)]), SAFE["ppo"]
     )
     assert above.met is False and above.by == "+0.0500 E_mpc above the front at rho_c=0.01"
     # a point missing: not measured, naming it
-    partial = report.tradeoff_verdict(data([(r, 0.5, 0.09) for r in curve[:-1]]), SAFE["ppo"])
+    partial = verdicts.tradeoff_verdict(data([(r, 0.5, 0.09) for r in curve[:-1]]), SAFE["ppo"])
     assert partial.met is None and f"lacks rho_c {curve[-1]:g}" in partial.detail
-    assert report.tradeoff_verdict(data([]), SAFE["ppo"]).met is None
+    assert verdicts.tradeoff_verdict(data([]), SAFE["ppo"]).met is None
     # another configuration (the sweep was run for ppo's): not measured, naming the swept one
-    elsewhere = report.tradeoff_verdict(data([(r, 0.5, 0.09) for r in curve]), SAFE["ddqn"])
+    elsewhere = verdicts.tradeoff_verdict(data([(r, 0.5, 0.09) for r in curve]), SAFE["ddqn"])
     assert elsewhere.met is None
     assert "has no trade-off sweep of its own" in elsewhere.detail
     assert f"the sweep was run for `{SAFE['ppo']}`; that configuration's" in elsewhere.detail
@@ -948,11 +971,11 @@ def test_tradeoff_verdict_against_the_periodic_front(tmp_path: Path) -> None:
 def test_baselines_of_two_sweeps_are_counted_once(robust_rendered: tuple[str, Path]) -> None:
     text, _ = robust_rendered
     completeness = _section(text, "Completeness")
-    # 7 baselines x 2 rho_c planned by both sweeps
-    assert "Left out as duplicates: 14 succeeded runs." in completeness
-    # each sweep's own runs, copies included: 14 baselines + 4 paper-arm / 13 safe-arm runs
-    assert _row(completeness, "1") == "| 1 | 18 | 18 | 0 | 0 | complete |"
-    assert _row(completeness, "2") == "| 2 | 27 | 27 | 0 | 0 | complete |"
+    # 8 baselines x 2 rho_c planned by both sweeps
+    assert "Left out as duplicates: 16 succeeded runs." in completeness
+    # each sweep's own runs, copies included: 16 baselines + 4 paper-arm / 13 safe-arm runs
+    assert _row(completeness, "1") == "| 1 | 20 | 20 | 0 | 0 | complete |"
+    assert _row(completeness, "2") == "| 2 | 29 | 29 | 0 | 0 | complete |"
     table = _section(text, "Table I under the authors' protocol")
     # sweep 1's always (x0 1.0); sweep 2's copy has validation 2.0, test 2.0 + h
     assert _row(table, "0.01", "always (k1)").startswith("| 0.01 | always (k1) | 1 | 1.000 |")
@@ -961,9 +984,9 @@ def test_baselines_of_two_sweeps_are_counted_once(robust_rendered: tuple[str, Pa
         "| 0.01 | periodic [k3] | 0.500 | 0.520 | best of its kind |"
     )
     timing = _section(text, "Timing")
-    # the robust sweep: 14 baselines x 60 s + 13 safe-arm learners x 600 s = 144 worker-minutes
-    assert _row(timing, "2").startswith("| 2 | robust grid | 144.0 | 60.0 | 72.0 | ")
-    assert _row(timing, "1").startswith("| 1 | Table I grid | 54.0 | 60.0 | 27.0 | ")
+    # the robust sweep: 16 baselines x 60 s + 13 safe-arm learners x 600 s = 146 worker-minutes
+    assert _row(timing, "2").startswith("| 2 | robust grid | 146.0 | 60.0 | 73.0 | ")
+    assert _row(timing, "1").startswith("| 1 | Table I grid | 56.0 | 60.0 | 28.0 | ")
 
 
 def test_best_trigger_json_validates_and_runs_with_a_seed(
@@ -993,7 +1016,7 @@ def test_best_trigger_config_must_be_that_runs(tmp_path: Path) -> None:
     grid.configs[chosen]["name"] = "another run"
     runs, episodes = grid.write(tmp_path / "csv")
     output = tmp_path / "docs" / "results.md"
-    text = report.render(runs, episodes, output, MACHINE)
+    text = command.render(runs, episodes, output, MACHINE)
     assert not (output.parent / "results" / "best_trigger_rho_0.01.json").exists()
     assert f"the config of run {chosen} in run_configs.json is another run's" in text
 
@@ -1006,7 +1029,7 @@ def test_no_robust_section_or_best_trigger_without_safe_arm_runs(
     grid = _grid() if status == "succeeded" else _robust_grid(safe_status=status)
     runs, episodes = grid.write(tmp_path / "csv")
     output = tmp_path / "docs" / "results.md"
-    text = report.render(runs, episodes, output, MACHINE)
+    text = command.render(runs, episodes, output, MACHINE)
     assert "## Robust grid" not in text and "Goal lines" not in text
     assert list((output.parent / "results").glob("best_trigger_*")) == []
     assert (output.parent / "results" / "tradeoff.png").exists()  # the rest is rendered
@@ -1030,7 +1053,7 @@ def test_period_k1_is_shown_once_as_always(tmp_path: Path) -> None:
         action_selection="sample",
     )
     runs, episodes = grid.write(tmp_path)
-    text = report.render(runs, episodes, tmp_path / "results.md", MACHINE)
+    text = command.render(runs, episodes, tmp_path / "results.md", MACHINE)
     for title in ("Table I under the authors' protocol", "Paired differences"):
         assert "periodic [k1]" not in _section(text, title), title
     assert "| 0 | always (k1) | 1 |" in _section(text, "Table I under the authors' protocol")
@@ -1087,7 +1110,7 @@ def test_export_concatenates_sweeps_and_renders_the_same(tmp_path: Path) -> None
     grid = _grid()
     seen: list[httpx.URL] = []
     with httpx.Client(base_url="http://server", transport=_server(grid, seen)) as client:
-        runs, episodes = report.export_csvs(client, [1, 2], tmp_path / "results")
+        runs, episodes = loading.export_csvs(client, [1, 2], tmp_path / "results")
     assert (runs, episodes) == (
         tmp_path / "results" / "runs.csv",
         tmp_path / "results" / "evaluation_episodes.csv",
@@ -1103,11 +1126,11 @@ def test_export_concatenates_sweeps_and_renders_the_same(tmp_path: Path) -> None
     assert exported.loc[exported["status"] == "queued", "finished_at"].tolist() == [""]
     assert len(pd.read_csv(episodes)) == len(grid.episodes)
     # no safe-arm run: no config is fetched (``seen`` above) and the file is empty
-    assert json.loads((tmp_path / "results" / report.RUN_CONFIGS_JSON).read_text()) == {}
+    assert json.loads((tmp_path / "results" / loading.RUN_CONFIGS_JSON).read_text()) == {}
     direct = _grid().write(tmp_path / "direct")
     output = tmp_path / "results.md"
-    from_export = report.render(runs, episodes, output, MACHINE)
-    from_direct = report.render(*direct, output, MACHINE)
+    from_export = command.render(runs, episodes, output, MACHINE)
+    from_direct = command.render(*direct, output, MACHINE)
     strip = [line for line in from_export.splitlines() if not line.startswith("Generated by")]
     assert strip == [line for line in from_direct.splitlines() if not line.startswith("Generated")]
 
@@ -1116,23 +1139,23 @@ def test_export_fetches_the_learner_configs_of_a_robust_report(tmp_path: Path) -
     grid = _robust_grid()
     seen: list[httpx.URL] = []
     with httpx.Client(base_url="http://server", transport=_server(grid, seen)) as client:
-        runs, episodes = report.export_csvs(client, [1, 2], tmp_path / "results")
+        runs, episodes = loading.export_csvs(client, [1, 2], tmp_path / "results")
     # every learner run of both arms at rho_c 0.001 and 0.01, none of the baselines
     fetched = sorted(int(u.path.rsplit("/", 1)[1]) for u in seen if u.path.startswith("/api/runs/"))
     assert fetched == sorted(int(i) for i in grid.configs) and len(fetched) == 17
-    exported = json.loads((tmp_path / "results" / report.RUN_CONFIGS_JSON).read_text())
+    exported = json.loads((tmp_path / "results" / loading.RUN_CONFIGS_JSON).read_text())
     assert exported == grid.configs
-    from_export = report.render(runs, episodes, tmp_path / "results.md", MACHINE)
+    from_export = command.render(runs, episodes, tmp_path / "results.md", MACHINE)
     direct = grid.write(tmp_path / "direct")
-    from_direct = report.render(*direct, tmp_path / "results.md", MACHINE)
+    from_direct = command.render(*direct, tmp_path / "results.md", MACHINE)
     skip = ("Generated by", "Report generated")
     strip = [line for line in from_export.splitlines() if not line.startswith(skip)]
     assert strip == [line for line in from_direct.splitlines() if not line.startswith(skip)]
     assert "Goal lines for PPO, safe arm at rho_c = 0.01:" in from_export
     # without run_configs.json (CSV files only) the best configuration is named, not written
     (tmp_path / "results" / "best_trigger_rho_0.01.json").unlink()
-    (tmp_path / "results" / report.RUN_CONFIGS_JSON).unlink()
-    text = report.render(runs, episodes, tmp_path / "results.md", MACHINE)
+    (tmp_path / "results" / loading.RUN_CONFIGS_JSON).unlink()
+    text = command.render(runs, episodes, tmp_path / "results.md", MACHINE)
     assert not (tmp_path / "results" / "best_trigger_rho_0.01.json").exists()
     assert "Its RunConfig is not written: run " in text and "(export with --api)" in text
 
@@ -1143,7 +1166,7 @@ def test_export_fails_on_a_server_error(tmp_path: Path) -> None:
         httpx.Client(base_url="http://server", transport=transport) as client,
         pytest.raises(httpx.HTTPStatusError),
     ):
-        report.export_csvs(client, [1], tmp_path)
+        loading.export_csvs(client, [1], tmp_path)
 
 
 def test_command_renders_from_csv_dir(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -1166,14 +1189,14 @@ def test_command_argument_errors(capsys: pytest.CaptureFixture[str]) -> None:
 
 def test_registered_subcommand_and_layering() -> None:
     assert SUBCOMMANDS["report"] == (
-        "worker.results_report",
+        "worker.report",
         "Render docs/results.md from a sweep's exported CSVs.",
     )
     args = build_parser(["report"]).parse_args(["report", "--csv-dir", "x", "--sweep", "3"])
     assert args.sweep == [3] and args.output == Path("docs/results.md")
     for package in ("backend", "db"):
         for path in (ROOT / package).rglob("*.py"):
-            assert "results_report" not in path.read_text(), path
+            assert "worker.report" not in path.read_text(), path
     assert not (ROOT / "docs" / "generate_results.py").exists()
 
 
@@ -1181,24 +1204,32 @@ def test_in_short_gives_the_robust_grids_verdict_count(robust_rendered: tuple[st
     text, _ = robust_rendered
     short = _section(text, "In short")
     lines = [line for line in short.splitlines() if line.startswith("- **Robust grid, rho_c =")]
-    assert len(lines) == len(report.ROBUST_RHO_C)
+    assert len(lines) == len(ROBUST_RHO_C)
     at_001 = next(line for line in lines if "rho_c = 0.01**" in line)
     assert "the configuration chosen on validation starts is PPO, safe arm" in at_001
-    assert re.search(r"it meets \d of \d measured goal lines", at_001)
+    assert "it meets 2 of 2 measured goal lines" in at_001
     assert "not measured yet" in at_001  # the trade-off line: no trade-off sweep in the fixture
+    assert "beats threshold [tracking_error=0.01], the best rule over every family (mean " in at_001
+    assert (
+        f"Learned contribution: it ties the guard alone, threshold [{GUARD_ALONE}] (mean paired "
+        "difference 0, Holm-adjusted " in at_001
+    )
+    at_0001 = next(line for line in lines if "rho_c = 0.001**" in line)
+    assert "it meets 1 of 2 measured goal lines, provisional: 3 of 5 seeds" in at_0001
+    assert f"loses to threshold [{GUARDED}] (mean paired difference +0.0500" in at_0001
 
 
 def test_tradeoff_figure_shows_both_arms_and_the_guarded_rule(tmp_path: Path) -> None:
     runs, episodes = _robust_grid().write(tmp_path / "csv")
-    data = report.prepare(report.load_runs(runs), report.load_episodes(episodes))
-    points = report._figure_points(data, 0.01)
+    data = aggregation.prepare(loading.load_runs(runs), loading.load_episodes(episodes))
+    points = figures._figure_points(data, 0.01)
     arms = {method.arm for method, _, _ in points if method.algorithm == "ppo"}
     assert arms == {"paper", "safe"}
-    guarded = report.calibrate(data, 0.01).guarded
+    guarded = aggregation.calibrate(data, 0.01).guarded
     labels = [method.label for method, _, _ in points]
     assert guarded is not None and guarded in labels
     assert len(labels) == len(set(labels)), "a setting chosen twice is drawn once"
-    assert report.tradeoff_figure(data, [0.01], tmp_path / "figure.png")
+    assert figures.tradeoff_figure(data, [0.01], tmp_path / "figure.png")
     assert (tmp_path / "figure.png").stat().st_size > 0
 
 
@@ -1214,17 +1245,17 @@ def test_a_short_grid_export_is_read_with_the_short_budgets_methods() -> None:
 
     short, paper = labels("short"), labels("paper")
     assert set(short).isdisjoint(paper)
-    assert set(report.methods_of(pd.DataFrame({"method": short}))) == set(
-        report.grid_methods("short")
+    assert set(methods.methods_of(pd.DataFrame({"method": short}))) == set(
+        methods.grid_methods("short")
     )
     mixed = pd.DataFrame({"method": [*short, paper[0]]})
-    assert set(report.methods_of(mixed)) == set(report.grid_methods())
-    assert set(report.methods_of(pd.DataFrame({"method": ["ppo"]}))) == set(report.grid_methods())
+    assert set(methods.methods_of(mixed)) == set(methods.grid_methods())
+    assert set(methods.methods_of(pd.DataFrame({"method": ["ppo"]}))) == set(methods.grid_methods())
 
 
 def _timing_of(grid: Grid, tmp_path: Path) -> str:
     runs, _ = grid.write(tmp_path / "csv")
-    return "\n".join(report.timing(report.load_runs(runs)))
+    return "\n".join(timing.timing(loading.load_runs(runs)))
 
 
 def _table_one_sweep(
@@ -1251,21 +1282,27 @@ def test_a_rerun_of_a_grid_is_compared_per_run_with_the_sweep_before(tmp_path: P
     )
 
 
-def test_a_rerun_fills_only_the_cells_the_earlier_sweep_left_open(tmp_path: Path) -> None:
+def test_a_rerun_adds_replicates_and_fills_the_cells_left_open(tmp_path: Path) -> None:
     grid = Grid()
     _table_one_sweep(grid, sweep=1, seeds=2, learner_s=600.0, baseline_s=60.0)
     grid.run("ppo", 0.01, seed=2, sweep=1, status="failed", tags="table-i;learner")
     _table_one_sweep(grid, sweep=2, seeds=3, learner_s=300.0, baseline_s=30.0)
     runs, episodes = grid.write(tmp_path / "csv")
-    data = report.prepare(report.load_runs(runs), report.load_episodes(episodes))
-    counted = data.done.sort_values("name")
-    assert list(zip(counted["seed"], counted["sweep_id"], strict=True)) == [
-        (0, 1), (0, 1), (1, 1), (2, 2)  # always, ppo seeds 0 and 1 from sweep 1; seed 2 from 2
+    data = aggregation.prepare(loading.load_runs(runs), loading.load_episodes(episodes))
+    counted = data.done.sort_values(["name", "sweep_id"])
+    # sweep 2 runs the Table I grid again: each of its runs is a replicate of its name
+    assert list(zip(counted["seed"], counted["sweep_id"], counted["replicate"], strict=True)) == [
+        (0, 1, 0), (0, 2, 1),  # always
+        (0, 1, 0), (0, 2, 1), (1, 1, 0), (1, 2, 1),  # ppo seeds 0 and 1
+        (2, 2, 0),  # ppo seed 2: sweep 1's run failed
     ]  # fmt: skip
-    text = "\n".join(report._duplicate_sentence(data))
-    assert "Left out as duplicates: 3 succeeded runs." in text  # sweep 2's always, seeds 0, 1
+    text = "\n".join(sections._duplicate_sentence(data))
+    assert "Left out as duplicates: 0 succeeded runs." in text
+    assert "Replicates: 3 runs of sweep 2 are a second run of a name (2 learner runs, " in text
     assert "from a later sweep, because the sweep that first planned their names has no " in text
     assert text.rstrip().endswith("succeeded run of them: 1 from sweep 2.")
+    cell = next(c for c in aggregation.learner_cells(data, 0.01) if c.algorithm == "ppo")
+    assert cell.seeds == (0, 0, 1, 1, 2) and cell.seed_count == 3
 
 
 def test_the_seed_estimate_uses_the_latest_table_one_sweep_of_each_learner(
@@ -1276,8 +1313,8 @@ def test_the_seed_estimate_uses_the_latest_table_one_sweep_of_each_learner(
     grid.run("ddqn", 0.01, sweep=1, wall_time_s=120.0, tags="table-i;learner")
     _table_one_sweep(grid, sweep=2, seeds=1, learner_s=300.0, baseline_s=30.0)
     runs, episodes = grid.write(tmp_path / "csv")
-    data = report.prepare(report.load_runs(runs), report.load_episodes(episodes))
-    minutes, unmeasured = report._learner_minutes_per_seed(data)
+    data = aggregation.prepare(loading.load_runs(runs), loading.load_episodes(episodes))
+    minutes, unmeasured = sections._learner_minutes_per_seed(data)
     # ppo from sweep 2 (300 s), ddqn only in sweep 1 (120 s); x 3 rho_c values
     assert minutes == pytest.approx((300.0 + 120.0) * 3 / 60.0)
     assert "PPO" not in unmeasured and "DDQN" not in unmeasured

@@ -2,7 +2,7 @@
 
 Each subcommand lives in its own module (``worker/cli/<name>.py``, but ``serve`` in
 ``backend.server``, ``migrate`` in ``db.migrate_command`` and ``report`` in
-``worker.results_report``) exposing ``add_arguments(parser)`` and ``main(args) -> int``;
+``worker.report``) exposing ``add_arguments(parser)`` and ``main(args) -> int``;
 modules are imported only when their subcommand runs, so ``empc --help`` stays fast and
 ``empc serve`` never imports torch or casadi.
 """
@@ -27,7 +27,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "reproduce": ("worker.cli.reproduce", "Queue the paper's Table I grid as one sweep."),
     "study": ("worker.cli.study", "Hyperparameter studies (Optuna): create, show, list, stop."),
     "migrate": ("db.migrate_command", "Upgrade the database schema to the newest revision."),
-    "report": ("worker.results_report", "Render docs/results.md from a sweep's exported CSVs."),
+    "report": ("worker.report", "Render docs/results.md from a sweep's exported CSVs."),
     "export": ("worker.cli.bundle", "Write finished runs (a sweep, or ids) as one bundle."),
     "import": ("worker.cli.bundle", "Import a bundle written by empc export (ids remapped)."),
 }
