@@ -160,18 +160,19 @@ def lookahead_decisions(
         while not done:
             if reuse:
                 action = policy.act(observation, info)
+            elif env._step_index == 0:
+                action = 1  # forced, no decision (as LookaheadTrigger.act)
             else:  # a fresh rule (empty branch cache) at every decision
                 started = time.perf_counter()
                 state = engine.snapshot(env, measured=rule.model == "nominal")
                 decision = engine.decide(state, rule)
                 policy.decision_times_s.append(time.perf_counter() - started)
                 policy.simulated_steps += decision.simulated_steps
-                action = decision.action if env._step_index > 0 else 1
+                action = decision.action
             observation, reward, terminated, truncated, info = env.step(action)
             total += -reward
             done = terminated or truncated
-        times = policy.decision_times_s if reuse else policy.decision_times_s[1:]
-        result.times_ms += [t * 1e3 for t in times]
+        result.times_ms += [t * 1e3 for t in policy.decision_times_s]
         result.simulated += policy.simulated_steps
         result.fallbacks += engine.fallback_solves - fallbacks
         result.fallback_s += engine.fallback_time_s - fallback_s
@@ -185,12 +186,13 @@ def python_lookahead_episode(
     scratch: EventTriggeredMPCEnv,
     engine: R.RolloutEngine,
     start: np.ndarray,
-) -> tuple[float, float, int]:
+) -> tuple[list[float], float]:
     """The same one-pass lookahead by stepping Python envs: each branch restores the snapshot
-    into ``scratch`` and steps it to the episode's end. (wall s per decision, cost, decisions)."""
+    into ``scratch`` and steps it to the episode's end. (ms per decision, episode cost)."""
     base = ThresholdTrigger("tracking_error", BEST_THRESHOLD)
     observation, info = env.reset(options={"initial_state": start})
-    total, decisions, elapsed = 0.0, 0, 0.0
+    total = 0.0
+    times_ms: list[float] = []
     done = False
     while not done:
         action = 1
@@ -211,12 +213,11 @@ def python_lookahead_episode(
                     choice = base.act(branch_observation, branch_info)
                 value.append(to_go)
             action = int(value[1] < value[0])
-            elapsed += time.perf_counter() - started
-            decisions += 1
+            times_ms.append((time.perf_counter() - started) * 1e3)
         observation, reward, terminated, truncated, info = env.step(action)
         total += -reward
         done = terminated or truncated
-    return elapsed / decisions, total, decisions
+    return times_ms, total
 
 
 def verdict(value: float, target: float, *, at_most: bool) -> str:
@@ -257,9 +258,8 @@ def main(argv: list[str] | None = None) -> int:
     decisions = lookahead_decisions(env, engine, one_pass, starts)
     fresh = lookahead_decisions(env, engine, one_pass, starts[:2], reuse=False)
     nominal = lookahead_decisions(env, engine, R.Lookahead(threshold, model="nominal"), starts)
-    python_s, python_cost, python_decisions = python_lookahead_episode(
-        env, scratch, engine, starts[0]
-    )
+    python_ms, python_cost = python_lookahead_episode(env, scratch, engine, starts[0])
+    c_ms = decisions.times_ms[: len(python_ms)]  # the x0 episode's decisions
     same_decisions = python_cost == decisions.costs[0]
     load_after = ", ".join(f"{x:.2f}" for x in os.getloadavg())
 
@@ -325,10 +325,13 @@ def main(argv: list[str] | None = None) -> int:
         f"{engine._nmpc.ipopt_backend}); without their wall time the mean is "
         f"{decisions.mean_without_fallbacks_ms:.2f} ms "
         f"({verdict(decisions.mean_without_fallbacks_ms, DECISION_TARGET_MS, at_most=True)}).",
-        f"- The same lookahead by stepping Python envs (restoring snapshots) on the x0 episode: "
-        f"{python_s * 1e3:.1f} ms per decision over {python_decisions} decisions, "
-        f"{python_s * 1e3 / statistics.mean(decisions.times_ms[:python_decisions]):.0f}x the "
-        "C lookahead's mean on that episode; same episode cost "
+        "- The same lookahead by stepping Python envs (restoring snapshots) on the x0 episode, "
+        f"{len(python_ms)} decisions: median {statistics.median(python_ms):.1f} ms, mean "
+        f"{statistics.mean(python_ms):.1f} ms per decision; the C lookahead on that episode: "
+        f"median {statistics.median(c_ms):.2f} ms, mean {statistics.mean(c_ms):.2f} ms "
+        f"({statistics.median(python_ms) / statistics.median(c_ms):.0f}x faster by the "
+        "medians; both means carry IPOPT fallbacks, and the Python one simulates both branches of every decision). "
+        "Same episode cost "
         f"{'bit for bit' if same_decisions else '**not equal**'} ({python_cost:.12f}).",
         "- Branch cache: with rollouts to the episode's end, the branch chosen at step t is, "
         "from its second step on, one of the two branches of step t+1; the plant model meets "
