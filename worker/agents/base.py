@@ -100,6 +100,11 @@ class Agent(ABC):
         """
         raise NotImplementedError(f"{self.algorithm}: not a stochastic policy; it acts greedily")
 
+    def training_summary(self) -> dict[str, float]:
+        """Numbers of the training itself to add to the run's summary (``imitation``: what its
+        teacher cost); none by default."""
+        return {}
+
     @abstractmethod
     def save(self, path: Path) -> None:
         """Write everything ``load`` needs to act exactly as now into one file."""

@@ -271,6 +271,7 @@ def _train_learned(
         env_step=monitor.steps,
     )
     evaluation["best_env_step"] = monitor.best_env_step
+    summary.update(agent.training_summary())
     artifacts: dict[str, str] = {}
     if output_dir is not None:
         best_path = monitor.best_path or final_path

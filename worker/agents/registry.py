@@ -11,6 +11,7 @@ import numpy as np
 
 from worker.agents.base import Agent, AgentContext
 from worker.agents.discrete_sac import DiscreteSAC
+from worker.agents.imitation import ImitationAgent
 from worker.agents.lstdq import LSTDQ
 from worker.agents.recurrent_ddqn import RecurrentDDQN
 from worker.agents.sb3_ddqn import DDQNAgent, PrioritizedDDQNAgent
@@ -43,6 +44,7 @@ AGENTS: dict[str, _AgentKind] = {
     "ppo_lstm": _kind(RecurrentPPOAgent),
     "sac": _kind(DiscreteSAC),
     "lstdq": _kind(LSTDQ),
+    "imitation": _kind(ImitationAgent),
 }
 
 LEARNED_ALGORITHMS: tuple[str, ...] = tuple(AGENTS)  # the built-in ones

@@ -77,6 +77,7 @@ ALGORITHM_FAMILIES: tuple[str, ...] = (
     "value",  # a learned Q network, acting greedily (the DDQN variants)
     "policy_gradient",  # an on-policy stochastic policy with a value baseline (PPO variants)
     "actor_critic",  # an off-policy stochastic actor with learned critics (discrete SAC)
+    "imitation",  # a policy fitted to a teacher's choices (DAgger over a lookahead teacher)
     "other",  # a plugin's method that fits none of these
 )
 # Where plugins sort when they declare no order: after every built-in algorithm.

@@ -4,7 +4,7 @@ Light on purpose (pydantic only): the REST API imports this to validate submitte
 generate the browser's form (``/api/algorithms``), and must not pull torch or casadi.
 
 Each built-in algorithm is declared once, in its own module beside its hyperparameter model
-(``baselines``, ``lstdq``, ``ddqn``, ``ppo``, ``sac``: a tuple ``SPECS`` of ``AlgorithmSpec``,
+(``baselines``, ``lookahead``, ``lstdq``, ``ddqn``, ``ppo``, ``sac``, ``imitation``: a tuple ``SPECS`` of ``AlgorithmSpec``,
 with its display name, order, family, measured budget and test hyperparameters); the registry
 line below lists the modules. Defaults follow the paper (Section V-A) and ``docs/paper.md``.
 Every field has bounds and a description so the form can be generated from the JSON schema.
@@ -32,7 +32,7 @@ from worker.config.algorithm_spec import (
     PluginOrigin,
     located_error,
 )
-from worker.config.algorithms import baselines, ddqn, lookahead, lstdq, ppo, sac
+from worker.config.algorithms import baselines, ddqn, imitation, lookahead, lstdq, ppo, sac
 from worker.config.algorithms.baselines import (
     THRESHOLD_VARIANTS,
     AlwaysHyperparameters,
@@ -46,6 +46,7 @@ from worker.config.algorithms.ddqn import (
     RecurrentPERHyperparameters,
     RecurrentQHyperparameters,
 )
+from worker.config.algorithms.imitation import ImitationHyperparameters, TeacherHyperparameters
 from worker.config.algorithms.lookahead import LookaheadHyperparameters
 from worker.config.algorithms.lstdq import LSTDQHyperparameters
 from worker.config.algorithms.ppo import PPOHyperparameters, RecurrentPPOHyperparameters
@@ -69,6 +70,7 @@ __all__ = [
     "AlwaysHyperparameters",
     "DDQNHyperparameters",
     "Hyperparameters",
+    "ImitationHyperparameters",
     "LSTDQHyperparameters",
     "Location",
     "LookaheadHyperparameters",
@@ -82,6 +84,7 @@ __all__ = [
     "RecurrentPPOHyperparameters",
     "RecurrentQHyperparameters",
     "SACHyperparameters",
+    "TeacherHyperparameters",
     "ThresholdHyperparameters",
     "algorithm_names",
     "baseline_algorithms",
@@ -92,7 +95,7 @@ __all__ = [
 ]
 
 # The registry line: every built-in algorithm's module, in the order the API lists them.
-BUILTIN_MODULES = (baselines, lookahead, lstdq, ddqn, ppo, sac)
+BUILTIN_MODULES = (baselines, lookahead, lstdq, ddqn, ppo, sac, imitation)
 BUILTIN_ALGORITHMS: dict[str, AlgorithmSpec] = {
     spec.name: spec for module in BUILTIN_MODULES for spec in module.SPECS
 }
