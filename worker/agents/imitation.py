@@ -176,8 +176,9 @@ class ImitationAgent(Agent):
             "imitation_teacher_actions": float(self.teacher_actions),
             "imitation_teacher_simulated_steps": simulated,
             "imitation_teacher_seconds": self.teacher_seconds,
-            "imitation_final_loss": self.last_loss,
         }
+        if np.isfinite(self.last_loss):  # no refit yet: no loss
+            summary["imitation_final_loss"] = self.last_loss
         if callable(stats):
             summary["imitation_teacher_ms_per_decision"] = stats()["lookahead_ms_per_decision"]
         return summary

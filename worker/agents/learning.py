@@ -271,7 +271,10 @@ def _train_learned(
         env_step=monitor.steps,
     )
     evaluation["best_env_step"] = monitor.best_env_step
-    summary.update(agent.training_summary())
+    training = agent.training_summary()  # imitation: what its teacher cost, apart
+    if training:
+        summary.update(training)
+        evaluation["training"] = training
     artifacts: dict[str, str] = {}
     if output_dir is not None:
         best_path = monitor.best_path or final_path

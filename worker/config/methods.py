@@ -27,6 +27,45 @@ PATH_MARKER_PREFIX = "path="  # scenario.path.kind other than the paper's sine
 VEHICLE_MARKER_PREFIX = "vehicle="  # scenario.vehicle other than the paper's
 PLANT_MARKER_PREFIX = "plant="  # scenario.plant_mismatch other than the paper's
 MEASUREMENT_NOISE_MARKER = "meas-noise"  # noisy measurements of the state
+TEACHER_MARKER_PREFIX = "teacher-"  # an imitation learner's teacher: its lookahead's markers
+
+
+def _base_rule_marker(rule: Any) -> str:
+    """A lookahead's base rule (a ``LookaheadHyperparameters``): ``k3``, ``tracking_error=0.0025``,
+    ``tracking_error_or_steps=0.01+k4``."""
+    if rule.base_rule == "periodic":
+        return f"k{rule.base_period_steps}"
+    marker = f"{rule.base_variant}={rule.base_threshold:g}"
+    return marker + (f"+k{rule.base_max_steps}" if rule.base_max_steps is not None else "")
+
+
+def _lookahead_markers(rule: Any) -> list[str]:
+    """``model=plant`` (a bound) or ``model=nominal``, ``passes=N`` beyond one, ``h=N`` for a
+    finite horizon, ``base=<rule>``."""
+    markers = [f"model={rule.model}"]
+    if rule.passes != 1:
+        markers.append(f"passes={rule.passes}")
+    if rule.horizon_steps is not None:
+        markers.append(f"h={rule.horizon_steps}")
+    markers.append(f"base={_base_rule_marker(rule)}")
+    return markers
+
+
+def _policy_markers(algorithm: str, hyper: dict[str, Any]) -> list[str]:
+    """The markers of a lookahead's settings or of an imitation learner's teacher."""
+    from pydantic import ValidationError
+
+    from worker.config.algorithms import ImitationHyperparameters, LookaheadHyperparameters
+
+    try:
+        if algorithm == "lookahead":
+            return _lookahead_markers(LookaheadHyperparameters.model_validate(hyper))
+        teacher = ImitationHyperparameters.model_validate(hyper).teacher
+    except ValidationError:  # a stored config of another version: no markers rather than none
+        return []
+    if teacher.kind == "base_rule":
+        return [TEACHER_MARKER_PREFIX + "rule=" + _base_rule_marker(teacher)]
+    return [TEACHER_MARKER_PREFIX + marker for marker in _lookahead_markers(teacher)]
 
 
 def _scenario_markers(scenario: dict[str, Any]) -> list[str]:
@@ -78,6 +117,8 @@ def method_label(algorithm: str, config: dict[str, Any] | None) -> str:
     ``sep`` for PPO with separate actor and critic networks,
     ``rand<N>`` when its final evaluation adds N randomised starts,
     ``v<V>t<N>`` with validation and test starts (the summary is then over the test starts),
+    a lookahead's ``model=plant|nominal``, ``passes=N``, ``h=N`` and ``base=<rule>`` (an
+    imitation learner carries its teacher's, prefixed ``teacher-``, or ``teacher-rule=<rule>``),
     ``path=<kind>``, ``vehicle=<preset>``, ``plant=<preset>`` and ``meas-noise`` when the
     scenario's path, vehicle, plant mismatch or measurements are not the paper's,
     ``greedy``/``sample`` when the action selection is not ``auto``, ``re-eval`` for a
@@ -95,6 +136,8 @@ def method_label(algorithm: str, config: dict[str, Any] | None) -> str:
             parts.append(f"k{int(hyper['max_steps'])}")
     elif algorithm == "random" and "trigger_probability" in hyper:
         parts.append(f"p={float(hyper['trigger_probability']):g}")
+    elif algorithm in ("lookahead", "imitation"):
+        parts.extend(_policy_markers(algorithm, hyper))
     scenario = config.get("scenario") or {}
     parts.extend(_scenario_markers(scenario))
     observation = config.get("observation") or {}

@@ -11,7 +11,10 @@ grid, write its module (its planner and its ``GRID``) and add it to the registry
   also evaluated on validation and test starts;
 - ``extended``: a rho_c sweep with the fixed schedules and a steps-since-event ablation;
 - ``robust``: the safe learned-trigger arm (features observation, normalisation, guard,
-  randomised training starts) against calibrated baselines under the robust protocol.
+  randomised training starts) against calibrated baselines under the robust protocol;
+- ``tradeoff``: one configuration over the trade-off curve's rho_c;
+- ``headroom``: the oracle (plant lookahead), the nominal lookahead and the imitation learner
+  at every rho_c of the trade-off curve.
 
 Shared planning (priorities, budgets, calibrated baselines): ``worker.config.grids.planning``.
 """
@@ -22,7 +25,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from worker.config import RunConfig
-from worker.config.grids import extended, robust, table_one, tradeoff
+from worker.config.grids import extended, headroom, robust, table_one, tradeoff
 from worker.config.grids.planning import (
     DEFAULT_GRID_SEEDS,
     EXTENDED_DEFAULT_LEARNERS,
@@ -33,7 +36,7 @@ from worker.config.grids.planning import (
 
 # The registry line: every grid's module, in the order the CLI and the API list them.
 GRIDS: dict[str, Grid] = {
-    module.GRID.name: module.GRID for module in (table_one, extended, robust, tradeoff)
+    module.GRID.name: module.GRID for module in (table_one, extended, robust, tradeoff, headroom)
 }
 GRID_NAMES: tuple[str, ...] = tuple(GRIDS)
 # The grids POST /api/reproduce plans (a grid of one configuration is planned by the CLI).
