@@ -12,6 +12,7 @@ import torch as th
 from tests.agents.standin_env import StandInTriggerEnv
 from worker.agents.base import Agent, AgentContext, StepReport
 from worker.agents.discrete_sac import DiscreteSAC
+from worker.agents.imitation import ImitationAgent
 from worker.agents.lstdq import LSTDQ
 from worker.agents.recurrent_ddqn import RecurrentDDQN
 from worker.agents.registry import (
@@ -118,7 +119,7 @@ def _learned_layers(agent: Agent) -> dict[str, list[np.ndarray]]:
     """Copies of what ``learn()`` must train, layer by layer ("<network>.<layer>": its tensors).
 
     Only what acts or is trained by a loss: the online Q-network (not the target copy), PPO's
-    whole actor-critic, SAC's actor, both critics and its temperature, and LSTD-Q's weights in
+    whole actor-critic, SAC's actor, both critics and its temperature, the imitation student, and LSTD-Q's weights in
     their three blocks (trigger, no trigger, per-action bias; ``lstdq_features``).
     """
     if isinstance(agent, LSTDQ):
@@ -136,6 +137,8 @@ def _learned_layers(agent: Agent) -> dict[str, list[np.ndarray]]:
         networks = {"policy": agent.model.policy}
     elif isinstance(agent, RecurrentDDQN):
         networks = {"q_net": agent.q_net}
+    elif isinstance(agent, ImitationAgent):
+        networks = {"policy": agent.network}
     elif isinstance(agent, DiscreteSAC):
         networks = {"actor": agent.actor, "critics": agent.critics}
         extra = {"log_alpha": agent.log_alpha}

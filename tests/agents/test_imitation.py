@@ -15,6 +15,7 @@
 - Its checkpoints (final and best) reload and reproduce the run's validation episodes exactly.
 - A lookahead teacher (plant model) labels the states of a guarded run, and its simulated
   steps are reported apart from the student's env steps.
+- The study search space (from the bounds) holds only valid configurations.
 - Bad hyperparameters are refused naming the field.
 """
 
@@ -29,7 +30,9 @@ from pydantic import ValidationError
 
 from worker.agents.learning import load_trained_policy, train_learned
 from worker.config import RunConfig, ScenarioConfig
+from worker.config.algorithms import validate_hyperparameters
 from worker.config.sink import MODEL_BEST, MODEL_FINAL, SET_VALIDATION, MemorySink
+from worker.config.study import default_search_space
 from worker.empc.env import EventTriggeredMPCEnv
 from worker.empc.evaluation import evaluate_set
 from worker.runner.training import evaluate_baseline
@@ -98,9 +101,9 @@ def test_imitating_periodic_3_reaches_its_rate_and_cost_and_reloads(tmp_path: Pa
         [e.cost for e in reference],
     )
     # The teacher was a rule: it simulated nothing; every student step was labelled.
-    assert result.summary["imitation_teacher_simulated_steps"] == 0
-    assert result.summary["imitation_labelled_states"] == config.total_steps
-    assert result.summary["imitation_iterations"] == config.total_steps // 400
+    assert result.evaluation["training"]["imitation_teacher_simulated_steps"] == 0
+    assert result.evaluation["training"]["imitation_labelled_states"] == config.total_steps
+    assert result.evaluation["training"]["imitation_iterations"] == config.total_steps // 400
 
     # Both checkpoints reload and reproduce the run's validation episodes exactly.
     env = EventTriggeredMPCEnv(config)
@@ -136,12 +139,27 @@ def test_a_guarded_run_with_a_lookahead_teacher_reports_the_teachers_steps() -> 
     )
     result = train_learned(config, MemorySink())
     summary = result.summary
-    assert summary["imitation_labelled_states"] == 40
-    assert summary["imitation_iterations"] == 2
+    training = result.evaluation["training"]
+    assert training["imitation_labelled_states"] == 40
+    assert training["imitation_iterations"] == 2
     # Every decision but each episode's forced first step simulates both branches' futures.
-    assert summary["imitation_teacher_simulated_steps"] >= 4 * 9
-    assert summary["imitation_teacher_seconds"] > 0
+    assert training["imitation_teacher_simulated_steps"] >= 4 * 9
+    assert training["imitation_teacher_seconds"] > 0
     assert np.isfinite(summary["cost"]) and summary["guard_solves"] >= 0
+
+
+def test_the_study_search_space_is_the_dagger_settings_and_its_corners_are_valid() -> None:
+    space = {parameter["name"]: parameter for parameter in default_search_space("imitation")}
+    assert {
+        "beta_initial",
+        "beta_final",
+        "episodes_per_iteration",
+        "epochs",
+        "learning_rate",
+    } <= set(space)
+    for corner in ("low", "high"):
+        values = {name: parameter[corner] for name, parameter in space.items()}
+        validate_hyperparameters("imitation", values)  # every corner of the space is a config
 
 
 @pytest.mark.parametrize(
@@ -151,7 +169,7 @@ def test_a_guarded_run_with_a_lookahead_teacher_reports_the_teachers_steps() -> 
         ({"learning_rate": 0.0}, ("learning_rate",)),
         ({"episodes_per_iteration": 0}, ("episodes_per_iteration",)),
         ({"beta_initial": 1.5}, ("beta_initial",)),
-        ({"beta_initial": 0.2, "beta_final": 0.5}, ("beta_final",)),
+        ({"beta_final": -0.1}, ("beta_final",)),
         ({"hidden_sizes": []}, ("hidden_sizes",)),
         ({"teacher": {"model": "oracle"}}, ("teacher", "model")),
         ({"teacher": {"passes": 0}}, ("teacher", "passes")),

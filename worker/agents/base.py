@@ -101,8 +101,8 @@ class Agent(ABC):
         raise NotImplementedError(f"{self.algorithm}: not a stochastic policy; it acts greedily")
 
     def training_summary(self) -> dict[str, float]:
-        """Numbers of the training itself to add to the run's summary (``imitation``: what its
-        teacher cost); none by default."""
+        """Numbers of the training itself for the run's evaluation JSON (key ``training``;
+        ``imitation``: what its teacher cost); none by default."""
         return {}
 
     @abstractmethod

@@ -6,7 +6,7 @@ threshold). Training (Ross, Gordon and Bagnell 2011):
 
 1. Iteration i runs ``episodes_per_iteration`` episodes on the training env. At every step the
    teacher labels the state the env is in with its choice; the env then executes the teacher's
-   choice with probability ``beta_i`` and the student's greedy choice otherwise (beta falls
+   choice with probability ``beta_i`` and the student's greedy choice otherwise (beta moves
    linearly from ``beta_initial`` to ``beta_final`` over ``beta_decay_iterations``).
 2. The labelled states are aggregated over all iterations (at most ``max_samples``, oldest
    dropped) and the student MLP is refitted on them by cross-entropy (``epochs`` passes of
@@ -14,7 +14,7 @@ threshold). Training (Ross, Gordon and Bagnell 2011):
 
 The budget (``total_steps``) counts the env steps the student's rollouts take, as for every
 learner; the teacher's simulated steps (a lookahead's rollouts) are reported apart
-(``training_summary``). A refit closes every iteration and the budget's last step, so the
+(``training_summary``: the ``training`` entry of the run's evaluation JSON). A refit closes every iteration and the budget's last step, so the
 training monitor's evaluations at an episode end see the latest fit. At run time the policy is
 the MLP alone: one forward pass, no simulation.
 

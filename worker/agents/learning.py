@@ -272,8 +272,7 @@ def _train_learned(
     )
     evaluation["best_env_step"] = monitor.best_env_step
     training = agent.training_summary()  # imitation: what its teacher cost, apart
-    if training:
-        summary.update(training)
+    if training:  # in the evaluation JSON: a learner's summary keys are the same for every one
         evaluation["training"] = training
     artifacts: dict[str, str] = {}
     if output_dir is not None:

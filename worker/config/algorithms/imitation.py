@@ -10,9 +10,9 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from pydantic import Field, model_validator
+from pydantic import Field
 
-from worker.config.algorithm_spec import AlgorithmSpec, Hyperparameters, located_error
+from worker.config.algorithm_spec import AlgorithmSpec, Hyperparameters
 from worker.config.algorithms.lookahead import LookaheadHyperparameters
 
 TEACHER_KINDS: tuple[str, ...] = ("lookahead", "base_rule")
@@ -59,7 +59,8 @@ class ImitationHyperparameters(Hyperparameters):
         3,
         ge=1,
         le=10_000,
-        description="Iterations over which beta falls linearly from beta_initial to beta_final.",
+        description="Iterations over which beta moves linearly from beta_initial to beta_final "
+        "(any two values in [0, 1]: a study searches them independently).",
     )
     hidden_sizes: list[Annotated[int, Field(ge=1, le=1024)]] = Field(
         default_factory=lambda: [64, 64],
@@ -79,15 +80,6 @@ class ImitationHyperparameters(Hyperparameters):
         description="Most labelled states kept (the oldest are dropped beyond it).",
     )
 
-    @model_validator(mode="after")
-    def _beta_falls(self) -> ImitationHyperparameters:
-        if self.beta_final > self.beta_initial:
-            raise located_error(
-                "ImitationHyperparameters",
-                [(("beta_final",), "must not exceed beta_initial", self.beta_final)],
-            )
-        return self
-
 
 SPECS: tuple[AlgorithmSpec, ...] = (
     AlgorithmSpec(
@@ -99,6 +91,9 @@ SPECS: tuple[AlgorithmSpec, ...] = (
         # 40 episodes of 100 steps: 10 DAgger iterations of 4 episodes (docs/agents.md: the
         # plant lookahead teacher's labelling is what a run's time goes to).
         default_total_steps=4_000,
+        # Measured: one headroom-grid run (rho_c = 0.01, plant teacher, safe arm, v20t50) on the
+        # shared 2-core machine (docs/grids.md, "headroom").
+        paper_budget_seconds=300.0,
         display_name="imitation",
         # After the lookahead it imitates.
         order=13,

@@ -47,15 +47,18 @@ IMITATION_TAG = "imitation"
 HEADROOM_RHO_C: tuple[float, ...] = tuple(sorted((*ROBUST_RHO_C, *TRADEOFF_RHO_C)))
 
 # The oracle's budget: wall seconds of one oracle run (one rho_c: x0 + 20 validation + 50 test
-# episodes) on the 2-core development machine, two runs at a time.
+# episodes) on the 2-core development machine: one hour, so that the five rho_c take five
+# worker-hours, about the Table I grid's learners at one seed.
 ORACLE_BUDGET_SECONDS = 3_600.0
-# Measured wall seconds of one plant-lookahead episode (100 decisions, rollouts to the episode's
-# end, base e^2 > 0.0025, rho_c = 0.01) per number of passes, on that machine under load
-# (docs/grids.md, "headroom"): one pass 6.3 s (mean of x0 and 3 validation starts; 63 ms per
-# decision, the IPOPT fallbacks of drifting skip branches included); two passes 3.4 s per
-# decision over the first decisions of the x0 episode (each multiplies by about the episode's
-# remaining steps), so about 340 s per episode.
-LOOKAHEAD_SECONDS_PER_EPISODE: dict[int, float] = {1: 6.3, 2: 340.0}
+# Measured wall seconds of one unguarded plant-lookahead episode (99 decisions, rollouts to the
+# episode's end, base e^2 > 0.0025, rho_c = 0.01) per number of passes, on that machine shared
+# with other jobs (load average about 15): one pass 16 s, the mean of 1,683 decisions over 17
+# episodes (x0, 7 validation and 8 test starts; 159 ms per decision, median 1.4 ms: the mean is
+# the IPOPT fallbacks of skip branches that drift). Two passes: 2.3 s per decision over the first
+# 5 decisions of the x0 episode (5,860 simulated steps per decision against 51); the simulated
+# steps fall with the square of the steps left, to about 0.28 of that over an episode, so at
+# least 64 s per episode (the first decisions' rate; the fallbacks of later ones add to it).
+LOOKAHEAD_SECONDS_PER_EPISODE: dict[int, float] = {1: 16.0, 2: 64.0}
 ORACLE_EPISODES = 1 + GRID_VALIDATION_STARTS + GRID_TEST_STARTS
 
 
