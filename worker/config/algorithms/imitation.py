@@ -93,7 +93,7 @@ SPECS: tuple[AlgorithmSpec, ...] = (
         default_total_steps=4_000,
         # Measured: one headroom-grid run (rho_c = 0.01, plant teacher, safe arm, v20t50) on the
         # shared 2-core machine (docs/grids.md, "headroom").
-        paper_budget_seconds=300.0,
+        paper_budget_seconds=170.0,
         display_name="imitation",
         # After the lookahead it imitates.
         order=13,
