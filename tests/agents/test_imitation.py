@@ -12,7 +12,8 @@
   test asks only that the mean validation cost be within 2% of the teacher's (the off-path
   episode moved the mean by 0.5% in the runs that set this tolerance; such an episode costs
   about 20, dominated by its tracking error, so its solves barely move it).
-- Its checkpoints (final and best) reload and reproduce the run's validation episodes exactly.
+- Its checkpoints (final and best) reload and reproduce the run's validation episodes exactly,
+  and re-evaluation scores them under other evaluation settings.
 - A lookahead teacher (plant model) labels the states of a guarded run, and its simulated
   steps are reported apart from the student's env steps.
 - The study search space (from the bounds) holds only valid configurations.
@@ -28,7 +29,7 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
-from worker.agents.learning import load_trained_policy, train_learned
+from worker.agents.learning import load_trained_policy, reevaluate, train_learned
 from worker.config import RunConfig, ScenarioConfig
 from worker.config.algorithms import validate_hyperparameters
 from worker.config.sink import MODEL_BEST, MODEL_FINAL, SET_VALIDATION, MemorySink
@@ -190,3 +191,42 @@ def test_bad_hyperparameters_are_refused_naming_the_field(
         )
     locations = [tuple(error["loc"]) for error in caught.value.errors()]
     assert any(location[-len(field) :] == field for location in locations), locations
+
+
+def test_stored_checkpoints_are_reevaluated_under_other_evaluation_settings(tmp_path: Path) -> None:
+    """Re-evaluation (``empc evaluate``) scores the stored checkpoints: the same validation
+    episodes as the run's, and more test starts when asked."""
+    config = RunConfig.model_validate(
+        {
+            "algorithm": "imitation",
+            "rho_c": 0.01,
+            "seed": 4,
+            "total_steps": 40,
+            "eval_every_episodes": 2,
+            "scenario": {"episode_duration_s": 2.0},
+            "observation": {"kind": "features", "normalize": True},
+            "evaluation": {"validation_starts": 2, "test_starts": 2},
+            "hyperparameters": {
+                "teacher": PERIODIC_3_TEACHER,
+                "episodes_per_iteration": 2,
+                "hidden_sizes": [8],
+                "epochs": 5,
+            },
+        }
+    )
+    result = train_learned(config, MemorySink(), output_dir=tmp_path)
+    again = RunConfig.model_validate(
+        {
+            **config.model_dump(mode="json"),
+            "evaluation": {"validation_starts": 2, "test_starts": 3},
+            "reevaluation": {"source_run_id": 1, "checkpoints": result.artifacts},
+        }
+    )
+    rescored = reevaluate(again, MemorySink())
+    for model in (MODEL_FINAL, MODEL_BEST):
+        recorded = _validation(result.evaluation_episodes, model)
+        assert [e.cost for e in _validation(rescored.evaluation_episodes, model)] == [
+            e.cost for e in recorded
+        ], model
+    tests = [e for e in rescored.evaluation_episodes if e.set == "test" and e.model == MODEL_FINAL]
+    assert len(tests) == 3
