@@ -29,6 +29,7 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
+from worker.agents.imitation import RecurrentImitationAgent
 from worker.agents.learning import load_trained_policy, reevaluate, train_learned
 from worker.config import RunConfig, ScenarioConfig
 from worker.config.algorithms import validate_hyperparameters
@@ -230,3 +231,40 @@ def test_stored_checkpoints_are_reevaluated_under_other_evaluation_settings(tmp_
         ], model
     tests = [e for e in rescored.evaluation_episodes if e.set == "test" and e.model == MODEL_FINAL]
     assert len(tests) == 3
+
+
+def test_the_lstm_student_trains_on_episodes_and_its_checkpoints_reproduce(tmp_path: Path) -> None:
+    """With ``lstm_size`` the student carries an LSTM state through the episode; its final and
+    best checkpoints reload as LSTM students and reproduce the run's validation episodes."""
+    config = RunConfig.model_validate(
+        {
+            "algorithm": "imitation",
+            "rho_c": 0.01,
+            "seed": 5,
+            "total_steps": 55,  # the budget ends inside an episode: a truncated sequence
+            "eval_every_episodes": 2,
+            "scenario": {"episode_duration_s": 2.0},
+            "observation": {"kind": "features", "normalize": True},
+            "guard": {"max_steps_since_event": 5},
+            "evaluation": {"validation_starts": 2, "test_starts": 0},
+            "hyperparameters": {
+                "teacher": PERIODIC_3_TEACHER,
+                "episodes_per_iteration": 2,
+                "hidden_sizes": [8],
+                "lstm_size": 8,
+                "epochs": 5,
+                "batch_size": 20,
+            },
+        }
+    )
+    result = train_learned(config, MemorySink(), output_dir=tmp_path)
+    assert (
+        result.evaluation["training"]["imitation_iterations"] == 3
+    )  # after episodes 2, 4 and the budget
+    env = EventTriggeredMPCEnv(config)
+    for model in (MODEL_FINAL, MODEL_BEST):
+        policy = load_trained_policy(config, Path(result.artifacts[model]))
+        assert isinstance(policy.agent, RecurrentImitationAgent)
+        again = evaluate_set(policy, config, SET_VALIDATION, env)
+        recorded = _validation(result.evaluation_episodes, model)
+        assert [e.cost for e in again] == [e.cost for e in recorded], model

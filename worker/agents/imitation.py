@@ -24,6 +24,7 @@ teacher's choice at that state (what a policy should ask for there).
 
 from __future__ import annotations
 
+import itertools
 import time
 from pathlib import Path
 from typing import Any
@@ -31,6 +32,7 @@ from typing import Any
 import numpy as np
 import torch as th
 import torch.nn.functional as F
+from torch import nn
 
 from worker.agents.base import Agent, AgentContext, StepHook, StepReport
 from worker.agents.networks import adam, mlp
@@ -72,7 +74,7 @@ class ImitationAgent(Agent):
         self.n_actions = context.n_actions
         generator_state = th.random.get_rng_state()
         th.manual_seed(context.seed)  # the initial weights depend on the seed only
-        self.network = mlp(self.observation_size, hp.hidden_sizes, self.n_actions)
+        self.network: nn.Module = mlp(self.observation_size, hp.hidden_sizes, self.n_actions)
         th.random.set_rng_state(generator_state)
         self.optimizer = adam(self.network.parameters(), hp.learning_rate)
         self.shuffle = th.Generator().manual_seed(context.seed)
@@ -97,8 +99,9 @@ class ImitationAgent(Agent):
         with th.inference_mode():
             return int(self._logits(observation).argmax(dim=1).item()), None
 
-    def _student_action(self, observation: np.ndarray) -> int:
-        return self.predict(self.prepare_observation(observation), None)[0]
+    def _student_action(self, observation: np.ndarray, needed: bool = True) -> int:
+        """The student's greedy choice during training (only when it acts: it keeps no state)."""
+        return self.predict(self.prepare_observation(observation), None)[0] if needed else 0
 
     # --- training -------------------------------------------------------------------------
 
@@ -153,7 +156,8 @@ class ImitationAgent(Agent):
                 label = self._label(observation, info)
                 by_teacher = self.rng.random() < beta
                 self.teacher_actions += int(by_teacher)
-                action = label if by_teacher else self._student_action(observation)
+                student = self._student_action(observation, needed=not by_teacher)
+                action = label if by_teacher else student
                 observation, reward, terminated, truncated, info = self.env.step(action)
                 if self.normalizer is not None:
                     self.normalizer.update(observation)
@@ -203,3 +207,123 @@ class ImitationAgent(Agent):
         agent.iterations = int(saved["iterations"])
         agent.normalizer = load_normalizer(saved.get("observation_normalizer"))
         return agent
+
+
+class StudentLSTM(nn.Module):
+    """FC layers (ReLU), then an LSTM, then one logit per action."""
+
+    def __init__(self, inputs: int, hidden_sizes: list[int], lstm_size: int, actions: int) -> None:
+        super().__init__()
+        self.body = mlp(inputs, hidden_sizes)
+        self.lstm = nn.LSTM(hidden_sizes[-1], lstm_size, batch_first=True)
+        self.head = nn.Linear(lstm_size, actions)
+
+    def forward(
+        self, x: th.Tensor, state: tuple[th.Tensor, th.Tensor] | None = None
+    ) -> tuple[th.Tensor, tuple[th.Tensor, th.Tensor]]:
+        """``x`` (batch, time, inputs) -> logits (batch, time, actions) and the LSTM state."""
+        out, state = self.lstm(self.body(x), state)
+        return self.head(out), state
+
+
+class RecurrentImitationAgent(ImitationAgent):
+    """The DAgger student with an LSTM (``lstm_size``): it acts with the state carried through
+    the episode and is refitted on whole episodes (truncated at the budget's end), by
+    cross-entropy at every step, the episodes padded and the padding masked."""
+
+    def __init__(self, context: AgentContext) -> None:
+        super().__init__(context)
+        hp = self.hp
+        assert hp.lstm_size is not None
+        generator_state = th.random.get_rng_state()
+        th.manual_seed(context.seed)
+        self.network = StudentLSTM(
+            self.observation_size, list(hp.hidden_sizes), hp.lstm_size, self.n_actions
+        )
+        th.random.set_rng_state(generator_state)
+        self.optimizer = adam(self.network.parameters(), hp.learning_rate)
+        self.episode_starts: list[int] = []  # index of each episode's first label
+        self._rollout_state: Any = None
+
+    def initial_state(self) -> Any:
+        return None  # the LSTM's zero state
+
+    def predict(self, observation: np.ndarray, state: Any) -> tuple[int, Any]:
+        x = th.as_tensor(observation, dtype=th.float32).reshape(1, 1, self.observation_size)
+        with th.inference_mode():
+            logits, state = self.network(x, state)
+        return int(logits[0, -1].argmax().item()), state
+
+    def _student_action(self, observation: np.ndarray, needed: bool = True) -> int:
+        # Every step moves the student's state, whoever acts.
+        action, self._rollout_state = self.predict(
+            self.prepare_observation(observation), self._rollout_state
+        )
+        return action
+
+    def _start_episode(self, seed: int | None) -> tuple[np.ndarray, dict[str, Any]]:
+        self._rollout_state = None
+        self.episode_starts.append(len(self.labels))
+        return super()._start_episode(seed)
+
+    def _label(self, observation: np.ndarray, info: dict[str, Any]) -> int:
+        started = time.perf_counter()
+        label = int(self.teacher.act(observation, info))
+        self.teacher_seconds += time.perf_counter() - started
+        self.observations.append(np.asarray(observation, dtype=np.float32).reshape(-1).copy())
+        self.labels.append(label)
+        return label
+
+    def _drop_oldest_episodes(self) -> None:
+        """At most ``max_samples`` labels, dropping whole episodes (the newest is kept)."""
+        while len(self.episode_starts) > 1 and len(self.labels) > self.hp.max_samples:
+            cut = self.episode_starts[1]
+            del self.observations[:cut], self.labels[:cut]
+            self.episode_starts = [start - cut for start in self.episode_starts[1:]]
+
+    def refit(self) -> None:
+        """Cross-entropy at every step of every stored episode: ``epochs`` passes over
+        minibatches of ``max(1, batch_size // longest episode)`` episodes."""
+        self._drop_oldest_episodes()
+        if not self.labels:
+            return
+        raw = np.stack(self.observations)
+        inputs = np.asarray(
+            raw if self.normalizer is None else self.normalizer.normalize(raw), dtype=np.float32
+        )
+        bounds = [*self.episode_starts, len(self.labels)]
+        lengths = [end - start for start, end in itertools.pairwise(bounds)]
+        longest = max(lengths)
+        x = th.zeros((len(lengths), longest, self.observation_size))
+        y = th.zeros((len(lengths), longest), dtype=th.int64)
+        mask = th.zeros((len(lengths), longest), dtype=th.bool)
+        labels = np.asarray(self.labels, dtype=np.int64)
+        for row, (start, length) in enumerate(zip(bounds, lengths, strict=False)):
+            x[row, :length] = th.as_tensor(inputs[start : start + length])
+            y[row, :length] = th.as_tensor(labels[start : start + length])
+            mask[row, :length] = True
+        batch = max(1, self.hp.batch_size // longest)
+        for _ in range(self.hp.epochs):
+            order = th.randperm(len(lengths), generator=self.shuffle)
+            for first in range(0, len(lengths), batch):
+                rows = order[first : first + batch]
+                logits, _ = self.network(x[rows])
+                chosen = mask[rows]
+                loss = F.cross_entropy(logits[chosen], y[rows][chosen])
+                self.optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                self.optimizer.step()
+                self.last_loss = float(loss.item())
+        self.iterations += 1
+
+
+def build_imitation_agent(context: AgentContext) -> ImitationAgent:
+    """The MLP student, or the LSTM one with ``lstm_size``."""
+    hp: ImitationHyperparameters = context.hyperparameters
+    return ImitationAgent(context) if hp.lstm_size is None else RecurrentImitationAgent(context)
+
+
+def load_imitation_agent(path: Path, context: AgentContext) -> Agent:
+    hp: ImitationHyperparameters = context.hyperparameters
+    cls = ImitationAgent if hp.lstm_size is None else RecurrentImitationAgent
+    return cls.load(path, context)

@@ -11,7 +11,11 @@ import numpy as np
 
 from worker.agents.base import Agent, AgentContext
 from worker.agents.discrete_sac import DiscreteSAC
-from worker.agents.imitation import ImitationAgent
+from worker.agents.imitation import (
+    ImitationAgent,
+    build_imitation_agent,
+    load_imitation_agent,
+)
 from worker.agents.lstdq import LSTDQ
 from worker.agents.recurrent_ddqn import RecurrentDDQN
 from worker.agents.sb3_ddqn import DDQNAgent, PrioritizedDDQNAgent
@@ -44,7 +48,10 @@ AGENTS: dict[str, _AgentKind] = {
     "ppo_lstm": _kind(RecurrentPPOAgent),
     "sac": _kind(DiscreteSAC),
     "lstdq": _kind(LSTDQ),
-    "imitation": _kind(ImitationAgent),
+    # The MLP student or, with lstm_size, the LSTM one: chosen by the hyperparameters.
+    "imitation": _AgentKind(
+        build_imitation_agent, load_imitation_agent, ImitationAgent.checkpoint_suffix
+    ),
 }
 
 LEARNED_ALGORITHMS: tuple[str, ...] = tuple(AGENTS)  # the built-in ones

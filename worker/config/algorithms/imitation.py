@@ -68,16 +68,30 @@ class ImitationHyperparameters(Hyperparameters):
         max_length=4,
         description="The student MLP's hidden layer sizes (ReLU).",
     )
+    lstm_size: int | None = Field(
+        None,
+        ge=1,
+        le=512,
+        description="null: the MLP alone; a size: an LSTM of that size after the hidden layers "
+        "(it carries its state through the episode and is refitted on whole episodes).",
+    )
     epochs: int = Field(
         20, ge=1, le=1000, description="Passes over the aggregated data at each refit."
     )
-    batch_size: int = Field(256, ge=1, le=65_536, description="Minibatch size of the refit.")
+    batch_size: int = Field(
+        256,
+        ge=1,
+        le=65_536,
+        description="Labelled states per minibatch of the refit (LSTM: whole episodes, at "
+        "least one, about this many states).",
+    )
     learning_rate: float = Field(1e-3, gt=0.0, le=1.0, description="Adam learning rate.")
     max_samples: int = Field(
         200_000,
         ge=100,
         le=10_000_000,
-        description="Most labelled states kept (the oldest are dropped beyond it).",
+        description="Most labelled states kept (the oldest are dropped beyond it; LSTM: whole "
+        "episodes).",
     )
 
 
