@@ -11,7 +11,9 @@
   leave the range it was trained on and its schedule may drift from the teacher's: there the
   test asks only that the mean validation cost be within 2% of the teacher's (the off-path
   episode moved the mean by 0.5% in the runs that set this tolerance; such an episode costs
-  about 20, dominated by its tracking error, so its solves barely move it).
+  about 20, dominated by its tracking error, so its solves barely move it). The same holds for
+  the LSTM student (which can count steps: it matched the teacher on every start when this was
+  written).
 - Its checkpoints (final and best) reload and reproduce the run's validation episodes exactly,
   and re-evaluation scores them under other evaluation settings.
 - A lookahead teacher (plant model) labels the states of a guarded run, and its simulated
@@ -53,7 +55,7 @@ PROTOCOL: dict[str, Any] = {
 PERIODIC_3_TEACHER = {"kind": "base_rule", "base_rule": "periodic", "base_period_steps": 3}
 
 
-def _imitation_config(**overrides: Any) -> RunConfig:
+def _imitation_config(student: dict[str, Any]) -> RunConfig:
     noise = ScenarioConfig().initial_state_noise
     values: dict[str, Any] = {
         **PROTOCOL,
@@ -67,9 +69,9 @@ def _imitation_config(**overrides: Any) -> RunConfig:
             "epochs": 50,
             "batch_size": 64,
             "learning_rate": 3e-3,
+            **student,
         },
     }
-    values.update(overrides)
     return RunConfig.model_validate(values)
 
 
@@ -80,8 +82,11 @@ def _validation(episodes: list[Any], model: str) -> list[Any]:
 
 @pytest.mark.slow
 @pytest.mark.timeout(600)
-def test_imitating_periodic_3_reaches_its_rate_and_cost_and_reloads(tmp_path: Path) -> None:
-    config = _imitation_config()
+@pytest.mark.parametrize("student", [{}, {"lstm_size": 32}], ids=["mlp", "lstm"])
+def test_imitating_periodic_3_reaches_its_rate_and_cost_and_reloads(
+    student: dict[str, Any], tmp_path: Path
+) -> None:
+    config = _imitation_config(student)
     result = train_learned(config, MemorySink(), output_dir=tmp_path)
     teacher = evaluate_baseline(
         RunConfig.model_validate(
