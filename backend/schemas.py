@@ -539,8 +539,8 @@ class AlgorithmOut(BaseModel):
         "built-in algorithms unless they declare one."
     )
     family: str = Field(
-        description="The kind of method: baseline, lstd, value, policy_gradient, actor_critic "
-        "or other (worker.config.algorithms.ALGORITHM_FAMILIES)."
+        description="The kind of method: baseline, lstd, value, policy_gradient, actor_critic, "
+        "imitation or other (worker.config.algorithms.ALGORITHM_FAMILIES)."
     )
     description: str
     learned: bool

@@ -37,3 +37,14 @@ def test_a_run_with_a_bad_teacher_is_refused_naming_the_field(client: TestClient
     assert response.status_code == 422, response.text
     fields = [error["field"] for error in response.json()["detail"]]
     assert any(field.endswith("teacher.model") for field in fields), fields
+
+
+def test_a_run_with_its_teacher_settings_is_queued_as_given(client: TestClient) -> None:
+    teacher = {"kind": "lookahead", "model": "nominal", "passes": 1, "horizon_steps": 20}
+    body = {"algorithm": "imitation", "rho_c": 0.01, "hyperparameters": {"teacher": teacher}}
+    response = client.post("/api/runs", json=body)
+    assert response.status_code in (200, 201), response.text
+    run = client.get(f"/api/runs/{response.json()['id']}").json()
+    stored = run["config"]["hyperparameters"]["teacher"]  # with the defaults filled in
+    assert {key: stored[key] for key in teacher} == teacher
+    assert "teacher-model=nominal" in run["method"] and "teacher-h=20" in run["method"]
