@@ -272,6 +272,9 @@ def _train_learned(
     )
     evaluation["best_env_step"] = monitor.best_env_step
     evaluation["learner_path"] = agent.learner_path()
+    training = agent.training_summary()  # imitation: what its teacher cost, apart
+    if training:  # in the evaluation JSON: a learner's summary keys are the same for every one
+        evaluation["training"] = training
     artifacts: dict[str, str] = {}
     if output_dir is not None:
         best_path = monitor.best_path or final_path
