@@ -15,8 +15,8 @@ The layers, from the bottom (a layer imports only from the layers it names):
 - ``backend``: ``db`` and ``worker.config`` only, and importing it never pulls torch or casadi;
 - ``worker.cli`` (every ``empc`` subcommand): anything; nothing else imports from it.
 
-``backend.server`` (``empc serve``) starts workers as processes (``python -m worker.cli worker``),
-never by import.
+``worker.cli.serve`` (``empc serve``) runs the backend's app and starts its workers as processes
+(``python -m worker.cli worker``), never by import.
 """
 
 from __future__ import annotations

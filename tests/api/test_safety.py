@@ -15,10 +15,10 @@ import pytest
 from fastapi.testclient import TestClient
 from sqlalchemy import Engine, text
 
-from backend import server
 from backend.app import create_app
 from db.engine import write_session
 from tests.api.conftest import TOKEN, make_settings, store_finished_run
+from worker.cli import serve as server
 
 
 @pytest.fixture

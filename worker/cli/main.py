@@ -1,8 +1,7 @@
 """The ``empc`` console script.
 
-Each subcommand lives in its own module (``worker/cli/<name>.py``, but ``serve`` in
-``backend.server``, ``migrate`` in ``db.migrate_command`` and ``report`` in
-``worker.results_report``) exposing ``add_arguments(parser)`` and ``main(args) -> int``;
+Each subcommand lives in its own module (``worker/cli/<name>.py``, but ``migrate`` in
+``db.migrate_command`` and ``report`` in ``worker.results_report``) exposing ``add_arguments(parser)`` and ``main(args) -> int``;
 modules are imported only when their subcommand runs, so ``empc --help`` stays fast and
 ``empc serve`` never imports torch or casadi.
 """
@@ -17,7 +16,7 @@ from types import ModuleType
 
 # subcommand -> (module, one-line help)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
-    "serve": ("backend.server", "Start the REST API and dashboard (with embedded workers)."),
+    "serve": ("worker.cli.serve", "Start the REST API and dashboard (with embedded workers)."),
     "worker": ("worker.cli.worker", "Claim queued runs from the database and execute them."),
     "run": ("worker.cli.run", "Train/evaluate one config headless and print its metrics."),
     "evaluate": (
