@@ -61,7 +61,12 @@ SPEEDUP_TARGETS: dict[str, float] = {}
 COMPARE_DEFAULT = ("ddqn", "ddqn_per", "ddqn_lstm_per", "sac")
 SPLIT_DEFAULT = ("ddqn", "sac")
 # The compile trial: DDQN's update at the paper's sizes (12 observations, 128-128-128, batch 64).
-TRIAL_SIZES: dict[str, Any] = {"observation": 12, "hidden": (128, 128, 128), "actions": 2, "batch": 64}
+TRIAL_SIZES: dict[str, Any] = {
+    "observation": 12,
+    "hidden": (128, 128, 128),
+    "actions": 2,
+    "batch": 64,
+}
 LEARNED = tuple(name for name, spec in ALGORITHMS.items() if spec.learned)
 DDQN_TARGET_S = 90.0  # issue 18: a 50,000-step ddqn run <= 1.5 min (issue 6 asked 2.5)
 PPO_LSTM_TARGET_S = 720.0  # issue 6: ppo_lstm for 1000 episodes <= 12 min
