@@ -86,6 +86,65 @@ function figureCards(parts) {
   ];
 }
 
+function compareHead(idInput, csvLink, onAdd) {
+  return h(
+    "div",
+    { class: "page-head" },
+    h(
+      "div",
+      {},
+      h("h1", {}, "Compare runs"),
+      h(
+        "div",
+        { class: "subtitle" },
+        "Runs of one method (algorithm and setting) at one ρ_c are aggregated over seeds (mean ± std).",
+      ),
+    ),
+    h(
+      "form",
+      {
+        class: "actions",
+        onsubmit: (event) => {
+          event.preventDefault();
+          onAdd();
+        },
+      },
+      idInput,
+      h("button", { class: "btn", type: "submit" }, "Add"),
+      csvLink,
+    ),
+  );
+}
+
+/** One chip per compared run (its colour, its label, a remove button). */
+function chipNodes(ids, runs, runColor, remove) {
+  if (!ids.length)
+    return h(
+      "span",
+      { class: "muted" },
+      "No runs selected. Tick runs in the Runs table and press “Compare selected”, or add IDs here.",
+    );
+  const byId = new Map(runs.map((r) => [r.id, r]));
+  return ids.map((id) =>
+    h(
+      "span",
+      { class: "chip", "data-run-id": id },
+      h("span", { class: "swatch", style: { background: runColor(id) } }),
+      h("a", { href: `#/runs/${id}` }, byId.has(id) ? runLabel(byId.get(id)) : `#${id}`),
+      h(
+        "button",
+        {
+          type: "button",
+          title: `Remove run ${id}`,
+          "aria-label": `Remove run ${id}`,
+          onclick: () => remove(id),
+        },
+        "×",
+      ),
+    ),
+  );
+}
+
 export function mount(root, { params }) {
   let ids = parseIdList(params.get("ids"));
   const fold = { open: false }; // the config diff's equal keys, kept across refreshes
@@ -119,33 +178,7 @@ export function mount(root, { params }) {
   };
   replaceChildren(
     root,
-    h(
-      "div",
-      { class: "page-head" },
-      h(
-        "div",
-        {},
-        h("h1", {}, "Compare runs"),
-        h(
-          "div",
-          { class: "subtitle" },
-          "Runs of one method (algorithm and setting) at one ρ_c are aggregated over seeds (mean ± std).",
-        ),
-      ),
-      h(
-        "form",
-        {
-          class: "actions",
-          onsubmit: (event) => {
-            event.preventDefault();
-            addIds(idInput.value);
-          },
-        },
-        idInput,
-        h("button", { class: "btn", type: "submit" }, "Add"),
-        csvLink,
-      ),
-    ),
+    compareHead(idInput, csvLink, () => addIds(idInput.value)),
     h("div", { class: "card" }, h("div", { class: "card-body" }, chips)),
     body,
   );
@@ -198,37 +231,11 @@ export function mount(root, { params }) {
   }
 
   function renderChips() {
-    const byId = new Map(runs().map((r) => [r.id, r]));
-    const chip = (id) =>
-      h(
-        "span",
-        { class: "chip", "data-run-id": id },
-        h("span", { class: "swatch", style: { background: runColor(id) } }),
-        h("a", { href: `#/runs/${id}` }, byId.has(id) ? runLabel(byId.get(id)) : `#${id}`),
-        h(
-          "button",
-          {
-            type: "button",
-            title: `Remove run ${id}`,
-            "aria-label": `Remove run ${id}`,
-            onclick: () => {
-              ids = ids.filter((x) => x !== id);
-              load();
-            },
-          },
-          "×",
-        ),
-      );
-    replaceChildren(
-      chips,
-      ids.length
-        ? ids.map(chip)
-        : h(
-            "span",
-            { class: "muted" },
-            "No runs selected. Tick runs in the Runs table and press “Compare selected”, or add IDs here.",
-          ),
-    );
+    const remove = (id) => {
+      ids = ids.filter((x) => x !== id);
+      load();
+    };
+    replaceChildren(chips, chipNodes(ids, runs(), runColor, remove));
   }
 
   function renderBody() {

@@ -1,8 +1,10 @@
 // The New run form's requests: the body of a single run (POST /api/runs) or a sweep (POST
 // /api/sweeps) from the form's parts, with the client-side errors, and the server's field errors
 // placed beside the fields they name.
-import { h, replaceChildren } from "../dom.js";
+import { ApiError, endpoints, ServerUnreachable } from "../api.js";
+import { h, replaceChildren, toast } from "../dom.js";
 import { setFieldError } from "../fields.js";
+import { navigate } from "../router.js";
 import { parseNumberList } from "../stats.js";
 
 /** parts: {identity, config, hyper}; resolves {body, errors} of one run. */
@@ -138,4 +140,46 @@ export function clearErrors(form, formError) {
   formError.hidden = true;
   replaceChildren(formError);
   for (const container of form.querySelectorAll("[data-field]")) setFieldError(container, null);
+}
+
+/**
+ * Check and send the form: a single run (POST /api/runs, then its page) or a sweep (POST
+ * /api/sweeps, then the runs table filtered by it). where: {form, formError, submitButton,
+ * algorithm, container}.
+ */
+export async function submitForm(mode, parts, where) {
+  const { form, formError, submitButton } = where;
+  clearErrors(form, formError);
+  const single = mode === "single";
+  const { body, errors } = single ? singleBody(parts) : sweepBody(parts);
+  const placed = { ...where, mode };
+  if (Object.keys(errors).length) {
+    showErrors(errors, "Fix the highlighted fields.", placed);
+    return;
+  }
+  submitButton.disabled = true;
+  try {
+    if (single) {
+      const run = await endpoints.createRun(body);
+      toast(`Run #${run.id} queued`);
+      navigate(`/runs/${run.id}`);
+    } else {
+      const created = await endpoints.createSweep(body);
+      toast(`Sweep #${created.sweep.id}: ${created.runs.length} runs queued`);
+      navigate(`/runs?sweep_id=${created.sweep.id}`);
+    }
+  } catch (error) {
+    submitButton.disabled = false;
+    if (error instanceof ApiError) {
+      const message =
+        error.status === 401
+          ? "Not authorised: set the API token in Settings (top right)."
+          : error.message;
+      showErrors(error.status === 422 ? error.fieldErrors : {}, message, placed);
+    } else if (error instanceof ServerUnreachable) {
+      showErrors({}, "The server is not reachable; nothing was queued.", placed);
+    } else {
+      throw error;
+    }
+  }
 }

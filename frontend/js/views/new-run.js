@@ -5,14 +5,14 @@
 // new-run-identity.js (what is run), new-run-config.js (budget, scenario, MPC, safety),
 // new-run-hyper.js (hyperparameters), new-run-submit.js (the request bodies and their errors).
 import { byAlgorithmOrder } from "../algorithms.js";
-import { ApiError, endpoints, ServerUnreachable } from "../api.js";
-import { h, replaceChildren, toast } from "../dom.js";
+import { endpoints, ServerUnreachable } from "../api.js";
+import { h, replaceChildren } from "../dom.js";
 import { LIMITS } from "../limits.js";
-import { navigate, replaceQuery } from "../router.js";
+import { replaceQuery } from "../router.js";
 import { buildConfigSections } from "./new-run-config.js";
 import { buildHyperparameters } from "./new-run-hyper.js";
 import { buildIdentity } from "./new-run-identity.js";
-import { clearErrors, showErrors, singleBody, sweepBody } from "./new-run-submit.js";
+import { submitForm } from "./new-run-submit.js";
 import { buildReproducePanel } from "./reproduce-panel.js";
 
 const MAX_SWEEP_RUNS = LIMITS.max_sweep_runs ?? Infinity; // EMPC_MAX_SWEEP_RUNS
@@ -99,39 +99,9 @@ function foldedSection(id, summary, controls) {
   );
 }
 
-function renderForm(root, catalog, params, source) {
-  const algorithms = [...(catalog.items || [])].sort((a, b) => byAlgorithmOrder(a.name, b.name));
-  const byName = Object.fromEntries(algorithms.map((a) => [a.name, a]));
-  const configFields = catalog.run_config?.fields || [];
-  const fieldsByPath = Object.fromEntries(configFields.map((f) => [f.name, f]));
-  const preset = params.get("preset") === "table1" ? "table1" : null;
-  const state = { mode: preset || (params.get("mode") === "sweep" ? "sweep" : "single") };
-
-  const identity = buildIdentity(algorithms, fieldsByPath, {
-    algorithmChange: onAlgorithmChange,
-    sweepChange: onSweepChange,
-  });
-  const config = buildConfigSections(configFields);
-  const hyper = buildHyperparameters(byName);
-  const parts = { identity, config, hyper };
-  const totalSteps = config.controls.get("total_steps");
-  // The budget last written for an algorithm, not typed by the user: picking another algorithm
-  // replaces it with that one's default, and keeps a value the user typed.
-  let stepsDefault = totalSteps ? totalSteps.read().value : null;
-  const buttons = modeButtons(setMode);
-  const runCount = h("span", { class: "summary", id: "run-count" });
-  const formError = h("div", {
-    class: "alert alert-error form-error",
-    role: "alert",
-    hidden: true,
-    id: "form-error",
-  });
-  const submitButton = h(
-    "button",
-    { class: "btn btn-primary", type: "submit", id: "submit-run" },
-    "Queue run",
-  );
-  const form = h(
+/** The form: the Run section, the budget, hyperparameters and the folded sections, the footer. */
+function formLayout({ identity, config, hyper }, { formError, runCount, submitButton, onSubmit }) {
+  return h(
     "form",
     { class: "card", id: "new-run-form", novalidate: true, onsubmit: onSubmit },
     formError,
@@ -166,7 +136,10 @@ function renderForm(root, catalog, params, source) {
       submitButton,
     ),
   );
-  const head = h(
+}
+
+function pageHead(source, buttons) {
+  return h(
     "div",
     { class: "page-head" },
     h(
@@ -185,6 +158,42 @@ function renderForm(root, catalog, params, source) {
       h("div", { class: "btn-group", role: "group", "aria-label": "Mode" }, Object.values(buttons)),
     ),
   );
+}
+
+function renderForm(root, catalog, params, source) {
+  const algorithms = [...(catalog.items || [])].sort((a, b) => byAlgorithmOrder(a.name, b.name));
+  const byName = Object.fromEntries(algorithms.map((a) => [a.name, a]));
+  const configFields = catalog.run_config?.fields || [];
+  const fieldsByPath = Object.fromEntries(configFields.map((f) => [f.name, f]));
+  const preset = params.get("preset") === "table1" ? "table1" : null;
+  const state = { mode: preset || (params.get("mode") === "sweep" ? "sweep" : "single") };
+
+  const identity = buildIdentity(algorithms, fieldsByPath, {
+    algorithmChange: onAlgorithmChange,
+    sweepChange: onSweepChange,
+  });
+  const config = buildConfigSections(configFields);
+  const hyper = buildHyperparameters(byName);
+  const parts = { identity, config, hyper };
+  const totalSteps = config.controls.get("total_steps");
+  // The budget last written for an algorithm, not typed by the user: picking another algorithm
+  // replaces it with that one's default, and keeps a value the user typed.
+  let stepsDefault = totalSteps ? totalSteps.read().value : null;
+  const buttons = modeButtons(setMode);
+  const runCount = h("span", { class: "summary", id: "run-count" });
+  const formError = h("div", {
+    class: "alert alert-error form-error",
+    role: "alert",
+    hidden: true,
+    id: "form-error",
+  });
+  const submitButton = h(
+    "button",
+    { class: "btn btn-primary", type: "submit", id: "submit-run" },
+    "Queue run",
+  );
+  const form = formLayout(parts, { formError, runCount, submitButton, onSubmit });
+  const head = pageHead(source, buttons);
   let reproducePanel = null; // built on first use: it asks the server for a dry run
   replaceChildren(root, head, form);
 
@@ -271,47 +280,15 @@ function renderForm(root, catalog, params, source) {
     replaceQuery({ mode: mode === "sweep" ? "sweep" : "" });
   }
 
-  async function onSubmit(event) {
+  function onSubmit(event) {
     event.preventDefault();
-    clearErrors(form, formError);
-    const single = state.mode === "single";
-    const { body, errors } = single ? singleBody(parts) : sweepBody(parts);
-    const where = {
+    submitForm(state.mode, parts, {
       form,
       formError,
-      mode: state.mode,
+      submitButton,
       algorithm: identity.algorithmSelect.value,
       container: config.container,
-    };
-    if (Object.keys(errors).length) {
-      showErrors(errors, "Fix the highlighted fields.", where);
-      return;
-    }
-    submitButton.disabled = true;
-    try {
-      if (single) {
-        const run = await endpoints.createRun(body);
-        toast(`Run #${run.id} queued`);
-        navigate(`/runs/${run.id}`);
-      } else {
-        const created = await endpoints.createSweep(body);
-        toast(`Sweep #${created.sweep.id}: ${created.runs.length} runs queued`);
-        navigate(`/runs?sweep_id=${created.sweep.id}`);
-      }
-    } catch (error) {
-      submitButton.disabled = false;
-      if (error instanceof ApiError) {
-        const message =
-          error.status === 401
-            ? "Not authorised: set the API token in Settings (top right)."
-            : error.message;
-        showErrors(error.status === 422 ? error.fieldErrors : {}, message, where);
-      } else if (error instanceof ServerUnreachable) {
-        showErrors({}, "The server is not reachable; nothing was queued.", where);
-      } else {
-        throw error;
-      }
-    }
+    });
   }
 
   function loadFromRun(run) {

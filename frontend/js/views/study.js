@@ -239,6 +239,64 @@ function formatParam(value) {
   return typeof value === "number" ? formatNumber(value, 4) : String(value);
 }
 
+/** The study's facts: progress, best value and parameters, best run. */
+function summaryFacts(study) {
+  const best = study.best_params
+    ? Object.entries(study.best_params)
+        .map(([k, v]) => `${k} = ${formatParam(v)}`)
+        .join(", ")
+    : "–";
+  return h(
+    "dl",
+    { class: "facts" },
+    h("dt", {}, "Trials finished"),
+    h("dd", { id: "study-progress" }, trialProgress(study)),
+    h("dt", {}, "Pruned"),
+    h("dd", {}, String(study.trial_counts.pruned || 0)),
+    h("dt", {}, "Best value"),
+    h("dd", { id: "study-best-value" }, formatNumber(study.best_value, 4)),
+    h("dt", {}, "Best parameters"),
+    h("dd", { id: "study-best-params" }, best),
+    h("dt", {}, "Best run"),
+    h(
+      "dd",
+      {},
+      study.best_run_id
+        ? h("a", { href: `#/runs/${study.best_run_id}` }, `#${study.best_run_id}`)
+        : "–",
+    ),
+    h("dt", {}, "Created"),
+    h("dd", {}, formatTimestamp(study.created_at)),
+  );
+}
+
+/** One row per trial: state, value, its parameters, its runs. */
+function trialsTable(study) {
+  return h(
+    "table",
+    { class: "data", id: "study-trials" },
+    h(
+      "thead",
+      {},
+      h(
+        "tr",
+        {},
+        h("th", {}, "#"),
+        h("th", {}, "State"),
+        h("th", {}, "Value"),
+        study.search_space.map((p) => h("th", {}, p.name)),
+        h("th", {}, "Runs"),
+        h("th", {}, h("span", { class: "visually-hidden" }, "Actions")),
+      ),
+    ),
+    h(
+      "tbody",
+      {},
+      study.trials.map((t) => trialRow(t, study)),
+    ),
+  );
+}
+
 export function mount(root, { id }) {
   let disposed = false;
   const poller = createPoller(load);
@@ -354,36 +412,7 @@ export function mount(root, { id }) {
       studyBadge(study.status),
       ` ${study.algorithm}, ρ_c = ${formatNumber(study.rho_c)}, minimising ${study.objective} (${study.sampler} sampler, ${study.pruner === "none" ? "no" : study.pruner} pruner, ${study.seeds_per_trial} seed(s) per trial)`,
     );
-    const best = study.best_params
-      ? Object.entries(study.best_params)
-          .map(([k, v]) => `${k} = ${formatParam(v)}`)
-          .join(", ")
-      : "–";
-    replaceChildren(
-      summary,
-      h(
-        "dl",
-        { class: "facts" },
-        h("dt", {}, "Trials finished"),
-        h("dd", { id: "study-progress" }, trialProgress(study)),
-        h("dt", {}, "Pruned"),
-        h("dd", {}, String(study.trial_counts.pruned || 0)),
-        h("dt", {}, "Best value"),
-        h("dd", { id: "study-best-value" }, formatNumber(study.best_value, 4)),
-        h("dt", {}, "Best parameters"),
-        h("dd", { id: "study-best-params" }, best),
-        h("dt", {}, "Best run"),
-        h(
-          "dd",
-          {},
-          study.best_run_id
-            ? h("a", { href: `#/runs/${study.best_run_id}` }, `#${study.best_run_id}`)
-            : "–",
-        ),
-        h("dt", {}, "Created"),
-        h("dd", {}, formatTimestamp(study.created_at)),
-      ),
-    );
+    replaceChildren(summary, summaryFacts(study));
     runButton.disabled = !study.best_config;
     sweepButton.disabled = !study.best_config;
     stopButton.hidden = study.status !== "running";
@@ -391,32 +420,7 @@ export function mount(root, { id }) {
     drawImportances(importances, study);
     drawParallel(parallel, study);
     drawSlices(slices, study);
-    replaceChildren(
-      trialsHost,
-      h(
-        "table",
-        { class: "data", id: "study-trials" },
-        h(
-          "thead",
-          {},
-          h(
-            "tr",
-            {},
-            h("th", {}, "#"),
-            h("th", {}, "State"),
-            h("th", {}, "Value"),
-            study.search_space.map((p) => h("th", {}, p.name)),
-            h("th", {}, "Runs"),
-            h("th", {}, h("span", { class: "visually-hidden" }, "Actions")),
-          ),
-        ),
-        h(
-          "tbody",
-          {},
-          study.trials.map((t) => trialRow(t, study)),
-        ),
-      ),
-    );
+    replaceChildren(trialsHost, trialsTable(study));
   }
 
   async function load() {
