@@ -94,6 +94,9 @@ class ReportData:
     methods: dict[str, GridMethod]
     done: pd.DataFrame  # every succeeded run (``deduplicate``: one per name but replicates)
     configs: dict[int, dict[str, Any]] = field(default_factory=dict)  # run_configs.json
+    # episodes of the succeeded runs of methods no Table I or robust grid plans (the headroom
+    # grid's lookaheads and imitation learner), with method, algorithm, rho_c, seed and tags
+    other_episodes: pd.DataFrame = field(default_factory=pd.DataFrame)
 
 
 def prepare(
@@ -110,6 +113,14 @@ def prepare(
         right_on="id",
         how="inner",
     )
+    other = episodes.merge(
+        done.loc[
+            ~done["method"].isin(methods), ["id", "method", "algorithm", "rho_c", "seed", "tags"]
+        ],
+        left_on="run_id",
+        right_on="id",
+        how="inner",
+    )
     return ReportData(
         runs=runs,
         grid=grid,
@@ -117,6 +128,7 @@ def prepare(
         methods=methods,
         done=done,
         configs=dict(configs or {}),
+        other_episodes=other,
     )
 
 

@@ -11,6 +11,7 @@ import httpx
 from worker.report.aggregation import calibrate, comparisons, prepare, rho_values, robust_results
 from worker.report.figures import figure_section
 from worker.report.formatting import relative
+from worker.report.headroom import headroom_results, headroom_section
 from worker.report.loading import (
     DEFAULT_OUTPUT,
     EPISODES_CSV,
@@ -57,6 +58,7 @@ def render(
     figure = results_dir / FIGURE
     robust = robust_results(data)
     written = write_best_triggers(data, robust, results_dir)
+    headroom = headroom_results(data, robust)
     lines = [
         "# Results: Table I reproduced",
         "",
@@ -72,7 +74,8 @@ def render(
         *robust_table(data, calibrations),
         *paired_section(found),
         *robust_grid_section(data, robust, written, output),
-        *figure_section(data, sorted(rhos), figure, f"{RESULTS_SUBDIR}/{FIGURE}"),
+        *headroom_section(headroom),
+        *figure_section(data, sorted(rhos), figure, f"{RESULTS_SUBDIR}/{FIGURE}", headroom),
         *timing(data.runs),
         *other_runs(data),
         *regenerate(data.runs),

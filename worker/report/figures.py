@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from worker.config.grids.planning import TABLE_ONE_PERIODS
 from worker.config.sink import (
@@ -11,6 +12,7 @@ from worker.config.sink import (
     SET_TEST,
 )
 from worker.report.aggregation import ReportData, calibrate, learner_methods, set_episodes
+from worker.report.headroom import bound_point, has_oracle
 from worker.report.methods import ARM_SAFE, GridMethod
 
 
@@ -41,8 +43,30 @@ def _figure_points(data: ReportData, rho_c: float) -> list[tuple[GridMethod, flo
 FIGURE_COLUMNS = 2
 
 
+def _bounds_on(ax: Any, data: ReportData, rho_c: float) -> None:
+    """The oracle and the best calibrated rule of a headroom sweep on one panel."""
+    oracle = bound_point(data, rho_c)
+    if oracle is not None:
+        ax.scatter([oracle[0]], [oracle[1]], marker="X", s=60, c="red", label="oracle (bound)")
+    best = calibrate(data, rho_c).best_rule
+    rows = set_episodes(data, SET_TEST, rho_c)
+    rows = rows[(rows["model"] == MODEL_FINAL) & (rows["method"] == best)]
+    if len(rows):
+        a_f, e_mpc = float(rows["A_f"].mean()), float(rows["E_mpc"].mean())
+        ax.scatter(
+            [a_f],
+            [e_mpc],
+            marker="s",
+            s=90,
+            facecolors="none",
+            edgecolors="green",
+            label=f"best rule: {data.methods[str(best)].display}",
+        )
+
+
 def tradeoff_figure(data: ReportData, rhos: Sequence[float], path: Path) -> bool:
-    """A_f vs E_mpc per rho_c panel (test starts, final model); False when there is no point."""
+    """A_f vs E_mpc per rho_c panel (test starts, final model); False when there is no point.
+    With a headroom sweep, each panel also draws the oracle and the best calibrated rule."""
     panels = [(rho_c, _figure_points(data, rho_c)) for rho_c in rhos]
     panels = [(r, p) for r, p in panels if p]
     if not panels:
@@ -56,6 +80,7 @@ def tradeoff_figure(data: ReportData, rhos: Sequence[float], path: Path) -> bool
     columns = min(FIGURE_COLUMNS, len(panels))
     rows = -(-len(panels) // columns)
     fig, axes = plt.subplots(rows, columns, figsize=(5.0 * columns, 4.4 * rows), squeeze=False)
+    with_bounds = has_oracle(data)
     for ax in axes.flat[len(panels) :]:
         ax.set_visible(False)
     for ax, (rho_c, points) in zip(axes.flat, panels, strict=False):
@@ -71,6 +96,8 @@ def tradeoff_figure(data: ReportData, rhos: Sequence[float], path: Path) -> bool
             safe = method.arm == ARM_SAFE  # its display name says "safe arm"
             marker = "*" if method.algorithm == "threshold" else ("D" if safe else "o")
             ax.scatter([a_f], [e_mpc], marker=marker, s=30 if safe else 36, label=method.display)
+        if with_bounds:
+            _bounds_on(ax, data, rho_c)
         if all(p[2] > 0 for p in points):
             ax.set_yscale("log")
         ax.set_title(f"rho_c = {rho_c:g}")
@@ -85,7 +112,9 @@ def tradeoff_figure(data: ReportData, rhos: Sequence[float], path: Path) -> bool
     return True
 
 
-def figure_section(data: ReportData, rhos: Sequence[float], path: Path, link: str) -> list[str]:
+def figure_section(
+    data: ReportData, rhos: Sequence[float], path: Path, link: str, headroom: Sequence[object] = ()
+) -> list[str]:
     head = ["## Trade-off: A_f vs E_mpc", ""]
     if not tradeoff_figure(data, rhos, path):
         return [*head, "No runs.", ""]
@@ -93,7 +122,13 @@ def figure_section(data: ReportData, rhos: Sequence[float], path: Path, link: st
         *head,
         "Mean over seeds and test starts per method (learners: final model, circles the paper "
         "arm, diamonds the robust grid's safe arm; every period k1..k8; the threshold setting "
-        "and the guarded threshold rule chosen on validation starts); one panel per rho_c, two a row.",
+        "and the guarded threshold rule chosen on validation starts); one panel per rho_c, two a row."
+        + (
+            " With the headroom grid: the oracle (red cross, a bound) and the best calibrated "
+            "rule over every family (green square) on each panel."
+            if headroom
+            else ""
+        ),
         "",
         f"![A_f vs E_mpc]({link})",
         "",

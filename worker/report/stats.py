@@ -204,3 +204,56 @@ def holm(p_values: Sequence[float], alpha: float = 1.0 - CONFIDENCE) -> list[Hol
         level_rank = rank if stop is None else stop
         steps[index] = HolmStep(running, 1.0 - alpha / (m - level_rank + 1))
     return [step for step in steps if step is not None]
+
+
+@dataclass(frozen=True)
+class ShareCaptured:
+    """(rule - learner) / (rule - bound): the share of the bound's headroom a learner takes,
+    with the central ``confidence`` percentile interval of a bootstrap of the ratio. NaN where
+    the headroom is not positive (no room to capture)."""
+
+    share: float
+    low: float
+    high: float
+    n_seeds: int
+    n_starts: int
+    confidence: float = CONFIDENCE
+
+
+def share_bootstrap(
+    costs: np.ndarray,
+    rule: np.ndarray,
+    bound: np.ndarray,
+    resamples: int = BOOTSTRAP_RESAMPLES,
+    seed: int = BOOTSTRAP_SEED,
+    confidence: float = CONFIDENCE,
+) -> ShareCaptured:
+    """The share of headroom ``costs`` (seeds x starts) captures between ``rule`` and ``bound``
+    (one cost per start each, paired by start). Each resample draws seeds, then starts, with
+    replacement (as ``bootstrap_means``) and takes the ratio of the two mean differences over
+    the drawn starts; resamples whose drawn headroom is not positive are left out of the
+    interval (the ratio has no meaning there)."""
+    costs = np.asarray(costs, dtype=float)
+    rule = np.asarray(rule, dtype=float)
+    bound = np.asarray(bound, dtype=float)
+    if costs.ndim != 2 or costs.shape[0] == 0 or costs.shape[1] == 0:
+        raise ValueError("costs: need a (seeds, starts) array with at least one of each")
+    if rule.shape != (costs.shape[1],) or bound.shape != rule.shape:
+        raise ValueError("rule, bound: one cost per start of costs")
+    n_seeds, n_starts = costs.shape
+    headroom = float(np.mean(rule - bound))
+    gained = float(np.mean(rule - costs.mean(axis=0)))
+    share = gained / headroom if headroom > 0.0 else float("nan")
+    rng = np.random.default_rng(seed)
+    seeds = rng.integers(0, n_seeds, size=(resamples, n_seeds))
+    starts = rng.integers(0, n_starts, size=(resamples, n_starts))
+    per_start = np.take_along_axis(costs[seeds].mean(axis=1), starts, axis=1)
+    gains = (rule[starts] - per_start).mean(axis=1)
+    rooms = (rule[starts] - bound[starts]).mean(axis=1)
+    valid = rooms > 0.0
+    if not valid.any() or not math.isfinite(share):
+        return ShareCaptured(share, float("nan"), float("nan"), n_seeds, n_starts, confidence)
+    ratios = gains[valid] / rooms[valid]
+    tail = 100.0 * (1.0 - confidence) / 2.0
+    low, high = np.percentile(ratios, [tail, 100.0 - tail])
+    return ShareCaptured(share, float(low), float(high), n_seeds, n_starts, confidence)
