@@ -143,3 +143,20 @@ def test_holm_adjusted_intervals_agree_with_adjusted_p_values() -> None:
         adjusted = stats.paired_bootstrap(*pair, confidence=step.confidence)
         assert adjusted.excludes_zero == (step.adjusted_p < 0.05)
         assert step.confidence >= 0.95
+
+
+def test_share_bootstrap_ratio_of_paired_gains() -> None:
+    rule = np.array([1.0, 2.0, 3.0, 4.0])
+    bound = rule - 0.2  # headroom 0.2 on every start
+    learner = np.vstack([rule - 0.1, rule - 0.1])  # takes 0.1 of it: half
+    found = stats.share_bootstrap(learner, rule, bound, resamples=200)
+    assert (found.share, found.low, found.high) == pytest.approx((0.5, 0.5, 0.5))
+    assert (found.n_seeds, found.n_starts) == (2, 4)
+    # worse than the rule: a negative share; no headroom: no share at all
+    assert stats.share_bootstrap(learner + 0.3, rule, bound, resamples=50).share == pytest.approx(
+        -1.0
+    )
+    none = stats.share_bootstrap(learner, rule, rule + 0.1, resamples=50)
+    assert math.isnan(none.share) and math.isnan(none.low)
+    with pytest.raises(ValueError, match="rule, bound"):
+        stats.share_bootstrap(learner, rule, bound[:2])

@@ -49,6 +49,7 @@ from worker.report import (
     command,
     figures,
     formatting,
+    headroom,
     loading,
     methods,
     sections,
@@ -1340,3 +1341,161 @@ def test_the_timing_goal_is_not_measured_on_another_seed_count_or_a_partial_swee
     timing = _timing_of(grid, tmp_path)
     state = "complete" if status == "succeeded" else "partial"
     assert f"Sweep 1 ({seeds} seeds, {state}): not measured." in timing
+
+
+# --- the headroom grid's section ---------------------------------------------------------------
+# On top of ``_grid``: baselines at rho_c 0.001 (always 0.50 + h; threshold tracking_error=0.01,
+# validation 0.30, test 0.30 + h: the best rule there). The oracle (tag oracle) costs 0.30 + h at
+# 0.01 and 0.28 + h at 0.001; the nominal lookahead 0.38 + h at 0.01. Imitation (2 seeds,
+# selected model) 0.33 + h and 0.35 + h at 0.01 (one episode of seed 1 leaves the band), 0.25 + h
+# at 0.001 (below the oracle). At 0.01 the best rule is threshold tracking_error=0.01 (0.40 + h):
+# headroom +0.10, imitation - rule -0.06, share 0.06 / 0.10 = 0.60 (the seeds' spread
+# widens the intervals to +-0.01, +-0.10).
+
+IMITATION_METHOD = "imitation[teacher-model=plant,features,norm,v20t50]"
+ORACLE_METHOD = "lookahead[model=plant,base=tracking_error=0.0025,v20t50]"
+NOMINAL_METHOD = "lookahead[model=nominal,base=tracking_error=0.0025,v20t50]"
+
+
+def _headroom_grid(with_oracle: bool = True) -> Grid:
+    grid = _grid()
+    grid.baseline("always", 0.001, 0.52, 0.50, 0.5)
+    grid.baseline("threshold", 0.001, 0.30, 0.30, 0.3, setting="tracking_error=0.01")
+    bounds = [(NOMINAL_METHOD, "headroom;nominal-lookahead", 0.01, 0.38)]
+    if with_oracle:
+        bounds += [
+            (ORACLE_METHOD, "headroom;oracle", 0.01, 0.30),
+            (ORACLE_METHOD, "headroom;oracle", 0.001, 0.28),
+        ]
+    for method, tags, rho_c, test in bounds:
+        run_id = grid.run("lookahead", rho_c, method=method, sweep=5, tags=tags, validation=test)
+        grid.episodes_of(run_id, "x0", [test])
+        grid.episodes_of(run_id, "validation", [test] * GRID_VALIDATION_STARTS)
+        grid.episodes_of(run_id, "test", _offset(test), a_f=[0.2] * GRID_TEST_STARTS)
+    left = ["left_band"] + ["ok"] * (GRID_TEST_STARTS - 1)
+    for rho_c, seed, test, outcomes in [
+        (0.01, 0, 0.33, None),
+        (0.01, 1, 0.35, left),
+        (0.001, 0, 0.25, None),
+    ]:
+        run_id = grid.run(
+            "imitation",
+            rho_c,
+            seed=seed,
+            method=IMITATION_METHOD,
+            sweep=5,
+            tags="headroom;learner;safe-arm;imitation",
+            validation=0.9,
+        )
+        grid.episodes_of(run_id, "validation", [0.9] * GRID_VALIDATION_STARTS)
+        grid.episodes_of(run_id, "validation", [test] * GRID_VALIDATION_STARTS, model="best")
+        grid.episodes_of(run_id, "test", _offset(test + 0.5))
+        grid.episodes_of(run_id, "test", _offset(test), model="best", outcomes=outcomes)
+    return grid
+
+
+@pytest.fixture()
+def headroom_rendered(tmp_path: Path) -> str:
+    runs, episodes = _headroom_grid().write(tmp_path / "csv")
+    return command.render(runs, episodes, tmp_path / "docs" / "results.md", MACHINE)
+
+
+def test_no_headroom_section_without_an_oracle(tmp_path: Path) -> None:
+    runs, episodes = _headroom_grid(with_oracle=False).write(tmp_path / "csv")
+    text = command.render(runs, episodes, tmp_path / "docs" / "results.md", MACHINE)
+    assert "## Headroom" not in text
+    assert "oracle (red cross" not in text
+
+
+def test_headroom_is_the_best_rule_minus_the_oracle(headroom_rendered: str) -> None:
+    section = _section(headroom_rendered, "Headroom")
+    # the lookaheads stand beside the rule as bounds; the nominal one at 0.01 only
+    assert (
+        _row(
+            section,
+            "0.01",
+            "threshold [tracking_error=0.01]",
+            "0.420",
+            "0.320",
+            "0.400",
+            "+0.1000 [+0.1000, +0.1000]",
+        )
+        in section
+    )
+    assert (
+        _row(
+            section,
+            "0.001",
+            "threshold [tracking_error=0.01]",
+            "0.320",
+            "0.300",
+            "—",
+            "+0.0200 [+0.0200, +0.0200]",
+        )
+        in section
+    )
+    # a lookahead is never the best calibrated rule, however cheap it is
+    assert "lookahead" not in _section(headroom_rendered, "In short")
+
+
+def test_share_of_headroom_captured_and_a_learner_below_the_oracle(headroom_rendered: str) -> None:
+    section = _section(headroom_rendered, "Headroom")
+    assert (
+        _row(
+            section,
+            "0.01",
+            "imitation (selected)",
+            "2",
+            "0.360",
+            "-0.0600 [-0.0700, -0.0500]",
+            "beats",
+            "+0.0400 [+0.0300, +0.0500]",
+            "0.60 [0.50, 0.70]",
+            "1 of 100",
+        )
+        in section
+    )
+    # 0.001: rule - learner = 0.05 against a headroom of 0.02: it beats the oracle, flagged
+    assert "2.50 [2.50, 2.50]" in section
+    assert "- rho_c = 0.001, imitation (selected): **Flag: below the oracle**" in section
+    assert "rho_c = 0.01, imitation (selected): **Flag" not in section
+
+
+def test_goal_line_words_and_distances(headroom_rendered: str) -> None:
+    goals = _section(headroom_rendered, "Headroom").split("### Goal lines (issue 29)")[1]
+    assert (
+        "beats the best calibrated rule threshold [tracking_error=0.01]: met (beats it; the "
+        "interval's upper end is -0.0500, goal below 0)" in goals
+    )
+    assert (
+        "captures at least 0.5 of the headroom: met (share 0.60 [0.50, 0.70], +0.10 from" in goals
+    )
+    assert "no test episode leaves the band: not met (1 of 100 left it)" in goals
+    assert (
+        "ties or beats the best calibrated rule threshold [tracking_error=0.01] with the "
+        "interval's upper end at most +0.5% of its cost (+0.0016): met (beats it; upper end "
+        "-0.0500, -0.0516 from the limit)" in goals
+    )
+
+
+def test_a_goal_not_met_says_by_how_much() -> None:
+    tie = stats.PairedDifference(0.001, -0.002, 0.004, 2, 50)
+    learner = headroom.LearnerHeadroom(
+        "imitation (selected)",
+        "2",
+        0.3,
+        0.401,
+        0,
+        100,
+        tie,
+        tie,
+        stats.ShareCaptured(0.1, -0.2, 0.3, 2, 50),
+    )
+    at_001 = headroom.Headroom(0.001, "rule", 0.4, 0.39, math.nan, tie, (learner,))
+    (line,) = headroom.goal_lines(at_001)[1:]
+    assert "not met (ties it; upper end +0.0040, +0.0020 from the limit)" in line
+    at_01 = replace(at_001, rho_c=0.01)
+    lines = "\n".join(headroom.goal_lines(at_01))
+    assert "beats the best calibrated rule rule: not met (ties it" in lines
+    assert "not met (share 0.10 [-0.20, 0.30], -0.40 from the goal)" in lines
+    assert headroom.goal_lines(replace(at_001, rho_c=0.1)) == []
