@@ -150,6 +150,7 @@ def test_baseline_summary_is_over_the_test_starts_with_validation_cost() -> None
     assert result.evaluation["mpc_backend"] == expected
     assert result.evaluation["mpc_backend"] in ("compiled", "python")
     assert isinstance(result.evaluation["mpc_backend_note"], str)
+    assert result.evaluation["ipopt_backend"] in ("casadi", "compiled")  # the other solver
 
 
 def _tiny_ppo(**evaluation: Any) -> RunConfig:

@@ -108,6 +108,7 @@ class Grid:
         self.runs: list[dict[str, Any]] = []
         self.episodes: list[dict[str, Any]] = []
         self.configs: dict[str, dict[str, Any]] = {}  # run_configs.json
+        self.builds: dict[str, dict[str, str]] = {}  # the evaluation's solver build per run
 
     def run(
         self,
@@ -1084,13 +1085,15 @@ def _server(grid: Grid, seen: list[httpx.URL]) -> httpx.MockTransport:
         seen.append(request.url)
         if request.url.path.startswith("/api/runs/"):
             run_id = request.url.path.rsplit("/", 1)[1]
-            entry = grid.configs[run_id]
+            entry = grid.configs.get(run_id, {"guard_solves": {}, "config": None})
             evaluation = {
                 "models": {
                     m: {"test": {"guard_solves": v}} for m, v in entry["guard_solves"].items()
-                }
+                },
+                **grid.builds.get(run_id, {}),
             }
-            body = {"id": int(run_id), "name": entry["name"], "sweep_id": entry["sweep_id"]}
+            row = grid.runs[int(run_id) - 1]
+            body = {"id": int(run_id), "name": row["name"], "sweep_id": row["sweep_id"]}
             return httpx.Response(
                 200, json={**body, "config": entry["config"], "evaluation": evaluation}
             )
@@ -1116,17 +1119,20 @@ def test_export_concatenates_sweeps_and_renders_the_same(tmp_path: Path) -> None
         tmp_path / "results" / "runs.csv",
         tmp_path / "results" / "evaluation_episodes.csv",
     )
+    succeeded = [r["id"] for r in grid.runs if r["status"] == "succeeded"]
     assert [(u.path, dict(u.params)) for u in seen] == [
         ("/api/runs.csv", {"sweep_id": "1", "limit": "100000"}),
         ("/api/runs.csv", {"sweep_id": "2", "limit": "100000"}),
         ("/api/evaluation_episodes.csv", {"sweep_id": "1"}),
         ("/api/evaluation_episodes.csv", {"sweep_id": "2"}),
+        *((f"/api/runs/{i}", {}) for i in sorted(succeeded)),  # each run's solver build
     ]
     exported = pd.read_csv(runs, dtype=str, keep_default_na=False)
     assert len(exported) == len(grid.runs) and list(exported.columns) == list(RUN_COLUMNS)
     assert exported.loc[exported["status"] == "queued", "finished_at"].tolist() == [""]
     assert len(pd.read_csv(episodes)) == len(grid.episodes)
-    # no safe-arm run: no config is fetched (``seen`` above) and the file is empty
+    # no safe-arm run: no config is kept and the file is empty; no build recorded: none written
+    assert json.loads((tmp_path / "results" / loading.SOLVER_BUILDS_JSON).read_text()) == {}
     assert json.loads((tmp_path / "results" / loading.RUN_CONFIGS_JSON).read_text()) == {}
     direct = _grid().write(tmp_path / "direct")
     output = tmp_path / "results.md"
@@ -1143,7 +1149,8 @@ def test_export_fetches_the_learner_configs_of_a_robust_report(tmp_path: Path) -
         runs, episodes = loading.export_csvs(client, [1, 2], tmp_path / "results")
     # every learner run of both arms at rho_c 0.001 and 0.01, none of the baselines
     fetched = sorted(int(u.path.rsplit("/", 1)[1]) for u in seen if u.path.startswith("/api/runs/"))
-    assert fetched == sorted(int(i) for i in grid.configs) and len(fetched) == 17
+    succeeded = sorted(r["id"] for r in grid.runs if r["status"] == "succeeded")
+    assert fetched == succeeded and len(grid.configs) == 17  # once each: configs and builds
     exported = json.loads((tmp_path / "results" / loading.RUN_CONFIGS_JSON).read_text())
     assert exported == grid.configs
     from_export = command.render(runs, episodes, tmp_path / "results.md", MACHINE)
@@ -1499,3 +1506,38 @@ def test_a_goal_not_met_says_by_how_much() -> None:
     assert "beats the best calibrated rule rule: not met (ties it" in lines
     assert "not met (share 0.10 [-0.20, 0.30], -0.40 from the goal)" in lines
     assert headroom.goal_lines(replace(at_001, rho_c=0.1)) == []
+
+
+def _builds_line(grid: Grid, tmp_path: Path) -> str:
+    """Export ``grid`` (sweeps 1 to 3) through the API and return the report's builds line."""
+    seen: list[httpx.URL] = []
+    with httpx.Client(base_url="http://server", transport=_server(grid, seen)) as client:
+        runs, episodes = loading.export_csvs(client, [1, 2, 3], tmp_path / "results")
+    exported = json.loads((tmp_path / "results" / loading.SOLVER_BUILDS_JSON).read_text())
+    assert exported == grid.builds
+    text = command.render(runs, episodes, tmp_path / "results.md", MACHINE)
+    return next(x for x in text.splitlines() if x.startswith("Solver builds"))
+
+
+def test_solver_builds_are_exported_and_where_baselines_differ_is_said(tmp_path: Path) -> None:
+    grid = _grid()
+    # 17 succeeded runs (16 of the Table I grid, 1 of the extended grid); sweep 3 runs the
+    # Table I grid again: its always run is a replicate of sweep 1's, counted (18)
+    rerun = grid.baseline("always", 0.0, 0.12, 0.10, 0.05, sweep=3)
+    for run in grid.runs:
+        if run["status"] == "succeeded":
+            grid.builds[str(run["id"])] = {"mpc_backend": "compiled", "ipopt_backend": "compiled"}
+    line = _builds_line(grid, tmp_path / "same")
+    assert "mpc compiled + ipopt compiled: 18 runs (sweeps 1, 2, 3)" in line
+    assert line.endswith("no baseline name ran on more than one build.")
+    grid.builds[str(rerun)] = {"mpc_backend": "python", "ipopt_backend": "casadi"}
+    line = _builds_line(grid, tmp_path / "mixed")
+    assert "mpc compiled + ipopt compiled: 17 runs (sweeps 1, 2)" in line
+    assert "mpc python + ipopt casadi: 1 run (sweeps 3)" in line
+    assert "1 baseline name ran on more than one build, so its replicates may differ: " in line
+    assert f"`{grid.runs[rerun - 1]['name']}`" in line
+    # an export without the record (older runs): no line at all
+    del grid.builds[str(rerun)]
+    grid.builds.clear()
+    runs, episodes = grid.write(tmp_path / "none")
+    assert "Solver builds" not in command.render(runs, episodes, tmp_path / "r.md", MACHINE)

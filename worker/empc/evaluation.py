@@ -303,6 +303,7 @@ class FinalEvaluation:
     # runs to be compared should say which one they used.
     mpc_backend: str = ""
     mpc_backend_note: str = ""
+    ipopt_backend: str = ""  # ``NMPC.ipopt_backend`` at the end (casadi or compiled)
 
     def scored(self, model: str = MODEL_FINAL) -> list[EpisodeEvaluation]:
         sets = self.episodes.get(model, {})
@@ -331,6 +332,7 @@ class FinalEvaluation:
             "starts_seed": self.config.evaluation.starts_seed,
             "mpc_backend": self.mpc_backend,
             "mpc_backend_note": self.mpc_backend_note,
+            "ipopt_backend": self.ipopt_backend,
             "models": {
                 model: {name: aggregate(episodes) for name, episodes in sets.items()}
                 for model, sets in self.episodes.items()
@@ -364,4 +366,5 @@ def run_final_evaluation(
         },
         mpc_backend=env.nmpc.backend,
         mpc_backend_note=env.nmpc.backend_note,
+        ipopt_backend=env.nmpc.ipopt_backend,
     )

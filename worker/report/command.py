@@ -19,10 +19,12 @@ from worker.report.loading import (
     RESULTS_SUBDIR,
     RUN_CONFIGS_JSON,
     RUNS_CSV,
+    SOLVER_BUILDS_JSON,
     export_csvs,
     load_episodes,
     load_run_configs,
     load_runs,
+    load_solver_builds,
 )
 from worker.report.robust_section import robust_grid_section, write_best_triggers
 from worker.report.sections import (
@@ -33,6 +35,7 @@ from worker.report.sections import (
     protocol,
     regenerate,
     robust_table,
+    solver_builds,
     table_one,
 )
 from worker.report.summary import in_short
@@ -59,6 +62,7 @@ def render(
     robust = robust_results(data)
     written = write_best_triggers(data, robust, results_dir)
     headroom = headroom_results(data, robust)
+    builds = load_solver_builds(runs_csv.parent / SOLVER_BUILDS_JSON)
     lines = [
         "# Results: Table I reproduced",
         "",
@@ -68,6 +72,7 @@ def render(
         f"Report generated on: {machine}",
         "",
         *completeness(data),
+        *solver_builds(data, builds),
         *protocol(data),
         *in_short(data, calibrations, found, robust),
         *table_one(data, calibrations),

@@ -32,6 +32,13 @@ EPISODES_CSV = "evaluation_episodes.csv"
 RUN_CONFIGS_JSON = "run_configs.json"
 
 
+# run id -> the solver build a run recorded (its evaluation's ``mpc_backend``, ``ipopt_backend``)
+SOLVER_BUILDS_JSON = "solver_builds.json"
+
+
+SOLVER_BUILD_KEYS = ("mpc_backend", "ipopt_backend")
+
+
 BEST_TRIGGER_JSON = "best_trigger_rho_{rho_c:g}.json"  # the best learned configuration's RunConfig
 
 
@@ -136,24 +143,52 @@ def _test_guard_solves(evaluation: Any) -> dict[str, float]:
     return found
 
 
+def _solver_build(evaluation: Any) -> dict[str, str]:
+    """The ``SOLVER_BUILD_KEYS`` a run's ``evaluation`` JSON records (empty: none recorded)."""
+    if not isinstance(evaluation, dict):
+        return {}
+    return {key: str(evaluation[key]) for key in SOLVER_BUILD_KEYS if evaluation.get(key)}
+
+
 def export_run_configs(client: httpx.Client, runs: pd.DataFrame, path: Path) -> Path:
     """Write ``run_configs.json``: for each run of ``config_run_ids`` (GET /api/runs/{id}) its
     name, sweep, config and test-start guard solves per model; ``{}`` without safe-arm runs, so
-    no configs of an earlier export stay behind."""
+    no configs of an earlier export stay behind. Beside it, ``SOLVER_BUILDS_JSON``: every
+    succeeded run's recorded solver build (the same GET, once per run)."""
     entries: dict[str, dict[str, Any]] = {}
-    for run_id in config_run_ids(runs):
+    builds: dict[str, dict[str, str]] = {}
+    wanted = set(config_run_ids(runs))
+    succeeded = {int(i) for i in runs.loc[runs["status"] == SUCCEEDED, "id"].dropna()}
+    for run_id in sorted(wanted | succeeded):
         response = client.get(f"/api/runs/{run_id}")
         response.raise_for_status()
         body = response.json()
-        entries[str(run_id)] = {
-            "name": body.get("name"),
-            "sweep_id": body.get("sweep_id"),
-            "config": body.get("config"),
-            "guard_solves": _test_guard_solves(body.get("evaluation")),
-        }
+        build = _solver_build(body.get("evaluation"))
+        if build:
+            builds[str(run_id)] = build
+        if run_id in wanted:
+            entries[str(run_id)] = {
+                "name": body.get("name"),
+                "sweep_id": body.get("sweep_id"),
+                "config": body.get("config"),
+                "guard_solves": _test_guard_solves(body.get("evaluation")),
+            }
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(entries, indent=1, sort_keys=True) + "\n", encoding="utf-8")
+    (path.parent / SOLVER_BUILDS_JSON).write_text(
+        json.dumps(builds, indent=1, sort_keys=True) + "\n", encoding="utf-8"
+    )
     return path
+
+
+def load_solver_builds(path: Path) -> dict[int, dict[str, str]]:
+    """``SOLVER_BUILDS_JSON`` by run id; empty when the file does not exist (older exports)."""
+    if not path.exists():
+        return {}
+    raw = json.loads(path.read_text(encoding="utf-8"))
+    if not isinstance(raw, dict):
+        raise ValueError(f"{path}: must be a JSON object of run id -> solver build")
+    return {int(key): dict(value) for key, value in raw.items() if isinstance(value, dict)}
 
 
 def load_run_configs(path: Path) -> dict[int, dict[str, Any]]:

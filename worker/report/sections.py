@@ -4,7 +4,7 @@ protocol's tables, the calibration, the paired differences, other runs, how to r
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 import pandas as pd
@@ -34,6 +34,7 @@ from worker.report.aggregation import (
 )
 from worker.report.formatting import (
     claim,
+    counted,
     interval_text,
     mean_std,
     median_iqr,
@@ -41,7 +42,7 @@ from worker.report.formatting import (
     outcome_text,
     signed,
 )
-from worker.report.loading import RESULTS_SUBDIR
+from worker.report.loading import RESULTS_SUBDIR, SOLVER_BUILD_KEYS
 from worker.report.methods import LABELS, SUCCEEDED, UNFINISHED, has_tag
 from worker.report.stats import BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED, summarize
 from worker.report.timing import REPORT_WORKERS, TABLE_ONE_GOAL_SEEDS
@@ -456,3 +457,43 @@ def regenerate(runs: pd.DataFrame) -> list[str]:
         "robust section compares the two arms, the trade-off line reads the curve.",
         "",
     ]
+
+
+def _build_text(build: Mapping[str, str]) -> str:
+    return " + ".join(
+        f"{key.removesuffix('_backend')} {build.get(key, '?')}" for key in SOLVER_BUILD_KEYS
+    )
+
+
+def solver_builds(data: ReportData, builds: Mapping[int, Mapping[str, str]]) -> list[str]:
+    """Which MPC and IPOPT back ends the counted runs recorded, and the baseline names whose
+    replicates ran on different builds; nothing for an export without the record."""
+    if not builds:
+        return []
+    done = data.done.dropna(subset=["id"])
+    texts = done["id"].map(lambda i: _build_text(builds[int(i)]) if int(i) in builds else "")
+    parts = []
+    for text, rows in done.groupby(texts):
+        sweeps = ", ".join(str(int(s)) for s in sorted(set(rows["sweep_id"].dropna())))
+        shown = text or "not recorded"
+        parts.append(f"{shown}: {counted(len(rows), 'run')} (sweeps {sweeps or '—'})")
+    baselines = done[~done["algorithm"].isin(TABLE_ONE_LEARNERS)].assign(build=texts)
+    recorded = baselines[baselines["build"] != ""]
+    per_name = recorded.groupby("name")["build"].nunique()
+    mixed = sorted(per_name[per_name > 1].index)
+    text = (
+        "Solver builds (the MPC back end and the IPOPT back end each counted run recorded): "
+        + "; ".join(parts)
+        + ". Baselines are deterministic within one solver build"
+    )
+    if mixed:
+        shown = ", ".join(f"`{name}`" for name in mixed[:5])
+        more = f" and {len(mixed) - 5} more" if len(mixed) > 5 else ""
+        text += (
+            f"; {counted(len(mixed), 'baseline name')} ran on more than one build, so "
+            f"{'their replicates' if len(mixed) > 1 else 'its replicates'} may differ: "
+            f"{shown}{more}"
+        )
+    else:
+        text += "; no baseline name ran on more than one build"
+    return [text + ".", ""]

@@ -86,6 +86,7 @@ def evaluate_baseline(config: RunConfig, sink: TrainingSink) -> RunResult:
         {MODEL_FINAL: by_set},
         mpc_backend=env.nmpc.backend,
         mpc_backend_note=env.nmpc.backend_note,
+        ipopt_backend=env.nmpc.ipopt_backend,
     )
     summary = evaluation.summary()
     summary["wall_time_s"] = time.perf_counter() - started
