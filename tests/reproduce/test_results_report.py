@@ -1443,6 +1443,9 @@ def test_headroom_is_the_best_rule_minus_the_oracle(headroom_rendered: str) -> N
     )
     # a lookahead is never the best calibrated rule, however cheap it is
     assert "lookahead" not in _section(headroom_rendered, "In short")
+    # the figure draws the oracle and the best rule on each panel
+    figure = _section(headroom_rendered, "Trade-off: A_f vs E_mpc")
+    assert "the oracle (red cross, a bound) and the best calibrated rule" in figure
 
 
 def test_share_of_headroom_captured_and_a_learner_below_the_oracle(headroom_rendered: str) -> None:
