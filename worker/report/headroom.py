@@ -134,9 +134,11 @@ def _learner_models(
     e = data.other_episodes
     if not e.empty:
         imitation = e[has_tag(e, IMITATION_TAG) & np.isclose(e["rho_c"], rho_c)]
-        for _, rows in imitation.groupby("method"):
+        several = imitation["method"].nunique() > 1  # then each is named by its method label
+        for method, rows in imitation.groupby("method"):
             model = MODEL_BEST if (rows["model"] == MODEL_BEST).any() else MODEL_FINAL
-            found.append((f"imitation ({MODEL_LABELS[model]})", rows[rows["model"] == model]))
+            name = f"imitation `{method}`" if several else "imitation"
+            found.append((f"{name} ({MODEL_LABELS[model]})", rows[rows["model"] == model]))
     for result in robust:
         if result.best is None or not math.isclose(result.rho_c, rho_c):
             continue
