@@ -2,7 +2,7 @@
 
 A grid's results outlive the database it ran in when its report's CSV export (``runs.csv``,
 ``evaluation_episodes.csv``) is kept, e.g. committed beside ``docs/results.md``. The caller
-(``worker.cli.restore_export``) matches every exported row to a run its grid planner plans, so the
+(``db.restore_export``) matches every exported row to a run its grid planner plans, so the
 config is the planner's, and hands the rows here as ``RestoredRun`` values; this module writes
 them, in one transaction, as runs of the named sweep in the status they ended in: ``succeeded``
 with their summary columns and their evaluation episodes, ``failed`` or ``cancelled`` with their

@@ -19,11 +19,11 @@ from db import queue
 from db.engine import make_engine, read_session, upgrade_to_head, write_session
 from db.models import EvaluationEpisode, Run, Sweep
 from db.restore import RESTORED_KEY, restore_runs
+from db.restore_export import ExportMismatch, select_restorable
 from db.settings import get_settings
 from db.sweeps import PlannedCell, cells_of, ensure_sweep
 from tests.api.conftest import claim_run, config_dict, make_settings
 from worker.cli import reproduce
-from worker.cli.restore_export import ExportMismatch, select_restorable
 from worker.config.grids import plan_sweep
 
 SWEEP = "Reproduce a test grid (short budget)"
@@ -244,7 +244,7 @@ def test_csv_text_cells_are_read_back(tmp_path: Path) -> None:
     frame = pd.DataFrame({"name": ["'-x"]})
     buffer = io.StringIO()
     frame.to_csv(buffer, index=False)
-    from worker.cli.restore_export import _text
+    from db.restore_export import _text
 
     assert _text(pd.read_csv(io.StringIO(buffer.getvalue()), dtype=str)["name"][0]) == "-x"
 

@@ -33,10 +33,9 @@ from sqlalchemy import Engine
 from db import queries
 from db.engine import make_engine, read_session, upgrade_to_head
 from db.errors import RunNotFound
-from db.restore import restore_runs
+from db.restore_export import SweepRestore, restore_sweep
 from db.settings import get_settings
 from db.sweeps import PlannedCell, SweepPlan, SweepPreview, cells_of, ensure_sweep, sweep_status
-from worker.cli.restore_export import select_restorable
 from worker.config import RunConfig, validation_error_location
 from worker.config.grids import (
     GRID_NAMES,
@@ -239,23 +238,29 @@ def _restore(engine: Engine, args: argparse.Namespace) -> dict[str, Any]:
     name, description, cells = _sweep(
         args.grid, args.budget, args.seeds, args.learners, args.config, args.rerun
     )
-    selection = select_restorable(cells, args.restore_from, args.restore_sweep)
+    result = restore_sweep(
+        engine, name, description, cells, args.restore_from, args.restore_sweep, args.dry_run
+    )
+    return restore_summary(args.restore_from, result)
+
+
+def restore_summary(directory: Path, result: SweepRestore) -> dict[str, Any]:
+    """What restoring one sweep did, as the command prints it."""
     summary: dict[str, Any] = {
-        "restore_from": str(args.restore_from),
-        "sweep": name,
-        "planned": len(cells),
-        "in_export": len(selection.runs),
-        "not_in_export": len(selection.not_exported),
-        "exported_twice": len(selection.duplicates),
+        "restore_from": str(directory),
+        "sweep": result.sweep,
+        "planned": result.planned,
+        "in_export": result.in_export,
+        "not_in_export": result.not_in_export,
+        "exported_twice": result.exported_twice,
     }
-    if args.dry_run:
+    if result.dry_run:
         return {"dry_run": True, **summary}
-    result = restore_runs(engine, name, description, selection.runs)
     return {
         **summary,
         "sweep_id": result.sweep_id,
-        "restored": len(result.restored),
-        "already_present": len(result.already_present),
+        "restored": result.restored,
+        "already_present": result.already_present,
     }
 
 

@@ -1,4 +1,5 @@
-"""Runs of a grid restored from its report's CSV export (``empc reproduce --restore-from DIR``).
+"""Runs of a grid restored from its report's CSV export (``empc reproduce --restore-from DIR``,
+``empc restore-published``, ``POST /api/published-results``).
 
 ``empc report`` writes ``runs.csv`` and ``evaluation_episodes.csv`` of the grids it reports into
 ``docs/results/``. When the database the grid ran in is gone, those files still hold every
@@ -15,24 +16,29 @@ number the report needs. This module matches their rows to the runs the grid's p
   same tags), the lowest old run id is taken, as the report counts it.
 
 ``db.restore.restore_runs`` writes the matches; re-planning the grid then queues only what the
-export does not hold.
+export does not hold. ``restore_sweep`` is the one path every caller takes for one sweep, and
+``restore_published`` restores a list of planned sweeps (the published recipe,
+``worker.config.grids.published.PUBLISHED_RESULTS``) through it in order. This module is in
+``db`` so that the backend reaches it too; the sweeps are planned by the caller
+(``worker.config``), which ``db`` does not import.
 """
 
 from __future__ import annotations
 
 import json
 import math
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import pandas as pd
+from sqlalchemy import Engine
 
 from db.models import SUMMARY_COLUMNS
-from db.restore import RESTORABLE_STATUSES, RestoredEpisode, RestoredRun
-from db.sweeps import PlannedCell
+from db.restore import RESTORABLE_STATUSES, RestoredEpisode, RestoredRun, restore_runs
+from db.sweeps import PlannedCell, PlannedRunLike, cells_of
 
 RUNS_CSV = "runs.csv"
 EPISODES_CSV = "evaluation_episodes.csv"
@@ -193,3 +199,99 @@ def select_restorable(
             )
         )
     return selection
+
+
+@dataclass(frozen=True)
+class SweepRestore:
+    """What restoring one planned sweep from an export did (``dry_run``: would do).
+
+    ``sweep_id``: the sweep in this database (None on a dry run; 0 when nothing was restored
+    into a sweep that does not exist); ``restored``: runs written now; ``already_present``: names
+    the sweep held already (restoring twice adds nothing)."""
+
+    sweep: str
+    planned: int
+    in_export: int
+    not_in_export: int
+    exported_twice: int
+    sweep_id: int | None = None
+    restored: int = 0
+    already_present: int = 0
+    dry_run: bool = False
+
+
+def restore_sweep(
+    engine: Engine,
+    name: str,
+    description: Mapping[str, Any],
+    cells: Sequence[PlannedCell],
+    directory: Path,
+    export_sweep_id: int | None = None,
+    dry_run: bool = False,
+) -> SweepRestore:
+    """Restore the planned sweep ``name`` (its ``cells``) from the export in ``directory``;
+    ``export_sweep_id``: only that old sweep's rows (``select_restorable``); ``dry_run``: count,
+    write nothing."""
+    selection = select_restorable(cells, directory, export_sweep_id)
+    counted = SweepRestore(
+        sweep=name,
+        planned=len(cells),
+        in_export=len(selection.runs),
+        not_in_export=len(selection.not_exported),
+        exported_twice=len(selection.duplicates),
+        dry_run=dry_run,
+    )
+    if dry_run:
+        return counted
+    result = restore_runs(engine, name, description, selection.runs)
+    return replace(
+        counted,
+        sweep_id=result.sweep_id,
+        restored=len(result.restored),
+        already_present=len(result.already_present),
+    )
+
+
+class PlannedRestore(Protocol):
+    """One step of a restore recipe, planned: the sweep (as ``worker.config.grids.PlannedSweep``
+    has it) and the export's old sweep id to take its rows from."""
+
+    @property
+    def name(self) -> str: ...
+    @property
+    def description(self) -> Mapping[str, Any]: ...
+    @property
+    def runs(self) -> Iterable[PlannedRunLike]: ...
+    @property
+    def export_sweep_id(self) -> int | None: ...
+
+
+def restore_published(
+    engine: Engine,
+    directory: Path,
+    steps: Sequence[PlannedRestore],
+    on_step: Callable[[int, PlannedRestore], None] | None = None,
+    dry_run: bool = False,
+) -> list[SweepRestore]:
+    """Restore the planned sweeps ``steps`` from the export in ``directory``, in their order (so
+    the new database numbers the sweeps as the export does); ``on_step(k, step)`` is called
+    before step k (0-based) starts, for progress. Idempotent: a second call adds nothing."""
+    if not (directory / RUNS_CSV).is_file():
+        raise FileNotFoundError(f"{directory}: no {RUNS_CSV} here (the published export?)")
+    results = []
+    for index, step in enumerate(steps):
+        if on_step is not None:
+            on_step(index, step)
+        cells = cells_of(step.runs)
+        results.append(
+            restore_sweep(
+                engine,
+                step.name,
+                step.description,
+                cells,
+                directory,
+                step.export_sweep_id,
+                dry_run,
+            )
+        )
+    return results
