@@ -29,6 +29,7 @@ from backend.routers import (
     health,
     limits,
     paper,
+    published,
     reproduce,
     run_data,
     run_files,
@@ -98,7 +99,7 @@ def create_app(
 
     # CSV routes first: "/api/runs.csv" must not be taken for a run id.
     for module in (
-        exports, runs, run_data, run_files, evaluations, sweeps, studies, reproduce, compare,
+        exports, runs, run_data, run_files, evaluations, sweeps, studies, reproduce, published, compare,
         algorithms, limits, paper, health, bundles,
     ):  # fmt: skip
         app.include_router(module.router)

@@ -36,6 +36,7 @@ from typing import Any, Protocol
 import pandas as pd
 from sqlalchemy import Engine
 
+from db.errors import NotFound
 from db.models import SUMMARY_COLUMNS
 from db.restore import RESTORABLE_STATUSES, RestoredEpisode, RestoredRun, restore_runs
 from db.sweeps import PlannedCell, PlannedRunLike, cells_of
@@ -266,6 +267,26 @@ class PlannedRestore(Protocol):
     def export_sweep_id(self) -> int | None: ...
 
 
+class PublishedResultsMissing(NotFound):
+    """The published export is not where the settings say (or nowhere is set)."""
+
+
+def published_results_dir(configured: Path | None) -> Path:
+    """The published export's directory (``Settings.published_results_dir``); raises
+    ``PublishedResultsMissing``, naming ``EMPC_PUBLISHED_RESULTS_DIR``, when it has no runs.csv."""
+    if configured is None:
+        raise PublishedResultsMissing(
+            "no published results on this server: set EMPC_PUBLISHED_RESULTS_DIR to the "
+            "export directory (the repo's docs/results)"
+        )
+    if not (configured / RUNS_CSV).is_file():
+        raise PublishedResultsMissing(
+            f"EMPC_PUBLISHED_RESULTS_DIR={configured}: no {RUNS_CSV} there (give the export "
+            "directory, the repo's docs/results)"
+        )
+    return configured
+
+
 def restore_published(
     engine: Engine,
     directory: Path,
@@ -276,8 +297,6 @@ def restore_published(
     """Restore the planned sweeps ``steps`` from the export in ``directory``, in their order (so
     the new database numbers the sweeps as the export does); ``on_step(k, step)`` is called
     before step k (0-based) starts, for progress. Idempotent: a second call adds nothing."""
-    if not (directory / RUNS_CSV).is_file():
-        raise FileNotFoundError(f"{directory}: no {RUNS_CSV} here (the published export?)")
     results = []
     for index, step in enumerate(steps):
         if on_step is not None:

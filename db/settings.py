@@ -12,11 +12,22 @@ from pathlib import Path
 from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+# The repo's committed export (docs/results/, next to the db package): the published results.
+REPO_PUBLISHED_RESULTS_DIR = Path(__file__).resolve().parent.parent / "docs" / "results"
+
 
 class Settings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="EMPC_", extra="ignore")
 
     data_dir: Path = Field(Path("./data"), description="Where the SQLite file and artifacts live.")
+    published_results_dir: Path | None = Field(
+        default_factory=lambda: (
+            REPO_PUBLISHED_RESULTS_DIR if REPO_PUBLISHED_RESULTS_DIR.is_dir() else None
+        ),
+        description="The published results' export (runs.csv, evaluation_episodes.csv, "
+        "run_configs.json) that `empc restore-published` and POST /api/published-results "
+        "restore; default: the repo's docs/results when the package runs from the repo.",
+    )
     database_url: str | None = Field(
         None, description="SQLAlchemy URL; default sqlite:///<data_dir>/empc.sqlite3."
     )
@@ -87,7 +98,7 @@ class Settings(BaseSettings):
             )
         return self
 
-    @field_validator("api_token", "database_url", mode="before")
+    @field_validator("api_token", "database_url", "published_results_dir", mode="before")
     @classmethod
     def _empty_is_unset(cls, value: object) -> object:
         # docker-compose passes unset variables as empty strings.

@@ -25,6 +25,10 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
         "Re-evaluate a finished learned run's checkpoints under changed evaluation settings.",
     ),
     "reproduce": ("worker.cli.reproduce", "Queue the paper's Table I grid as one sweep."),
+    "restore-published": (
+        "worker.cli.restore_published",
+        "Restore the published results (docs/results: four sweeps, 513 runs) into the database.",
+    ),
     "study": ("worker.cli.study", "Hyperparameter studies (Optuna): create, show, list, stop."),
     "migrate": ("db.migrate_command", "Upgrade the database schema to the newest revision."),
     "report": ("worker.report", "Render docs/results.md from a sweep's exported CSVs."),
