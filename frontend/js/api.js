@@ -221,6 +221,8 @@ export const endpoints = {
   listGrids: () => api.get("/api/grids"),
   reproduce: (body, { dryRun = false } = {}) =>
     api.post(`/api/reproduce${query({ dry_run: dryRun || undefined })}`, body),
+  publishedResults: () => api.get("/api/published-results"),
+  restorePublishedResults: () => api.post("/api/published-results"),
   // comparison
   compare: (ids) => api.get(`/api/compare${query({ ids: idList(ids) })}`),
   compareCsvUrl: (ids) => `/api/compare.csv${query({ ids: idList(ids) })}`,

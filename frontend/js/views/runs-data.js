@@ -110,3 +110,23 @@ export async function sweepRunIds(sweepId) {
   const page = await endpoints.listRuns({ sweep_id: sweepId, sort: "id", limit: 200 });
   return page.items.map((run) => run.id);
 }
+
+const PUBLISHED_POLL_MS = 300;
+
+/**
+ * Restore the published results (POST /api/published-results, seconds); while it runs, asks
+ * GET /api/published-results for the sweep it is at and calls onProgress(status). Resolves with
+ * the POST's answer.
+ */
+export async function loadPublishedResults(onProgress) {
+  let done = false;
+  const restoring = endpoints.restorePublishedResults().finally(() => {
+    done = true;
+  });
+  while (!done) {
+    await new Promise((resolve) => setTimeout(resolve, PUBLISHED_POLL_MS));
+    const status = await endpoints.publishedResults().catch(() => null);
+    if (!done && status?.restoring) onProgress(status);
+  }
+  return restoring;
+}

@@ -186,8 +186,9 @@ function runRow(run, selected, on) {
   );
 }
 
-/** The table's place when there is nothing to show: filters that match nothing, or no runs. */
-export function runsEmpty(filtered, clearFilters) {
+/** The table's place when there is nothing to show: filters that match nothing, or no runs
+ * (then also "Load the published results": loadPublished(onProgress) restores them). */
+export function runsEmpty(filtered, clearFilters, loadPublished) {
   if (filtered) {
     return h(
       "div",
@@ -201,6 +202,24 @@ export function runsEmpty(filtered, clearFilters) {
       ),
     );
   }
+  const publishedStatus = h("p", { role: "status", id: "published-status" });
+  const publishedButton = h(
+    "button",
+    { class: "btn", type: "button", id: "load-published" },
+    "Load the published results",
+  );
+  publishedButton.onclick = async () => {
+    publishedButton.disabled = true;
+    publishedStatus.textContent = "Restoring the published results…";
+    try {
+      await loadPublished((status) => {
+        publishedStatus.textContent = `Restoring sweep ${status.step} of ${status.steps}: ${status.sweep}…`;
+      });
+    } catch (error) {
+      publishedStatus.textContent = `Could not load the published results: ${error.message}`;
+      publishedButton.disabled = false;
+    }
+  };
   return h(
     "div",
     { class: "empty", id: "runs-empty" },
@@ -215,7 +234,15 @@ export function runsEmpty(filtered, clearFilters) {
       { class: "actions" },
       h("a", { class: "btn btn-primary", href: "#/new" }, "New run"),
       h("a", { class: "btn", href: "#/new?preset=table1" }, "Reproduce Table I"),
+      publishedButton,
     ),
+    h(
+      "p",
+      {},
+      "Or, the fastest way to see what the tool does: load the published results (Table I, the "
+        + "robust and the trade-off grids from docs/results), restored in seconds.",
+    ),
+    publishedStatus,
   );
 }
 

@@ -10,6 +10,7 @@ import {
   hasFilters,
   listParams,
   loadFilterOptions,
+  loadPublishedResults,
   readState,
   urlParams,
   watchRuns,
@@ -128,12 +129,17 @@ export function mount(root, { params }) {
     const { runs, total } = data;
     pager.hidden = !runs.length;
     if (!runs.length) {
-      replaceChildren(tableHost, runsEmpty(hasFilters(state), clearFilters));
+      replaceChildren(tableHost, runsEmpty(hasFilters(state), clearFilters, loadPublished));
       return;
     }
     replaceChildren(tableHost, runsTable({ runs, sort: state.sort, selected }, tableEvents));
     const shown = { offset: state.offset, limit: state.limit, shown: runs.length, total };
     replaceChildren(pager, runsPager(shown, pagerEvents));
+  }
+
+  async function loadPublished(onProgress) {
+    await loadPublishedResults(onProgress);
+    await refresh();
   }
 
   function updateSelectionUi() {
