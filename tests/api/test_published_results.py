@@ -122,3 +122,9 @@ def test_cli_names_the_setting_when_the_export_is_missing(
     args = argparse.Namespace(directory=tmp_path, dry_run=False)
     assert restore_published.main(args) == 2
     assert "EMPC_PUBLISHED_RESULTS_DIR" in capsys.readouterr().err
+
+
+def test_docs_grids_gives_the_recipe_as_declared() -> None:
+    text = (EXPORT.parents[0] / "grids.md").read_text(encoding="utf-8")
+    for step in PUBLISHED_RESULTS:
+        assert step.command() in text
