@@ -33,3 +33,8 @@ def test_load_the_published_results_from_the_empty_runs_page(page, idle_server, 
     assert listed["total"] == 513
     sweeps = httpx.get(f"{idle_server.base_url}/api/sweeps").json()["items"]
     assert sorted(sweep["id"] for sweep in sweeps) == [1, 2, 3, 4]
+    # Issue 31's trap: after the restore the Table I panel resumes the sweep at its 3 seeds (the
+    # export's), queueing only its 16 cancelled runs, not 5 seeds' worth of new runs.
+    page.goto(f"{idle_server.base_url}/#/new?preset=table1")
+    expect(page.locator("#reproduce-seeds")).to_have_value("3")
+    expect(page.locator("#submit-reproduce")).to_have_text("Resume: queue 16 runs")
