@@ -3,7 +3,9 @@
 One shared server (with one embedded worker, SQLite in a temporary directory) and one browser
 per module; ``idle_server`` is a fresh server of a test's own, with an empty database and no
 worker. Screenshots of every view go to ``test-artifacts/screenshots`` (override with
-``EMPC_SCREENSHOT_DIR``); the folder is printed at the end of the run. Tracked files are never
+``EMPC_SCREENSHOT_DIR``); the folder is printed at the end of the run. The page a test leaves is
+scanned with axe-core (``browser_helpers.axe_violations``): a serious or critical violation fails
+the test. Tracked files are never
 written: only with ``EMPC_README_SCREENSHOT_DIR`` set (``make screenshots`` sets it to
 ``docs/screenshots``) are the README's screenshots copied there too. Relative paths are taken
 from the repository root.
@@ -19,6 +21,7 @@ from pathlib import Path
 import pytest
 from playwright.sync_api import Browser, Page, ViewportSize, sync_playwright
 
+from tests.browser.browser_helpers import axe_violations
 from tests.browser.server_process import (
     CHROMIUM_PATH,
     ROOT,
@@ -97,11 +100,16 @@ def page(browser: Browser) -> Iterator[Page]:
     new_page = context.new_page()
     errors: list[str] = []
     new_page.on("pageerror", lambda error: errors.append(str(error)))
+    violations: list[str] = []
     try:
         yield new_page
+        # Every page a test leaves is scanned with axe-core: no serious or critical violation.
+        if not new_page.is_closed() and new_page.url.startswith("http://127.0.0.1"):
+            violations = axe_violations(new_page)
     finally:
         context.close()
     assert not errors, f"JavaScript errors on the page: {errors}"
+    assert not violations, f"axe-core violations on {new_page.url}: {violations}"
 
 
 Screenshot = Callable[[Page, str], Path]

@@ -149,3 +149,5 @@ def test_the_scan_catches_the_old_faint_grey(page: Page, server: ServerProcess) 
     assert not any("color-contrast" in v for v in axe_violations(page))
     page.add_style_tag(content=":root { --text-faint: #8a93a3; }")
     assert any(v.startswith("serious color-contrast") for v in axe_violations(page))
+    page.reload()  # the page fixture scans the page a test leaves: leave the real colours
+    settle(page)

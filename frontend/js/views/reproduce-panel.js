@@ -324,6 +324,10 @@ export function buildReproducePanel() {
   async function requestPreview() {
     const body = currentBody();
     if (!body || !state.grids.size) return; // the grids are not listed yet
+    // The same request as the one shown (a seed count typed again): nothing to count anew.
+    const key = JSON.stringify(body);
+    if (state.preview && key === state.previewKey) return;
+    state.previewKey = key;
     const serial = ++state.previewSerial; // only the latest answer is shown
     submitButton.disabled = true;
     planNode.textContent = "Counting runs…";
