@@ -152,7 +152,7 @@ def test_empc_serve_answers_the_host_it_binds(
     data_dir: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """``empc serve --host NAME`` adds NAME to the served hosts (uvicorn itself not started)."""
-    from backend import server
+    from worker.cli import serve as server
 
     apps: list[Any] = []
 
