@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 from datetime import datetime
 from typing import Any
 
-from sqlalchemy import Engine, select
+from sqlalchemy import Engine, insert, select
 
 from db import queue
 from db.engine import write_session
@@ -142,9 +142,10 @@ def _run_row(sweep_id: int, restored: RestoredRun) -> Run:
     return run
 
 
-def _episode_rows(run_id: int, episodes: Sequence[RestoredEpisode]) -> list[EvaluationEpisode]:
+def _episode_rows(run_id: int, episodes: Sequence[RestoredEpisode]) -> list[dict[str, Any]]:
+    """The rows of ``EvaluationEpisode`` (by attribute), for one bulk insert per run."""
     return [
-        EvaluationEpisode(
+        dict(
             run_id=run_id,
             attempt=1,
             model=e.model,
@@ -188,6 +189,7 @@ def restore_runs(
             run = _run_row(sweep.id, restored)
             session.add(run)
             session.flush()
-            session.add_all(_episode_rows(run.id, restored.episodes))
+            if restored.episodes:  # a bulk insert: ORM objects of 47k episodes take seconds
+                session.execute(insert(EvaluationEpisode), _episode_rows(run.id, restored.episodes))
             plan.restored.append(run.id)
     return plan

@@ -25,6 +25,7 @@ export does not hold. ``restore_sweep`` is the one path every caller takes for o
 
 from __future__ import annotations
 
+import csv
 import json
 import math
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -33,7 +34,6 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, Protocol
 
-import pandas as pd
 from sqlalchemy import Engine
 
 from db.errors import NotFound
@@ -86,10 +86,13 @@ def _tags(cell: str) -> tuple[str, ...]:
     return tuple(sorted(tag for tag in text.split(TAG_SEPARATOR) if tag)) if text else ()
 
 
-def _read(path: Path) -> pd.DataFrame:
+def _read(path: Path) -> list[dict[str, str]]:
     if not path.exists():
         raise FileNotFoundError(f"{path}: no such file (an `empc report` export directory?)")
-    return pd.read_csv(path, dtype=str, keep_default_na=False)
+    # The csv module, not pandas: every cell stays text as written, and 47k rows read in a
+    # fraction of a second (pandas' to_dict of them took seconds).
+    with path.open(newline="", encoding="utf-8") as handle:
+        return list(csv.DictReader(handle))
 
 
 def _check_row(row: Mapping[str, str], cell: PlannedCell, where: str) -> None:
@@ -109,8 +112,9 @@ def _check_row(row: Mapping[str, str], cell: PlannedCell, where: str) -> None:
         )
 
 
-def _episodes(frame: pd.DataFrame) -> list[RestoredEpisode]:
-    latest = frame[frame["attempt"].astype(int) == frame["attempt"].astype(int).max()]
+def _episodes(rows: Sequence[Mapping[str, str]]) -> list[RestoredEpisode]:
+    last = max(int(row["attempt"]) for row in rows)
+    latest = [row for row in rows if int(row["attempt"]) == last]
     return [
         RestoredEpisode(
             model=row["model"],
@@ -125,7 +129,7 @@ def _episodes(frame: pd.DataFrame) -> list[RestoredEpisode]:
             length=int(row["length"]),
             outcome=row["outcome"],
         )
-        for row in latest.to_dict("records")
+        for row in latest
     ]
 
 
@@ -154,23 +158,45 @@ def _load_configs(directory: Path) -> dict[str, Any]:
     return raw if isinstance(raw, dict) else {}
 
 
+@dataclass(frozen=True)
+class Export:
+    """An export directory read once (restoring several sweeps of it reads it once)."""
+
+    directory: Path
+    runs: list[dict[str, str]]
+    episodes_by_run: dict[str, list[dict[str, str]]]
+    configs: dict[str, Any]
+
+
+def read_export(directory: Path) -> Export:
+    by_run: dict[str, list[dict[str, str]]] = {}
+    for episode in _read(directory / EPISODES_CSV):
+        by_run.setdefault(episode["run_id"], []).append(episode)
+    return Export(directory, _read(directory / RUNS_CSV), by_run, _load_configs(directory))
+
+
 def select_restorable(
-    cells: Sequence[PlannedCell], directory: Path, sweep_id: int | None = None
+    cells: Sequence[PlannedCell],
+    directory: Path | Export,
+    sweep_id: int | None = None,
 ) -> RestoreSelection:
-    """The planned ``cells`` that the export in ``directory`` holds as finished runs;
-    ``sweep_id``: only the export's rows of that (old) sweep id, e.g. one of two sweeps of the
-    same grid (a ``--rerun``), whose runs carry the same names."""
-    runs = _read(directory / RUNS_CSV)
-    episodes = _read(directory / EPISODES_CSV)
-    configs = _load_configs(directory)
-    by_run = {run_id: frame for run_id, frame in episodes.groupby("run_id")}
-    finished = runs[runs["status"].isin(RESTORABLE_STATUSES)]
+    """The planned ``cells`` that the export in ``directory`` (or read already) holds as finished
+    runs; ``sweep_id``: only the export's rows of that (old) sweep id, e.g. one of two sweeps of
+    the same grid (a ``--rerun``), whose runs carry the same names."""
+    export = directory if isinstance(directory, Export) else read_export(directory)
+    directory, runs, by_run, configs = (
+        export.directory,
+        export.runs,
+        export.episodes_by_run,
+        export.configs,
+    )
+    finished = [row for row in runs if row["status"] in RESTORABLE_STATUSES]
     if sweep_id is not None:
-        finished = finished[finished["sweep_id"] == str(sweep_id)]
-        if finished.empty:
+        finished = [row for row in finished if row["sweep_id"] == str(sweep_id)]
+        if not finished:
             raise ValueError(f"{directory / RUNS_CSV} has no finished run of sweep {sweep_id}")
     candidates: dict[tuple[str, tuple[str, ...]], list[dict[str, str]]] = {}
-    for row in finished.to_dict("records"):
+    for row in finished:
         candidates.setdefault((_text(row["name"]), _tags(row["tags"])), []).append(row)
     selection = RestoreSelection()
     for cell in cells:
@@ -226,7 +252,7 @@ def restore_sweep(
     name: str,
     description: Mapping[str, Any],
     cells: Sequence[PlannedCell],
-    directory: Path,
+    directory: Path | Export,
     export_sweep_id: int | None = None,
     dry_run: bool = False,
 ) -> SweepRestore:
@@ -297,6 +323,7 @@ def restore_published(
     """Restore the planned sweeps ``steps`` from the export in ``directory``, in their order (so
     the new database numbers the sweeps as the export does); ``on_step(k, step)`` is called
     before step k (0-based) starts, for progress. Idempotent: a second call adds nothing."""
+    export = read_export(directory)
     results = []
     for index, step in enumerate(steps):
         if on_step is not None:
@@ -308,7 +335,7 @@ def restore_published(
                 step.name,
                 step.description,
                 cells,
-                directory,
+                export,
                 step.export_sweep_id,
                 dry_run,
             )
