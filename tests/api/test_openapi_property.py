@@ -64,6 +64,15 @@ def _run(
                     "include-method": "POST",
                     "checks": {"positive_data_acceptance": {"enabled": False}},
                 },
+                # The app here has no published export (EMPC_PUBLISHED_RESULTS_DIR unset), so
+                # the restore answers its documented 404: restoring the 513 runs would make
+                # every later list and CSV request read them; tests/api/test_published_results.py
+                # covers the restore.
+                {
+                    "include-path": "/api/published-results",
+                    "include-method": "POST",
+                    "checks": {"positive_data_acceptance": {"enabled": False}},
+                },
             ],
             **({"headers": headers} if headers else {}),
         }
@@ -109,7 +118,8 @@ def stored_runs(engine: Engine, data_dir: Path) -> None:
 @pytest.mark.timeout(1200)  # a hang guard: beside the other test process it takes minutes
 @pytest.mark.usefixtures("stored_runs")
 def test_schemathesis_finds_nothing(data_dir: Path, engine: Engine) -> None:
-    app = create_app(make_settings(data_dir, max_sweep_runs=MAX_SWEEP_RUNS), engine)
+    settings = make_settings(data_dir, max_sweep_runs=MAX_SWEEP_RUNS, published_results_dir=None)
+    app = create_app(settings, engine)
     schema = _run(app, examples=10).exclude(path=list(SKIPPED_PATHS))
     failures, scenarios = _findings(schema)
     assert failures == [], "\n\n".join(failures)
@@ -119,9 +129,9 @@ def test_schemathesis_finds_nothing(data_dir: Path, engine: Engine) -> None:
 @pytest.mark.timeout(480)
 @pytest.mark.usefixtures("stored_runs")
 def test_with_a_token_mutations_require_it(data_dir: Path, engine: Engine) -> None:
-    settings = make_settings(data_dir, max_sweep_runs=MAX_SWEEP_RUNS).model_copy(
-        update={"api_token": TOKEN}
-    )
+    settings = make_settings(
+        data_dir, max_sweep_runs=MAX_SWEEP_RUNS, published_results_dir=None
+    ).model_copy(update={"api_token": TOKEN})
     app = create_app(settings, engine)
     document = app.openapi()
     mutating = [
