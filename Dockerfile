@@ -28,6 +28,8 @@ COPY backend ./backend
 COPY db ./db
 COPY worker ./worker
 COPY frontend ./frontend
+# The published results (6 MB), which "Load the published results" restores (EMPC_PUBLISHED_RESULTS_DIR).
+COPY docs/results ./docs/results
 RUN pip install -e . && useradd --create-home --uid 1000 empc && mkdir -p /data && chown empc /data
 USER empc
 VOLUME ["/data"]
