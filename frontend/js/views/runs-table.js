@@ -230,17 +230,17 @@ export function runsEmpty(filtered, clearFilters, loadPublished) {
       "Queue a single run, a sweep over algorithms × ρ_c × seeds, or the paper's Table I grid.",
     ),
     h(
+      "p",
+      {},
+      "The fastest way to see what the tool does: load the published results (Table I, the "
+        + "robust and the trade-off grids from docs/results), restored in seconds.",
+    ),
+    h(
       "div",
       { class: "actions" },
       h("a", { class: "btn btn-primary", href: "#/new" }, "New run"),
       h("a", { class: "btn", href: "#/new?preset=table1" }, "Reproduce Table I"),
       publishedButton,
-    ),
-    h(
-      "p",
-      {},
-      "Or, the fastest way to see what the tool does: load the published results (Table I, the "
-        + "robust and the trade-off grids from docs/results), restored in seconds.",
     ),
     publishedStatus,
   );
