@@ -15,15 +15,18 @@ lease, whose run was requeued (and maybe claimed again) or cancelled or deleted,
 the newer state. Clocks: lease times come from the writing process's clock; hosts sharing a
 PostgreSQL database need synchronised clocks (NTP), and leases should be much longer than any
 expected clock skew.
+
+This module is the write API and holds enqueueing, user actions and the worker's fenced writes;
+it re-exports the rest of the write API from the modules that hold it: ``db.lease`` (``Lease``,
+``LeaseLost``, ``HeartbeatResult``), ``db.lease_expiry`` (the expired-lease rules:
+``requeue_stalled``, ``hand_back``) and ``db.run_deletion`` (``delete_run``, ``delete_sweep``).
 """
 
 from __future__ import annotations
 
 import json
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass
-from datetime import datetime, timedelta
-from pathlib import Path
+from datetime import timedelta
 from typing import Any
 
 import numpy as np
@@ -31,7 +34,9 @@ from sqlalchemy import Engine, delete, insert, select, update
 from sqlalchemy.orm import Session
 
 from db.engine import read_session, write_session
-from db.errors import InvalidTransition, QueueError, RunNotFound, SweepBusy, SweepNotFound
+from db.errors import InvalidTransition, QueueError, RunNotFound
+from db.lease import HeartbeatResult, Lease, LeaseLost, append_log
+from db.lease_expiry import StalledRun, hand_back, requeue_stalled
 from db.metric_batch import (
     MetricBatch,
     NonFiniteMetric,
@@ -56,8 +61,8 @@ from db.models import (
     Trace,
     utc_now,
 )
+from db.run_deletion import SweepDeletion, delete_run, delete_sweep
 
-LOG_TAIL_CHARS = 20_000  # how much of a run's log the row keeps
 MAX_TAGS = 32
 TAG_MAX_CHARS = 64
 MAX_ERROR_CHARS = 20_000
@@ -76,6 +81,7 @@ __all__ = [
     "QueueError",
     "RunNotFound",
     "StalledRun",
+    "SweepDeletion",
     "cancel",
     "check_priority",
     "check_tags",
@@ -96,42 +102,6 @@ __all__ = [
     "retry",
     "write_batch",
 ]
-
-
-class LeaseLost(QueueError):
-    """The worker's (run id, attempt) is no longer the run's current one: nothing was written."""
-
-    def __init__(self, lease: Lease) -> None:
-        super().__init__(
-            f"run {lease.run_id} attempt {lease.attempt}: lease lost (the run was requeued, "
-            "cancelled, deleted or claimed again); write rejected"
-        )
-        self.lease = lease
-
-
-@dataclass(frozen=True)
-class Lease:
-    """What a worker holds while it runs a claimed run; the fence of all its writes."""
-
-    run_id: int
-    attempt: int
-    worker_id: str
-    config: dict[str, Any]
-    expires_at: datetime
-
-
-@dataclass(frozen=True)
-class HeartbeatResult:
-    cancel_requested: bool
-    expires_at: datetime
-
-
-@dataclass(frozen=True)
-class StalledRun:
-    run_id: int
-    attempt: int
-    worker_id: str | None
-    new_status: RunStatus
 
 
 # --- enqueueing ------------------------------------------------------------------------------
@@ -366,105 +336,6 @@ def retry(engine: Engine, run_id: int) -> None:
         run.evaluation = None
         for column in SUMMARY_COLUMNS.values():
             setattr(run, column.key, None)
-
-
-def _delete_runs(session: Session, run_ids: Any) -> list[Path]:
-    """Delete the runs ``run_ids`` (a list or a SELECT of ids) with their metrics, traces,
-    evaluation episodes and artifact rows; returns the artifact paths as stored."""
-    paths = [
-        Path(p)
-        for p in session.execute(
-            select(Artifact.path).where(Artifact.run_id.in_(run_ids))
-        ).scalars()
-    ]
-    for table in (EpisodeMetric, EvaluationEpisode, Trace, Artifact):
-        session.execute(delete(table).where(table.run_id.in_(run_ids)))
-    session.execute(delete(Run).where(Run.id.in_(run_ids)))
-    return paths
-
-
-def _remove_files(paths: Sequence[Path], data_dir: Path | None) -> list[Path]:
-    """Remove artifact files (paths relative to ``data_dir``), never outside ``data_dir``.
-
-    Without ``data_dir`` nothing is removed and the paths come back as they are."""
-    if data_dir is None:
-        return list(paths)
-    root = data_dir.resolve()
-    removed = []
-    for path in paths:
-        full = (data_dir / path).resolve()
-        if root in full.parents:  # never delete outside the data directory
-            full.unlink(missing_ok=True)
-        removed.append(full)
-    return removed
-
-
-def delete_run(engine: Engine, run_id: int, *, data_dir: Path | None = None) -> list[Path]:
-    """Delete a run that is not running, with its metrics, traces and artifact rows.
-
-    Its re-evaluations stay (their ``source_run_id`` becomes NULL).
-
-    With ``data_dir`` its artifact files are removed too. Returns the artifact paths (resolved
-    against ``data_dir`` when given). A running run must be cancelled first (InvalidTransition).
-    """
-    with write_session(engine) as session:
-        run = session.get(Run, run_id, with_for_update=True)
-        if run is None:
-            raise RunNotFound(run_id)
-        if run.status == RunStatus.RUNNING.value:
-            raise InvalidTransition(run_id, run.status, "delete (cancel it first)")
-        paths = _delete_runs(session, [run_id])
-    return _remove_files(paths, data_dir)
-
-
-@dataclass(frozen=True)
-class SweepDeletion:
-    """What ``delete_sweep`` removed: the sweep's run ids, those of them that were queued or
-    running (only with ``force``) and the artifact files."""
-
-    sweep_id: int
-    run_ids: list[int]
-    stopped: list[int]
-    files: list[Path]
-
-
-ACTIVE_STATUSES: tuple[str, ...] = (RunStatus.QUEUED.value, RunStatus.RUNNING.value)
-
-
-def delete_sweep(
-    engine: Engine, sweep_id: int, *, force: bool = False, data_dir: Path | None = None
-) -> SweepDeletion:
-    """Delete a sweep with all its runs, their metrics, traces and artifact rows (and, with
-    ``data_dir``, their artifact files), in one transaction.
-
-    While runs of it are queued or running, ``SweepBusy`` (a Conflict) refuses, unless
-    ``force``: then the queued runs are deleted as ``delete_run`` deletes them (a claim either
-    took a run first, and it is running, or finds it gone), and the running ones are deleted
-    too. Their workers' next write (a heartbeat, a batch, the result) no longer finds the run's
-    (id, attempt) and fails with ``LeaseLost`` (the fencing rule); the worker then kills the
-    run's process. Re-evaluations of the runs outside the sweep stay (``source_run_id`` NULL).
-    """
-    with write_session(engine) as session:
-        sweep = session.get(Sweep, sweep_id, with_for_update=True)
-        if sweep is None:
-            raise SweepNotFound(sweep_id)
-        rows = session.execute(
-            select(Run.id, Run.status)
-            .where(Run.sweep_id == sweep_id)
-            .order_by(Run.id)
-            .with_for_update()
-        ).all()
-        active = [run_id for run_id, status in rows if status in ACTIVE_STATUSES]
-        if active and not force:
-            counts = {status: 0 for status in ACTIVE_STATUSES}
-            for _, status in rows:
-                if status in counts:
-                    counts[status] += 1
-            raise SweepBusy(sweep_id, counts)
-        run_ids = [run_id for run_id, _ in rows]
-        paths = _delete_runs(session, select(Run.id).where(Run.sweep_id == sweep_id))
-        session.execute(delete(Sweep).where(Sweep.id == sweep_id))
-    return SweepDeletion(sweep_id, run_ids, active, _remove_files(paths, data_dir))
 
 
 # --- worker side -----------------------------------------------------------------------------
@@ -722,53 +593,7 @@ def release(
                 lease_expires_at=None,
                 max_attempts=Run.max_attempts + (0 if cancel_requested else 1),
                 finished_at=utc_now() if cancel_requested else None,
-                log=_append_log(log, [f"attempt {lease.attempt}: {reason}"]),
-            )
-            .execution_options(synchronize_session=False)
-        )
-    return status
-
-
-def hand_back(engine: Engine, lease: Lease, reason: str) -> RunStatus:
-    """The attempt's executor lost it (a Ray node removed, its task killed): fenced, the run goes
-    back to ``queued`` at once under the rules of an expired lease, without waiting for it to
-    expire. The attempt counts against ``max_attempts`` (a run that kills its node every time
-    must not loop forever); out of attempts it fails, and a run whose cancel was requested ends
-    ``cancelled``. Raises ``LeaseLost`` when the attempt is no longer current (its task wrote
-    the outcome itself before it went away, or a sweep already requeued it)."""
-    now = utc_now()
-    with write_session(engine) as session:
-        row = session.execute(
-            select(Run.max_attempts, Run.cancel_requested, Run.log)
-            .where(
-                Run.id == lease.run_id,
-                Run.attempt == lease.attempt,
-                Run.status == RunStatus.RUNNING.value,
-            )
-            .with_for_update()
-        ).first()
-        if row is None:
-            raise LeaseLost(lease)
-        if row.cancel_requested:
-            status, error = RunStatus.CANCELLED, None
-            note = f"attempt {lease.attempt}: {reason}; cancelled (a cancel was requested)"
-        elif lease.attempt >= row.max_attempts:
-            status = RunStatus.FAILED
-            error = f"attempt {lease.attempt} of {row.max_attempts} lost: {reason}; giving up"
-            note = error
-        else:
-            status, error = RunStatus.QUEUED, None
-            note = f"attempt {lease.attempt}: {reason}; requeued"
-        session.execute(
-            update(Run)
-            .where(Run.id == lease.run_id, Run.attempt == lease.attempt)
-            .values(
-                status=status.value,
-                worker_id=None,
-                lease_expires_at=None,
-                finished_at=None if status == RunStatus.QUEUED else now,
-                error=error,
-                log=_append_log(row.log or "", [note]),
+                log=append_log(log, [f"attempt {lease.attempt}: {reason}"]),
             )
             .execution_options(synchronize_session=False)
         )
@@ -805,77 +630,7 @@ def record_placement(
         _fenced_update(session, lease, values)
 
 
-def requeue_stalled(
-    engine: Engine, *, now: datetime | None = None, exclude: Iterable[tuple[int, int]] = ()
-) -> list[StalledRun]:
-    """Runs whose lease expired go back to ``queued``; after ``max_attempts`` claims they fail.
-
-    A stalled run whose cancel was requested becomes ``cancelled``. Every worker calls this
-    periodically; concurrent calls are safe (each row changes once, re-checked under its lock).
-    ``exclude``: (run id, attempt) pairs the caller itself holds and knows to be alive (a worker
-    that was slow to heartbeat must not requeue its own live runs).
-    """
-    now = now or utc_now()
-    held = set(exclude)
-    changed: list[StalledRun] = []
-    with write_session(engine) as session:
-        stalled = session.execute(
-            select(
-                Run.id, Run.attempt, Run.max_attempts, Run.cancel_requested, Run.worker_id, Run.log
-            )
-            .where(Run.status == RunStatus.RUNNING.value, Run.lease_expires_at < now)
-            .order_by(Run.id)
-            .with_for_update(skip_locked=True)
-        ).all()
-        for row in stalled:
-            if (row.id, row.attempt) in held:
-                continue
-            if row.cancel_requested:
-                new_status, error = RunStatus.CANCELLED, None
-                note = f"attempt {row.attempt}: lease expired after a cancel request; cancelled"
-            elif row.attempt >= row.max_attempts:
-                new_status = RunStatus.FAILED
-                error = (
-                    f"lease expired on attempt {row.attempt} of {row.max_attempts} (worker "
-                    f"{row.worker_id} stopped heartbeating: killed, paused or out of memory); "
-                    "giving up"
-                )
-                note = error
-            else:
-                new_status, error = RunStatus.QUEUED, None
-                note = f"attempt {row.attempt}: lease of worker {row.worker_id} expired; requeued"
-            result = session.execute(
-                update(Run)
-                .where(
-                    Run.id == row.id,
-                    Run.attempt == row.attempt,
-                    Run.status == RunStatus.RUNNING.value,
-                    Run.lease_expires_at < now,
-                )
-                .values(
-                    status=new_status.value,
-                    worker_id=None,
-                    lease_expires_at=None,
-                    finished_at=None if new_status == RunStatus.QUEUED else now,
-                    error=error,
-                    log=_append_log(row.log or "", [note]),
-                )
-                .returning(Run.id)
-                .execution_options(synchronize_session=False)
-            ).first()
-            if result is not None:
-                changed.append(StalledRun(row.id, row.attempt, row.worker_id, new_status))
-    return changed
-
-
 # --- helpers ---------------------------------------------------------------------------------
-
-
-def _append_log(log: str, lines: Sequence[str]) -> str:
-    if not lines:
-        return log
-    text = log + "".join(line.rstrip("\n") + "\n" for line in lines)
-    return text[-LOG_TAIL_CHARS:]
 
 
 def _store_batch(
@@ -895,7 +650,7 @@ def _store_batch(
         session.execute(
             update(Run)
             .where(Run.id == lease.run_id)
-            .values(log=_append_log(log, batch.log_lines))
+            .values(log=append_log(log, batch.log_lines))
             .execution_options(synchronize_session=False)
         )
     if episode_rows:
