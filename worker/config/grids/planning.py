@@ -175,6 +175,37 @@ BUDGETS: tuple[str, ...] = ("paper", "short")
 MAX_GRID_SEEDS = 100
 
 
+def baselines_and_learners(
+    rhos: tuple[float, ...],
+    budget: str,
+    seeds: int,
+    grid_tag: str,
+    tags: tuple[str, ...],
+    **settings: Any,
+) -> list[PlannedRun]:
+    """A learner grid's runs: the calibrated baselines at each of ``rhos``, then every learner x
+    ``rhos`` x seeds (``seed_major_learners``, with ``tags`` and ``settings``). Checks
+    ``budget`` and ``seeds`` first."""
+    check_budget_and_seeds(budget, seeds)
+    planned = [run for rho_c in rhos for run in calibrated_baselines(rho_c, grid_tag, budget)]
+    return planned + seed_major_learners(rhos, budget, seeds, grid_tag, tags, **settings)
+
+
+def describe_learner_grid(
+    kind: str, request: GridRequest, rhos: tuple[float, ...], **extra: Any
+) -> dict[str, Any]:
+    """What a learner grid plans (``baselines_and_learners``), as its ``describe`` shows it;
+    ``extra``: the grid's own keys, after the common ones."""
+    return {
+        "kind": kind,
+        "budget": request.budget,
+        "seeds": request.seeds,
+        "algorithms": ["always", "periodic", "threshold", *TABLE_ONE_LEARNERS],
+        "rho_c": list(rhos),
+        **extra,
+    }
+
+
 def check_budget_and_seeds(budget: str, seeds: int) -> None:
     if budget not in BUDGETS:
         raise ValueError(f"budget: must be one of {', '.join(BUDGETS)}")

@@ -9,13 +9,11 @@ from worker.config import GuardConfig, ObservationConfig, ScenarioConfig
 from worker.config.grids.planning import (
     DEFAULT_GRID_SEEDS,
     LEARNER_TAG,
-    TABLE_ONE_LEARNERS,
     Grid,
     GridRequest,
     PlannedRun,
-    calibrated_baselines,
-    check_budget_and_seeds,
-    seed_major_learners,
+    baselines_and_learners,
+    describe_learner_grid,
 )
 
 ROBUST_TAG = "robust"  # tag of every run of the robust grid
@@ -49,28 +47,19 @@ def robust_runs(budget: str = "paper", seeds: int = DEFAULT_GRID_SEEDS) -> list[
     learner runs at the same rho_c (identical configs, so they are never trained twice); the
     report reads both sweeps. Learners are planned seed-major, longest first, as in Table I.
     """
-    check_budget_and_seeds(budget, seeds)
-    planned: list[PlannedRun] = []
-    for rho_c in ROBUST_RHO_C:
-        planned.extend(calibrated_baselines(rho_c, ROBUST_TAG, budget))
-    planned += seed_major_learners(
+    return baselines_and_learners(
         ROBUST_RHO_C, budget, seeds, ROBUST_TAG, (LEARNER_TAG, SAFE_ARM_TAG), **safe_arm_settings()
     )
-    return planned
 
 
 def _describe_robust(request: GridRequest) -> dict[str, Any]:
-    return {
-        "kind": "robust",
-        "budget": request.budget,
-        "seeds": request.seeds,
-        "algorithms": ["always", "periodic", "threshold", *TABLE_ONE_LEARNERS],
-        "rho_c": list(ROBUST_RHO_C),
-        "safe_arm": {
-            key: value.model_dump(mode="json") for key, value in safe_arm_settings().items()
-        },
-        "paper_arm": "the table1 grid's learner runs at the same rho_c",
-    }
+    return describe_learner_grid(
+        "robust",
+        request,
+        ROBUST_RHO_C,
+        safe_arm={key: value.model_dump(mode="json") for key, value in safe_arm_settings().items()},
+        paper_arm="the table1 grid's learner runs at the same rho_c",
+    )
 
 
 GRID = Grid(

@@ -8,14 +8,12 @@ from typing import Any
 from worker.config.grids.planning import (
     DEFAULT_GRID_SEEDS,
     LEARNER_TAG,
-    TABLE_ONE_LEARNERS,
     TABLE_ONE_TAG,
     Grid,
     GridRequest,
     PlannedRun,
-    calibrated_baselines,
-    check_budget_and_seeds,
-    seed_major_learners,
+    baselines_and_learners,
+    describe_learner_grid,
 )
 
 TABLE_ONE_RHO_C: tuple[float, ...] = (0.0, 0.001, 0.01)
@@ -30,25 +28,14 @@ def table_one_runs(budget: str = "paper", seeds: int = DEFAULT_GRID_SEEDS) -> li
     protocol), so one grid feeds both sections of the report. Names are stable, so re-planning
     the same grid finds the runs that already exist.
     """
-    check_budget_and_seeds(budget, seeds)
-    planned: list[PlannedRun] = []
-    for rho_c in TABLE_ONE_RHO_C:
-        planned.extend(calibrated_baselines(rho_c, TABLE_ONE_TAG, budget))
     # Seed-major, longest learners first within a seed: the order of creation, and the claim
     # order too (``planned_priority``: seed rounds, longest first within a round), so a grid
     # stopped part-way has every cell at the same number of seeds.
-    planned += seed_major_learners(TABLE_ONE_RHO_C, budget, seeds, TABLE_ONE_TAG, (LEARNER_TAG,))
-    return planned
+    return baselines_and_learners(TABLE_ONE_RHO_C, budget, seeds, TABLE_ONE_TAG, (LEARNER_TAG,))
 
 
 def _describe_table_one(request: GridRequest) -> dict[str, Any]:
-    return {
-        "kind": "table-i",
-        "budget": request.budget,
-        "seeds": request.seeds,
-        "algorithms": ["always", "periodic", "threshold", *TABLE_ONE_LEARNERS],
-        "rho_c": list(TABLE_ONE_RHO_C),
-    }
+    return describe_learner_grid("table-i", request, TABLE_ONE_RHO_C)
 
 
 GRID = Grid(
