@@ -111,9 +111,13 @@ class ImitationAgent(Agent):
         self.teacher_seconds += time.perf_counter() - started
         self.observations.append(np.asarray(observation, dtype=np.float32).reshape(-1).copy())
         self.labels.append(label)
+        self._keep_sample_limit()
+        return label
+
+    def _keep_sample_limit(self) -> None:
+        """At most ``max_samples`` labels: the oldest one goes as each new one comes."""
         if len(self.labels) > self.hp.max_samples:
             del self.observations[0], self.labels[0]
-        return label
 
     def _start_episode(self, seed: int | None) -> tuple[np.ndarray, dict[str, Any]]:
         observation, info = self.env.reset(seed=seed)
@@ -266,13 +270,9 @@ class RecurrentImitationAgent(ImitationAgent):
         self.episode_starts.append(len(self.labels))
         return super()._start_episode(seed)
 
-    def _label(self, observation: np.ndarray, info: dict[str, Any]) -> int:
-        started = time.perf_counter()
-        label = int(self.teacher.act(observation, info))
-        self.teacher_seconds += time.perf_counter() - started
-        self.observations.append(np.asarray(observation, dtype=np.float32).reshape(-1).copy())
-        self.labels.append(label)
-        return label
+    def _keep_sample_limit(self) -> None:
+        """Labels are kept by whole episodes: ``refit`` drops the oldest ones
+        (``_drop_oldest_episodes``), never a single label."""
 
     def _drop_oldest_episodes(self) -> None:
         """At most ``max_samples`` labels, dropping whole episodes (the newest is kept)."""
