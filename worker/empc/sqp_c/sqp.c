@@ -285,39 +285,28 @@ static int primal_active_set(const double *H, const double *g, const double *low
     /* Largest feasible fraction of the step along the free variables. */
     double fraction = 1.0;
     int blocking = -1, blocking_at_upper = 0;
-    double best = INFINITY;
-    int index = -1;
-    for (int i = 0; i < N; ++i) {
-      int is_free = !(at_lower[i] || at_upper[i]);
-      if (is_free && step[i] < -EMPC_QP_STEP_TOLERANCE) {
-        double ratio = (lower[i] - x[i]) / step[i];
-        if (index < 0 || ratio < best) {
-          best = ratio;
-          index = i;
+    /* The lower bounds first, then the upper ones: an upper bound blocks only when strictly
+       nearer, as in dense_qp.primal_active_set. */
+    for (int side = 0; side < 2; ++side) {
+      const double *bound = side ? upper : lower;
+      double best = INFINITY;
+      int index = -1;
+      for (int i = 0; i < N; ++i) {
+        int is_free = !(at_lower[i] || at_upper[i]);
+        int towards = side ? step[i] > EMPC_QP_STEP_TOLERANCE : step[i] < -EMPC_QP_STEP_TOLERANCE;
+        if (is_free && towards) {
+          double ratio = (bound[i] - x[i]) / step[i];
+          if (index < 0 || ratio < best) {
+            best = ratio;
+            index = i;
+          }
         }
       }
-    }
-    if (index >= 0 && best < fraction) {
-      fraction = best;
-      blocking = index;
-      blocking_at_upper = 0;
-    }
-    best = INFINITY;
-    index = -1;
-    for (int i = 0; i < N; ++i) {
-      int is_free = !(at_lower[i] || at_upper[i]);
-      if (is_free && step[i] > EMPC_QP_STEP_TOLERANCE) {
-        double ratio = (upper[i] - x[i]) / step[i];
-        if (index < 0 || ratio < best) {
-          best = ratio;
-          index = i;
-        }
+      if (index >= 0 && best < fraction) {
+        fraction = best;
+        blocking = index;
+        blocking_at_upper = side;
       }
-    }
-    if (index >= 0 && best < fraction) {
-      fraction = best;
-      blocking = index;
-      blocking_at_upper = 1;
     }
     double taken = fraction > 0.0 ? fraction : 0.0;
     for (int i = 0; i < N; ++i) x[i] = x[i] + taken * step[i];
