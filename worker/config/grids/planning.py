@@ -140,7 +140,11 @@ class PlannedRun(StrictModel):
     priority: int = Field(default_factory=_planned_priority_of)
 
 
-def seed_major_learners(
+BUDGETS: tuple[str, ...] = ("paper", "short")
+MAX_GRID_SEEDS = 100
+
+
+def baselines_and_learners(
     rhos: tuple[float, ...],
     budget: str,
     seeds: int,
@@ -148,9 +152,12 @@ def seed_major_learners(
     tags: tuple[str, ...],
     **settings: Any,
 ) -> list[PlannedRun]:
-    """Every learner x ``rhos`` x seeds under the robust protocol, seed-major and longest first
-    within a seed (the creation order; the claim order is ``planned_priority``)."""
-    planned = []
+    """A learner grid's runs, under the robust protocol: the calibrated baselines at each of
+    ``rhos``, then every learner x ``rhos`` x seeds (with ``tags`` and ``settings``),
+    seed-major and longest first within a seed (the creation order; the claim order is
+    ``planned_priority``). Checks ``budget`` and ``seeds`` first."""
+    check_budget_and_seeds(budget, seeds)
+    planned = [run for rho_c in rhos for run in calibrated_baselines(rho_c, grid_tag, budget)]
     for seed in range(seeds):
         for algorithm in TABLE_ONE_LEARNERS_LONGEST_FIRST:
             hyper, steps = learner_budget(algorithm, budget)
@@ -169,26 +176,6 @@ def seed_major_learners(
                     )
                 )
     return planned
-
-
-BUDGETS: tuple[str, ...] = ("paper", "short")
-MAX_GRID_SEEDS = 100
-
-
-def baselines_and_learners(
-    rhos: tuple[float, ...],
-    budget: str,
-    seeds: int,
-    grid_tag: str,
-    tags: tuple[str, ...],
-    **settings: Any,
-) -> list[PlannedRun]:
-    """A learner grid's runs: the calibrated baselines at each of ``rhos``, then every learner x
-    ``rhos`` x seeds (``seed_major_learners``, with ``tags`` and ``settings``). Checks
-    ``budget`` and ``seeds`` first."""
-    check_budget_and_seeds(budget, seeds)
-    planned = [run for rho_c in rhos for run in calibrated_baselines(rho_c, grid_tag, budget)]
-    return planned + seed_major_learners(rhos, budget, seeds, grid_tag, tags, **settings)
 
 
 def describe_learner_grid(
