@@ -27,7 +27,7 @@ from __future__ import annotations
 import json
 from collections.abc import Iterable, Mapping, Sequence
 from datetime import timedelta
-from typing import Any
+from typing import Any, TypedDict, Unpack
 
 import numpy as np
 from sqlalchemy import Engine, delete, insert, select, update
@@ -187,36 +187,29 @@ def new_run(
     )
 
 
-def enqueue(
-    engine: Engine,
-    config: Mapping[str, Any],
-    *,
-    name: str = "",
-    tags: Iterable[str] = (),
-    sweep_id: int | None = None,
-    max_attempts: int = DEFAULT_MAX_ATTEMPTS,
-    source_run_id: int | None = None,
-    priority: int = DEFAULT_PRIORITY,
-) -> int:
-    """Queue one run and return its id.
+class RunFields(TypedDict, total=False):
+    """``enqueue``'s keyword arguments: those of ``new_run`` (its defaults apply)."""
+
+    name: str
+    tags: Iterable[str]
+    sweep_id: int | None
+    max_attempts: int
+    source_run_id: int | None
+    priority: int
+
+
+def enqueue(engine: Engine, config: Mapping[str, Any], **fields: Unpack[RunFields]) -> int:
+    """Queue one run (``new_run(config, **fields)``) and return its id.
 
     ``config`` is ``RunConfig.model_dump(mode="json")`` (validated by the caller); ``algorithm``,
     ``rho_c`` and ``seed`` are copied into columns for filtering. ``source_run_id``: the run whose
     checkpoints a re-evaluation scores (``RunNotFound`` when it does not exist). ``priority``:
     workers claim higher first (``claim``). Raises ``ValueError`` naming the bad field.
     """
-    run = new_run(
-        config,
-        name=name,
-        tags=tags,
-        sweep_id=sweep_id,
-        max_attempts=max_attempts,
-        source_run_id=source_run_id,
-        priority=priority,
-    )
+    run = new_run(config, **fields)
     with write_session(engine) as session:
-        if source_run_id is not None and session.get(Run, source_run_id) is None:
-            raise RunNotFound(source_run_id)
+        if run.source_run_id is not None and session.get(Run, run.source_run_id) is None:
+            raise RunNotFound(run.source_run_id)
         session.add(run)
         session.flush()
         return run.id
