@@ -437,19 +437,12 @@ def write_batch(
 
     Raises ``LeaseLost`` (nothing written) or ``NonFiniteMetric`` (nothing written).
     """
-    episode_rows, evaluation_rows, trace_rows = prepare_batch(lease.run_id, lease.attempt, batch)
+    rows = prepare_batch(lease.run_id, lease.attempt, batch)
     now = utc_now()
     expires = now + timedelta(seconds=lease_s)
+    lease_values = {"lease_expires_at": expires, "heartbeat_at": now}
     with write_session(engine) as session:
-        cancel_requested = _store_batch(
-            session,
-            lease,
-            batch,
-            episode_rows,
-            evaluation_rows,
-            trace_rows,
-            {"lease_expires_at": expires, "heartbeat_at": now},
-        )
+        cancel_requested = _store_batch(session, lease, batch, rows, lease_values)
     return HeartbeatResult(cancel_requested=cancel_requested, expires_at=expires)
 
 
@@ -480,7 +473,7 @@ def finish(
     if status not in FINISHED_STATUSES:
         raise ValueError(f"status: {status} is not a finished status")
     batch = batch or MetricBatch()
-    episode_rows, evaluation_rows, trace_rows = prepare_batch(lease.run_id, lease.attempt, batch)
+    rows = prepare_batch(lease.run_id, lease.attempt, batch)
     evaluated_rows = [
         evaluated_episode_row(lease.run_id, lease.attempt, position, record)
         for position, record in enumerate(evaluation_episodes)
@@ -517,7 +510,7 @@ def finish(
         for a in artifacts
     ]
     with write_session(engine) as session:
-        _store_batch(session, lease, batch, episode_rows, evaluation_rows, trace_rows, values)
+        _store_batch(session, lease, batch, rows, values)
         if artifact_rows:
             session.execute(insert(Artifact), artifact_rows)
         if evaluated_rows:
@@ -564,17 +557,9 @@ def release(
     ``cancelled`` instead.
     """
     batch = batch or MetricBatch()
-    episode_rows, evaluation_rows, trace_rows = prepare_batch(lease.run_id, lease.attempt, batch)
+    rows = prepare_batch(lease.run_id, lease.attempt, batch)
     with write_session(engine) as session:
-        cancel_requested = _store_batch(
-            session,
-            lease,
-            batch,
-            episode_rows,
-            evaluation_rows,
-            trace_rows,
-            {"heartbeat_at": utc_now()},
-        )
+        cancel_requested = _store_batch(session, lease, batch, rows, {"heartbeat_at": utc_now()})
         log = session.execute(select(Run.log).where(Run.id == lease.run_id)).scalar_one()
         status = RunStatus.CANCELLED if cancel_requested else RunStatus.QUEUED
         session.execute(
@@ -630,11 +615,12 @@ def _store_batch(
     session: Session,
     lease: Lease,
     batch: MetricBatch,
-    episode_rows: list[dict[str, Any]],
-    evaluation_rows: list[dict[str, Any]],
-    trace_rows: list[dict[str, Any]],
+    rows: tuple[list[dict[str, Any]], list[dict[str, Any]], list[dict[str, Any]]],
     run_values: Mapping[str, Any],
 ) -> bool:
+    """Write ``batch`` (its ``rows`` from ``prepare_batch``) and ``run_values``, fenced on
+    ``lease``; returns whether a cancel was requested."""
+    episode_rows, evaluation_rows, trace_rows = rows
     values = dict(run_values)
     if batch.progress is not None and "progress" not in values:
         values["progress"] = min(1.0, max(0.0, float(batch.progress)))
