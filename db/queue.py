@@ -517,29 +517,24 @@ def finish(
             session.execute(insert(EvaluationEpisode), evaluated_rows)
 
 
+class CompletionFields(TypedDict, total=False):
+    """``complete``'s keyword arguments: those of ``finish`` but ``error`` (its defaults apply)."""
+
+    artifacts: Sequence[Mapping[str, Any]]
+    batch: MetricBatch | None
+    stopped_early: bool
+    evaluation: Mapping[str, Any] | None
+    evaluation_episodes: Sequence[Mapping[str, Any]]
+
+
 def complete(
     engine: Engine,
     lease: Lease,
     summary: Mapping[str, float],
-    *,
-    artifacts: Sequence[Mapping[str, Any]] = (),
-    batch: MetricBatch | None = None,
-    stopped_early: bool = False,
-    evaluation: Mapping[str, Any] | None = None,
-    evaluation_episodes: Sequence[Mapping[str, Any]] = (),
+    **fields: Unpack[CompletionFields],
 ) -> None:
     """Mark the run succeeded with its summary and final evaluation (fenced; see ``finish``)."""
-    finish(
-        engine,
-        lease,
-        RunStatus.SUCCEEDED,
-        summary=summary,
-        artifacts=artifacts,
-        batch=batch,
-        stopped_early=stopped_early,
-        evaluation=evaluation,
-        evaluation_episodes=evaluation_episodes,
-    )
+    finish(engine, lease, RunStatus.SUCCEEDED, summary=summary, **fields)
 
 
 def fail(engine: Engine, lease: Lease, error: str, *, batch: MetricBatch | None = None) -> None:
