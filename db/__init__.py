@@ -14,7 +14,10 @@ Public API (import from the submodules; names are stable):
   ``claim``, ``heartbeat``, ``write_batch``, ``complete``, ``fail``, ``finish``,
   ``release``, ``requeue_stalled`` (worker side, fenced on (run id, attempt); ``complete`` and
   ``finish`` also store the final evaluation's JSON and episodes); ``DEFAULT_MAX_ATTEMPTS``;
-  errors ``RunNotFound``, ``InvalidTransition``, ``LeaseLost``, ``NonFiniteMetric``.
+  errors ``RunNotFound``, ``InvalidTransition``, ``LeaseLost``, ``NonFiniteMetric``. It
+  re-exports what three modules hold: ``db.lease`` (``Lease``, ``LeaseLost``,
+  ``HeartbeatResult``), ``db.lease_expiry`` (``requeue_stalled``, ``hand_back``: the
+  expired-lease rules) and ``db.run_deletion`` (``delete_run``, ``delete_sweep``).
 - ``db.metric_batch``: ``MetricBatch`` (what a run reports between writes; ``db.queue`` re-exports
   it) and its validation before any transaction (``NonFiniteMetric`` names the bad value).
 - ``db.queries`` (the read layer: everything the API and CLI read): ``list_runs(session,
