@@ -31,7 +31,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args(argv)
     directory = REPO_PUBLISHED_RESULTS_DIR
-    first, second = [], []
+    first: list[float] = []
+    second: list[float] = []
     for _ in range(args.repeats):
         with tempfile.TemporaryDirectory() as folder:
             engine = make_engine(f"sqlite:///{folder}/bench.sqlite3")

@@ -94,17 +94,17 @@ def test_imitating_periodic_3_reaches_its_rate_and_cost_and_reloads(
         ),
         MemorySink(),
     )
-    student = _validation(result.evaluation_episodes, MODEL_FINAL)
+    student_episodes = _validation(result.evaluation_episodes, MODEL_FINAL)
     reference = _validation(teacher.evaluation_episodes, MODEL_FINAL)
-    assert len(student) == len(reference) == VALIDATION_STARTS
+    assert len(student_episodes) == len(reference) == VALIDATION_STARTS
     on_path = [i for i, e in enumerate(reference) if e.outcome == "ok"]
     assert len(on_path) >= VALIDATION_STARTS // 2  # what the exact check stands on
-    assert [student[i].A_f for i in on_path] == [PERIODIC_3_A_F] * len(on_path)
-    assert [student[i].cost for i in on_path] == [reference[i].cost for i in on_path]
+    assert [student_episodes[i].A_f for i in on_path] == [PERIODIC_3_A_F] * len(on_path)
+    assert [student_episodes[i].cost for i in on_path] == [reference[i].cost for i in on_path]
     teacher_cost = float(np.mean([e.cost for e in reference]))
-    student_cost = float(np.mean([e.cost for e in student]))
+    student_cost = float(np.mean([e.cost for e in student_episodes]))
     assert abs(student_cost - teacher_cost) <= COST_TOLERANCE * teacher_cost, (
-        [e.cost for e in student],
+        [e.cost for e in student_episodes],
         [e.cost for e in reference],
     )
     # The teacher was a rule: it simulated nothing; every student step was labelled.

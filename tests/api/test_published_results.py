@@ -41,7 +41,7 @@ def _export_episodes() -> int:
 def _database_runs_per_sweep(engine: Engine) -> Counter[int]:
     with read_session(engine) as session:
         rows = session.execute(select(Run.sweep_id, func.count()).group_by(Run.sweep_id)).all()
-    return Counter({int(sweep_id): count for sweep_id, count in rows})
+    return Counter({int(sweep_id): count for sweep_id, count in rows if sweep_id is not None})
 
 
 def test_the_recipe_covers_every_sweep_of_the_export_in_order() -> None:
@@ -65,6 +65,7 @@ def test_post_restores_the_four_sweeps_once(client: TestClient, engine: Engine) 
     with read_session(engine) as session:
         assert session.scalar(select(func.count()).select_from(Sweep)) == 4
         episodes = session.scalar(select(func.count()).select_from(EvaluationEpisode))
+    assert episodes is not None
     assert 0 < episodes <= _export_episodes()  # the latest attempt's of each run
     listed = client.get("/api/runs", params={"limit": 1}).json()
     assert listed["total"] == 513

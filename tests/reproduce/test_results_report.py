@@ -892,6 +892,7 @@ def test_a_rule_chosen_for_two_families_is_one_comparison(tmp_path: Path) -> Non
     )
     calibration = replace(calibration, rules=rules)
     families = verdicts.rule_families(data, calibration)
+    assert calibration.always is not None
     assert families[calibration.always] == ["always", "fixed period"] and k1 not in families
     found = verdicts.rule_comparisons(data, calibration, SAFE["ppo"], "best")
     assert [c.name for c in found].count("always (k1)") == 1 and len(found) == len(families)
