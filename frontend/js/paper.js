@@ -1,5 +1,5 @@
 // Table I of the paper (Dang, Chen, Chen, Li), for reference next to reproduced cells: served by
-// GET /api/paper/table1 (the one copy is worker/paper.py). Costs are the paper's -R.
+// GET /api/paper/table1 (the one copy is worker/config/paper.py). Costs are the paper's -R.
 import { endpoints } from "./api.js";
 
 const RHO_TOLERANCE = 1e-12;

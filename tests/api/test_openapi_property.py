@@ -64,6 +64,14 @@ def _run(
                     "include-method": "POST",
                     "checks": {"positive_data_acceptance": {"enabled": False}},
                 },
+                # Schemathesis's link inference feeds a run's nullable sweep_id (a run outside any
+                # sweep) into the sweep's path as the string "None", which is rightly refused (422);
+                # tests/api/test_curate.py covers renaming a sweep that exists.
+                {
+                    "include-path": "/api/sweeps/{sweep_id}",
+                    "include-method": "PATCH",
+                    "checks": {"positive_data_acceptance": {"enabled": False}},
+                },
                 # The app here has no published export (EMPC_PUBLISHED_RESULTS_DIR unset), so
                 # the restore answers its documented 404: restoring the 513 runs would make
                 # every later list and CSV request read them; tests/api/test_published_results.py
