@@ -31,7 +31,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from machine import machine_info
+from machine import machine_info, write_doc
 
 from worker.config import RunConfig
 from worker.empc import rollout as R
@@ -342,11 +342,7 @@ def main(argv: list[str] | None = None) -> int:
     text = "\n".join(lines)
     print(text)
     if not args.no_write:
-        OUTPUT.parent.mkdir(parents=True, exist_ok=True)
-        temporary = OUTPUT.with_suffix(".md.tmp")
-        temporary.write_text(text)
-        temporary.replace(OUTPUT)  # never a half-written doc
-        print(f"wrote {OUTPUT.relative_to(ROOT)}", file=sys.stderr)
+        write_doc(OUTPUT, text, ROOT)
     return 0
 
 
